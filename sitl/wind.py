@@ -131,13 +131,32 @@ class WindField:
         return w + self.gust(t)
 
 
-class StackedWind:
-    """One WindField per group of vehicles (e.g. one per seed in a batch run)."""
+class WindBatch:
+    """Several seeds' WindFields evaluated at once: positions (S, n, 3) -> wind (S, n, 3).
 
-    def __init__(self, fields_: Sequence[WindField], group_size: int) -> None:
+    Gives exactly WindField.velocity per seed (a test checks it) with a handful of array
+    operations instead of a Python loop over seeds, which is what makes the batch simulator fast.
+    """
+
+    def __init__(self, fields_: Sequence[WindField]) -> None:
         self.fields = list(fields_)
-        self.group_size = group_size
+        self._wavevec = np.stack([f._wavevec for f in self.fields])      # (S, K, 3)
+        self._omega = np.stack([f._omega for f in self.fields])          # (S, K)
+        self._phase = np.stack([f._phase for f in self.fields])          # (S, 3, K)
+        self._amp = np.stack([f._amp * f.params.sigma for f in self.fields])  # (S, 3, K)
+        self._mean = np.stack([f._mean for f in self.fields])            # (S, 3)
+        self._cap = np.array([f.params.effective_max for f in self.fields])
 
     def velocity(self, positions: FloatArray, t: float) -> FloatArray:
-        g = self.group_size
-        return np.concatenate([f.velocity(positions[i * g:(i + 1) * g], t) for i, f in enumerate(self.fields)])
+        p = positions - self._mean[:, None, :] * t
+        arg = np.einsum("snc,skc->snk", p, self._wavevec) + (self._omega * t)[:, None, :]
+        w = np.empty_like(positions)
+        for c in range(3):
+            w[..., c] = np.einsum("snk,sk->sn", np.cos(arg + self._phase[:, None, c, :]), self._amp[:, c, :])
+        w[..., :2] += self._mean[:, None, :2]
+        h = np.hypot(w[..., 0], w[..., 1])
+        scale = np.minimum(1.0, self._cap[:, None] / np.maximum(h, 1e-12))
+        w[..., 0] *= scale
+        w[..., 1] *= scale
+        gust = np.stack([f.gust(t) for f in self.fields])
+        return w + gust[:, None, :]

@@ -1,0 +1,91 @@
+"""The model-based comparison law: consensus PD with velocity and acceleration feed-forward.
+
+    v_i = ε_i / l̄_i  +  τ_nom · Δε_i / (Ts l̄_i)  -  (kp ξ_p,i + kv ξ_q,i) / l̄_i  [-  ki Σ ξ_p,i Ts / l̄_i]
+
+The neighbours' mean velocity is fed forward; the nominal model (a first-order velocity loop with
+time constant τ_nom) adds the lead τ_nom·a that makes the drone's *actual* velocity follow the
+neighbours' accelerating velocity. kp, kv are tuned on the nominal plant with the same procedure
+and budget as DDSMC (bench/tune.py). ki = 0 is the model-based law of the comparison; a nonzero
+ki (reported separately as "baseline+I") shows how much of DDSMC's advantage is plain integral
+action, for honesty.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any
+
+import numpy as np
+
+from agent.control.law import CommandLimits, LawInputs, LawOutput, finite_rows
+
+
+@dataclass(frozen=True)
+class BaselineGains:
+    kp: float = 2.0        # 1/s
+    kv: float = 0.5        # dimensionless velocity-error feedback
+    ki: float = 0.0        # 1/s^2 integral on ξ_p (0: pure PD)
+    tau_nominal_s: float = 0.25
+    i_limit: float = 2.0   # m/s, anti-windup bound on the integral's velocity contribution
+
+    @classmethod
+    def from_mapping(cls, values: dict[str, Any] | None) -> BaselineGains:
+        values = dict(values or {})
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - names)
+        if unknown:
+            raise ValueError(f"unknown baseline gains {unknown}; valid: {sorted(names)}")
+        return replace(cls(), **values)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class ConsensusPD:
+    name = "baseline"
+
+    def __init__(self, gains: BaselineGains, m: int, dt: float, limits: CommandLimits | None = None) -> None:
+        self.gains = gains
+        self.m = m
+        self.dt = dt
+        self.limits = limits or CommandLimits()
+        self.reset()
+
+    def reset(self) -> None:
+        self._prev_eps = np.zeros((self.m, 3))
+        self._have_prev = np.zeros((self.m, 1), dtype=bool)
+        self._integral = np.zeros((self.m, 3))
+
+    def reset_history(self) -> None:
+        self._have_prev[:] = False
+
+    def step(self, inputs: LawInputs) -> LawOutput:
+        g, dt = self.gains, self.dt
+        ok = finite_rows(inputs.xi_p, inputs.xi_q, inputs.eps, inputs.deg) & (inputs.deg > 0)
+        okc = ok[:, None]
+        deg = np.where(ok, inputs.deg, 1.0)[:, None]
+        xi_p = np.where(okc, inputs.xi_p, 0.0)
+        xi_q = np.where(okc, inputs.xi_q, 0.0)
+        eps = np.where(okc, inputs.eps, 0.0)
+        accel_ff = np.where(self._have_prev & okc, (eps - self._prev_eps) / dt, 0.0)
+        v = (eps + g.tau_nominal_s * accel_ff - g.kp * xi_p - g.kv * xi_q) / deg
+        if g.ki:
+            v = v + self._integral
+        v = np.where(okc, v, 0.0)
+        command, saturated = self.limits.apply(v)
+        if g.ki:
+            grow = np.where(okc & ~saturated[:, None], -g.ki * xi_p * dt / deg, 0.0)
+            self._integral = np.clip(self._integral + grow, -g.i_limit, g.i_limit)
+        self._prev_eps = np.where(okc, eps, self._prev_eps)
+        self._have_prev = okc.copy()
+        return LawOutput(command=command, valid=ok, saturated=saturated,
+                         diagnostics={"xi": np.concatenate([xi_p, xi_q], axis=1)})
+
+    def snapshot(self) -> dict[str, Any]:
+        return {"prev_eps": self._prev_eps.copy(), "have_prev": self._have_prev.copy(),
+                "integral": self._integral.copy()}
+
+    def restore(self, snap: dict[str, Any]) -> None:
+        self._prev_eps = snap["prev_eps"].copy()
+        self._have_prev = snap["have_prev"].copy()
+        self._integral = snap["integral"].copy()

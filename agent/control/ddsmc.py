@@ -1,0 +1,226 @@
+"""DDSMC: the data-driven sliding-mode disturbance-rejection formation law, vectorised over m drones.
+
+Composes PseudoJacobianEstimator (Eq. 17), ExtendedStateObserver (Eq. 20) and
+IntegralSlidingSurface with its switching law (Eqs. 21-24). docs/controller.md maps each
+equation to the lines below and justifies every reading with a measurement. In short:
+
+* Channels: the 6-vector is [position row (x, y, z), velocity row (x, y, z)]; e = Y^d - Y = -ξ.
+* Position row: Y_p's feed-forward is the neighbours' displacement over a step, Ts·ε, so the
+  output increment is y_p(k) = Δ(ξ_p + ξ_d)(k) + Ts ε(k-1) ≈ Ts l̄ q_i: the data model
+  y_p = Φ_p u_p + d holds with Φ_p = Ts·l̄ when u_p is a velocity. (ξ_d, the offsets' share of ξ_p,
+  is taken out of the increment so a formation change is an error step, not a fake motion.)
+* Velocity row: Y_q = ξ_q + (λ/l̄) ε(k-1), Φ_q = l̄ (a unit of u_q is a unit of commanded velocity).
+* Equivalent control. Since Y^d(k) - Y(k) = e(k), the paper's
+  Φ̂^-1 [Y^d(k+1) - Y(k) + (K1 - I) e(k) + K2 sig(e)^γ1 - d̂] equals
+  Φ̂^-1 [ΔY^d(k+1) + K1 e(k) + K2 sig(e)^γ1 - d̂].
+* The 3-D setpoint is v = u_p + u_q (both halves are velocity contributions), clamped to limits.
+* Position-row gains are rates (per second; per-step K1p = k1p·Ts), velocity-row gains are per
+  step, which is how the paper's printed numbers (k1p = 2.5, k1q = 1.5) behave; read as per-step
+  values the position row diverges (|1 - 2.5| > 1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any
+
+import numpy as np
+
+from agent.control.estimator import EstimatorGains, PseudoJacobianEstimator, StandardMFACEstimator
+from agent.control.law import CommandLimits, LawInputs, LawOutput, finite_rows
+from agent.control.observer import ExtendedStateObserver, ObserverGains
+from agent.control.sliding import IntegralSlidingSurface, SlidingGains
+
+
+@dataclass(frozen=True)
+class DDSMCGains:
+    """User-facing gains (scenario `controller.gains`). Units in each comment."""
+
+    k1p: float = 2.5          # 1/s, position-row proportional rate (paper k1,p)
+    k1q: float = 1.5          # per step, velocity-row gain (paper k1,q)
+    k2p: float = 0.1          # 1/s, position-row fractional-power gain (paper k2,p)
+    k2q: float = 0.05         # per step (paper k2,q)
+    gamma1: float = 7.0 / 9.0
+    lam: float = 0.0          # paper λ: velocity-row feed-forward of the neighbours' velocity change
+    delta: float = 1.15       # paper δ, in units of the nominal Jacobian (δ/Φ̂0 as printed)
+    delta_in_equivalent: bool = False
+    # estimator (Eq. 17)
+    estimator: str = "pjm"    # pjm | mfac
+    eta: float = 0.2
+    mu: float = 0.1
+    reset_threshold: float = 0.05
+    adapt: bool = True
+    phi_bounds: tuple[float, float] | None = (0.5, 2.0)
+    dead_zone: float = 0.2
+    filter_time_s: float = 1.0
+    # observer (Eq. 20)
+    h_p: float = 0.02
+    h_q: float = 0.0
+    eso: bool = True
+    eso_include_delta: bool = False
+    eso_limit: float = 5.0
+    # switching law (Eq. 24); position-row values are rates (scaled by Ts), velocity-row per step
+    switching: bool = True
+    lambda_sp: float = 0.05
+    lambda_sq: float = 0.0
+    boundary: float = 0.05
+    b1p: float = 0.0
+    b1q: float = 0.0
+    b2p: float = 0.0
+    b2q: float = 0.0
+    gamma2: float = 0.5
+    s_limit: float = 2.0
+
+    @classmethod
+    def from_mapping(cls, values: dict[str, Any] | None) -> DDSMCGains:
+        """Build from a scenario's `gains:` mapping; an unknown name raises with the valid ones."""
+        values = dict(values or {})
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - names)
+        if unknown:
+            raise ValueError(f"unknown DDSMC gains {unknown}; valid: {sorted(names)}")
+        if "phi_bounds" in values and values["phi_bounds"] is not None:
+            values["phi_bounds"] = tuple(values["phi_bounds"])
+        return replace(cls(), **values)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class DDSMC:
+    """The composed law for m drones. Lifecycle: reset() -> step(inputs) ... ; snapshot()/restore()."""
+
+    name = "ddsmc"
+
+    def __init__(self, gains: DDSMCGains, m: int, dt: float, limits: CommandLimits | None = None) -> None:
+        self.gains = gains
+        self.m = m
+        self.dt = dt
+        self.limits = limits or CommandLimits()
+        g = gains
+        est_gains = EstimatorGains(eta=g.eta, mu=g.mu, reset_threshold=g.reset_threshold, initial=1.0,
+                                   adapt=g.adapt, bounds=g.phi_bounds if g.estimator == "pjm" else None,
+                                   dead_zone=g.dead_zone if g.estimator == "pjm" else 0.0,
+                                   filter_time_s=g.filter_time_s if g.estimator == "pjm" else 0.0)
+        est_cls = {"pjm": PseudoJacobianEstimator, "mfac": StandardMFACEstimator}[g.estimator]
+        self.estimator = est_cls(est_gains, m, dt)
+        self.delta = np.full(6, g.delta)
+        self.observer = ExtendedStateObserver(
+            ObserverGains(h_p=g.h_p, h_q=g.h_q, include_delta=g.eso_include_delta, limit=g.eso_limit,
+                          enabled=g.eso), m, self.delta)
+        self.surface = IntegralSlidingSurface(
+            SlidingGains(k1=(g.k1p * dt, g.k1q), k2=(g.k2p * dt, g.k2q), gamma1=g.gamma1,
+                         lambda_s=(g.lambda_sp * dt, g.lambda_sq), boundary=g.boundary,
+                         b1=(g.b1p * dt, g.b1q), b2=(g.b2p * dt, g.b2q), gamma2=g.gamma2,
+                         s_limit=g.s_limit, switching=g.switching), m)
+        self.reset()
+
+    # -- lifecycle ----------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget everything: estimates back to their initial values, no history."""
+        self.estimator.reset()
+        self.observer.reset()
+        self.surface.reset()
+        self.reset_history()
+
+    def reset_history(self) -> None:
+        """Forget the previous sample (after a gap or topology change) but keep Φ̂, d̂ and s."""
+        m = self.m
+        self._have_prev = np.zeros((m, 1), dtype=bool)
+        self._prev_motion = np.zeros((m, 6))
+        self._prev_eps = np.zeros((m, 3))
+        self._prev_eps2 = np.zeros((m, 3))
+        self._prev_deg = np.zeros(m)
+        self._u_prev = np.zeros((m, 6))
+        self._u_prev2 = np.zeros((m, 6))
+        self._xi_prev = np.zeros((m, 6))
+        self._phi_prev = np.ones((m, 6))
+
+    # -- one sample -----------------------------------------------------------------------------
+    def step(self, inputs: LawInputs) -> LawOutput:
+        g, dt = self.gains, self.dt
+        ok = finite_rows(inputs.xi_p, inputs.xi_q, inputs.eps, inputs.deg, inputs.xi_d) & (inputs.deg > 0)
+        xi_p = np.where(ok[:, None], inputs.xi_p, 0.0)
+        xi_q = np.where(ok[:, None], inputs.xi_q, 0.0)
+        eps = np.where(ok[:, None], inputs.eps, 0.0)
+        xi_d = np.where(ok[:, None], inputs.xi_d, 0.0)
+        deg = np.where(ok, inputs.deg, 1.0)
+        dcol = deg[:, None]
+        phi0 = np.concatenate([np.repeat(dt * dcol, 3, axis=1), np.repeat(dcol, 3, axis=1)], axis=1)
+
+        xi = np.concatenate([xi_p, xi_q], axis=1)
+        lam_l = g.lam / dcol
+        # Y without its accumulated position feed-forward: motion part (ξ_p + ξ_d) and ξ_q + λ/l̄ ε(k-1)
+        motion = np.concatenate([xi_p + xi_d, xi_q + lam_l * self._prev_eps], axis=1)
+        # Samples valid for estimation: have a previous one and the same topology.
+        hist = self._have_prev[:, 0] & ok & (deg == self._prev_deg)
+        hist_c = hist[:, None]
+
+        # Measured output increment y(k) (normalised by Φ0), and the standard-MFAC raw increment Δξ.
+        y_raw = motion - self._prev_motion
+        y_raw[:, :3] += dt * self._prev_eps
+        y_n = y_raw / phi0
+        dxi_n = (xi - self._xi_prev) / phi0
+        du = self._u_prev - self._u_prev2
+
+        if np.any(hist):
+            self.estimator.update(y_n, self._u_prev, dxi_n, du, hist_c)
+            self.observer.update(y_n, self._u_prev, self._phi_prev, hist_c)
+        phi = self.estimator.phi
+        d_hat = self.observer.d_hat
+
+        # Error and sliding surface.
+        e = -xi
+        reaching = self.surface.reaching_term(e)
+        s = self.surface.surface(e)
+        # ΔY^d(k+1): Ts ε(k) for the position row, λ/l̄ (ε(k) - ε(k-1)) for the velocity row.
+        dyd = np.concatenate([dt * eps, lam_l * (eps - self._prev_eps)], axis=1)
+        denom_eq = phi0 * (phi + self.delta) if g.delta_in_equivalent else phi0 * phi
+        u_eq = (dyd + reaching) / denom_eq - d_hat / phi
+        u_sw = self.surface.switching(s) / (phi0 * (phi + self.delta))
+        u = u_eq + u_sw
+        v_raw = u[:, :3] + u[:, 3:]
+        v_raw = np.where(ok[:, None], v_raw, 0.0)
+        command, saturated = self.limits.apply(v_raw)
+        # Non-finite output (cannot happen with finite inputs and bounded Φ̂, but never send it).
+        out_ok = np.isfinite(command).all(axis=1)
+        ok = ok & out_ok
+        command = np.where(ok[:, None], command, 0.0)
+        self.surface.accumulate(np.where(ok[:, None], reaching, 0.0), frozen=saturated[:, None])
+
+        # History for the next sample (only drones with good inputs advance).
+        okc = ok[:, None]
+        self._prev_motion = np.where(okc, motion, self._prev_motion)
+        self._prev_eps2 = np.where(okc, self._prev_eps, self._prev_eps2)
+        self._prev_eps = np.where(okc, eps, self._prev_eps)
+        self._prev_deg = np.where(ok, deg, self._prev_deg)
+        self._u_prev2 = np.where(okc, self._u_prev, self._u_prev2)
+        self._u_prev = np.where(okc, u, self._u_prev)
+        self._xi_prev = np.where(okc, xi, self._xi_prev)
+        self._phi_prev = np.where(okc, phi, self._phi_prev)
+        # A drone with bad inputs loses its history: its next good sample starts a fresh increment.
+        self._have_prev = okc.copy()
+
+        return LawOutput(command=command, valid=ok, saturated=saturated,
+                         diagnostics={"xi": xi, "phi": phi, "d_hat": d_hat, "s": s, "u_sw": u_sw,
+                                      "u_eq": u_eq})
+
+    # -- state for replay --------------------------------------------------------------------------
+    def snapshot(self) -> dict[str, Any]:
+        return {
+            "estimator": self.estimator.snapshot(),
+            "observer": self.observer.snapshot(),
+            "surface": self.surface.snapshot(),
+            "history": {k: getattr(self, k).copy() for k in _HISTORY},
+        }
+
+    def restore(self, snap: dict[str, Any]) -> None:
+        self.estimator.restore(snap["estimator"])
+        self.observer.restore(snap["observer"])
+        self.surface.restore(snap["surface"])
+        for k in _HISTORY:
+            setattr(self, k, np.array(snap["history"][k]).copy())
+
+
+_HISTORY = ("_have_prev", "_prev_motion", "_prev_eps", "_prev_eps2", "_prev_deg", "_u_prev", "_u_prev2",
+            "_xi_prev", "_phi_prev")

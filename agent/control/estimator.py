@@ -1,0 +1,111 @@
+"""Pseudo-Jacobian estimation: the paper's diagonal PJM law (Eq. 17) and the standard MFAC law.
+
+Both work on m drones at once; arrays are (m, 6), channels [p_x, p_y, p_z, q_x, q_y, q_z].
+Estimates are kept *normalised* by the nominal Jacobian Φ0 (Ts·l̄ for position channels, l̄ for
+velocity channels), so φ̃ = Φ̂ / Φ0 = 1 means "the drone moves exactly as commanded" whatever the
+sample period or the number of neighbours, and the paper's μ, ε and initial value keep one meaning
+for all channels.
+
+Paper, Eq. 17, element-wise on the diagonal:
+    Φ̂(k) = Φ̂(k-1) + η [y(k) - Φ̂(k-1) u(k-1)] u(k-1) / (μ + u(k-1)^2)
+    Φ̂_ll(k) = Φ̂_ll(t_1)  if |Φ̂_ll(k)| <= ε          (reset rule)
+
+Additions beyond the paper, each optional and measured in docs/controller.md:
+  - `bounds`: projection of φ̃ onto [lo, hi] (Lemma 1 assumes a bounded PJM; this enforces it);
+  - `dead_zone`: no update while |u(k-1)| is below it: without excitation the ratio y/u is noise;
+  - `filter_time_s`: regress low-passed y on low-passed u, so the inner loop's lag (about
+    τ + latency, a dozen samples at 50 Hz) does not read as a small gain.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class EstimatorGains:
+    eta: float = 0.5
+    mu: float = 0.1
+    reset_threshold: float = 0.05
+    initial: float = 1.0
+    adapt: bool = True
+    bounds: tuple[float, float] | None = (0.3, 3.0)
+    dead_zone: float = 0.0
+    filter_time_s: float = 0.0
+
+
+class PseudoJacobianEstimator:
+    """Diagonal PJM estimator on the paper's data model y(k) = Φ u(k-1) + d (Eq. 17)."""
+
+    def __init__(self, gains: EstimatorGains, m: int, dt: float) -> None:
+        self.gains = gains
+        self.m = m
+        self.dt = dt
+        self._alpha = 1.0 if gains.filter_time_s <= 0 else dt / (gains.filter_time_s + dt)
+        self.reset()
+
+    def reset(self) -> None:
+        self.phi = np.full((self.m, 6), self.gains.initial)
+        self._y_f = np.zeros((self.m, 6))
+        self._u_f = np.zeros((self.m, 6))
+
+    def update(self, y_norm: FloatArray, u_prev: FloatArray, dxi_norm: FloatArray, du_prev: FloatArray,
+               mask: FloatArray) -> FloatArray:
+        """One update from the normalised output increment y/Φ0 and the previous input u(k-1).
+
+        Only drones where `mask` (m, 1) is true change. dxi_norm and du_prev are unused here (the
+        standard MFAC law needs them); the signature is shared.
+        """
+        g = self.gains
+        if not g.adapt:
+            return self.phi
+        if self._alpha < 1.0:
+            self._y_f = np.where(mask, self._y_f + self._alpha * (y_norm - self._y_f), self._y_f)
+            self._u_f = np.where(mask, self._u_f + self._alpha * (u_prev - self._u_f), self._u_f)
+            y, u = self._y_f, self._u_f
+        else:
+            y, u = y_norm, u_prev
+        step = g.eta * (y - self.phi * u) * u / (g.mu + u * u)
+        if g.dead_zone > 0:
+            step = np.where(np.abs(u) > g.dead_zone, step, 0.0)
+        phi = self.phi + step
+        phi = np.where(np.abs(phi) <= g.reset_threshold, g.initial, phi)
+        if g.bounds is not None:
+            phi = np.minimum(np.maximum(phi, g.bounds[0]), g.bounds[1])
+        self.phi = np.where(mask, phi, self.phi)
+        return self.phi
+
+    def snapshot(self) -> dict[str, FloatArray]:
+        return {"phi": self.phi.copy(), "y_f": self._y_f.copy(), "u_f": self._u_f.copy()}
+
+    def restore(self, snap: dict[str, FloatArray]) -> None:
+        self.phi = snap["phi"].copy()
+        self._y_f = snap["y_f"].copy()
+        self._u_f = snap["u_f"].copy()
+
+
+class StandardMFACEstimator(PseudoJacobianEstimator):
+    """The standard compact-form (CFDL) MFAC projection estimator, for the paper's comparison.
+
+    Standard form: regress the raw output increment Δξ(k) on the input increment Δu(k-1), with
+    the projection normalised by the whole input-increment vector,
+        Φ̂(k) = Φ̂(k-1) + η Δu(k-1) [Δξ(k) - Φ̂(k-1) Δu(k-1)] / (μ + ||Δu(k-1)||^2),
+    and the usual reset (|Φ̂| <= ε, or sign flip) to the initial value. No feed-forward term in
+    the output and no bounds: this is the formulation the paper says its model improves on.
+    """
+
+    def update(self, y_norm: FloatArray, u_prev: FloatArray, dxi_norm: FloatArray, du_prev: FloatArray,
+               mask: FloatArray) -> FloatArray:
+        g = self.gains
+        if not g.adapt:
+            return self.phi
+        norm2 = np.sum(du_prev * du_prev, axis=1, keepdims=True)
+        phi = self.phi + g.eta * du_prev * (dxi_norm - self.phi * du_prev) / (g.mu + norm2)
+        reset = (np.abs(phi) <= g.reset_threshold) | (np.sign(phi) != np.sign(g.initial))
+        self.phi = np.where(mask, np.where(reset, g.initial, phi), self.phi)
+        return self.phi

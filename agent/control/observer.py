@@ -1,0 +1,60 @@
+"""Extended state observer for the lumped disturbance d̃ of the data model (paper Eq. 20).
+
+    ŷ(k)   = (Φ̂(k-1) + δ_o) u(k-1) + d̂(k-1)
+    d̂(k)   = d̂(k-1) + H (y(k) - ŷ(k))
+
+Arrays are (m, 6) and, like the estimator, in units normalised by the nominal Jacobian Φ0
+(so d̂ reads directly as "velocity the drone did not get", m/s, in every channel).
+
+The paper predicts with (Φ̂ + δ) u. With that predictor d̂ converges to -δ·u and cancels the
+δ the paper added on purpose; `include_delta=False` (the default, measured in
+docs/controller.md) predicts with Φ̂ u, and the observer then acts as integral action on the
+model mismatch, which is what rejects a steady wind that the inner loop does not.
+`limit` bounds |d̂| (anti-windup while the command saturates or the drone sits on the ground).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class ObserverGains:
+    h_p: float = 0.02
+    h_q: float = 0.0
+    include_delta: bool = False
+    limit: float = 5.0
+    enabled: bool = True
+
+
+class ExtendedStateObserver:
+    def __init__(self, gains: ObserverGains, m: int, delta: FloatArray) -> None:
+        self.gains = gains
+        self.m = m
+        self.H = np.array([gains.h_p] * 3 + [gains.h_q] * 3)
+        self.delta = delta if gains.include_delta else np.zeros(6)
+        self.reset()
+
+    def reset(self) -> None:
+        self.d_hat = np.zeros((self.m, 6))
+
+    def update(self, y_norm: FloatArray, u_prev: FloatArray, phi_prev: FloatArray, mask: FloatArray) -> FloatArray:
+        """Correct d̂ with the innovation of the one-step prediction made at k-1 (where mask is true)."""
+        if not self.gains.enabled:
+            return self.d_hat
+        y_pred = (phi_prev + self.delta) * u_prev + self.d_hat
+        lim = self.gains.limit
+        d_new = np.minimum(np.maximum(self.d_hat + self.H * (y_norm - y_pred), -lim), lim)
+        self.d_hat = np.where(mask, d_new, self.d_hat)
+        return self.d_hat
+
+    def snapshot(self) -> dict[str, FloatArray]:
+        return {"d_hat": self.d_hat.copy()}
+
+    def restore(self, snap: dict[str, FloatArray]) -> None:
+        self.d_hat = snap["d_hat"].copy()

@@ -1,0 +1,119 @@
+"""Batch simulator: fly a whole scenario (every seed at once) through the pure plant, wind and law.
+
+All seeds and drones are stacked along one axis (m = S·n) so the plant, the wind and the
+controller each take a few array operations per step, whatever the swarm size.
+Sensor noise is drawn per seed from its own generator, so a seed's flight does not depend on
+which other seeds share the batch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agent.control.errors import swarm_errors
+from agent.control.factory import make_law
+from agent.control.law import CommandLimits, LawInputs
+from agent.scenario import Scenario, leader_trajectory
+from sitl.metrics import flight_metrics, formation_error
+from sitl.plant import PointMassPlant
+from sitl.wind import WindBatch, WindField
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass
+class BatchResult:
+    scenario: Scenario
+    controller: str
+    t: FloatArray                      # (N,)
+    errors: FloatArray                 # (S, N) formation error per seed
+    metrics: dict[str, Any]
+    positions: FloatArray | None = None   # (N, n, 3) seed 0, true
+    leader: FloatArray | None = None      # (N, 3)
+    offsets: FloatArray | None = None     # (N, n, 3)
+    phi: FloatArray | None = None         # (N, n, 6) seed 0
+    d_hat: FloatArray | None = None       # (N, n, 6) seed 0
+    commands: FloatArray | None = None    # (N, n, 3) seed 0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str, Any] | None = None,
+             seeds: list[int] | None = None, record: bool = False) -> BatchResult:
+    kind = controller or scenario.controller.type
+    gains = scenario.controller.gains if gains is None else gains
+    seeds = list(scenario.seeds if seeds is None else seeds)
+    S, n = len(seeds), len(scenario.drones)
+    m = S * n
+    dt = scenario.dt
+    sub = scenario.substeps
+    N = int(round(scenario.duration_s * scenario.rate_hz)) + 1
+
+    graph = scenario.graph()
+    A, b = graph.adjacency, graph.leader_links
+    deg = np.tile(graph.degrees, S)
+    formation = scenario.formation()
+    traj = leader_trajectory(scenario)
+    ids = list(scenario.ids)
+
+    p0_start, _ = traj.state(0.0)
+    start = np.array([d.start_m for d in scenario.drones], float) + p0_start
+    plant = PointMassPlant([scenario.plant_for(i) for _ in seeds for i in ids], dt / sub,
+                           position=np.tile(start, (S, 1)))
+    wind = WindBatch([WindField(scenario.wind_params(), s) for s in seeds])
+    limits = CommandLimits(scenario.limits.max_speed_mps, scenario.limits.max_vertical_speed_mps)
+    law = make_law(kind, gains, m, dt, limits)
+    rngs = [np.random.default_rng([0x5E5, s]) for s in seeds]
+    sp, sv = scenario.sensors.position_noise_m, scenario.sensors.velocity_noise_mps
+
+    changes = sorted(scenario.plant_changes, key=lambda c: c.t_s)
+    next_change = 0
+    t_arr = np.arange(N) * dt
+    errors = np.empty((S, N))
+    rec = record
+    if rec:
+        pos_r = np.empty((N, n, 3)); lead_r = np.empty((N, 3)); off_r = np.empty((N, n, 3))
+        phi_r = np.full((N, n, 6), np.nan); dh_r = np.full((N, n, 6), np.nan); cmd_r = np.empty((N, n, 3))
+
+    for k in range(N):
+        t = k * dt
+        while next_change < len(changes) and changes[next_change].t_s <= t + 1e-9:
+            ch = changes[next_change]
+            idx = [s_i * n + ids.index(i) for s_i in range(S) for i in ch.drones]
+            plant.set_params([scenario.plant_change_params(ch, i) for _ in range(S) for i in ch.drones], idx)
+            next_change += 1
+        p0, q0 = traj.state(t)
+        d = formation.offsets(t)
+        p_true = plant.position.reshape(S, n, 3)
+        errors[:, k] = formation_error(p_true, p0, d)
+        noise = np.stack([r.normal(size=(n, 6)) for r in rngs])
+        p_meas = p_true + sp * noise[..., :3]
+        q_meas = plant.velocity.reshape(S, n, 3) + sv * noise[..., 3:]
+        xi_p, xi_q, eps = swarm_errors(p_meas, q_meas, p0, q0, d, A, b)
+        xi_d = graph.degrees[:, None] * d - A @ d
+        out = law.step(LawInputs(xi_p=xi_p.reshape(m, 3), xi_q=xi_q.reshape(m, 3), eps=eps.reshape(m, 3),
+                                 deg=deg, xi_d=np.tile(xi_d, (S, 1))))
+        if rec:
+            pos_r[k] = p_true[0]; lead_r[k] = p0; off_r[k] = d; cmd_r[k] = out.command[:n]
+            if "phi" in out.diagnostics:
+                phi_r[k] = out.diagnostics["phi"][:n]; dh_r[k] = out.diagnostics["d_hat"][:n]
+        if k == N - 1:
+            break
+        w = wind.velocity(plant.position.reshape(S, n, 3), t).reshape(m, 3)
+        for _ in range(sub):
+            plant.step(out.command, w)
+
+    gust_times = [g.t_s for g in scenario.wind.all_gusts()]
+    metrics = flight_metrics(t_arr, errors, seeds, scenario.event_times(),
+                             [c.t_s for c in scenario.formation_changes], gust_times, scenario.duration_s)
+    metrics["controller"] = kind
+    metrics["scenario"] = scenario.name
+    metrics["seeds"] = seeds
+    res = BatchResult(scenario=scenario, controller=kind, t=t_arr, errors=errors, metrics=metrics)
+    if rec:
+        res.positions, res.leader, res.offsets = pos_r, lead_r, off_r
+        res.phi, res.d_hat, res.commands = phi_r, dh_r, cmd_r
+    return res
