@@ -1,0 +1,441 @@
+"""N PX4-like vehicles in one process: one thread, one select loop, one vectorised plant.
+
+Why one loop: the vehicles share 2 cores with the agents, so the stub must cost little. A single
+thread waits in select() on every vehicle's socket until the next physics tick, then steps the
+shared PointMassPlant for all vehicles at once (numpy over the vehicle axis), evaluates the
+shared WindField at every vehicle's swarm-frame position, and lets each vehicle's MAVLink shell
+send whatever telemetry is due. Nothing blocks, nothing is per-vehicle threaded.
+
+Time: the physics runs at a fixed step dt = 1 / physics_hz, paced against the wall clock.
+Sim time t = step * dt is what the vehicles, the wind and the telemetry timestamps see. If the
+process stalls for longer than MAX_LAG_S, the loop re-anchors (sim time then lags wall time by
+the stall, reported in `stats.lag_s`) instead of racing through a burst of steps; the sequence
+of steps, and so the trajectory for a given setpoint sequence, stays deterministic.
+
+Thread safety: `start()` runs the loop in a background thread. Every public method that
+touches vehicle state hands a closure to the loop thread and waits for it, so tests (and the
+control socket) can inject faults while the vehicles fly.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import selectors
+import socket
+import threading
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future
+from dataclasses import dataclass, field
+from typing import Any, TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sitl.faults import FAULT_ATTR, FAULTS
+from sitl.geo import DEFAULT_SWARM_ORIGIN, Geodetic, SwarmFrame
+from sitl.plant import PlantParams, PointMassPlant
+from sitl.vehicle import PlantView, VehicleCore, VehicleLink
+from sitl.wind import Gust, WindField, WindParams
+
+log = logging.getLogger("sitl.launcher")
+
+FloatArray = NDArray[np.float64]
+T = TypeVar("T")
+
+DEFAULT_BASE_PORT = 14540
+DEFAULT_SPACING_M = 3.0
+CALM = WindParams(mean_mps=0.0, max_mps=0.0)
+"""No wind at all. WindParams() is not calm: its default turbulence is 0.75 m/s."""
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    sysid: int
+    home_ned: tuple[float, float, float]
+    """Home (spawn point, on the ground) in the swarm frame; z is the ground's NED z."""
+    plant: PlantParams = field(default_factory=PlantParams)
+    params: dict[str, float] = field(default_factory=dict)
+    """PX4 parameter overrides (e.g. {"COM_OF_LOSS_T": 0.5})."""
+
+
+def line_specs(count: int, spacing_m: float = DEFAULT_SPACING_M,
+               plant: PlantParams | None = None) -> list[VehicleSpec]:
+    """`--count` mode: vehicles on a west-east line, `spacing_m` apart, vehicle 1 at the origin."""
+    if count < 1:
+        raise ValueError("count must be >= 1")
+    return [VehicleSpec(i, (0.0, spacing_m * (i - 1), 0.0), plant or PlantParams()) for i in range(1, count + 1)]
+
+
+@dataclass
+class LoopStats:
+    steps: int = 0
+    lag_s: float = 0.0
+    overruns: int = 0
+    control_requests: int = 0
+
+
+class Launcher:
+    """Owns the vehicles, their sockets, the plant and the wind; runs the real-time loop."""
+
+    MAX_LAG_S = 0.25
+    WIND_HZ = 50.0
+    """Wind is re-evaluated at this rate and held in between (zero-order hold): the turbulence
+    spectrum has no content near the physics rate, and it is the costliest numpy call per tick."""
+
+    def __init__(self, specs: Sequence[VehicleSpec], base_port: int = DEFAULT_BASE_PORT,
+                 physics_hz: float = 200.0, wind: WindParams | None = None, seed: int = 0,
+                 host: str = "127.0.0.1", control_port: int | None = None,
+                 swarm_origin: tuple[float, float, float] = DEFAULT_SWARM_ORIGIN,
+                 record: bool = False) -> None:
+        if physics_hz < 50:
+            raise ValueError("physics_hz must be >= 50")
+        ids = [s.sysid for s in specs]
+        if len(set(ids)) != len(ids) or any(not 1 <= i <= 255 for i in ids):
+            raise ValueError("system ids must be unique and in 1..255")
+        self.specs = list(specs)
+        self.base_port = base_port
+        self.host = host
+        self.dt = 1.0 / physics_hz
+        self.physics_hz = physics_hz
+        self.frame = SwarmFrame(swarm_origin)
+        self.seed = seed
+        self.wind_params = wind or CALM
+        self.wind = WindField(self.wind_params, seed)
+        self._wind_every = max(1, round(physics_hz / self.WIND_HZ))
+        self._wind_now = np.zeros((len(specs), 3))
+        self.offsets = np.array([s.home_ned for s in specs], float)
+        self.plant = PointMassPlant([s.plant for s in specs], self.dt)
+        self.cores: list[VehicleCore] = []
+        self.links: list[VehicleLink] = []
+        self.homes: list[Geodetic] = []
+        self._socks: list[socket.socket] = []
+        for s in specs:
+            core = VehicleCore(s.sysid, s.params)
+            home = self.frame.to_geodetic(s.home_ned)
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            sock.bind((host, 0))  # ephemeral: never collides with a real PX4's 14580+i
+            sock.setblocking(False)
+            link = VehicleLink(core, home, sock, (host, self.port_of(s.sysid)))
+            self.cores.append(core)
+            self.links.append(link)
+            self.homes.append(home)
+            self._socks.append(sock)
+        self._index = {s.sysid: i for i, s in enumerate(specs)}
+        self.control_port = control_port
+        self._control: socket.socket | None = None
+        if control_port is not None:
+            self._control = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self._control.bind(("127.0.0.1", control_port))
+            self._control.setblocking(False)
+            self.control_port = self._control.getsockname()[1]
+        self.stats = LoopStats()
+        self.record = record
+        self.trace: list[tuple[int, FloatArray]] = []
+        """(step, velocity setpoints (m,3)) applied to the plant, when record=True."""
+        self._last_publish = 0.0
+        self._calls: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._loop_thread_id: int | None = None
+        self._closed = False
+        self._views = [PlantView() for _ in specs]
+
+    # -- addressing --------------------------------------------------------------------------
+    def port_of(self, sysid: int) -> int:
+        """PX4 SITL convention: vehicle with system id i sends to base_port + i - 1."""
+        return self.base_port + sysid - 1
+
+    def url_of(self, sysid: int) -> str:
+        return f"udpin://0.0.0.0:{self.port_of(sysid)}"
+
+    @property
+    def urls(self) -> list[str]:
+        return [self.url_of(s.sysid) for s in self.specs]
+
+    # -- life cycle --------------------------------------------------------------------------
+    def start(self) -> Launcher:
+        """Run the loop in a daemon thread (tests, embedding)."""
+        if self._thread is not None:
+            raise RuntimeError("already started")
+        self._thread = threading.Thread(target=self.run, name="sitl-launcher", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout_s)
+        self.close()
+
+    def request_stop(self) -> None:
+        """Async-signal-safe: only sets a flag the loop polls at least every physics tick."""
+        self._stop.set()
+
+    def close(self) -> None:
+        if self._closed or (self._thread is not None and self._thread.is_alive()):
+            return
+        self._closed = True
+        for s in self._socks:
+            s.close()
+        if self._control is not None:
+            self._control.close()
+
+    def __enter__(self) -> Launcher:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    # -- the loop ----------------------------------------------------------------------------
+    def run(self) -> None:
+        """Blocking real-time loop until stop()/request_stop()."""
+        self._loop_thread_id = threading.get_ident()
+        sel = selectors.DefaultSelector()
+        for link, sock in zip(self.links, self._socks, strict=True):
+            sel.register(sock, selectors.EVENT_READ, link)
+        if self._control is not None:
+            sel.register(self._control, selectors.EVENT_READ, None)
+        dt = self.dt
+        t0 = time.monotonic()
+        step = 0
+        self._publish(0.0)
+        try:
+            while not self._stop.is_set():
+                wall = time.monotonic() - t0
+                target = int(wall / dt)
+                if target - step > self.MAX_LAG_S / dt:
+                    # Stalled (debugger, overloaded host): re-anchor rather than burst.
+                    skipped = target - step - 1
+                    t0 += skipped * dt
+                    self.stats.lag_s += skipped * dt
+                    self.stats.overruns += 1
+                    log.warning("physics loop stalled %.3f s; sim time now lags wall time", skipped * dt)
+                    target = step + 1
+                stepped = step < target
+                while step < target:
+                    self._physics_step(step)
+                    step += 1
+                if stepped:
+                    self.stats.steps = step
+                    self._publish(step * dt)
+                while True:
+                    try:
+                        self._calls.get_nowait()()
+                    except queue.Empty:
+                        break
+                timeout = (step + 1) * dt - (time.monotonic() - t0)
+                for key, _ in sel.select(max(0.0, timeout)):
+                    if key.data is None:
+                        self._serve_control()
+                    else:
+                        self._drain(key.fileobj, key.data)  # type: ignore[arg-type]
+        finally:
+            sel.close()
+            self._loop_thread_id = None
+            log.info("launcher stopped after %d steps", step)
+            if self._thread is None:
+                self.close()
+
+    def _drain(self, sock: socket.socket, link: VehicleLink) -> None:
+        for _ in range(256):  # bounded: a flood on one socket must not starve the physics
+            try:
+                data = sock.recv(65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as e:
+                log.debug("recv on vehicle %d: %s", link.sysid, e)
+                return
+            link.on_datagram(data)
+
+    def _physics_step(self, step: int) -> None:
+        plant = self.plant
+        t = step * self.dt
+        pos_l = plant.position.tolist()
+        vel_l = plant.velocity.tolist()
+        rows: list[tuple[float, float, float]] = []
+        inert: list[int] = []
+        for i, core in enumerate(self.cores):
+            p = (pos_l[i][0], pos_l[i][1], pos_l[i][2])
+            v = (vel_l[i][0], vel_l[i][1], vel_l[i][2])
+            core.update(t, p, v)
+            c = core.control(t, p, v)
+            if c is None:
+                inert.append(i)
+                rows.append((0.0, 0.0, 0.0))
+            else:
+                rows.append(c)
+        vsp = np.array(rows)
+        if step % self._wind_every == 0:
+            self._wind_now = self.wind.velocity(plant.position + self.offsets, t)
+        before = plant.position.copy()  # step() may update in place in future versions
+        plant.step(vsp, self._wind_now)
+        if self.record:
+            self.trace.append((step, vsp))
+        # Ground contact: NED z = 0 is the ground under each vehicle's home; z > 0 is underground.
+        under = plant.position[:, 2] > 0.0
+        if under.any():
+            plant.position[under, 2] = 0.0
+            plant.velocity[under, 2] = np.minimum(plant.velocity[under, 2], 0.0)
+        if inert:
+            # Idle on the ground: no sliding in the wind, no integrator wind-up before takeoff.
+            plant.position[inert] = before[inert]
+            plant.velocity[inert] = 0.0
+            plant.acceleration[inert] = 0.0
+            plant.acceleration_command[inert] = 0.0
+            plant.integrator[inert] = 0.0
+
+    def _publish(self, t: float) -> None:
+        plant = self.plant
+        pos_l, vel_l, acc_l = plant.position.tolist(), plant.velocity.tolist(), plant.acceleration_command.tolist()
+        dt_batt = t - self._last_publish
+        self._last_publish = t
+        for i, link in enumerate(self.links):
+            view = PlantView((pos_l[i][0], pos_l[i][1], pos_l[i][2]), (vel_l[i][0], vel_l[i][1], vel_l[i][2]),
+                             (acc_l[i][0], acc_l[i][1], acc_l[i][2]))
+            self._views[i] = view
+            link.battery_step(dt_batt)
+            link.tick(t, view)
+
+    # -- cross-thread calls ------------------------------------------------------------------
+    def _call(self, fn: Callable[[], T], timeout_s: float = 5.0) -> T:
+        if self._loop_thread_id in (None, threading.get_ident()):
+            return fn()
+        fut: Future[T] = Future()
+
+        def run() -> None:
+            try:
+                fut.set_result(fn())
+            except Exception as e:
+                fut.set_exception(e)
+
+        self._calls.put(run)
+        return fut.result(timeout_s)
+
+    def _i(self, sysid: int) -> int:
+        if sysid not in self._index:
+            raise KeyError(f"no vehicle with system id {sysid}")
+        return self._index[sysid]
+
+    # -- fault hooks and inspection (Python API) ---------------------------------------------
+    def set_fault(self, sysid: int, fault: str, on: bool = True) -> None:
+        """Switch one of sitl.faults.FAULTS on or off for a vehicle."""
+        if fault not in FAULTS:
+            raise ValueError(f"unknown fault {fault!r}; known: {sorted(FAULTS)}")
+        i = self._i(sysid)
+
+        def apply() -> None:
+            setattr(self.links[i].faults, FAULT_ATTR[fault], bool(on))
+            log.warning("vehicle %d: fault %s %s", sysid, fault, "ON" if on else "off")
+
+        self._call(apply)
+
+    def kill(self, sysid: int) -> None:
+        """Power loss: the link goes silent for good and the motors stop (it falls and lies)."""
+        i = self._i(sysid)
+
+        def apply() -> None:
+            self.links[i].faults.killed = True
+            self.cores[i].armed = False
+            log.warning("vehicle %d: killed", sysid)
+
+        self._call(apply)
+
+    def set_wind(self, params: WindParams, seed: int | None = None) -> None:
+        """Replace the wind field on the fly (sim time, and so gust times, keep running)."""
+
+        def apply() -> None:
+            self.wind_params = params
+            if seed is not None:
+                self.seed = seed
+            self.wind = WindField(params, self.seed)
+            self._wind_now = self.wind.velocity(self.plant.position + self.offsets, self.sim_time)
+            log.warning("wind changed: %s", params)
+
+        self._call(apply)
+
+    def add_gust(self, peak_mps: float, duration_s: float, direction_deg: float | None = None,
+                 in_s: float = 0.0) -> None:
+        t = self.sim_time + in_s
+        self.set_wind(self.wind_params.updated(gusts=(*self.wind_params.gusts,
+                                                      Gust(t, duration_s, peak_mps, direction_deg))))
+
+    def set_param(self, sysid: int, name: str, value: float) -> None:
+        i = self._i(sysid)
+        if not self._call(lambda: self.cores[i].set_param(name, value)):
+            raise KeyError(f"unknown parameter {name}")
+
+    @property
+    def sim_time(self) -> float:
+        return self.stats.steps * self.dt
+
+    def state(self, sysid: int) -> dict[str, Any]:
+        """A snapshot of one vehicle (local NED, swarm NED, mode, ...)."""
+        i = self._i(sysid)
+
+        def snap() -> dict[str, Any]:
+            core, link = self.cores[i], self.links[i]
+            pos = self.plant.position[i].tolist()
+            return {
+                "sysid": sysid, "t": self.sim_time, "mode": core.mode.name, "armed": core.armed,
+                "landed_state": core.landed_state.name, "failsafe": core.failsafe,
+                "local_ned": pos, "velocity_ned": self.plant.velocity[i].tolist(),
+                "swarm_ned": (np.array(pos) + self.offsets[i]).tolist(),
+                "home": [self.homes[i].lat_deg, self.homes[i].lon_deg, self.homes[i].alt_m],
+                "url": self.url_of(sysid),
+                "faults": {k: getattr(link.faults, FAULT_ATTR[k]) for k in FAULTS} | {"killed": link.faults.killed},
+                "stream_hz": {str(m): link.stream_rate_hz(m) for m in link._interval},
+                "rx": vars(link.stats) | {"commands": dict(link.stats.commands)},
+            }
+
+        return self._call(snap)
+
+    # -- control socket ----------------------------------------------------------------------
+    def _serve_control(self) -> None:
+        assert self._control is not None
+        for _ in range(64):
+            try:
+                data, addr = self._control.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            self.stats.control_requests += 1
+            try:
+                reply = self._control_request(json.loads(data))
+            except Exception as e:  # bad JSON or bad request: answer, never crash
+                reply = {"ok": False, "error": f"{type(e).__name__}: {e}"}
+                log.warning("control request rejected: %s", reply["error"])
+            try:
+                self._control.sendto(json.dumps(reply).encode(), addr)
+            except OSError as e:
+                log.warning("control reply failed: %s", e)
+
+    def _control_request(self, req: dict[str, Any]) -> dict[str, Any]:
+        cmd = req.get("cmd")
+        if cmd == "status":
+            return {"ok": True, "t": self.sim_time, "vehicles": [self.state(s.sysid) for s in self.specs]}
+        if cmd == "fault":
+            self.set_fault(int(req["vehicle"]), str(req["fault"]), bool(req.get("on", True)))
+            return {"ok": True}
+        if cmd == "kill":
+            self.kill(int(req["vehicle"]))
+            return {"ok": True}
+        if cmd == "wind":
+            keys = {"mean_mps", "max_mps", "direction_deg", "turbulence_mps", "length_scale_m", "vertical_ratio"}
+            changes = {k: req[k] for k in keys & req.keys()}
+            self.set_wind(self.wind_params.updated(**changes), req.get("seed"))
+            return {"ok": True}
+        if cmd == "gust":
+            self.add_gust(float(req["peak_mps"]), float(req["duration_s"]), req.get("direction_deg"),
+                          float(req.get("in_s", 0.0)))
+            return {"ok": True}
+        if cmd == "param":
+            self.set_param(int(req["vehicle"]), str(req["name"]), float(req["value"]))
+            return {"ok": True}
+        if cmd == "shutdown":
+            self.request_stop()
+            return {"ok": True}
+        raise ValueError(f"unknown cmd {cmd!r}")

@@ -1,0 +1,150 @@
+"""Real MAVSDK (mavsdk.asyncio, no mocks) flies the SITL stub exactly as it would fly PX4."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+
+import numpy as np
+import pytest
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
+from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
+from sitl_helpers import first, latest, mavsdk_vehicle
+
+from sitl.plant import PlantParams, PointMassPlant
+
+pytestmark = [pytest.mark.sitl, pytest.mark.asyncio]
+
+
+def plant_displacement(segments: list[tuple[tuple[float, float, float], float]], dt: float = 1 / 200,
+                       params: PlantParams | None = None) -> np.ndarray:
+    """Drive the shared plant directly with a velocity setpoint sequence from rest; final offset."""
+    plant = PointMassPlant([params or PlantParams()], dt)
+    for v, duration in segments:
+        for _ in range(round(duration / dt)):
+            plant.step(np.array([v]), np.zeros((1, 3)))
+    return plant.position[0].copy()
+
+
+async def wait_healthy(tel: TelemetryAsync, timeout_s: float = 10.0) -> None:
+    await first(tel.subscribe_health(), lambda h: h.is_global_position_ok and h.is_local_position_ok
+                and h.is_home_position_ok and h.is_armable, timeout_s)
+
+
+async def ned(tel: TelemetryAsync) -> np.ndarray:
+    pv = await latest(tel.subscribe_position_velocity_ned())
+    return np.array([pv.position.north_m, pv.position.east_m, pv.position.down_m])
+
+
+async def takeoff(action: ActionAsync, tel: TelemetryAsync, alt_m: float, timeout_s: float = 30.0) -> None:
+    await action.set_takeoff_altitude(alt_m)
+    await action.arm()
+    await action.takeoff()
+    await first(tel.subscribe_position(), lambda p: p.relative_altitude_m > alt_m - 0.3, timeout_s)
+    await first(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 10.0)
+
+
+async def land_and_disarm(action: ActionAsync, tel: TelemetryAsync, timeout_s: float = 40.0) -> None:
+    await action.land()
+    await first(tel.subscribe_landed_state(), lambda s: s == LandedState.ON_GROUND, timeout_s)
+    await first(tel.subscribe_armed(), lambda a: not a, 10.0)
+
+
+@pytest.mark.timeout(120)
+async def test_full_flight_takeoff_offboard_velocity_hold_land(make_launcher) -> None:
+    launcher = make_launcher(1)
+    async with mavsdk_vehicle(launcher.urls[0]) as drone:
+        action, offboard, tel = ActionAsync(drone), OffboardAsync(drone), TelemetryAsync(drone)
+        await wait_healthy(tel)
+        assert await latest(tel.subscribe_flight_mode()) == FlightMode.HOLD  # PX4 idles in Hold
+        assert await latest(tel.subscribe_landed_state()) == LandedState.ON_GROUND
+        await tel.set_rate_position_velocity_ned(50.0)
+
+        await takeoff(action, tel, 10.0)
+        assert await latest(tel.subscribe_landed_state()) == LandedState.IN_AIR
+        p_hover = await ned(tel)
+        assert abs(p_hover[2] + 10.0) < 0.3
+
+        # Offboard: a setpoint must be streaming before start (MAVSDK itself also insists).
+        await offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+        await offboard.start()
+        assert await first(tel.subscribe_flight_mode(), lambda m: m == FlightMode.OFFBOARD, 3.0)
+        p0 = await ned(tel)
+        await offboard.set_velocity_ned(VelocityNedYaw(1.0, 0.0, 0.0, 0.0))
+        await asyncio.sleep(4.0)
+        await offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+        await asyncio.sleep(2.5)
+        moved = await ned(tel) - p0
+        expected = plant_displacement([((1.0, 0.0, 0.0), 4.0), ((0.0, 0.0, 0.0), 2.5)])
+        # Tolerance: setpoint switch timing jitter (asyncio sleep + 20 Hz MAVSDK resend) ~ 1-3 cm.
+        assert abs(moved[0] - expected[0]) < 0.1, (moved, expected)
+        assert abs(moved[1]) < 0.05 and abs(moved[2]) < 0.1, moved
+        assert 3.5 < moved[0] < 4.2  # the integrated amount: 4 s at 1 m/s minus the velocity lag
+
+        await offboard.stop()
+        await action.hold()
+        assert await first(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 3.0)
+        p_hold = await ned(tel)
+        await asyncio.sleep(2.0)
+        assert np.linalg.norm(await ned(tel) - p_hold) < 0.3  # hold keeps position
+
+        await land_and_disarm(action, tel)
+        p_end = await ned(tel)
+        assert abs(p_end[2]) < 0.05  # on the ground, not below it
+        assert np.hypot(*(p_end[:2] - p_hold[:2])) < 0.5  # landed where it held
+        state = launcher.state(1)
+        assert not state["armed"] and state["landed_state"] == "ON_GROUND"
+
+
+@pytest.mark.timeout(90)
+async def test_offboard_loss_failsafe_when_agent_dies(make_launcher) -> None:
+    launcher = make_launcher(1, specs=None)
+    async with mavsdk_vehicle(launcher.urls[0]) as drone:
+        action, offboard, tel = ActionAsync(drone), OffboardAsync(drone), TelemetryAsync(drone)
+        await wait_healthy(tel)
+        await takeoff(action, tel, 3.0)
+        await offboard.set_velocity_ned(VelocityNedYaw(0.0, 1.0, 0.0, 0.0))
+        await offboard.start()
+        await asyncio.sleep(2.0)
+        assert launcher.state(1)["mode"] == "OFFBOARD"
+        # The agent dies (process gone): MAVSDK stops re-sending the last setpoint.
+    t_dead = launcher.sim_time
+    for _ in range(40):
+        await asyncio.sleep(0.1)
+        if launcher.state(1)["mode"] == "HOLD":
+            break
+    state = launcher.state(1)
+    t_fs = state["t"] - t_dead
+    assert state["mode"] == "HOLD" and state["failsafe"], state
+    assert 0.9 <= t_fs <= 1.6, t_fs  # COM_OF_LOSS_T = 1 s
+    await asyncio.sleep(3.0)
+    state = launcher.state(1)
+    assert np.linalg.norm(state["velocity_ned"]) < 0.2  # stopped, not drifting at 1 m/s east
+    assert state["armed"] and state["landed_state"] == "IN_AIR"
+    # A new agent sees Hold and can take over again.
+    async with mavsdk_vehicle(launcher.urls[0]) as drone:
+        action, tel = ActionAsync(drone), TelemetryAsync(drone)
+        assert await latest(tel.subscribe_flight_mode()) == FlightMode.HOLD
+        await land_and_disarm(action, tel)
+
+
+@pytest.mark.timeout(60)
+async def test_offboard_loss_when_setpoints_dropped_is_reported_to_mavsdk(make_launcher) -> None:
+    launcher = make_launcher(1)
+    async with mavsdk_vehicle(launcher.urls[0]) as drone:
+        action, offboard, tel = ActionAsync(drone), OffboardAsync(drone), TelemetryAsync(drone)
+        await wait_healthy(tel)
+        await takeoff(action, tel, 2.5)
+        await offboard.set_velocity_ned(VelocityNedYaw(0.5, 0.0, 0.0, 0.0))
+        await offboard.start()
+        launcher.set_fault(1, "drop_setpoints")
+        loop = asyncio.get_running_loop()
+        t0 = loop.time()
+        await first(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 3.0)
+        assert 0.8 < loop.time() - t0 < 2.0
+        assert launcher.state(1)["failsafe"]
+        await offboard.stop()
+        launcher.set_fault(1, "drop_setpoints", on=False)
+        await land_and_disarm(action, tel)
+        assert math.isfinite(launcher.state(1)["local_ned"][0])
