@@ -1,0 +1,341 @@
+"""Zenoh transport security for a field swarm: TLS with mutual authentication and access control.
+
+Two layers, each doing what the other cannot:
+
+* **Zenoh (this module)** — who may talk at all, and on which keys. Every node holds a certificate
+  signed by the swarm's CA; with mTLS a node without one cannot open a link. The access-control list
+  (ACL) then names each remote node by its certificate's common name (CN) and lets
+  ``drone-<i>`` put only ``<swarm>/drone/<i>/state``, and only ``leader``/``ground`` put
+  ``<swarm>/command`` and ``<swarm>/leader/state``. Everything else is denied by default. Each node
+  enforces the ACL on what it *receives* (ingress), so a compromised drone that disables its own ACL
+  still cannot get forged keys into its neighbours.
+* **The agent's decoder (agent/io/messages.py, the agent's receive path)** — whether one message is
+  believable: the sender id inside the payload must match the key it came on, sequence numbers must
+  go forward (no replay of an old, validly signed link's traffic), staleness by receive time. Zenoh
+  cannot see inside payloads, and the decoder cannot authenticate peers; neither replaces the other.
+
+Everything here is a pure function of its arguments (dicts in, dicts/bytes out) except
+``write_swarm_certificates``, which writes the PEM files. Fragments are plain dicts so they can be
+merged into the agent's Zenoh config with ``zenoh.Config.insert_json5(path, json.dumps(value))``
+(see ``zenoh_settings``), and are dumped as JSON, which is valid JSON5.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import ipaddress
+import json
+import os
+import re
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+LEADER_CN = "leader"
+GROUND_CN = "ground"
+COMMANDER_CNS: tuple[str, ...] = (LEADER_CN, GROUND_CN)
+"""Identities allowed to put commands and the leader's state (the ground station and the leader)."""
+
+_SWARM_RE = re.compile(r"^[A-Za-z0-9_-]+$")
+
+# Messages every member may exchange to *receive* data: declaring subscribers and liveliness so routes
+# form. Without these, default-deny also blocks the route set-up and nothing is delivered to anyone.
+_MEMBER_DECLARATIONS = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_token",
+                        "liveliness_query"]
+
+
+class SecurityConfigError(ValueError):
+    """Arguments that cannot make a sound security config (bad swarm name, unknown ids, …)."""
+
+
+def drone_cn(drone_id: int) -> str:
+    return f"drone-{int(drone_id)}"
+
+
+def check_swarm_name(swarm: str) -> str:
+    # The swarm name is the first chunk of every key expression: wildcards or slashes in it would
+    # silently widen the ACL rules built from it.
+    if not _SWARM_RE.match(swarm):
+        raise SecurityConfigError(f"swarm name {swarm!r}: use letters, digits, '-' and '_' only")
+    return swarm
+
+
+@dataclass(frozen=True)
+class SwarmKeys:
+    """The key expressions of one swarm (must match what agent/io/zenoh_bus.py publishes on)."""
+
+    swarm: str
+
+    def drone_state(self, drone_id: int) -> str:
+        return f"{self.swarm}/drone/{int(drone_id)}/state"
+
+    @property
+    def command(self) -> str:
+        return f"{self.swarm}/command"
+
+    @property
+    def leader_state(self) -> str:
+        return f"{self.swarm}/leader/state"
+
+    @property
+    def everything(self) -> str:
+        return f"{self.swarm}/**"
+
+
+# -- TLS ---------------------------------------------------------------------------------------------
+
+def tls_config(ca_certificate: str | Path, certificate: str | Path, private_key: str | Path, *,
+               mtls: bool = True, verify_name_on_connect: bool = True,
+               close_link_on_expiration: bool = True) -> dict[str, Any]:
+    """The `transport/link/tls` fragment: one cert/key per node, used both to listen and to connect.
+
+    With `mtls` the listener demands the connecting node's certificate too; the ACL needs that to know
+    the peer's common name. `close_link_on_expiration` drops links whose certificate expires mid-flight
+    rather than keeping an identity alive past its validity.
+    """
+    ca, cert, key = (str(p) for p in (ca_certificate, certificate, private_key))
+    return {
+        "root_ca_certificate": ca,
+        "listen_certificate": cert,
+        "listen_private_key": key,
+        "connect_certificate": cert,
+        "connect_private_key": key,
+        "enable_mtls": bool(mtls),
+        "verify_name_on_connect": bool(verify_name_on_connect),
+        "close_link_on_expiration": bool(close_link_on_expiration),
+    }
+
+
+def check_tls_endpoints(endpoints: Iterable[str]) -> list[str]:
+    """Problems with endpoints of a TLS deployment: any non-`tls/` one would bypass authentication."""
+    problems = []
+    for ep in endpoints:
+        if not ep.startswith("tls/"):
+            problems.append(f"{ep}: not a tls/ endpoint (an unauthenticated link would bypass the ACL)")
+    return problems
+
+
+# -- access control ------------------------------------------------------------------------------------
+
+def access_control_config(swarm: str, drone_ids: Iterable[int], *,
+                          commanders: Sequence[str] = COMMANDER_CNS) -> dict[str, Any]:
+    """The `access_control` fragment for a swarm, identical on every node.
+
+    Ingress (what a node accepts from a peer) is where trust is enforced:
+      * ``drone-<i>`` may put ``<swarm>/drone/<i>/state`` only;
+      * each of `commanders` may put ``<swarm>/command`` and ``<swarm>/leader/state``;
+      * every member may declare subscribers/liveliness under ``<swarm>/**`` so routes form.
+    Egress (what a node forwards to a peer) is allowed to members only, for puts under ``<swarm>/**``
+    — a CA-signed certificate with an unknown CN is a member of nothing and receives nothing.
+    All else, including deletes, queries and any key outside the swarm, falls to the default deny.
+    """
+    check_swarm_name(swarm)
+    ids = sorted({int(i) for i in drone_ids})
+    if not ids or ids[0] <= 0:
+        raise SecurityConfigError(f"drone ids must be positive and non-empty, got {ids}")
+    commanders = list(dict.fromkeys(commanders))
+    for cn in commanders:
+        if cn.startswith("drone-"):
+            raise SecurityConfigError(f"commander {cn!r}: a drone identity may not issue commands")
+    keys = SwarmKeys(swarm)
+    members = [drone_cn(i) for i in ids] + commanders
+
+    subjects = [{"id": f"subj-{cn}", "cert_common_names": [cn]} for cn in members]
+    rules: list[dict[str, Any]] = [
+        {"id": "member-declarations", "messages": list(_MEMBER_DECLARATIONS), "flows": ["ingress", "egress"],
+         "permission": "allow", "key_exprs": [keys.everything]},
+        {"id": "member-receive", "messages": ["put"], "flows": ["egress"], "permission": "allow",
+         "key_exprs": [keys.everything]},
+        {"id": "commander-put", "messages": ["put"], "flows": ["ingress"], "permission": "allow",
+         "key_exprs": [keys.command, keys.leader_state]},
+    ]
+    policies: list[dict[str, Any]] = [
+        {"id": "members", "rules": ["member-declarations", "member-receive"],
+         "subjects": [f"subj-{cn}" for cn in members]},
+        {"id": "commanders", "rules": ["commander-put"], "subjects": [f"subj-{cn}" for cn in commanders]},
+    ]
+    for i in ids:
+        rules.append({"id": f"drone-{i}-put-state", "messages": ["put"], "flows": ["ingress"],
+                      "permission": "allow", "key_exprs": [keys.drone_state(i)]})
+        policies.append({"id": f"drone-{i}", "rules": [f"drone-{i}-put-state"], "subjects": [f"subj-{drone_cn(i)}"]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
+            "policies": policies}
+
+
+def node_config(*, swarm: str, drone_ids: Iterable[int], ca_certificate: str | Path, certificate: str | Path,
+                private_key: str | Path, listen: Sequence[str] = (), connect: Sequence[str] = (),
+                mode: str = "peer", acl: bool = True, verify_name_on_connect: bool = True,
+                commanders: Sequence[str] = COMMANDER_CNS) -> dict[str, Any]:
+    """A whole Zenoh config for one node of a secured swarm (for `zenoh.Config.from_json5`).
+
+    Multicast scouting is off: with explicit TLS endpoints it would only announce the swarm to anyone
+    on the network. Gossip stays on so peers that know the hub learn of each other.
+    """
+    problems = check_tls_endpoints([*listen, *connect])
+    if problems:
+        raise SecurityConfigError("; ".join(problems))
+    cfg: dict[str, Any] = {
+        "mode": mode,
+        "listen": {"endpoints": list(listen)},
+        "connect": {"endpoints": list(connect)},
+        "scouting": {"multicast": {"enabled": False}},
+        "transport": {"link": {"tls": tls_config(ca_certificate, certificate, private_key,
+                                                 verify_name_on_connect=verify_name_on_connect)}},
+    }
+    if acl:
+        cfg["access_control"] = access_control_config(swarm, drone_ids, commanders=commanders)
+    return cfg
+
+
+def zenoh_settings(fragment: Mapping[str, Any], prefix: str = "") -> list[tuple[str, str]]:
+    """(path, JSON5 text) pairs for `zenoh.Config.insert_json5`, one per leaf section.
+
+    `transport/link/tls` and `access_control` are inserted whole; other sections are walked so that
+    inserting them does not wipe sibling keys the agent set (e.g. `transport/link/tx`).
+    """
+    out: list[tuple[str, str]] = []
+    for key, value in fragment.items():
+        path = f"{prefix}/{key}" if prefix else key
+        if isinstance(value, Mapping) and path not in ("transport/link/tls", "access_control"):
+            out.extend(zenoh_settings(value, path))
+        else:
+            out.append((path, json.dumps(value)))
+    return out
+
+
+def apply_settings(config: Any, fragment: Mapping[str, Any]) -> Any:
+    """Insert a fragment into a `zenoh.Config` (duck-typed: anything with insert_json5) and return it."""
+    for path, text in zenoh_settings(fragment):
+        config.insert_json5(path, text)
+    return config
+
+
+def to_json5(fragment: Mapping[str, Any]) -> str:
+    return json.dumps(fragment, indent=2) + "\n"
+
+
+# -- certificates --------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class IssuedCert:
+    common_name: str
+    cert_pem: bytes
+    key_pem: bytes
+
+
+def _crypto():  # imported lazily: only `ddsmc certs` and the tests need cryptography
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+    return x509, hashes, serialization, ec, ExtendedKeyUsageOID, NameOID
+
+
+def _key_pem(key: Any) -> bytes:
+    _, _, serialization, *_ = _crypto()
+    return key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
+                             serialization.NoEncryption())
+
+
+def make_ca(swarm: str, *, days: int = 3650, now: dt.datetime | None = None) -> IssuedCert:
+    """A self-signed ECDSA P-256 CA for one swarm. Its key signs every node: keep it off the drones."""
+    x509, hashes, serialization, ec, _, NameOID = _crypto()
+    check_swarm_name(swarm)
+    now = now or dt.datetime.now(dt.UTC)
+    key = ec.generate_private_key(ec.SECP256R1())
+    name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, f"ddsmc {swarm} CA"),
+                      x509.NameAttribute(NameOID.ORGANIZATION_NAME, f"ddsmc-swarm {swarm}")])
+    cert = (x509.CertificateBuilder().subject_name(name).issuer_name(name).public_key(key.public_key())
+            .serial_number(x509.random_serial_number())
+            .not_valid_before(now - dt.timedelta(minutes=5)).not_valid_after(now + dt.timedelta(days=days))
+            .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
+            .add_extension(x509.KeyUsage(digital_signature=False, content_commitment=False, key_encipherment=False,
+                                         data_encipherment=False, key_agreement=False, key_cert_sign=True,
+                                         crl_sign=True, encipher_only=False, decipher_only=False), critical=True)
+            .add_extension(x509.SubjectKeyIdentifier.from_public_key(key.public_key()), critical=False)
+            .sign(key, hashes.SHA256()))
+    return IssuedCert(f"ddsmc {swarm} CA", cert.public_bytes(serialization.Encoding.PEM), _key_pem(key))
+
+
+def issue_node_cert(ca: IssuedCert, common_name: str, *, hosts: Sequence[str] = (), days: int = 730,
+                    now: dt.datetime | None = None) -> IssuedCert:
+    """A node certificate signed by `ca`, CN = the ACL identity, usable as TLS server and client.
+
+    The subject alternative names are the CN itself (as a DNS name) plus `hosts` (DNS names or IP
+    addresses): with verify_name_on_connect, a node checks that the address it dialled is in the
+    listener's SAN list, so every name or IP used in a `tls/…` connect endpoint must be listed here.
+    """
+    x509, hashes, serialization, ec, ExtendedKeyUsageOID, NameOID = _crypto()
+    now = now or dt.datetime.now(dt.UTC)
+    ca_cert = x509.load_pem_x509_certificate(ca.cert_pem)
+    ca_key = serialization.load_pem_private_key(ca.key_pem, password=None)
+    key = ec.generate_private_key(ec.SECP256R1())
+    sans: list[Any] = [x509.DNSName(common_name)]
+    for host in dict.fromkeys(hosts):
+        try:
+            sans.append(x509.IPAddress(ipaddress.ip_address(host)))
+        except ValueError:
+            sans.append(x509.DNSName(host))
+    cert = (x509.CertificateBuilder()
+            .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, common_name)]))
+            .issuer_name(ca_cert.subject).public_key(key.public_key())
+            .serial_number(x509.random_serial_number())
+            .not_valid_before(now - dt.timedelta(minutes=5)).not_valid_after(now + dt.timedelta(days=days))
+            .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
+            .add_extension(x509.KeyUsage(digital_signature=True, content_commitment=False, key_encipherment=False,
+                                         data_encipherment=False, key_agreement=True, key_cert_sign=False,
+                                         crl_sign=False, encipher_only=False, decipher_only=False), critical=True)
+            .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]),
+                           critical=False)
+            .add_extension(x509.SubjectAlternativeName(sans), critical=False)
+            .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_cert.public_key()), critical=False)
+            .sign(ca_key, hashes.SHA256()))
+    return IssuedCert(common_name, cert.public_bytes(serialization.Encoding.PEM), _key_pem(key))
+
+
+def swarm_common_names(drone_ids: Iterable[int]) -> list[str]:
+    return [drone_cn(i) for i in sorted({int(i) for i in drone_ids})] + [LEADER_CN, GROUND_CN]
+
+
+def _write(path: Path, data: bytes, mode: int) -> None:
+    # Create with the final mode so a private key is never world-readable, even for a moment.
+    tmp = path.with_name(path.name + ".tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, mode)
+    with os.fdopen(fd, "wb") as f:
+        f.write(data)
+    os.chmod(tmp, mode)
+    os.replace(tmp, path)
+
+
+def write_swarm_certificates(out_dir: str | Path, swarm: str, drone_ids: Iterable[int], *,
+                             hosts: Mapping[str, Sequence[str]] | None = None, force: bool = False,
+                             days: int = 730) -> dict[str, Path]:
+    """Write `ca.pem`, `ca-key.pem` and `<cn>.pem`/`<cn>-key.pem` for every node into `out_dir`.
+
+    An existing CA in `out_dir` is reused (unless `force`), so adding a drone later does not invalidate
+    the certificates already installed on the others. Node certificates are always re-issued.
+    Returns {name: path} of everything written.
+    """
+    check_swarm_name(swarm)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ca_path, ca_key_path = out / "ca.pem", out / "ca-key.pem"
+    if ca_path.exists() and ca_key_path.exists() and not force:
+        ca = IssuedCert(f"ddsmc {swarm} CA", ca_path.read_bytes(), ca_key_path.read_bytes())
+    else:
+        ca = make_ca(swarm)
+        _write(ca_key_path, ca.key_pem, 0o600)
+        _write(ca_path, ca.cert_pem, 0o644)
+    written = {"ca": ca_path, "ca-key": ca_key_path}
+    hosts = hosts or {}
+    unknown = sorted(set(hosts) - set(swarm_common_names(drone_ids)))
+    if unknown:
+        raise SecurityConfigError(f"--host given for unknown nodes {unknown}")
+    for cn in swarm_common_names(drone_ids):
+        node = issue_node_cert(ca, cn, hosts=hosts.get(cn, ()), days=days)
+        _write(out / f"{cn}-key.pem", node.key_pem, 0o600)
+        _write(out / f"{cn}.pem", node.cert_pem, 0o644)
+        written[cn] = out / f"{cn}.pem"
+        written[f"{cn}-key"] = out / f"{cn}-key.pem"
+    return written
