@@ -1,0 +1,272 @@
+"""Drone agent configuration: one YAML file per drone (configs/drone-N.yaml).
+
+Validated in two passes so that every problem names its field:
+1. pydantic: types, ranges (rate_hz > 0, ...), unknown keys rejected by name;
+2. `_semantic_errors`: cross-field checks (the drone is in the swarm, neighbours exist, the graph
+   has a spanning tree, endpoints parse, the formation file loads).
+`load_config` raises ConfigError listing every `field.path: message`; the agent prints it and
+refuses to connect, let alone arm.
+
+The formation (graph, offsets, controller) is either inline (`formation.drones`) or a reference
+to a scenario file (`formation.scenario`, relative to the config file), so a whole swarm can share
+one definition and the batch simulator flies exactly what the drones fly.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from agent.control.graph import FormationGraph, GraphError
+from agent.control.law import CommandLimits
+from agent.scenario import ControllerSpec, DroneSpec, Scenario, ScenarioError, load_scenario
+
+DEFAULT_ORIGIN = (47.397742, 8.545594, 488.0)
+"""PX4 SITL's default home; the SITL stub uses it too (sitl.geo.DEFAULT_SWARM_ORIGIN)."""
+
+_HOST = r"(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9.\-]*[A-Za-z0-9])?)"
+_ZENOH_ENDPOINT = re.compile(rf"^(tcp|udp|tls|quic|ws)/{_HOST}:(\d{{1,5}})$")
+_MAVLINK_NET = re.compile(rf"^(udpin|udpout|udp|tcpin|tcpout|tcp)://{_HOST}:(\d{{1,5}})$")
+_MAVLINK_SERIAL = re.compile(r"^serial://(/[^:]+)(?::(\d+))?$")
+_SWARM_NAME = re.compile(r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$")
+
+
+class ConfigError(ValueError):
+    """An agent configuration that must not fly; `errors` lists (field path, message)."""
+
+    def __init__(self, source: str, errors: list[tuple[str, str]]) -> None:
+        self.source = source
+        self.errors = errors
+        lines = "\n".join(f"  {loc}: {msg}" for loc, msg in errors)
+        super().__init__(f"{source}: invalid agent config\n{lines}")
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class MavlinkSpec(_Strict):
+    url: str = "udpin://0.0.0.0:14540"
+    """udpin://HOST:PORT (PX4 SITL style), udp://, udpout://, tcp://, or serial:///dev/ttyX[:baud]."""
+    connect_timeout_s: float = Field(30.0, gt=0)
+
+
+class OriginSpec(_Strict):
+    lat_deg: float = Field(DEFAULT_ORIGIN[0], ge=-90, le=90)
+    lon_deg: float = Field(DEFAULT_ORIGIN[1], ge=-180, le=180)
+    alt_m: float = Field(DEFAULT_ORIGIN[2], ge=-500, le=9000)
+
+    def as_tuple(self) -> tuple[float, float, float]:
+        return (self.lat_deg, self.lon_deg, self.alt_m)
+
+
+class ZenohSpec(_Strict):
+    mode: Literal["peer", "client"] = "peer"
+    listen: list[str] = []
+    connect: list[str] = []
+    multicast: bool = False
+    """Multicast scouting is opt-in: on a shared network it makes unrelated swarms find each other."""
+
+
+class TimeoutsSpec(_Strict):
+    neighbour_s: float = Field(0.5, gt=0)
+    own_state_s: float = Field(0.3, gt=0)
+    leader_s: float = Field(0.5, gt=0)
+    loop_stall_s: float = Field(0.25, gt=0)
+    """The watchdog thread zeroes the setpoint when the control loop has not ticked for this long."""
+    healthy_s: float = Field(60.0, gt=0)
+    hold_before_land_s: float = Field(30.0, gt=0)
+    """A failsafe hold that has not recovered after this long escalates to landing."""
+    recover_s: float = Field(0.5, ge=0)
+    """Inputs must be good for this long before a failsafe hold resumes formation (hysteresis)."""
+
+
+class LimitsConfig(_Strict):
+    max_speed_mps: float = Field(8.0, gt=0)
+    max_vertical_speed_mps: float = Field(3.0, gt=0)
+
+
+class FormationSpec(_Strict):
+    scenario: str | None = None
+    drones: list[DroneSpec] | None = None
+    controller: ControllerSpec | None = None
+
+
+class AgentConfig(_Strict):
+    swarm: str = "ddsmc"
+    drone_id: int = Field(gt=0, le=65535)
+    mavlink: MavlinkSpec = MavlinkSpec()
+    origin: OriginSpec = OriginSpec()
+    zenoh: ZenohSpec = ZenohSpec()
+    rate_hz: float = Field(50.0, gt=0, le=500)
+    telemetry_rate_hz: float = Field(50.0, gt=0, le=500)
+    timeouts: TimeoutsSpec = TimeoutsSpec()
+    limits: LimitsConfig | None = None
+    takeoff_altitude_m: float | None = Field(None, gt=0, le=500)
+    """Formation altitude above the swarm origin; default: the scenario leader's altitude (else 10)."""
+    auto_takeoff: bool = False
+    """Arm and climb as soon as healthy (else wait for a TAKEOFF or START command)."""
+    on_shutdown: Literal["hold", "land"] = "hold"
+    formation: FormationSpec
+
+
+@dataclass(frozen=True)
+class SwarmPlan:
+    """What the runtime needs, resolved from a valid config (formation file loaded, graph built)."""
+
+    config: AgentConfig
+    drone_id: int
+    ids: tuple[int, ...]
+    graph: FormationGraph
+    offsets: dict[int, np.ndarray]
+    neighbours: tuple[int, ...]
+    sees_leader: bool
+    controller: str
+    gains: dict[str, Any]
+    limits: CommandLimits
+    takeoff_altitude_m: float
+    scenario: Scenario | None
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.config.rate_hz
+
+
+def _zenoh_errors(z: ZenohSpec) -> list[tuple[str, str]]:
+    errs = []
+    for name in ("listen", "connect"):
+        for k, ep in enumerate(getattr(z, name)):
+            m = _ZENOH_ENDPOINT.match(ep)
+            if not m or not 0 < int(m.group(3)) < 65536:
+                errs.append((f"zenoh.{name}.{k}", f"bad endpoint {ep!r} (expected e.g. tcp/127.0.0.1:7447)"))
+    if z.mode == "client" and not z.connect:
+        errs.append(("zenoh.connect", "client mode needs at least one router endpoint"))
+    if z.mode == "peer" and not (z.listen or z.connect or z.multicast):
+        errs.append(("zenoh", "peer mode with no listen/connect endpoints and multicast off reaches nobody"))
+    return errs
+
+
+def _mavlink_errors(url: str) -> list[tuple[str, str]]:
+    m = _MAVLINK_NET.match(url)
+    if m:
+        if not 0 < int(m.group(3)) < 65536:
+            return [("mavlink.url", f"port out of range in {url!r}")]
+        return []
+    if _MAVLINK_SERIAL.match(url):
+        return []
+    return [("mavlink.url", f"bad MAVLink URL {url!r} (expected udpin://0.0.0.0:14540, udp://, tcp:// or "
+                            "serial:///dev/ttyACM0:57600)")]
+
+
+def _drone_errors(drones: list[DroneSpec], prefix: str) -> list[tuple[str, str]]:
+    ids = [d.id for d in drones]
+    errs = []
+    dup = sorted({i for i in ids if ids.count(i) > 1})
+    if dup:
+        errs.append((f"{prefix}", f"duplicate drone ids {dup}"))
+    for k, d in enumerate(drones):
+        for j in d.neighbours:
+            if j not in ids:
+                errs.append((f"{prefix}.{k}.neighbours", f"neighbour {j} is not in the swarm {ids}"))
+            elif j == d.id:
+                errs.append((f"{prefix}.{k}.neighbours", f"drone {j} lists itself"))
+    return errs
+
+
+def resolve(cfg: AgentConfig, base_dir: Path, source: str = "<config>") -> SwarmPlan:
+    """Cross-field checks and formation loading; raises ConfigError naming every bad field."""
+    errs: list[tuple[str, str]] = []
+    if not _SWARM_NAME.match(cfg.swarm):
+        errs.append(("swarm", f"{cfg.swarm!r} is not a valid key prefix (letters, digits, _ - /)"))
+    errs += _mavlink_errors(cfg.mavlink.url) + _zenoh_errors(cfg.zenoh)
+    f = cfg.formation
+    scenario: Scenario | None = None
+    drones: list[DroneSpec] = []
+    controller = ControllerSpec()
+    if (f.scenario is None) == (f.drones is None):
+        errs.append(("formation", "give exactly one of formation.scenario (a file) or formation.drones (inline)"))
+    elif f.scenario is not None:
+        path = Path(f.scenario)
+        path = path if path.is_absolute() else base_dir / path
+        try:
+            scenario = load_scenario(path)
+            drones, controller = list(scenario.drones), scenario.controller
+        except ScenarioError as exc:
+            errs.append(("formation.scenario", str(exc).replace("\n", " ")))
+        if f.controller is not None:
+            controller = f.controller
+    else:
+        drones = list(f.drones or [])
+        controller = f.controller or ControllerSpec()
+        if not drones:
+            errs.append(("formation.drones", "the swarm has no drones"))
+        errs += _drone_errors(drones, "formation.drones")
+    ids = tuple(d.id for d in drones)
+    if drones and cfg.drone_id not in ids:
+        errs.append(("drone_id", f"drone {cfg.drone_id} is not in the swarm {list(ids)}"))
+    graph = None
+    if drones and not errs:
+        try:
+            graph = FormationGraph.from_neighbours({d.id: d.neighbours for d in drones},
+                                                   [d.id for d in drones if d.sees_leader])
+        except GraphError as exc:
+            errs.append(("formation.drones" if f.drones else "formation.scenario", str(exc)))
+    if cfg.timeouts.own_state_s < 2.0 / cfg.telemetry_rate_hz:
+        errs.append(("timeouts.own_state_s", "shorter than two telemetry periods: every jitter would hold"))
+    if errs or graph is None:
+        raise ConfigError(source, errs or [("formation", "no formation")])
+    me = next(d for d in drones if d.id == cfg.drone_id)
+    if cfg.limits is not None:
+        limits = CommandLimits(cfg.limits.max_speed_mps, cfg.limits.max_vertical_speed_mps)
+    elif scenario is not None:
+        limits = CommandLimits(scenario.limits.max_speed_mps, scenario.limits.max_vertical_speed_mps)
+    else:
+        limits = CommandLimits()
+    alt = cfg.takeoff_altitude_m
+    if alt is None:
+        alt = scenario.leader.trajectory.altitude_m if scenario is not None else 10.0
+    return SwarmPlan(config=cfg, drone_id=cfg.drone_id, ids=ids, graph=graph,
+                     offsets={d.id: np.array(d.offset_m, float) for d in drones},
+                     neighbours=tuple(me.neighbours), sees_leader=me.sees_leader,
+                     controller=controller.type, gains=dict(controller.gains), limits=limits,
+                     takeoff_altitude_m=float(alt), scenario=scenario)
+
+
+def _pydantic_errors(exc: ValidationError) -> list[tuple[str, str]]:
+    out = []
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in err["loc"]) or "(top level)"
+        out.append((loc, err["msg"].removeprefix("Value error, ")))
+    return out
+
+
+def parse_config(data: Any, base_dir: Path = Path("."), source: str = "<config>") -> SwarmPlan:
+    if not isinstance(data, dict):
+        raise ConfigError(source, [("(top level)", f"expected a mapping, got {type(data).__name__}")])
+    try:
+        cfg = AgentConfig.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(source, _pydantic_errors(exc)) from None
+    return resolve(cfg, base_dir, source)
+
+
+def load_config(path: str | Path) -> SwarmPlan:
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text())
+    except OSError as exc:
+        raise ConfigError(str(p), [("(file)", f"cannot read: {exc.strerror}")]) from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(str(p), [("(file)", f"not valid YAML: {exc}")]) from None
+    return parse_config(data, p.parent, str(p))
+
+
+def dump_config(cfg: AgentConfig) -> str:
+    """YAML text of a config (the demo writes one per drone)."""
+    return yaml.safe_dump(cfg.model_dump(exclude_none=True, mode="json"), sort_keys=False)

@@ -1,0 +1,193 @@
+"""The swarm's wire format: a small versioned binary schema, struct-packed, with a strict decoder.
+
+Every message is   header | payload | crc32
+    header  = magic b"DS" (2) | version u8 | type u8 | payload length u16      (little-endian)
+    crc32   = zlib.crc32 over header + payload, u32
+The decoder rejects (raises MessageError) a wrong magic, an unknown version or type, a length that
+does not match the type's layout or the buffer, a bad checksum, non-finite floats and out-of-range
+enumerations. It never returns a half-parsed message: callers drop what raises and count it.
+
+Timestamps are sender wall-clock seconds (time.time()): they are only used to measure one-way
+latency and to order messages; staleness is always judged by the receiver's monotonic receive time.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import zlib
+from enum import IntEnum
+
+from agent.runtime.types import NO_PATH, CommandKind, CommandMsg, LeaderMsg, Phase, StateMsg
+
+__all__ = [
+    "NO_PATH",
+    "CommandKind",
+    "CommandMsg",
+    "FlightState",
+    "LeaderMsg",
+    "Message",
+    "MessageError",
+    "MsgType",
+    "Phase",
+    "StateMsg",
+    "command_key",
+    "decode",
+    "encode",
+    "leader_key",
+    "state_key",
+]
+
+MAGIC = b"DS"
+VERSION = 1
+_HEADER = struct.Struct("<2sBBH")
+_CRC = struct.Struct("<I")
+MAX_PAYLOAD = 4096
+
+
+class MessageError(ValueError):
+    """A buffer that is not a valid message; the text says which check failed."""
+
+
+class MsgType(IntEnum):
+    STATE = 1
+    LEADER = 2
+    COMMAND = 3
+
+
+FlightState = Phase
+"""The reported flight state is the runtime's Phase (same values on the wire)."""
+
+Message = StateMsg | LeaderMsg | CommandMsg
+
+_STATE = struct.Struct("<HId3d3dBBB")
+_LEADER = struct.Struct("<Idd3d3d")
+_COMMAND = struct.Struct("<IdBB")
+_OFFSET = struct.Struct("<H3d")
+_STATE_FLAGS_OK, _STATE_FLAGS_SAT = 1, 2
+
+
+def _frame(mtype: MsgType, payload: bytes) -> bytes:
+    head = _HEADER.pack(MAGIC, VERSION, int(mtype), len(payload))
+    body = head + payload
+    return body + _CRC.pack(zlib.crc32(body))
+
+
+def encode(msg: Message) -> bytes:
+    if isinstance(msg, StateMsg):
+        flags = (_STATE_FLAGS_OK if msg.controller_ok else 0) | (_STATE_FLAGS_SAT if msg.saturated else 0)
+        payload = _STATE.pack(msg.drone_id, msg.seq, msg.t, *msg.position, *msg.velocity,
+                              int(msg.flight_state), msg.hops_to_leader, flags)
+        return _frame(MsgType.STATE, payload)
+    if isinstance(msg, LeaderMsg):
+        return _frame(MsgType.LEADER, _LEADER.pack(msg.seq, msg.t, msg.trajectory_t, *msg.position, *msg.velocity))
+    if isinstance(msg, CommandMsg):
+        if msg.kind is not CommandKind.FORMATION and msg.offsets:
+            raise ValueError("only FORMATION commands carry offsets")
+        payload = _COMMAND.pack(msg.seq, msg.t, int(msg.kind), len(msg.offsets))
+        payload += b"".join(_OFFSET.pack(i, *d) for i, d in msg.offsets)
+        return _frame(MsgType.COMMAND, payload)
+    raise TypeError(f"cannot encode {type(msg).__name__}")
+
+
+def _finite(values: tuple[float, ...], what: str) -> None:
+    if not all(math.isfinite(v) for v in values):
+        raise MessageError(f"{what}: non-finite value")
+
+
+def decode(buf: bytes | bytearray | memoryview) -> Message:
+    """Parse one message or raise MessageError; never returns partial data."""
+    data = bytes(buf)
+    if len(data) < _HEADER.size + _CRC.size:
+        raise MessageError(f"too short ({len(data)} bytes)")
+    magic, version, mtype, length = _HEADER.unpack_from(data)
+    if magic != MAGIC:
+        raise MessageError(f"bad magic {magic!r}")
+    if version != VERSION:
+        raise MessageError(f"unsupported version {version}")
+    if length > MAX_PAYLOAD:
+        raise MessageError(f"payload length {length} above {MAX_PAYLOAD}")
+    if len(data) != _HEADER.size + length + _CRC.size:
+        raise MessageError(f"length field {length} does not match buffer of {len(data)} bytes")
+    (crc,) = _CRC.unpack_from(data, _HEADER.size + length)
+    if crc != zlib.crc32(data[: _HEADER.size + length]):
+        raise MessageError("checksum mismatch")
+    payload = data[_HEADER.size: _HEADER.size + length]
+    try:
+        kind = MsgType(mtype)
+    except ValueError:
+        raise MessageError(f"unknown message type {mtype}") from None
+    if kind is MsgType.STATE:
+        return _decode_state(payload)
+    if kind is MsgType.LEADER:
+        return _decode_leader(payload)
+    return _decode_command(payload)
+
+
+def _exact(payload: bytes, layout: struct.Struct, what: str) -> tuple:
+    if len(payload) != layout.size:
+        raise MessageError(f"{what} payload is {len(payload)} bytes, expected {layout.size}")
+    return layout.unpack(payload)
+
+
+def _decode_state(payload: bytes) -> StateMsg:
+    f = _exact(payload, _STATE, "state")
+    drone_id, seq, t = f[0], f[1], f[2]
+    pos, vel, fstate, hops, flags = f[3:6], f[6:9], f[9], f[10], f[11]
+    _finite((t, *pos, *vel), "state")
+    if drone_id == 0:
+        raise MessageError("state: drone id 0")
+    try:
+        flight_state = FlightState(fstate)
+    except ValueError:
+        raise MessageError(f"state: unknown flight state {fstate}") from None
+    if flags & ~(_STATE_FLAGS_OK | _STATE_FLAGS_SAT):
+        raise MessageError(f"state: unknown flag bits {flags:#x}")
+    return StateMsg(drone_id, seq, t, tuple(pos), tuple(vel), flight_state, hops,
+                    bool(flags & _STATE_FLAGS_OK), bool(flags & _STATE_FLAGS_SAT))
+
+
+def _decode_leader(payload: bytes) -> LeaderMsg:
+    f = _exact(payload, _LEADER, "leader")
+    _finite(f[1:], "leader")
+    return LeaderMsg(f[0], f[1], f[2], tuple(f[3:6]), tuple(f[6:9]))
+
+
+def _decode_command(payload: bytes) -> CommandMsg:
+    if len(payload) < _COMMAND.size:
+        raise MessageError(f"command payload is {len(payload)} bytes, expected >= {_COMMAND.size}")
+    seq, t, kind_raw, count = _COMMAND.unpack_from(payload)
+    _finite((t,), "command")
+    try:
+        kind = CommandKind(kind_raw)
+    except ValueError:
+        raise MessageError(f"command: unknown kind {kind_raw}") from None
+    if len(payload) != _COMMAND.size + count * _OFFSET.size:
+        raise MessageError(f"command: {count} offsets do not fit {len(payload)} bytes")
+    if count and kind is not CommandKind.FORMATION:
+        raise MessageError(f"command: {kind.name} carries offsets")
+    offsets = []
+    for k in range(count):
+        i, *d = _OFFSET.unpack_from(payload, _COMMAND.size + k * _OFFSET.size)
+        _finite(tuple(d), f"command offset {k}")
+        if i == 0:
+            raise MessageError("command: offset for drone id 0")
+        offsets.append((i, (d[0], d[1], d[2])))
+    if len({i for i, _ in offsets}) != len(offsets):
+        raise MessageError("command: duplicate drone ids in offsets")
+    if kind is CommandKind.FORMATION and not offsets:
+        raise MessageError("command: FORMATION without offsets")
+    return CommandMsg(seq, t, kind, tuple(offsets))
+
+
+# -- key expressions ---------------------------------------------------------------------------
+def state_key(swarm: str, drone_id: int) -> str:
+    return f"{swarm}/drone/{drone_id}/state"
+
+
+def leader_key(swarm: str) -> str:
+    return f"{swarm}/leader/state"
+
+
+def command_key(swarm: str) -> str:
+    return f"{swarm}/command"

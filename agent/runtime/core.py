@@ -1,0 +1,217 @@
+"""The whole agent minus its sockets: steppable with a fake clock and plain inputs.
+
+`AgentCore` owns the neighbour slots, the state machine, the failsafe ladder and the controller.
+The app (agent/app.py) feeds it telemetry, decoded Zenoh messages and action results, calls
+`tick(now)` at the control rate and carries out what the tick returns: a velocity setpoint (only
+in FORMATION), actions for the autopilot, and the state message to publish. Tests drive the same
+object with a simulated vehicle and hand-delivered messages (tests/agent/stepped.py).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agent.control.drone import DroneCommand, DroneController
+from agent.control.law import CommandLimits
+from agent.runtime.failsafe import Assessment, Verdict, assess_inputs, escalate
+from agent.runtime.neighbours import LeaderWatch, NeighbourTable, hops_to_leader
+from agent.runtime.state_machine import Action, ActionKind, FlightStateMachine, Transition, VehicleStatus
+from agent.runtime.types import AIRBORNE, NO_PATH, CommandKind, CommandMsg, LeaderMsg, Phase, StateMsg
+
+log = logging.getLogger("ddsmc.agent")
+
+MODE_COMMANDS = frozenset({CommandKind.TAKEOFF, CommandKind.START, CommandKind.HOLD, CommandKind.LAND})
+
+
+@dataclass(frozen=True)
+class CoreSettings:
+    drone_id: int
+    ids: tuple[int, ...]
+    neighbours: tuple[int, ...]
+    sees_leader: bool
+    offsets: Mapping[int, np.ndarray]
+    controller: str
+    gains: Mapping[str, object]
+    limits: CommandLimits
+    rate_hz: float
+    takeoff_altitude_m: float
+    neighbour_timeout_s: float = 0.5
+    own_timeout_s: float = 0.3
+    leader_timeout_s: float = 0.5
+    healthy_timeout_s: float = 60.0
+    hold_before_land_s: float = 30.0
+    recover_s: float = 0.5
+    auto_takeoff: bool = False
+
+    @classmethod
+    def from_plan(cls, plan: object) -> CoreSettings:
+        """From agent.config.SwarmPlan (duck-typed so the runtime does not import the config layer)."""
+        cfg = plan.config  # type: ignore[attr-defined]
+        t = cfg.timeouts
+        return cls(drone_id=plan.drone_id, ids=plan.ids, neighbours=plan.neighbours,  # type: ignore[attr-defined]
+                   sees_leader=plan.sees_leader, offsets=plan.offsets,  # type: ignore[attr-defined]
+                   controller=plan.controller, gains=plan.gains, limits=plan.limits,  # type: ignore[attr-defined]
+                   rate_hz=cfg.rate_hz, takeoff_altitude_m=plan.takeoff_altitude_m,  # type: ignore[attr-defined]
+                   neighbour_timeout_s=t.neighbour_s, own_timeout_s=t.own_state_s, leader_timeout_s=t.leader_s,
+                   healthy_timeout_s=t.healthy_s, hold_before_land_s=t.hold_before_land_s,
+                   recover_s=t.recover_s, auto_takeoff=cfg.auto_takeoff)
+
+
+@dataclass
+class TickOutput:
+    phase: Phase
+    setpoint: np.ndarray | None
+    """NED velocity to send this tick (FORMATION only; zeros when the controller output is invalid)."""
+    actions: list[Action]
+    state: StateMsg
+    assessment: Assessment
+    transitions: list[Transition]
+    command: DroneCommand | None = None
+
+
+@dataclass
+class _Own:
+    p: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    q: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    p_t: float | None = None
+    q_t: float | None = None
+
+
+class AgentCore:
+    def __init__(self, s: CoreSettings) -> None:
+        self.s = s
+        self.neighbours = NeighbourTable(s.neighbours, s.neighbour_timeout_s)
+        self.leader = LeaderWatch(s.leader_timeout_s)
+        self.sm = FlightStateMachine(takeoff_altitude_m=s.takeoff_altitude_m, auto_takeoff=s.auto_takeoff,
+                                     healthy_timeout_s=s.healthy_timeout_s, recover_s=s.recover_s)
+        self.controller = DroneController(s.drone_id, s.controller, dict(s.gains), 1.0 / s.rate_hz, s.limits)
+        self.offsets: dict[int, np.ndarray] = {i: np.asarray(d, float) for i, d in s.offsets.items()}
+        self.vehicle = VehicleStatus()
+        self.mode: CommandKind | None = None
+        self._own = _Own()
+        self._cmd_seq: int | None = None
+        self._seq = 0
+        self._bad_since: float | None = None
+        self._controller_ok = True
+        self._saturated = False
+        self._formation_entries = 0
+        self.rejected_commands = 0
+
+    # -- inputs -------------------------------------------------------------------------------
+    def on_position(self, p: np.ndarray, t: float) -> None:
+        """Own position in the swarm frame (from GPS), received at monotonic time t."""
+        self._own.p, self._own.p_t = np.asarray(p, float), t
+
+    def on_velocity(self, q: np.ndarray, t: float) -> None:
+        self._own.q, self._own.q_t = np.asarray(q, float), t
+
+    def on_vehicle(self, status: VehicleStatus) -> None:
+        self.vehicle = status
+
+    def on_peer(self, msg: StateMsg, recv_t: float) -> bool:
+        return self.neighbours.update(msg, recv_t)
+
+    def on_leader(self, msg: LeaderMsg, recv_t: float) -> bool:
+        return self.leader.update(msg, recv_t)
+
+    def on_command(self, msg: CommandMsg, recv_t: float) -> bool:
+        if self._cmd_seq is not None and msg.seq <= self._cmd_seq and msg.kind is not CommandKind.FORMATION:
+            return False
+        if msg.kind is CommandKind.FORMATION:
+            offs = msg.offsets_dict()
+            if set(offs) != set(self.s.ids):
+                self.rejected_commands += 1
+                log.warning("drone %d: FORMATION command ignored: offsets for %s, swarm is %s",
+                            self.s.drone_id, sorted(offs), list(self.s.ids))
+                return False
+            self.offsets = {i: np.asarray(d, float) for i, d in offs.items()}
+            return True
+        self._cmd_seq = msg.seq
+        if msg.kind is not self.mode:
+            log.info("drone %d: swarm command %s", self.s.drone_id, msg.kind.name)
+        self.mode = msg.kind
+        return True
+
+    def action_done(self, now: float, kind: ActionKind, ok: bool, detail: str = "") -> None:
+        self.sm.action_done(now, kind, ok, detail)
+
+    # -- derived --------------------------------------------------------------------------------
+    def own_state(self, now: float) -> tuple[np.ndarray, np.ndarray, float | None]:
+        """(p, q, age): position carried forward to `now` by its age; age of the older stream."""
+        o = self._own
+        if o.p_t is None or o.q_t is None:
+            return o.p, o.q, None
+        age = now - min(o.p_t, o.q_t)
+        return o.p + o.q * max(0.0, now - o.p_t), o.q, age
+
+    def altitude(self) -> float | None:
+        z = float(self._own.p[2])
+        return -z if math.isfinite(z) else None
+
+    # -- the tick -------------------------------------------------------------------------------
+    def tick(self, now: float, wall_t: float | None = None) -> TickOutput:
+        p, q, age = self.own_state(now)
+        # Only airborne neighbours count: a drone on the ground (or without a position yet) is
+        # neither a formation reference nor a path to the leader.
+        fresh = {i: sl for i, sl in self.neighbours.fresh(now).items() if sl.msg.flight_state in AIRBORNE}
+        lead = self.leader.fresh(now)
+        hops = hops_to_leader(self.s.sees_leader, lead is not None,
+                              {i: sl.msg.hops_to_leader for i, sl in fresh.items()}, len(self.s.ids))
+        if self.sm.phase is not Phase.FORMATION:
+            # Re-judged on the next formation entry; otherwise an invalid output would latch the hold.
+            self._controller_ok = True
+        inputs = assess_inputs(age, [*p, *q], self.s.own_timeout_s, hops, set(self.s.neighbours) - set(fresh),
+                               lead is not None, self.s.sees_leader, self._controller_ok)
+        flying = self.sm.phase in (Phase.FORMATION, Phase.FAILSAFE_HOLD)
+        if inputs.ok or not flying:
+            self._bad_since = None
+        elif self._bad_since is None:
+            self._bad_since = now
+        verdict = escalate(inputs, self._bad_since, now, self.s.hold_before_land_s)
+        vehicle = VehicleStatus(self.vehicle.connected, self.vehicle.healthy, self.vehicle.armed,
+                                self.vehicle.in_air, self.altitude())
+        actions = self.sm.step(now, vehicle, self.mode, verdict)
+        setpoint = None
+        command = None
+        if self.sm.phase is Phase.FORMATION:
+            if self.sm.entered_formation != self._formation_entries:
+                # A fresh entry (first time or after a hold): no estimator history spans the gap.
+                self._formation_entries = self.sm.entered_formation
+                self.controller.reset()
+            if verdict.verdict is Verdict.OK:
+                neighbours = {i: sl.extrapolated(now) for i, sl in fresh.items()}
+                leader = lead.extrapolated(now) if (lead is not None and self.s.sees_leader) else None
+                command = self.controller.step((p, q), neighbours, leader, self.offsets)
+                self._controller_ok = command.valid and bool(np.all(np.isfinite(command.velocity)))
+                self._saturated = command.saturated
+                setpoint = command.velocity if self._controller_ok else np.zeros(3)
+            else:
+                setpoint = np.zeros(3)
+        self._seq += 1
+        state = StateMsg(drone_id=self.s.drone_id, seq=self._seq, t=now if wall_t is None else wall_t,
+                         position=_tuple3(p), velocity=_tuple3(q), flight_state=self.sm.phase,
+                         hops_to_leader=hops if hops <= NO_PATH else NO_PATH,
+                         controller_ok=self._controller_ok, saturated=self._saturated)
+        transitions = self.sm.drain_transitions()
+        for tr in transitions:
+            log.info("drone %d: %s -> %s (%s)", self.s.drone_id, tr.source.name, tr.target.name, tr.reason)
+        return TickOutput(self.sm.phase, setpoint, actions, state, verdict, transitions, command)
+
+    def shutdown(self, now: float, how: str) -> list[Action]:
+        actions = self.sm.shutdown(now, how)
+        for tr in self.sm.drain_transitions():
+            log.info("drone %d: %s -> %s (%s)", self.s.drone_id, tr.source.name, tr.target.name, tr.reason)
+        return actions
+
+
+def _tuple3(v: np.ndarray) -> tuple[float, float, float]:
+    # The wire format rejects non-finite values: a drone without a position reports zeros, and
+    # its phase/hops tell the swarm not to trust it.
+    if not np.all(np.isfinite(v)):
+        return (0.0, 0.0, 0.0)
+    return (float(v[0]), float(v[1]), float(v[2]))

@@ -1,0 +1,76 @@
+"""Fixed-rate tick scheduling with deadline accounting (pure: the caller passes the clock).
+
+Deadlines are k·period after the start on a monotonic clock, so timing errors never accumulate.
+A tick that ends after the next deadline is an overrun: the next tick starts at once, and every
+deadline that has passed entirely is counted as missed and skipped, never run as a burst of
+catch-up ticks (a burst would send several setpoints computed from the same stale inputs).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+
+def percentile(values: Iterable[float], q: float) -> float:
+    """q-th percentile (0..100) by linear interpolation; NaN for no data."""
+    xs = sorted(values)
+    if not xs:
+        return math.nan
+    k = (len(xs) - 1) * q / 100.0
+    lo, hi = math.floor(k), math.ceil(k)
+    return xs[lo] + (xs[hi] - xs[lo]) * (k - lo)
+
+
+@dataclass
+class TickScheduler:
+    period_s: float
+    start_t: float
+    history: int = 30_000
+    ticks: int = 0
+    missed: int = 0
+    """Deadlines skipped because a tick (or the event loop) ran late."""
+    overruns: int = 0
+    """Ticks that ended after the next deadline."""
+    jitter_s: deque[float] = field(default_factory=deque)
+    _k: int = 0
+
+    def __post_init__(self) -> None:
+        if self.period_s <= 0:
+            raise ValueError("period_s must be > 0")
+        self.jitter_s = deque(maxlen=self.history)
+
+    @property
+    def deadline(self) -> float:
+        """Start time of the current (next) tick."""
+        return self.start_t + self._k * self.period_s
+
+    def begin(self, now: float) -> None:
+        """A tick starts at `now`: record how late it is against its deadline."""
+        self.jitter_s.append(now - self.deadline)
+        self.ticks += 1
+
+    def end(self, now: float) -> float:
+        """The tick ended at `now`; returns when the next one should start."""
+        self._k += 1
+        if now > self.deadline:
+            # Late: the next tick runs at once (late, recorded as jitter); whole periods that have
+            # already passed are dropped rather than run back to back.
+            skipped = math.floor((now - self.deadline) / self.period_s)
+            self.overruns += 1
+            self.missed += skipped
+            self._k += skipped
+        return self.deadline
+
+    def stats(self) -> dict[str, float]:
+        j = list(self.jitter_s)
+        return {"ticks": self.ticks, "missed": self.missed, "overruns": self.overruns,
+                "jitter_p50_ms": percentile(j, 50) * 1e3, "jitter_p99_ms": percentile(j, 99) * 1e3,
+                "jitter_max_ms": (max(j) * 1e3) if j else math.nan}
+
+
+def loop_stalled(last_tick_t: float | None, now: float, stall_s: float) -> bool:
+    """The watchdog's test: no tick for stall_s (a tick that never happened is not a stall yet)."""
+    return last_tick_t is not None and now - last_tick_t > stall_s

@@ -1,0 +1,113 @@
+"""Latest-value slots for what a drone hears (neighbours, leader), judged by the receiver's clock.
+
+A slot keeps only the newest message (by sequence number) and when it arrived on the receiver's
+monotonic clock. A slot older than its timeout is stale: the consensus drops it, and the path to
+the leader is re-checked from what remains (`hops_to_leader`, a bounded distance vector, so a cycle
+of drones that lost the leader cannot keep vouching for each other).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from agent.runtime.types import NO_PATH, LeaderMsg, StateMsg
+
+RESTART_GAP_S = 1.0
+"""A sender whose sequence number goes back but whose timestamp moved on by this much restarted."""
+
+
+@dataclass(frozen=True)
+class PeerSlot:
+    msg: StateMsg
+    recv_t: float
+
+    def age(self, now: float) -> float:
+        return now - self.recv_t
+
+    def extrapolated(self, now: float) -> tuple[np.ndarray, np.ndarray]:
+        """(p, q) carried forward by the age of the sample, so a 20 ms old position does not lag."""
+        q = np.array(self.msg.velocity)
+        return np.array(self.msg.position) + q * max(0.0, self.age(now)), q
+
+
+@dataclass(frozen=True)
+class LeaderSlot:
+    msg: LeaderMsg
+    recv_t: float
+
+    def age(self, now: float) -> float:
+        return now - self.recv_t
+
+    def extrapolated(self, now: float) -> tuple[np.ndarray, np.ndarray]:
+        q = np.array(self.msg.velocity)
+        return np.array(self.msg.position) + q * max(0.0, self.age(now)), q
+
+
+def _newer(seq: int, t: float, old_seq: int, old_t: float) -> bool:
+    return seq > old_seq or t > old_t + RESTART_GAP_S
+
+
+class NeighbourTable:
+    """Slots for exactly the neighbours a drone's graph row names; everything else is ignored."""
+
+    def __init__(self, watched: Iterable[int], timeout_s: float) -> None:
+        self.watched = frozenset(watched)
+        self.timeout_s = timeout_s
+        self._slots: dict[int, PeerSlot] = {}
+        self.rejected = 0
+
+    def update(self, msg: StateMsg, recv_t: float) -> bool:
+        """Store msg if it is from a watched neighbour and newer than what we have."""
+        if msg.drone_id not in self.watched:
+            self.rejected += 1
+            return False
+        old = self._slots.get(msg.drone_id)
+        if old is not None and not _newer(msg.seq, msg.t, old.msg.seq, old.msg.t):
+            self.rejected += 1
+            return False
+        self._slots[msg.drone_id] = PeerSlot(msg, recv_t)
+        return True
+
+    def slot(self, drone_id: int) -> PeerSlot | None:
+        return self._slots.get(drone_id)
+
+    def fresh(self, now: float) -> dict[int, PeerSlot]:
+        return {i: s for i, s in self._slots.items() if s.age(now) <= self.timeout_s}
+
+    def stale(self, now: float) -> set[int]:
+        """Watched neighbours not fresh now (never heard counts as stale)."""
+        return set(self.watched) - set(self.fresh(now))
+
+
+class LeaderWatch:
+    def __init__(self, timeout_s: float) -> None:
+        self.timeout_s = timeout_s
+        self._slot: LeaderSlot | None = None
+
+    def update(self, msg: LeaderMsg, recv_t: float) -> bool:
+        old = self._slot
+        if old is not None and not _newer(msg.seq, msg.t, old.msg.seq, old.msg.t):
+            return False
+        self._slot = LeaderSlot(msg, recv_t)
+        return True
+
+    def fresh(self, now: float) -> LeaderSlot | None:
+        s = self._slot
+        return s if s is not None and s.age(now) <= self.timeout_s else None
+
+
+def hops_to_leader(sees_leader: bool, leader_fresh: bool, neighbour_hops: Mapping[int, int], n_drones: int) -> int:
+    """This drone's distance to the leader over fresh links, or NO_PATH.
+
+    `neighbour_hops` holds the hops fresh neighbours advertise. A distance above the swarm size
+    cannot be a real path (it is a cycle counting up after losing the leader), so it means NO_PATH.
+    """
+    if sees_leader and leader_fresh:
+        return 1
+    best = min((h for h in neighbour_hops.values() if h != NO_PATH), default=NO_PATH)
+    if best == NO_PATH or best + 1 > n_drones:
+        return NO_PATH
+    return best + 1

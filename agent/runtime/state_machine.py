@@ -1,0 +1,217 @@
+"""Flight state machine of one agent: pure, clock passed in, every transition logged with a reason.
+
+    CONNECTING -> WAIT_HEALTHY -> READY -> ARMING -> TAKEOFF -> HOVER -> FORMATION -> LANDING -> LANDED
+                                                                 |  ^         |  ^
+                                                                 v  |         v  |
+                                                                 HOLD     FAILSAFE_HOLD
+The machine asks for actions (arm, take off, start offboard, hold, land); the app runs them (they
+await a MAVLink ACK) and reports each result back with `action_done`. Only one action is in flight
+at a time, so there is never an ACK outstanding that a second command could confuse.
+
+Swarm commands are a level (the mode the swarm should be in), so re-sent commands are idempotent:
+TAKEOFF = be airborne and hover; START = fly the formation (from the ground it arms and climbs
+first); HOLD = hold position; LAND = land.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+from agent.runtime.failsafe import Assessment, Verdict
+from agent.runtime.types import AIRBORNE, CommandKind, Phase
+
+ALTITUDE_TOLERANCE_M = 0.3
+RETRY_S = 1.0
+MAX_ATTEMPTS = 5
+
+
+class ActionKind(Enum):
+    ARM = "arm"
+    TAKEOFF = "takeoff"
+    START_OFFBOARD = "start_offboard"
+    HOLD = "hold"
+    LAND = "land"
+
+
+@dataclass(frozen=True)
+class Action:
+    kind: ActionKind
+    altitude_m: float | None = None
+    """TAKEOFF: target altitude (m above the swarm origin)."""
+
+
+@dataclass(frozen=True)
+class VehicleStatus:
+    connected: bool = False
+    healthy: bool = False
+    """Armable: the vehicle's pre-arm checks pass (MAVSDK health.is_armable and position ok)."""
+    armed: bool = False
+    in_air: bool = False
+    altitude_m: float | None = None
+    """Height above the swarm origin (-z of the swarm-frame position)."""
+
+
+@dataclass(frozen=True)
+class Transition:
+    t: float
+    source: Phase
+    target: Phase
+    reason: str
+
+
+REQUIRED: dict[Phase, ActionKind] = {
+    Phase.ARMING: ActionKind.ARM,
+    Phase.TAKEOFF: ActionKind.TAKEOFF,
+    Phase.FORMATION: ActionKind.START_OFFBOARD,
+    Phase.FAILSAFE_HOLD: ActionKind.HOLD,
+    Phase.HOLD: ActionKind.HOLD,
+    Phase.LANDING: ActionKind.LAND,
+}
+"""The action each phase needs done once on entry (retried every RETRY_S until it succeeds)."""
+
+
+@dataclass
+class FlightStateMachine:
+    takeoff_altitude_m: float
+    auto_takeoff: bool = False
+    healthy_timeout_s: float = 60.0
+    recover_s: float = 0.5
+    phase: Phase = Phase.CONNECTING
+    entered_t: float = 0.0
+    transitions: list[Transition] = field(default_factory=list)
+    pending: ActionKind | None = None
+    """The action the app is executing (its ACK not yet reported)."""
+    entered_formation: int = 0
+    """Count of FORMATION entries (the agent resets the controller on each)."""
+    _done: bool = False
+    _attempts: int = 0
+    _retry_at: float = 0.0
+    _good_since: float | None = None
+
+    # -- bookkeeping ------------------------------------------------------------------------
+    def _go(self, now: float, target: Phase, reason: str) -> None:
+        if target is self.phase:
+            return
+        self.transitions.append(Transition(now, self.phase, target, reason))
+        self.phase = target
+        self.entered_t = now
+        self._done = False
+        self._attempts = 0
+        self._retry_at = now
+        if target is Phase.FORMATION:
+            self.entered_formation += 1
+
+    def drain_transitions(self) -> list[Transition]:
+        out, self.transitions = self.transitions, []
+        return out
+
+    @property
+    def required_done(self) -> bool:
+        return self.phase not in REQUIRED or self._done
+
+    # -- inputs -----------------------------------------------------------------------------
+    def action_done(self, now: float, kind: ActionKind, ok: bool, detail: str = "") -> None:
+        """The app reports an action's outcome (ACK accepted, or the error text)."""
+        if self.pending is kind:
+            self.pending = None
+        if REQUIRED.get(self.phase) is not kind:
+            return  # outcome of an action a previous phase asked for
+        if ok:
+            self._done = True
+            if kind is ActionKind.ARM:
+                self._go(now, Phase.TAKEOFF, "armed")
+            return
+        self._retry_at = now + RETRY_S
+        if kind is ActionKind.START_OFFBOARD:
+            self._go(now, Phase.FAILSAFE_HOLD, f"offboard start failed: {detail}")
+        elif self._attempts >= MAX_ATTEMPTS and self.phase is not Phase.LANDING:
+            if self.phase in AIRBORNE:
+                self._go(now, Phase.LANDING, f"{kind.value} failed {self._attempts} times: {detail}")
+            else:
+                self._go(now, Phase.ABORTED, f"{kind.value} failed {self._attempts} times: {detail}")
+
+    def shutdown(self, now: float, how: str) -> list[Action]:
+        """Operator stop (SIGTERM/SIGINT): hold or land if airborne; nothing to do on the ground.
+
+        Returns the action to run right away; an action still awaiting its ACK is abandoned here
+        (the app waits for it before tearing MAVSDK down)."""
+        if self.phase not in AIRBORNE:
+            if self.phase is not Phase.LANDED:
+                self._go(now, Phase.ABORTED, "shutdown requested on the ground")
+            return []
+        target = Phase.LANDING if how == "land" else Phase.HOLD
+        self._go(now, target, f"shutdown requested: {target.name.lower()}")
+        self.pending = REQUIRED[target]
+        self._attempts = 1
+        return [Action(REQUIRED[target])]
+
+    def step(self, now: float, vehicle: VehicleStatus, mode: CommandKind | None,
+             assessment: Assessment) -> list[Action]:
+        """Advance on the current inputs; returns the actions to start now (at most one)."""
+        if assessment.ok:
+            self._good_since = now if self._good_since is None else self._good_since
+        else:
+            self._good_since = None
+        self._transition(now, vehicle, mode, assessment)
+        want = REQUIRED.get(self.phase)
+        if want is None or self._done or self.pending is not None or now < self._retry_at:
+            return []
+        self.pending = want
+        self._attempts += 1
+        return [Action(want, self.takeoff_altitude_m if want is ActionKind.TAKEOFF else None)]
+
+    def _transition(self, now: float, vehicle: VehicleStatus, mode: CommandKind | None,
+                    assessment: Assessment) -> None:
+        ph = self.phase
+        if ph in AIRBORNE and ph not in (Phase.TAKEOFF, Phase.LANDING) and vehicle.connected and not vehicle.armed:
+            self._go(now, Phase.LANDED, "vehicle disarmed")
+            return
+        if ph is Phase.CONNECTING:
+            if vehicle.connected:
+                self._go(now, Phase.WAIT_HEALTHY, "autopilot connected")
+        elif ph is Phase.WAIT_HEALTHY:
+            if vehicle.healthy:
+                self._go(now, Phase.READY, "vehicle healthy (armable, position ok)")
+            elif now - self.entered_t > self.healthy_timeout_s:
+                self._go(now, Phase.ABORTED, f"not healthy after {self.healthy_timeout_s:.0f} s")
+        elif ph is Phase.READY:
+            wants_air = mode in (CommandKind.TAKEOFF, CommandKind.START) or (self.auto_takeoff and mode is None)
+            if wants_air and vehicle.healthy:
+                self._go(now, Phase.ARMING, "auto_takeoff" if mode is None else f"swarm command {mode.name}")
+        elif ph is Phase.TAKEOFF:
+            if mode is CommandKind.LAND:
+                self._go(now, Phase.LANDING, "swarm command LAND during takeoff")
+            elif (self._done and vehicle.in_air and vehicle.altitude_m is not None
+                  and abs(vehicle.altitude_m - self.takeoff_altitude_m) < ALTITUDE_TOLERANCE_M):
+                self._go(now, Phase.HOVER, f"reached {vehicle.altitude_m:.2f} m")
+            elif self._attempts and not vehicle.armed and vehicle.connected and now - self.entered_t > 5.0:
+                self._go(now, Phase.READY, "vehicle disarmed before takeoff")
+        elif ph in (Phase.HOVER, Phase.HOLD):
+            if mode is CommandKind.LAND:
+                self._go(now, Phase.LANDING, "swarm command LAND")
+            elif mode is CommandKind.START and assessment.ok and self.pending is None:
+                self._go(now, Phase.FORMATION, "swarm command START, inputs fresh")
+            elif mode is CommandKind.HOLD and ph is Phase.HOVER:
+                self._go(now, Phase.HOLD, "swarm command HOLD")
+        elif ph is Phase.FORMATION:
+            if mode is CommandKind.LAND:
+                self._go(now, Phase.LANDING, "swarm command LAND")
+            elif mode in (CommandKind.HOLD, CommandKind.TAKEOFF):
+                self._go(now, Phase.HOLD, f"swarm command {mode.name}")
+            elif assessment.verdict is Verdict.LAND:
+                self._go(now, Phase.LANDING, assessment.reason)
+            elif not assessment.ok:
+                self._go(now, Phase.FAILSAFE_HOLD, assessment.reason)
+        elif ph is Phase.FAILSAFE_HOLD:
+            if mode is CommandKind.LAND:
+                self._go(now, Phase.LANDING, "swarm command LAND")
+            elif assessment.verdict is Verdict.LAND:
+                self._go(now, Phase.LANDING, assessment.reason)
+            elif mode in (CommandKind.HOLD, CommandKind.TAKEOFF):
+                self._go(now, Phase.HOLD, f"swarm command {mode.name}")
+            elif (mode is CommandKind.START and self._good_since is not None and self.pending is None
+                  and now - self._good_since >= self.recover_s):
+                self._go(now, Phase.FORMATION, f"inputs fresh for {now - self._good_since:.1f} s: resuming")
+        elif ph is Phase.LANDING and vehicle.connected and not vehicle.armed and not vehicle.in_air:
+                self._go(now, Phase.LANDED, "landed and disarmed")

@@ -1,0 +1,84 @@
+"""Plain data the runtime exchanges with the outside: peer states, leader states, swarm commands.
+
+These are the domain types; agent/io/messages.py only turns them into bytes and back, so the pure
+runtime never imports an I/O module.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+NO_PATH = 255
+"""hops_to_leader value meaning 'no fresh path to the leader'."""
+
+
+class Phase(IntEnum):
+    """Flight states of one agent (also what it reports to the swarm)."""
+
+    CONNECTING = 0
+    WAIT_HEALTHY = 1
+    READY = 2
+    ARMING = 3
+    TAKEOFF = 4
+    HOVER = 5
+    FORMATION = 6
+    FAILSAFE_HOLD = 7
+    HOLD = 8
+    LANDING = 9
+    LANDED = 10
+    ABORTED = 11
+
+
+AIRBORNE = frozenset({Phase.TAKEOFF, Phase.HOVER, Phase.FORMATION, Phase.FAILSAFE_HOLD, Phase.HOLD,
+                      Phase.LANDING})
+
+
+class CommandKind(IntEnum):
+    """Swarm commands. TAKEOFF/START/HOLD/LAND are a *level* (the mode the swarm should be in, re-sent
+    periodically so a lost packet costs nothing); FORMATION carries new offsets."""
+
+    TAKEOFF = 1
+    START = 2
+    HOLD = 3
+    LAND = 4
+    FORMATION = 5
+
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class StateMsg:
+    drone_id: int
+    seq: int
+    t: float
+    position: Vec3
+    velocity: Vec3
+    flight_state: Phase
+    hops_to_leader: int
+    """1 when this drone hears the leader, 1 + min over fresh neighbours otherwise, NO_PATH if none."""
+    controller_ok: bool
+    saturated: bool
+
+
+@dataclass(frozen=True)
+class LeaderMsg:
+    seq: int
+    t: float
+    trajectory_t: float
+    """Seconds since the leader started its trajectory (negative: not started, holding the start)."""
+    position: Vec3
+    velocity: Vec3
+
+
+@dataclass(frozen=True)
+class CommandMsg:
+    seq: int
+    t: float
+    kind: CommandKind
+    offsets: tuple[tuple[int, Vec3], ...] = ()
+    """FORMATION only: (drone id, offset NED) for every drone of the swarm."""
+
+    def offsets_dict(self) -> dict[int, Vec3]:
+        return dict(self.offsets)

@@ -1,0 +1,96 @@
+"""Pure runtime pieces alone: tick scheduling, neighbour slots, hop counts, failsafe ladder."""
+
+from __future__ import annotations
+
+import math
+
+from agent.runtime.failsafe import Verdict, assess_inputs, escalate
+from agent.runtime.loop import TickScheduler, loop_stalled, percentile
+from agent.runtime.neighbours import LeaderWatch, NeighbourTable, hops_to_leader
+from agent.runtime.types import NO_PATH, LeaderMsg, Phase, StateMsg
+
+
+def state(i: int, seq: int, t: float = 0.0, hops: int = 1) -> StateMsg:
+    return StateMsg(i, seq, t, (0, 0, -10), (1, 0, 0), Phase.FORMATION, hops, True, False)
+
+
+def test_scheduler_keeps_phase_without_drift():
+    s = TickScheduler(0.02, 10.0)
+    now = 10.0
+    for _ in range(100):
+        s.begin(now)
+        now = s.end(now + 0.001)
+    assert math.isclose(now, 10.0 + 100 * 0.02)
+    assert s.missed == 0 and s.overruns == 0
+
+
+def test_overrun_skips_whole_periods_instead_of_bursting():
+    s = TickScheduler(0.02, 0.0)
+    s.begin(0.0)
+    nxt = s.end(0.075)          # a 75 ms tick: deadlines 0.02, 0.04 fully passed
+    assert s.overruns == 1 and s.missed == 2
+    assert math.isclose(nxt, 0.06)   # the late tick runs at once (15 ms late) ...
+    s.begin(0.075)
+    assert math.isclose(s.jitter_s[-1], 0.015)
+    nxt = s.end(0.076)
+    assert math.isclose(nxt, 0.08)   # ... and the one after is back on the grid
+    ticks_in_window = 2
+    assert s.ticks == ticks_in_window
+
+
+def test_stats_and_percentile():
+    assert percentile([1, 2, 3, 4], 50) == 2.5
+    assert math.isnan(percentile([], 99))
+    s = TickScheduler(0.02, 0.0)
+    s.begin(0.001)
+    s.end(0.002)
+    assert s.stats()["jitter_p99_ms"] == 1.0
+
+
+def test_loop_stalled():
+    assert not loop_stalled(None, 5.0, 0.2)
+    assert not loop_stalled(4.9, 5.0, 0.2)
+    assert loop_stalled(4.7, 5.0, 0.2)
+
+
+def test_neighbour_table_watches_only_its_row_and_keeps_the_newest():
+    tab = NeighbourTable([2, 3], timeout_s=0.5)
+    assert not tab.update(state(7, 1), 0.0)
+    assert tab.update(state(2, 5), 0.0)
+    assert not tab.update(state(2, 4), 0.1)       # out of order
+    assert not tab.update(state(2, 5), 0.1)       # duplicate
+    assert tab.update(state(2, 0, t=10.0), 0.2)   # sender restarted: seq back, clock on
+    assert set(tab.fresh(0.6)) == {2}
+    assert tab.stale(0.6) == {3}
+    assert tab.stale(0.8) == {2, 3}
+    p, _ = tab.slot(2).extrapolated(0.3)
+    assert math.isclose(p[0], 0.1)
+
+
+def test_leader_watch_timeout():
+    w = LeaderWatch(0.5)
+    assert w.fresh(0.0) is None
+    w.update(LeaderMsg(1, 0.0, 0.0, (0, 0, -10), (0, 0, 0)), 1.0)
+    assert w.fresh(1.4) is not None and w.fresh(1.6) is None
+
+
+def test_hops():
+    assert hops_to_leader(True, True, {}, 5) == 1
+    assert hops_to_leader(True, False, {}, 5) == NO_PATH
+    assert hops_to_leader(False, True, {2: 1, 3: 3}, 5) == 2
+    assert hops_to_leader(False, True, {2: NO_PATH}, 5) == NO_PATH
+    assert hops_to_leader(False, True, {2: 5}, 5) == NO_PATH  # a count above n is a cycle
+
+
+def test_failsafe_ladder_order_and_escalation():
+    good = dict(own_age_s=0.01, own_values=[0.0] * 6, own_timeout_s=0.3, hops=1, stale_neighbours=[],
+                leader_fresh=True, sees_leader=True)
+    assert assess_inputs(**good).ok
+    assert "no own state" in assess_inputs(**{**good, "own_age_s": None}).reason
+    assert "stale" in assess_inputs(**{**good, "own_age_s": 0.5, "hops": NO_PATH}).reason
+    assert "not finite" in assess_inputs(**{**good, "own_values": [math.nan] * 6}).reason
+    a = assess_inputs(**{**good, "hops": NO_PATH, "leader_fresh": False, "stale_neighbours": [3]})
+    assert a.verdict is Verdict.HOLD and "leader stale" in a.reason and "[3]" in a.reason
+    assert "controller" in assess_inputs(**{**good, "controller_valid": False}).reason
+    assert escalate(a, 0.0, 5.0, 10.0).verdict is Verdict.HOLD
+    assert escalate(a, 0.0, 10.0, 10.0).verdict is Verdict.LAND
