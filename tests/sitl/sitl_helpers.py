@@ -7,7 +7,10 @@ import contextlib
 from collections.abc import AsyncIterator, Callable
 from typing import Any, TypeVar
 
+import numpy as np
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
 
 T = TypeVar("T")
 
@@ -66,3 +69,27 @@ async def count_for(gen: AsyncIterator[Any], seconds: float) -> int:
     with contextlib.suppress(Exception):
         await gen.aclose()  # type: ignore[attr-defined]
     return n
+
+
+async def wait_healthy(tel: TelemetryAsync, timeout_s: float = 10.0) -> None:
+    await first(tel.subscribe_health(), lambda h: h.is_global_position_ok and h.is_local_position_ok
+                and h.is_home_position_ok and h.is_armable, timeout_s)
+
+
+async def ned(tel: TelemetryAsync) -> np.ndarray:
+    pv = await latest(tel.subscribe_position_velocity_ned())
+    return np.array([pv.position.north_m, pv.position.east_m, pv.position.down_m])
+
+
+async def takeoff(action: ActionAsync, tel: TelemetryAsync, alt_m: float, timeout_s: float = 30.0) -> None:
+    await action.set_takeoff_altitude(alt_m)
+    await action.arm()
+    await action.takeoff()
+    await first(tel.subscribe_position(), lambda p: p.relative_altitude_m > alt_m - 0.3, timeout_s)
+    await first(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 10.0)
+
+
+async def land_and_disarm(action: ActionAsync, tel: TelemetryAsync, timeout_s: float = 40.0) -> None:
+    await action.land()
+    await first(tel.subscribe_landed_state(), lambda s: s == LandedState.ON_GROUND, timeout_s)
+    await first(tel.subscribe_armed(), lambda a: not a, 10.0)

@@ -10,7 +10,7 @@ import pytest
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
-from sitl_helpers import first, latest, mavsdk_vehicle
+from sitl_helpers import first, land_and_disarm, latest, mavsdk_vehicle, ned, takeoff, wait_healthy
 
 from sitl.plant import PlantParams, PointMassPlant
 
@@ -25,30 +25,6 @@ def plant_displacement(segments: list[tuple[tuple[float, float, float], float]],
         for _ in range(round(duration / dt)):
             plant.step(np.array([v]), np.zeros((1, 3)))
     return plant.position[0].copy()
-
-
-async def wait_healthy(tel: TelemetryAsync, timeout_s: float = 10.0) -> None:
-    await first(tel.subscribe_health(), lambda h: h.is_global_position_ok and h.is_local_position_ok
-                and h.is_home_position_ok and h.is_armable, timeout_s)
-
-
-async def ned(tel: TelemetryAsync) -> np.ndarray:
-    pv = await latest(tel.subscribe_position_velocity_ned())
-    return np.array([pv.position.north_m, pv.position.east_m, pv.position.down_m])
-
-
-async def takeoff(action: ActionAsync, tel: TelemetryAsync, alt_m: float, timeout_s: float = 30.0) -> None:
-    await action.set_takeoff_altitude(alt_m)
-    await action.arm()
-    await action.takeoff()
-    await first(tel.subscribe_position(), lambda p: p.relative_altitude_m > alt_m - 0.3, timeout_s)
-    await first(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 10.0)
-
-
-async def land_and_disarm(action: ActionAsync, tel: TelemetryAsync, timeout_s: float = 40.0) -> None:
-    await action.land()
-    await first(tel.subscribe_landed_state(), lambda s: s == LandedState.ON_GROUND, timeout_s)
-    await first(tel.subscribe_armed(), lambda a: not a, 10.0)
 
 
 @pytest.mark.timeout(120)

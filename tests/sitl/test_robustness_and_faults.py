@@ -1,0 +1,244 @@
+"""Malformed input never crashes the stub; fault hooks work from Python and the control socket."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import free_port_block
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from pymavlink.dialects.v20 import common as mavlink
+from sitl_helpers import count_for, first, latest, mavsdk_vehicle, takeoff, wait_healthy
+
+from sitl.faults import ControlClient
+from sitl.launcher import Launcher
+from sitl.wind import WindParams
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+class RawGcs:
+    """A pymavlink 'GCS' bound where the vehicle sends (udpin), talking back to its socket."""
+
+    def __init__(self, launcher: Launcher, sysid: int = 1) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", launcher.port_of(sysid)))
+        self.sock.settimeout(0.2)
+        self.vehicle = launcher.links[launcher._i(sysid)].sock.getsockname()
+        self.mav = mavlink.MAVLink(None, srcSystem=245, srcComponent=190)
+        self.rx = mavlink.MAVLink(None)
+        self.rx.robust_parsing = True
+
+    def send_raw(self, data: bytes) -> None:
+        self.sock.sendto(data, self.vehicle)
+
+    def send(self, msg: mavlink.MAVLink_message) -> None:
+        self.send_raw(msg.pack(self.mav))
+
+    def recv(self, mtype: str, timeout_s: float = 2.0, pred=lambda m: True) -> mavlink.MAVLink_message | None:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            try:
+                data = self.sock.recv(65536)
+            except TimeoutError:
+                continue
+            for m in self.rx.parse_buffer(data) or []:
+                if m.get_type() == mtype and pred(m):
+                    return m
+        return None
+
+    def command(self, cmd: int, *params: float) -> int | None:
+        p = [*params, *([0.0] * (7 - len(params)))]
+        self.send(mavlink.MAVLink_command_long_message(1, 1, cmd, 0, *p))
+        ack = self.recv("COMMAND_ACK", pred=lambda m: m.command == cmd)
+        return None if ack is None else ack.result
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+@pytest.mark.timeout(60)
+def test_garbage_and_bad_commands_are_ignored_or_nacked(make_launcher, caplog) -> None:
+    launcher = make_launcher(1)
+    gcs = RawGcs(launcher)
+    try:
+        assert gcs.recv("HEARTBEAT") is not None
+        rng = np.random.default_rng(1234)
+        for n in (1, 7, 64, 280, 2000):  # random bytes of every size, some with a MAVLink magic
+            gcs.send_raw(rng.integers(0, 256, n, dtype=np.uint8).tobytes())
+            gcs.send_raw(b"\xfd" + rng.integers(0, 256, n, dtype=np.uint8).tobytes())
+        good = mavlink.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(gcs.mav)
+        bad_crc = bytearray(good)
+        bad_crc[-1] ^= 0xFF
+        gcs.send_raw(bytes(bad_crc))  # would arm if the CRC were not checked
+        truncated = good[: len(good) // 2]
+        gcs.send_raw(truncated)
+        # A syntactically valid MAVLink 2 frame of a message id nobody defines (crc_extra unknown).
+        unknown = bytearray(good)
+        unknown[7:10] = (0xABCDE).to_bytes(3, "little")
+        gcs.send_raw(bytes(unknown))
+        # Out-of-range and unknown commands get a NACK, not silence and not a crash.
+        assert gcs.command(31337) == mavlink.MAV_RESULT_UNSUPPORTED
+        assert gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 5.0) == mavlink.MAV_RESULT_DENIED
+        assert gcs.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 99, 0) == mavlink.MAV_RESULT_UNSUPPORTED
+        assert gcs.command(mavlink.MAV_CMD_DO_SET_MODE, 0, 4, 3) == mavlink.MAV_RESULT_UNSUPPORTED
+        assert gcs.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 99999, 1000) == mavlink.MAV_RESULT_DENIED
+        assert gcs.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 32, -5) == mavlink.MAV_RESULT_DENIED
+        assert gcs.command(mavlink.MAV_CMD_REQUEST_MESSAGE, 4242) == mavlink.MAV_RESULT_DENIED
+        assert gcs.command(mavlink.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 6), -100.0) == mavlink.MAV_RESULT_DENIED
+        # NaN/inf everywhere in a setpoint and in a parameter must not poison the state.
+        gcs.send(mavlink.MAVLink_set_position_target_local_ned_message(
+            0, 1, 1, 1, 0, math.nan, math.nan, math.nan, math.inf, math.nan, 0, 0, 0, 0, 0, 0))
+        gcs.send(mavlink.MAVLink_param_set_message(1, 1, b"COM_OF_LOSS_T", math.nan, 9))
+        gcs.send(mavlink.MAVLink_param_set_message(1, 1, b"NO_SUCH_PARAM", 1.0, 9))
+        gcs.send(mavlink.MAVLink_param_request_read_message(1, 1, b"", 10_000))
+        # Commands addressed to another system are not ours to answer.
+        gcs.send(mavlink.MAVLink_command_long_message(7, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+        time.sleep(0.3)
+        state = launcher.state(1)
+        assert not state["armed"] and state["mode"] == "HOLD"
+        assert state["rx"]["rx_bad"] >= 3
+        assert launcher._thread is not None and launcher._thread.is_alive()
+        assert launcher.cores[0].p("COM_OF_LOSS_T") == 1.0
+        assert any("bad MAVLink" in r.message or "unknown" in r.message for r in caplog.records)
+        # Still fully functional for a proper client afterwards.
+        assert gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
+        assert gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0) == mavlink.MAV_RESULT_ACCEPTED
+    finally:
+        gcs.close()
+
+
+@pytest.mark.timeout(60)
+def test_parameter_protocol(make_launcher) -> None:
+    launcher = make_launcher(1)
+    gcs = RawGcs(launcher)
+    try:
+        gcs.send(mavlink.MAVLink_param_request_read_message(1, 1, b"MIS_TAKEOFF_ALT", -1))
+        pv = gcs.recv("PARAM_VALUE", pred=lambda m: m.param_id == "MIS_TAKEOFF_ALT")
+        assert pv is not None and pv.param_value == pytest.approx(2.5) and pv.param_type == 9
+        gcs.send(mavlink.MAVLink_param_set_message(1, 1, b"COM_OF_LOSS_T", 0.5, 9))
+        pv = gcs.recv("PARAM_VALUE", pred=lambda m: m.param_id == "COM_OF_LOSS_T")
+        assert pv is not None and pv.param_value == pytest.approx(0.5)
+        assert launcher.cores[0].p("COM_OF_LOSS_T") == 0.5
+        gcs.send(mavlink.MAVLink_param_request_list_message(1, 1))
+        names = set()
+        while (m := gcs.recv("PARAM_VALUE", timeout_s=0.5)) is not None:
+            names.add(m.param_id)
+        assert {"COM_DISARM_LAND", "MPC_LAND_SPEED", "NAV_DLL_ACT"} <= names
+    finally:
+        gcs.close()
+
+
+@pytest.mark.timeout(90)
+@pytest.mark.asyncio
+async def test_fault_hooks_python_api(make_launcher) -> None:
+    launcher = make_launcher(2)
+    async with mavsdk_vehicle(launcher.urls[0]) as drone:
+        tel, action = TelemetryAsync(drone), ActionAsync(drone)
+        await wait_healthy(tel)
+        await takeoff(action, tel, 3.0)
+
+        launcher.set_fault(1, "freeze_telemetry")
+        launcher.set_wind(WindParams(mean_mps=3.0, max_mps=3.0, direction_deg=90.0))  # pushes east
+        await asyncio.sleep(1.5)
+        a = await latest(tel.subscribe_position_velocity_ned())
+        await asyncio.sleep(0.5)
+        b = await latest(tel.subscribe_position_velocity_ned())
+        assert a.position.east_m == b.position.east_m  # frozen: same stale values keep coming
+        launcher.set_fault(1, "freeze_telemetry", on=False)
+        launcher.set_wind(WindParams(mean_mps=0.0, max_mps=0.0))
+
+        launcher.set_fault(1, "drop_telemetry")
+        await asyncio.sleep(0.3)
+        assert await count_for(tel.subscribe_position_velocity_ned(), 1.0) == 0
+        launcher.set_fault(1, "drop_telemetry", on=False)
+        assert await count_for(tel.subscribe_position_velocity_ned(), 1.0) > 10
+
+        launcher.set_fault(1, "nan_position")
+        pv = await first(tel.subscribe_position_velocity_ned(), lambda p: math.isnan(p.position.north_m), 3.0)
+        assert math.isnan(pv.position.down_m)
+        await first(tel.subscribe_health(), lambda h: not h.is_global_position_ok, 3.0)
+        launcher.set_fault(1, "nan_position", on=False)
+        await first(tel.subscribe_health(), lambda h: h.is_global_position_ok, 3.0)
+
+        launcher.set_fault(1, "sever")
+        for _ in range(60):  # MAVSDK declares the link lost after its heartbeat timeout (~3 s)
+            await asyncio.sleep(0.1)
+            if not await drone.is_connected():
+                break
+        assert not await drone.is_connected()
+        assert launcher.state(1)["armed"]  # the vehicle itself keeps flying its mode
+        launcher.set_fault(1, "sever", on=False)
+        await first(tel.subscribe_armed(), lambda a: a, 5.0)
+
+        launcher.set_fault(1, "drop_commands")
+        launcher.set_fault(1, "drop_commands", on=False)  # (a dropped command would hang destroy())
+        await action.land()
+        launcher.kill(2)
+        await asyncio.sleep(0.5)
+        assert launcher.state(2)["faults"]["killed"]
+        await first(tel.subscribe_armed(), lambda a: not a, 30.0)
+    with pytest.raises(ValueError):
+        launcher.set_fault(1, "no_such_fault")
+
+
+@pytest.mark.timeout(60)
+def test_cli_process_control_channel_and_sigint() -> None:
+    base = free_port_block(2)
+    ctrl = free_port_block(1)
+    proc = subprocess.Popen([sys.executable, "-m", "sitl", "--count", "2", "--base-port", str(base),
+                             "--control-port", str(ctrl)], cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        lines = [proc.stdout.readline() for _ in range(3)]  # type: ignore[union-attr]
+        assert f"udpin://0.0.0.0:{base}" in lines[0] and f"udpin://0.0.0.0:{base + 1}" in lines[1], lines
+        with ControlClient(ctrl) as c:
+            st = c.request(cmd="status")
+            assert st["ok"] and [v["sysid"] for v in st["vehicles"]] == [1, 2]
+            assert c.request(cmd="fault", vehicle=2, fault="drop_telemetry", on=True)["ok"]
+            assert c.request(cmd="status")["vehicles"][1]["faults"]["drop_telemetry"]
+            assert c.request(cmd="wind", mean_mps=2.0, direction_deg=45)["ok"]
+            assert c.request(cmd="gust", peak_mps=3.0, duration_s=1.0)["ok"]
+            assert c.request(cmd="param", vehicle=1, name="COM_OF_LOSS_T", value=0.5)["ok"]
+            assert c.request(cmd="kill", vehicle=2)["ok"]
+            bad = c.request(cmd="fault", vehicle=9, fault="sever")
+            assert not bad["ok"] and "9" in bad["error"]
+            c.sock.sendto(b"{not json", c.addr)
+            assert not json.loads(c.sock.recvfrom(65536)[0])["ok"]
+            assert c.request(cmd="status")["ok"]  # still alive
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=10)
+        assert proc.returncode == 0, out
+        assert "stopped" in out
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+@pytest.mark.timeout(30)
+def test_sigterm_stops_cleanly() -> None:
+    base = free_port_block(3)
+    proc = subprocess.Popen([sys.executable, "-m", "sitl", "--count", "3", "--base-port", str(base)],
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert "udpin" in proc.stdout.readline()  # type: ignore[union-attr]
+        time.sleep(0.5)
+        proc.terminate()
+        out, _ = proc.communicate(timeout=10)
+        assert proc.returncode == 0, out
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
