@@ -1,0 +1,116 @@
+"""Zenoh adapter: session from config, publishers, and subscribers bridged into asyncio.
+
+Zenoh calls subscriber callbacks on its own threads. The callback here only decodes (a few µs;
+malformed payloads are counted and dropped) and stores the message in a latest-value slot per
+key, then schedules one drain on the event loop with `loop.call_soon_threadsafe`. It never waits
+on the loop: if the loop is slow, newer samples overwrite older ones in the slot instead of queuing
+up, so a stalled agent catches up with the freshest state, not a backlog. The receive time is
+taken on the Zenoh thread (time.monotonic), the closest we get to the wire.
+
+Always `close()` the bus (the app and test fixtures do, also on errors): a session left open with
+a subscriber at interpreter exit hangs the process (see /work/shared/library-facts.md).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import zenoh
+
+from agent.config import ZenohSpec
+from agent.io.messages import Message, MessageError, decode, encode
+
+log = logging.getLogger("ddsmc.zenoh")
+
+Handler = Callable[[Any, float], None]
+"""handler(message, receive_time_monotonic), called on the event loop thread."""
+
+
+def zenoh_config(spec: ZenohSpec) -> zenoh.Config:
+    """Explicit endpoints, multicast scouting only when opted in (so test swarms never cross-talk)."""
+    c = zenoh.Config()
+    c.insert_json5("mode", json.dumps(spec.mode))
+    c.insert_json5("scouting/multicast/enabled", json.dumps(spec.multicast))
+    if spec.listen:
+        c.insert_json5("listen/endpoints", json.dumps(list(spec.listen)))
+    if spec.connect:
+        c.insert_json5("connect/endpoints", json.dumps(list(spec.connect)))
+    if spec.mode == "peer":
+        # Keep retrying endpoints whose peer is not up yet (agents start in any order).
+        c.insert_json5("connect/timeout_ms", "-1")
+    return c
+
+
+class ZenohBus:
+    def __init__(self, spec: ZenohSpec, loop: asyncio.AbstractEventLoop) -> None:
+        self.loop = loop
+        self.session = zenoh.open(zenoh_config(spec))
+        self._publishers: dict[str, Any] = {}
+        self._subscribers: list[Any] = []
+        self._slots: dict[str, tuple[Message, float, Handler]] = {}
+        self._lock = threading.Lock()
+        self._drain_scheduled = False
+        self.malformed = 0
+        self.received = 0
+        self.closed = False
+
+    # -- outgoing --------------------------------------------------------------------------
+    def publish(self, key: str, msg: Message) -> None:
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self._publishers[key] = self.session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.DROP, priority=zenoh.Priority.REAL_TIME)
+        pub.put(encode(msg))
+
+    # -- incoming --------------------------------------------------------------------------
+    def subscribe(self, key_expr: str, handler: Handler, accept: Callable[[Message], bool] | None = None) -> None:
+        def on_sample(sample: zenoh.Sample) -> None:  # Zenoh thread: never block here
+            recv_t = time.monotonic()
+            try:
+                msg = decode(sample.payload.to_bytes())
+            except MessageError as exc:
+                self.malformed += 1
+                log.debug("dropped malformed sample on %s: %s", sample.key_expr, exc)
+                return
+            if accept is not None and not accept(msg):
+                self.malformed += 1
+                return
+            with self._lock:
+                self.received += 1
+                self._slots[str(sample.key_expr)] = (msg, recv_t, handler)
+                if self._drain_scheduled:
+                    return
+                self._drain_scheduled = True
+            with contextlib.suppress(RuntimeError):  # the loop closed during shutdown
+                self.loop.call_soon_threadsafe(self._drain)
+
+        self._subscribers.append(self.session.declare_subscriber(key_expr, on_sample))
+
+    def _drain(self) -> None:
+        with self._lock:
+            slots, self._slots = self._slots, {}
+            self._drain_scheduled = False
+        for msg, recv_t, handler in slots.values():
+            handler(msg, recv_t)
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        for s in self._subscribers:
+            with contextlib.suppress(Exception):  # closing goes on whatever one entity says
+                s.undeclare()
+        self.session.close()
+
+    def __enter__(self) -> ZenohBus:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,98 @@
+"""The Zenoh adapter over real loopback sessions: delivery, latest-value coalescing, malformed drops,
+isolation between swarms on different ports."""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+import time
+
+import pytest
+
+from agent.config import ZenohSpec
+from agent.io.messages import Phase, StateMsg, state_key
+from agent.io.zenoh_bus import ZenohBus
+
+pytestmark = pytest.mark.timeout(30)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def st(i: int, seq: int) -> StateMsg:
+    return StateMsg(i, seq, time.time(), (1.0, 2.0, -10.0), (0.5, 0, 0), Phase.FORMATION, 1, True, False)
+
+
+async def wait_for(pred, timeout: float = 5.0) -> None:
+    t0 = time.monotonic()
+    while not pred():
+        if time.monotonic() - t0 > timeout:
+            raise TimeoutError
+        await asyncio.sleep(0.01)
+
+
+async def test_delivers_decoded_messages_with_receive_time_on_the_loop():
+    loop = asyncio.get_running_loop()
+    pa, pb = free_port(), free_port()
+    got: list[tuple[StateMsg, float]] = []
+    a = ZenohBus(ZenohSpec(listen=[f"tcp/127.0.0.1:{pa}"]), loop)
+    b = ZenohBus(ZenohSpec(listen=[f"tcp/127.0.0.1:{pb}"], connect=[f"tcp/127.0.0.1:{pa}"]), loop)
+    try:
+        b.subscribe(state_key("t", 1), lambda m, t: got.append((m, t)))
+        await asyncio.sleep(0.6)  # routes come up after ~0.5 s
+        before = time.monotonic()
+        for k in range(1, 6):
+            a.publish(state_key("t", 1), st(1, k))
+            await asyncio.sleep(0.02)
+        await wait_for(lambda: any(m.seq == 5 for m, _ in got))
+        assert all(isinstance(m, StateMsg) for m, _ in got)
+        assert all(t >= before for _, t in got)
+    finally:
+        a.close()
+        b.close()
+
+
+async def test_slow_loop_sees_only_the_latest_sample_per_key_and_malformed_are_dropped():
+    loop = asyncio.get_running_loop()
+    p = free_port()
+    got: list[StateMsg] = []
+    a = ZenohBus(ZenohSpec(listen=[f"tcp/127.0.0.1:{p}"]), loop)
+    b = ZenohBus(ZenohSpec(connect=[f"tcp/127.0.0.1:{p}"]), loop)
+    try:
+        b.subscribe("t/drone/*/state", lambda m, t: got.append(m))
+        await asyncio.sleep(0.6)
+        time.sleep(0.05)
+        got.clear()
+        # Block the loop while 50 samples arrive: the drain must hand over only the newest.
+        for k in range(1, 51):
+            a.publish(state_key("t", 2), st(2, k))
+        a.session.put(state_key("t", 2), b"garbage")
+        time.sleep(0.3)
+        await wait_for(lambda: bool(got))
+        await asyncio.sleep(0.05)
+        assert len(got) <= 2 and got[-1].seq == 50
+        assert b.malformed == 1
+    finally:
+        a.close()
+        b.close()
+
+
+async def test_sessions_on_other_ports_do_not_cross_talk():
+    loop = asyncio.get_running_loop()
+    p1, p2 = free_port(), free_port()
+    got: list[StateMsg] = []
+    a = ZenohBus(ZenohSpec(listen=[f"tcp/127.0.0.1:{p1}"]), loop)
+    b = ZenohBus(ZenohSpec(listen=[f"tcp/127.0.0.1:{p2}"]), loop)   # no connect, multicast off
+    try:
+        b.subscribe("t/**", lambda m, t: got.append(m))
+        await asyncio.sleep(0.6)
+        for k in range(10):
+            a.publish(state_key("t", 1), st(1, k + 1))
+        await asyncio.sleep(0.3)
+        assert got == []
+    finally:
+        a.close()
+        b.close()
