@@ -37,7 +37,9 @@ GROUND_CN = "ground"
 COMMANDER_CNS: tuple[str, ...] = (LEADER_CN, GROUND_CN)
 """Identities allowed to put commands and the leader's state (the ground station and the leader)."""
 
-_SWARM_RE = re.compile(r"^[A-Za-z0-9_-]+$")
+# Same rule as agent/config.py's swarm name: plain chunks separated by '/', no wildcards or '$'.
+_SWARM_RE = re.compile(r"^[A-Za-z0-9_-]+(/[A-Za-z0-9_-]+)*$")
+DEFAULT_TLS_DIR = Path("/etc/ddsmc/tls")
 
 # Messages every member may exchange to *receive* data: declaring subscribers and liveliness so routes
 # form. Without these, default-deny also blocks the route set-up and nothing is delivered to anyone.
@@ -57,7 +59,7 @@ def check_swarm_name(swarm: str) -> str:
     # The swarm name is the first chunk of every key expression: wildcards or slashes in it would
     # silently widen the ACL rules built from it.
     if not _SWARM_RE.match(swarm):
-        raise SecurityConfigError(f"swarm name {swarm!r}: use letters, digits, '-' and '_' only")
+        raise SecurityConfigError(f"swarm name {swarm!r}: use chunks of letters, digits, '-' and '_' joined by '/'")
     return swarm
 
 
@@ -186,6 +188,46 @@ def node_config(*, swarm: str, drone_ids: Iterable[int], ca_certificate: str | P
     if acl:
         cfg["access_control"] = access_control_config(swarm, drone_ids, commanders=commanders)
     return cfg
+
+
+def tls_files(common_name: str, tls_dir: str | Path = DEFAULT_TLS_DIR) -> tuple[Path, Path, Path]:
+    """(CA certificate, node certificate, node key) in the layout `ddsmc certs` and install.sh use."""
+    d = Path(tls_dir)
+    return d / "ca.pem", d / f"{common_name}.pem", d / f"{common_name}-key.pem"
+
+
+def tls_file_problems(common_name: str, tls_dir: str | Path = DEFAULT_TLS_DIR) -> list[str]:
+    """What is missing or unsafe about a node's TLS files (empty: ready to fly)."""
+    problems = []
+    for path in tls_files(common_name, tls_dir):
+        if not path.is_file():
+            problems.append(f"{path}: missing")
+    key = tls_files(common_name, tls_dir)[2]
+    if key.is_file() and key.stat().st_mode & 0o004:
+        problems.append(f"{key}: private key is world-readable (chmod 0640, group ddsmc)")
+    if (Path(tls_dir) / "ca-key.pem").exists():
+        problems.append(f"{Path(tls_dir) / 'ca-key.pem'}: the CA key must not be on a node (it can mint identities)")
+    return problems
+
+
+def uses_tls(endpoints: Iterable[str]) -> bool:
+    return any(ep.startswith("tls/") for ep in endpoints)
+
+
+def node_security(swarm: str, common_name: str, drone_ids: Iterable[int], *,
+                  tls_dir: str | Path = DEFAULT_TLS_DIR, acl: bool = True,
+                  verify_name_on_connect: bool = True) -> dict[str, Any]:
+    """Only the security sections for one node, to merge into a config the caller already built.
+
+    This is the agent's integration point: agent/io/zenoh_bus.py, when its endpoints are `tls/…`, calls
+    ``apply_settings(config, node_security(cfg.swarm, drone_cn(cfg.drone_id), plan.ids))``.
+    """
+    ca, cert, key = tls_files(common_name, tls_dir)
+    frag: dict[str, Any] = {"transport": {"link": {"tls": tls_config(ca, cert, key,
+                                                                       verify_name_on_connect=verify_name_on_connect)}}}
+    if acl:
+        frag["access_control"] = access_control_config(swarm, drone_ids)
+    return frag
 
 
 def zenoh_settings(fragment: Mapping[str, Any], prefix: str = "") -> list[tuple[str, str]]:

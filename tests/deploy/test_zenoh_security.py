@@ -179,7 +179,7 @@ def test_acl_fragment_shape():
         assert set(p["rules"]) <= set(rules) and set(p["subjects"]) <= set(subjects)
 
 
-@pytest.mark.parametrize("bad", ["a/b", "sw*", "", "sw/**"])
+@pytest.mark.parametrize("bad", ["sw*", "", "sw/**", "a//b", "a/$*", "/sw"])
 def test_swarm_name_with_key_syntax_is_refused(bad):
     with pytest.raises(zs.SecurityConfigError):
         zs.access_control_config(bad, [1])
@@ -232,3 +232,27 @@ def test_node_cert_names_and_usages(tmp_path):
     assert ExtendedKeyUsageOID.SERVER_AUTH in eku and ExtendedKeyUsageOID.CLIENT_AUTH in eku
     ca_cert = x509.load_pem_x509_certificate(ca.cert_pem)
     cert.verify_directly_issued_by(ca_cert)
+
+
+def test_nested_swarm_name_is_allowed():
+    acl = zs.access_control_config("lab/field", [1])
+    assert {"lab/field/drone/1/state"} == {k for r in acl["rules"] for k in r["key_exprs"] if "drone/1" in k}
+
+
+def test_node_security_uses_the_installed_layout(tmp_path):
+    frag = zs.node_security("sw", "drone-2", [1, 2], tls_dir=tmp_path)
+    tls = frag["transport"]["link"]["tls"]
+    assert tls["listen_certificate"] == str(tmp_path / "drone-2.pem")
+    assert tls["connect_private_key"] == str(tmp_path / "drone-2-key.pem")
+    assert tls["root_ca_certificate"] == str(tmp_path / "ca.pem")
+    assert frag["access_control"]["enabled"] is True
+
+
+def test_tls_file_problems(tmp_path):
+    assert len(zs.tls_file_problems("drone-1", tmp_path)) == 3
+    zs.write_swarm_certificates(tmp_path, "sw", [1])
+    problems = zs.tls_file_problems("drone-1", tmp_path)
+    assert problems == [f"{tmp_path / 'ca-key.pem'}: the CA key must not be on a node (it can mint identities)"]
+    (tmp_path / "ca-key.pem").unlink()
+    (tmp_path / "drone-1-key.pem").chmod(0o644)
+    assert "world-readable" in " ".join(zs.tls_file_problems("drone-1", tmp_path))

@@ -1,0 +1,34 @@
+# Drone 1 on a Jetson Orin NX; install as /etc/ddsmc/drone-1.yaml and run ddsmc-agent@1.
+# Check it on the ground first: `ddsmc config check configs/field/drone-1.yaml`.
+swarm: field
+drone_id: 1
+mavlink:
+  # Flight controller TELEM2 at 921600 baud (PX4: MAV_1_CONFIG=TELEM 2, SER_TEL2_BAUD=921600,
+  # MAV_1_MODE=Onboard; MAV_SYS_ID=1: every drone needs its own system id).
+  url: serial:///dev/ttyTHS1:921600
+  connect_timeout_s: 60
+origin:
+  # The swarm's common NED origin (set to the take-off field; every drone and the leader use the same).
+  lat_deg: 47.397742
+  lon_deg: 8.545594
+  alt_m: 488.0
+zenoh:
+  # TLS only (mutual, CN drone-1); the certificate must list 10.42.0.11 (ddsmc certs --host drone-1=10.42.0.11).
+  # Every node listens; drone N dials the ground station and drones 1..N-1, so the mesh has one link
+  # per pair and drone-to-drone traffic survives the loss of the ground station.
+  mode: peer
+  listen:
+    - tls/0.0.0.0:7447
+  connect:
+    - tls/10.42.0.1:7447
+rate_hz: 50
+telemetry_rate_hz: 50
+timeouts:
+  neighbour_s: 0.5
+  own_state_s: 0.3
+  leader_s: 0.5
+  hold_before_land_s: 20
+auto_takeoff: false
+on_shutdown: hold
+formation:
+  scenario: swarm.yaml
