@@ -8,6 +8,7 @@ which other seeds share the batch.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -42,7 +43,8 @@ class BatchResult:
 
 
 def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str, Any] | None = None,
-             seeds: list[int] | None = None, record: bool = False) -> BatchResult:
+             seeds: list[int] | None = None, record: bool = False,
+             progress: Callable[[float], None] | None = None) -> BatchResult:
     kind = controller or scenario.controller.type
     gains = scenario.controller.gains if gains is None else gains
     seeds = list(scenario.seeds if seeds is None else seeds)
@@ -50,7 +52,7 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
     m = S * n
     dt = scenario.dt
     sub = scenario.substeps
-    N = int(round(scenario.duration_s * scenario.rate_hz)) + 1
+    N = round(scenario.duration_s * scenario.rate_hz) + 1
 
     graph = scenario.graph()
     A, b = graph.adjacency, graph.leader_links
@@ -75,11 +77,17 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
     errors = np.empty((S, N))
     rec = record
     if rec:
-        pos_r = np.empty((N, n, 3)); lead_r = np.empty((N, 3)); off_r = np.empty((N, n, 3))
-        phi_r = np.full((N, n, 6), np.nan); dh_r = np.full((N, n, 6), np.nan); cmd_r = np.empty((N, n, 3))
+        pos_r, off_r, cmd_r = np.empty((N, n, 3)), np.empty((N, n, 3)), np.empty((N, n, 3))
+        lead_r = np.empty((N, 3))
+        phi_r, dh_r = np.full((N, n, 6), np.nan), np.full((N, n, 6), np.nan)
 
+    phi_max = 0.0
+    d_max = 0.0
+    report_every = max(1, round(scenario.rate_hz))
     for k in range(N):
         t = k * dt
+        if progress is not None and k % report_every == 0:
+            progress(t)
         while next_change < len(changes) and changes[next_change].t_s <= t + 1e-9:
             ch = changes[next_change]
             idx = [s_i * n + ids.index(i) for s_i in range(S) for i in ch.drones]
@@ -96,15 +104,17 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
         xi_d = graph.degrees[:, None] * d - A @ d
         out = law.step(LawInputs(xi_p=xi_p.reshape(m, 3), xi_q=xi_q.reshape(m, 3), eps=eps.reshape(m, 3),
                                  deg=deg, xi_d=np.tile(xi_d, (S, 1))))
+        if "phi" in out.diagnostics:
+            phi_max = max(phi_max, float(np.abs(out.diagnostics["phi"]).max()))
+            d_max = max(d_max, float(np.abs(out.diagnostics["d_hat"]).max()))
         if rec:
-            pos_r[k] = p_true[0]; lead_r[k] = p0; off_r[k] = d; cmd_r[k] = out.command[:n]
+            pos_r[k], lead_r[k], off_r[k], cmd_r[k] = p_true[0], p0, d, out.command[:n]
             if "phi" in out.diagnostics:
-                phi_r[k] = out.diagnostics["phi"][:n]; dh_r[k] = out.diagnostics["d_hat"][:n]
+                phi_r[k], dh_r[k] = out.diagnostics["phi"][:n], out.diagnostics["d_hat"][:n]
         if k == N - 1:
             break
         w = wind.velocity(plant.position.reshape(S, n, 3), t).reshape(m, 3)
-        for _ in range(sub):
-            plant.step(out.command, w)
+        plant.step(out.command, w, substeps=sub)
 
     gust_times = [g.t_s for g in scenario.wind.all_gusts()]
     metrics = flight_metrics(t_arr, errors, seeds, scenario.event_times(),
@@ -112,7 +122,8 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
     metrics["controller"] = kind
     metrics["scenario"] = scenario.name
     metrics["seeds"] = seeds
-    res = BatchResult(scenario=scenario, controller=kind, t=t_arr, errors=errors, metrics=metrics)
+    res = BatchResult(scenario=scenario, controller=kind, t=t_arr, errors=errors, metrics=metrics,
+                      extra={"phi_max": phi_max, "d_hat_max": d_max})
     if rec:
         res.positions, res.leader, res.offsets = pos_r, lead_r, off_r
         res.phi, res.d_hat, res.commands = phi_r, dh_r, cmd_r

@@ -137,46 +137,45 @@ class PointMassPlant:
         out[:, 2] = np.clip(v[:, 2], -self._v_z, self._v_z)
         return out
 
-    def step(self, velocity_setpoint: FloatArray, wind: FloatArray) -> None:
-        """Advance every vehicle by dt under its velocity setpoint (m, 3) and local wind (m, 3)."""
+    def step(self, velocity_setpoint: FloatArray, wind: FloatArray, substeps: int = 1) -> None:
+        """Advance every vehicle by substeps·dt under a velocity setpoint (m, 3) and local wind (m, 3),
+        both held constant over the substeps (zero-order hold, as a 50 Hz setpoint is in PX4)."""
         dt = self.dt
         sp = self.limit_setpoint(np.asarray(velocity_setpoint, float).reshape(self.m, 3))
-        # Latency: a ring buffer of past setpoints, read per vehicle at its own delay.
+        wind = np.asarray(wind, float).reshape(self.m, 3)
         n_buf = self._buffer.shape[0]
-        self._head = (self._head + 1) % n_buf
+        rows = np.arange(self.m)
         if not self._buffer_filled:
             # Before the first command the vehicle has held its initial setpoint (zero velocity).
             self._buffer[:] = 0.0
             self._buffer_filled = True
-        self._buffer[self._head] = sp
-        delayed = self._buffer[(self._head - self._delay_steps) % n_buf, np.arange(self.m)]
-
-        err = delayed - self.velocity
-        raw = self._kp * err + self.integrator
-        acc = self._limit_acceleration(raw)
-        if self._jerk is not None:
-            dj = (self._jerk * dt)[:, None]
-            acc = self._limit_acceleration(self.acceleration_command + np.clip(acc - self.acceleration_command, -dj, dj))
-        # Conditional integration (anti-windup): integrate only on axes the limiter left alone.
-        unsaturated = np.abs(acc - raw) < 1e-9
-        self.integrator = self.integrator + np.where(unsaturated, self._ki * err * dt, 0.0)
-        self.acceleration_command = acc
-
-        air = self.velocity - wind
-        drag = self._drag * air
-        if self._any_qdrag:
-            drag = drag + self._qdrag * np.linalg.norm(air, axis=1, keepdims=True) * air
-        self.acceleration = acc - drag
-        self.velocity = self.velocity + self.acceleration * dt
-        self.position = self.position + self.velocity * dt
+        for _ in range(substeps):
+            # Latency: a ring buffer of past setpoints, read per vehicle at its own delay.
+            self._head = (self._head + 1) % n_buf
+            self._buffer[self._head] = sp
+            delayed = self._buffer[(self._head - self._delay_steps) % n_buf, rows] if n_buf > 1 else sp
+            err = delayed - self.velocity
+            raw = self._kp * err + self.integrator
+            acc = self._limit_acceleration(raw)
+            if self._jerk is not None:
+                dj = (self._jerk * dt)[:, None]
+                prev = self.acceleration_command
+                acc = self._limit_acceleration(prev + np.minimum(np.maximum(acc - prev, -dj), dj))
+            # Conditional integration (anti-windup): integrate only on axes the limiter left alone.
+            self.integrator += np.where(np.abs(acc - raw) < 1e-9, self._ki * err * dt, 0.0)
+            self.acceleration_command = acc
+            air = self.velocity - wind
+            drag = self._drag * air
+            if self._any_qdrag:
+                drag += self._qdrag * np.linalg.norm(air, axis=1, keepdims=True) * air
+            self.acceleration = acc - drag
+            self.velocity = self.velocity + self.acceleration * dt
+            self.position = self.position + self.velocity * dt
 
     def _limit_acceleration(self, a: FloatArray) -> FloatArray:
         h = np.hypot(a[:, 0], a[:, 1])
-        scale = np.minimum(1.0, self._a_xy / np.maximum(h, 1e-12))
-        out = np.empty_like(a)
-        out[:, 0] = a[:, 0] * scale
-        out[:, 1] = a[:, 1] * scale
-        out[:, 2] = np.clip(a[:, 2], -self._a_z, self._a_z)
+        out = a * np.minimum(1.0, self._a_xy / np.maximum(h, 1e-12))[:, None]
+        out[:, 2] = np.minimum(np.maximum(a[:, 2], -self._a_z), self._a_z)
         return out
 
     def reset_integrators(self, indices: Sequence[int] | None = None) -> None:

@@ -22,8 +22,9 @@ from agent.control.law import CommandLimits, LawInputs, LawOutput, finite_rows
 
 @dataclass(frozen=True)
 class BaselineGains:
-    kp: float = 2.0        # 1/s
-    kv: float = 0.5        # dimensionless velocity-error feedback
+    # Defaults tuned on configs/experiments/tuning.yaml by `python -m sitl.tuning`, same budget as DDSMC.
+    kp: float = 6.7272     # 1/s
+    kv: float = 1.834      # dimensionless velocity-error feedback
     ki: float = 0.0        # 1/s^2 integral on ξ_p (0: pure PD)
     tau_nominal_s: float = 0.25
     i_limit: float = 2.0   # m/s, anti-windup bound on the integral's velocity contribution
@@ -39,6 +40,10 @@ class BaselineGains:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+# "baseline+I": the same law with integral action, tuned by the same procedure (bench/tuning.json).
+BASELINE_I_GAINS: dict[str, float] = {"kp": 4.7568, "kv": 0.8409, "ki": 2.0}
 
 
 class ConsensusPD:
@@ -61,7 +66,7 @@ class ConsensusPD:
 
     def step(self, inputs: LawInputs) -> LawOutput:
         g, dt = self.gains, self.dt
-        ok = finite_rows(inputs.xi_p, inputs.xi_q, inputs.eps, inputs.deg) & (inputs.deg > 0)
+        ok = finite_rows(inputs.xi_p, inputs.xi_q, inputs.eps, inputs.deg, inputs.xi_d) & (inputs.deg > 0)
         okc = ok[:, None]
         deg = np.where(ok, inputs.deg, 1.0)[:, None]
         xi_p = np.where(okc, inputs.xi_p, 0.0)

@@ -36,7 +36,9 @@ from agent.control.sliding import IntegralSlidingSurface, SlidingGains
 class DDSMCGains:
     """User-facing gains (scenario `controller.gains`). Units in each comment."""
 
-    k1p: float = 2.5          # 1/s, position-row proportional rate (paper k1,p)
+    # Defaults: tuned once on configs/experiments/tuning.yaml by `python -m sitl.tuning` (bench/tuning.json);
+    # the paper's printed values are k1p = 2.5, k1q = 1.5, h = 2e-4.
+    k1p: float = 5.0          # 1/s, position-row proportional rate (paper k1,p)
     k1q: float = 1.5          # per step, velocity-row gain (paper k1,q)
     k2p: float = 0.1          # 1/s, position-row fractional-power gain (paper k2,p)
     k2q: float = 0.05         # per step (paper k2,q)
@@ -53,12 +55,18 @@ class DDSMCGains:
     phi_bounds: tuple[float, float] | None = (0.5, 2.0)
     dead_zone: float = 0.2
     filter_time_s: float = 1.0
+    adapt_velocity_row: bool = False  # the velocity row's one-step model is not identifiable (docs/controller.md)
+    model_input: str = "command"      # command: position row regressed on the setpoint sent; row: on u_p (paper)
     # observer (Eq. 20)
-    h_p: float = 0.02
+    h_p: float = 0.2
     h_q: float = 0.0
     eso: bool = True
     eso_include_delta: bool = False
     eso_limit: float = 5.0
+    eso_lag_s: float = 0.3    # s, velocity-loop lag used by the observer's and estimator's data model (0: one-step)
+    eso_freeze_saturated: bool = True
+    learn_gate_m: float | None = 0.5  # m: the ESO learns only while |ξ_p|/l̄ is below this (None: always)
+    gate_estimator: bool = True       # the same gate (and saturation freeze) for the PJM estimator
     # switching law (Eq. 24); position-row values are rates (scaled by Ts), velocity-row per step
     switching: bool = True
     lambda_sp: float = 0.05
@@ -101,13 +109,15 @@ class DDSMC:
         est_gains = EstimatorGains(eta=g.eta, mu=g.mu, reset_threshold=g.reset_threshold, initial=1.0,
                                    adapt=g.adapt, bounds=g.phi_bounds if g.estimator == "pjm" else None,
                                    dead_zone=g.dead_zone if g.estimator == "pjm" else 0.0,
-                                   filter_time_s=g.filter_time_s if g.estimator == "pjm" else 0.0)
+                                   filter_time_s=g.filter_time_s if g.estimator == "pjm" else 0.0,
+                                   lag_s=g.eso_lag_s if g.estimator == "pjm" else 0.0,
+                                   rows=(True, g.adapt_velocity_row) if g.estimator == "pjm" else (True, True))
         est_cls = {"pjm": PseudoJacobianEstimator, "mfac": StandardMFACEstimator}[g.estimator]
         self.estimator = est_cls(est_gains, m, dt)
         self.delta = np.full(6, g.delta)
         self.observer = ExtendedStateObserver(
             ObserverGains(h_p=g.h_p, h_q=g.h_q, include_delta=g.eso_include_delta, limit=g.eso_limit,
-                          enabled=g.eso), m, self.delta)
+                          enabled=g.eso, lag_s=g.eso_lag_s), m, self.delta, dt)
         self.surface = IntegralSlidingSurface(
             SlidingGains(k1=(g.k1p * dt, g.k1q), k2=(g.k2p * dt, g.k2q), gamma1=g.gamma1,
                          lambda_s=(g.lambda_sp * dt, g.lambda_sq), boundary=g.boundary,
@@ -135,6 +145,7 @@ class DDSMC:
         self._u_prev2 = np.zeros((m, 6))
         self._xi_prev = np.zeros((m, 6))
         self._phi_prev = np.ones((m, 6))
+        self._sat_prev = np.zeros((m, 1), dtype=bool)
 
     # -- one sample -----------------------------------------------------------------------------
     def step(self, inputs: LawInputs) -> LawOutput:
@@ -163,9 +174,22 @@ class DDSMC:
         dxi_n = (xi - self._xi_prev) / phi0
         du = self._u_prev - self._u_prev2
 
+        if g.learn_gate_m is not None:
+            # Dead zone on the tracking error (robust adaptive control's dead-zone modification):
+            # a drone metres out of formation is limited by its acceleration and lag, and what
+            # the one-step model misses there is not a disturbance; learning it winds up d̂.
+            gate = np.sqrt(np.einsum("ij,ij->i", xi_p, xi_p)) < g.learn_gate_m * deg
+            eso_mask = hist_c & gate[:, None]
+        else:
+            eso_mask = hist_c
+        if g.eso_freeze_saturated:
+            # Anti-windup: while the last command saturated, the drone could not do what the model
+            # was told; that shortfall is not a disturbance to learn.
+            eso_mask = eso_mask & ~self._sat_prev
+        est_mask = eso_mask if g.gate_estimator else hist_c
         if np.any(hist):
-            self.estimator.update(y_n, self._u_prev, dxi_n, du, hist_c)
-            self.observer.update(y_n, self._u_prev, self._phi_prev, hist_c)
+            self.estimator.update(y_n, self._u_prev, dxi_n, du, est_mask)
+            self.observer.update(y_n, self._u_prev, self._phi_prev, eso_mask)
         phi = self.estimator.phi
         d_hat = self.observer.d_hat
 
@@ -195,9 +219,13 @@ class DDSMC:
         self._prev_eps = np.where(okc, eps, self._prev_eps)
         self._prev_deg = np.where(ok, deg, self._prev_deg)
         self._u_prev2 = np.where(okc, self._u_prev, self._u_prev2)
-        self._u_prev = np.where(okc, u, self._u_prev)
+        # What the data model's input was: for the position row, the setpoint the drone actually got
+        # (v = u_p + u_q after limits: the drone moves with all of it), or u_p as the paper writes.
+        u_model = np.concatenate([command, u[:, 3:]], axis=1) if g.model_input == "command" else u
+        self._u_prev = np.where(okc, u_model, self._u_prev)
         self._xi_prev = np.where(okc, xi, self._xi_prev)
         self._phi_prev = np.where(okc, phi, self._phi_prev)
+        self._sat_prev = saturated[:, None].copy()
         # A drone with bad inputs loses its history: its next good sample starts a fresh increment.
         self._have_prev = okc.copy()
 
@@ -223,4 +251,4 @@ class DDSMC:
 
 
 _HISTORY = ("_have_prev", "_prev_motion", "_prev_eps", "_prev_eps2", "_prev_deg", "_u_prev", "_u_prev2",
-            "_xi_prev", "_phi_prev")
+            "_xi_prev", "_phi_prev", "_sat_prev")

@@ -13,8 +13,10 @@ Paper, Eq. 17, element-wise on the diagonal:
 Additions beyond the paper, each optional and measured in docs/controller.md:
   - `bounds`: projection of φ̃ onto [lo, hi] (Lemma 1 assumes a bounded PJM; this enforces it);
   - `dead_zone`: no update while |u(k-1)| is below it: without excitation the ratio y/u is noise;
-  - `filter_time_s`: regress low-passed y on low-passed u, so the inner loop's lag (about
-    τ + latency, a dozen samples at 50 Hz) does not read as a small gain.
+  - `lag_s`: regress y on the input passed through a first-order lag (τ + latency of the
+    velocity loop, about a dozen samples at 50 Hz), so the lag does not read as a small gain
+    during every acceleration (the same lag model as the observer's);
+  - `filter_time_s`: then low-pass both signals, so sensor noise in y does not drive Φ̂.
 """
 
 from __future__ import annotations
@@ -37,6 +39,9 @@ class EstimatorGains:
     bounds: tuple[float, float] | None = (0.3, 3.0)
     dead_zone: float = 0.0
     filter_time_s: float = 0.0
+    lag_s: float = 0.0
+    rows: tuple[bool, bool] = (True, True)
+    """Which rows (position, velocity) adapt; a frozen row keeps its initial value."""
 
 
 class PseudoJacobianEstimator:
@@ -47,12 +52,15 @@ class PseudoJacobianEstimator:
         self.m = m
         self.dt = dt
         self._alpha = 1.0 if gains.filter_time_s <= 0 else dt / (gains.filter_time_s + dt)
+        self._beta = 1.0 if gains.lag_s <= 0 else dt / (gains.lag_s + dt)
+        self._rows = np.array([gains.rows[0]] * 3 + [gains.rows[1]] * 3)
         self.reset()
 
     def reset(self) -> None:
         self.phi = np.full((self.m, 6), self.gains.initial)
         self._y_f = np.zeros((self.m, 6))
         self._u_f = np.zeros((self.m, 6))
+        self._u_lag = np.zeros((self.m, 6))
 
     def update(self, y_norm: FloatArray, u_prev: FloatArray, dxi_norm: FloatArray, du_prev: FloatArray,
                mask: FloatArray) -> FloatArray:
@@ -64,6 +72,9 @@ class PseudoJacobianEstimator:
         g = self.gains
         if not g.adapt:
             return self.phi
+        if self._beta < 1.0:
+            self._u_lag = np.where(mask, self._u_lag + self._beta * (u_prev - self._u_lag), self._u_lag)
+            u_prev = self._u_lag
         if self._alpha < 1.0:
             self._y_f = np.where(mask, self._y_f + self._alpha * (y_norm - self._y_f), self._y_f)
             self._u_f = np.where(mask, self._u_f + self._alpha * (u_prev - self._u_f), self._u_f)
@@ -77,16 +88,18 @@ class PseudoJacobianEstimator:
         phi = np.where(np.abs(phi) <= g.reset_threshold, g.initial, phi)
         if g.bounds is not None:
             phi = np.minimum(np.maximum(phi, g.bounds[0]), g.bounds[1])
-        self.phi = np.where(mask, phi, self.phi)
+        self.phi = np.where(mask & self._rows, phi, self.phi)
         return self.phi
 
     def snapshot(self) -> dict[str, FloatArray]:
-        return {"phi": self.phi.copy(), "y_f": self._y_f.copy(), "u_f": self._u_f.copy()}
+        return {"phi": self.phi.copy(), "y_f": self._y_f.copy(), "u_f": self._u_f.copy(),
+                "u_lag": self._u_lag.copy()}
 
     def restore(self, snap: dict[str, FloatArray]) -> None:
         self.phi = snap["phi"].copy()
         self._y_f = snap["y_f"].copy()
         self._u_f = snap["u_f"].copy()
+        self._u_lag = snap["u_lag"].copy()
 
 
 class StandardMFACEstimator(PseudoJacobianEstimator):

@@ -11,6 +11,14 @@ The paper predicts with (Φ̂ + δ) u. With that predictor d̂ converges to -δ�
 docs/controller.md) predicts with Φ̂ u, and the observer then acts as integral action on the
 model mismatch, which is what rejects a steady wind that the inner loop does not.
 `limit` bounds |d̂| (anti-windup while the command saturates or the drone sits on the ground).
+
+`lag_s` (beyond the paper): the prediction uses the input passed through a first-order lag of
+that time constant, u_lag, instead of u(k-1). The drone's velocity loop follows a setpoint
+only after τ + latency (about 13 samples at 50 Hz); read through the one-step model, that lag
+looks like a disturbance during every transient, and an integrating observer winds up on it
+(measured: a 5x longer settling). With the lag in the predictor, d̂ learns only what the lag
+does not explain: wind, drag and gain errors. The lag needs no model accuracy to help: at 2x
+the true value it still removes most of the transient innovation (docs/controller.md).
 """
 
 from __future__ import annotations
@@ -30,23 +38,29 @@ class ObserverGains:
     include_delta: bool = False
     limit: float = 5.0
     enabled: bool = True
+    lag_s: float = 0.0
 
 
 class ExtendedStateObserver:
-    def __init__(self, gains: ObserverGains, m: int, delta: FloatArray) -> None:
+    def __init__(self, gains: ObserverGains, m: int, delta: FloatArray, dt: float) -> None:
         self.gains = gains
         self.m = m
+        self._alpha = 1.0 if gains.lag_s <= 0 else dt / (gains.lag_s + dt)
         self.H = np.array([gains.h_p] * 3 + [gains.h_q] * 3)
         self.delta = delta if gains.include_delta else np.zeros(6)
         self.reset()
 
     def reset(self) -> None:
         self.d_hat = np.zeros((self.m, 6))
+        self.u_lag = np.zeros((self.m, 6))
 
     def update(self, y_norm: FloatArray, u_prev: FloatArray, phi_prev: FloatArray, mask: FloatArray) -> FloatArray:
         """Correct d̂ with the innovation of the one-step prediction made at k-1 (where mask is true)."""
         if not self.gains.enabled:
             return self.d_hat
+        if self._alpha < 1.0:
+            self.u_lag = np.where(mask, self.u_lag + self._alpha * (u_prev - self.u_lag), self.u_lag)
+            u_prev = self.u_lag
         y_pred = (phi_prev + self.delta) * u_prev + self.d_hat
         lim = self.gains.limit
         d_new = np.minimum(np.maximum(self.d_hat + self.H * (y_norm - y_pred), -lim), lim)
@@ -54,7 +68,8 @@ class ExtendedStateObserver:
         return self.d_hat
 
     def snapshot(self) -> dict[str, FloatArray]:
-        return {"d_hat": self.d_hat.copy()}
+        return {"d_hat": self.d_hat.copy(), "u_lag": self.u_lag.copy()}
 
     def restore(self, snap: dict[str, FloatArray]) -> None:
         self.d_hat = snap["d_hat"].copy()
+        self.u_lag = snap["u_lag"].copy()

@@ -1,0 +1,37 @@
+# Everything a fresh machine with Python 3.11+ needs. `make demo` and `make test` do all set-up.
+PYTHON ?= python3
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+
+.PHONY: demo test lint bench paper tune soak clean install
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev,viz]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/ddsmc demo
+
+test: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/python -m pytest -q
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+
+bench: $(STAMP)
+	$(BIN)/python bench/run.py
+
+paper: $(STAMP)
+	$(BIN)/ddsmc experiment --paper --out out/paper
+
+tune: $(STAMP)
+	$(BIN)/python -m sitl.tuning configs/experiments/tuning.yaml
+
+clean:
+	rm -rf $(VENV) out .pytest_cache .ruff_cache

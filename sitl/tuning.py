@@ -1,0 +1,117 @@
+"""One tuning procedure for every controller: the same objective, search and budget.
+
+Deterministic coordinate search in log-space: from the initial gains, try each free gain
+multiplied and divided by a factor; keep any improvement; when a full sweep improves nothing,
+shrink the factor (2 -> √2 -> 2^¼ ...). Stops after `budget` evaluations. The objective is
+measured on the tuning scenario's seeds only (the paper suite reports on other seeds):
+
+    J = mean_t error(t) + 2 · mean_{t >= 15 s} error(t)      (1e3 if the flight diverges)
+
+so both the transient and the steady state count. `python -m sitl.tuning` reruns the tuning
+that produced the defaults in agent/control/{ddsmc,baseline}.py and prints the table.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agent.scenario import Scenario, load_scenario
+from sitl.batch import simulate
+
+
+@dataclass(frozen=True)
+class FreeGain:
+    name: str
+    initial: float
+    lo: float
+    hi: float
+
+
+@dataclass
+class TuningResult:
+    controller: str
+    gains: dict[str, Any]
+    objective: float
+    evaluations: int
+    history: list[tuple[dict[str, Any], float]] = field(default_factory=list)
+
+
+def objective(scenario: Scenario, controller: str, gains: dict[str, Any]) -> float:
+    res = simulate(scenario, controller, gains=gains)
+    if res.metrics["diverged"]:
+        return 1e3
+    mean_curve = res.errors.mean(axis=0)
+    steady = mean_curve[res.t >= 15.0]
+    return float(mean_curve.mean() + 2.0 * (steady.mean() if steady.size else 0.0))
+
+
+def coordinate_search(evaluate: Callable[[dict[str, Any]], float], free: list[FreeGain],
+                      fixed: dict[str, Any], budget: int, controller: str) -> TuningResult:
+    current = {g.name: g.initial for g in free}
+    best = evaluate({**fixed, **current})
+    history = [(dict(current), best)]
+    n_eval = 1
+    factor = 2.0
+    while n_eval < budget:
+        improved = False
+        for g in free:
+            for direction in (factor, 1.0 / factor):
+                if n_eval >= budget:
+                    break
+                trial = dict(current)
+                trial[g.name] = float(np.clip(current[g.name] * direction, g.lo, g.hi))
+                if math.isclose(trial[g.name], current[g.name]):
+                    continue
+                value = evaluate({**fixed, **trial})
+                n_eval += 1
+                history.append((dict(trial), value))
+                if value < best:
+                    best, current, improved = value, trial, True
+                    break
+        if not improved:
+            factor = math.sqrt(factor)
+            if factor < 1.05:
+                break
+    return TuningResult(controller, {**fixed, **{k: round(v, 4) for k, v in current.items()}}, best, n_eval, history)
+
+
+SEARCH_SPACES: dict[str, tuple[list[FreeGain], dict[str, Any]]] = {
+    "ddsmc": ([FreeGain("k1p", 2.5, 0.5, 30.0), FreeGain("k1q", 1.5, 0.05, 5.0),
+               FreeGain("h_p", 0.02, 1e-4, 0.2), FreeGain("eta", 0.2, 0.01, 1.0)], {}),
+    "baseline": ([FreeGain("kp", 2.0, 0.5, 30.0), FreeGain("kv", 0.5, 0.05, 5.0)], {}),
+    "baseline+I": ([FreeGain("kp", 2.0, 0.5, 30.0), FreeGain("kv", 0.5, 0.05, 5.0),
+                    FreeGain("ki", 0.5, 0.01, 10.0)], {}),
+}
+BUDGET = 40
+
+
+def tune(scenario: Scenario, name: str, budget: int = BUDGET) -> TuningResult:
+    free, fixed = SEARCH_SPACES[name]
+    kind = "baseline" if name.startswith("baseline") else name
+    return coordinate_search(lambda g: objective(scenario, kind, g), free, fixed, budget, name)
+
+
+def main(argv: list[str]) -> int:
+    path = argv[0] if argv else "configs/experiments/tuning.yaml"
+    scenario = load_scenario(path)
+    results = {}
+    for name in ("ddsmc", "baseline", "baseline+I"):
+        r = tune(scenario, name)
+        results[name] = {"gains": r.gains, "objective": r.objective, "evaluations": r.evaluations}
+        print(f"{name:11s} J={r.objective:.4f} after {r.evaluations} evaluations: {r.gains}", flush=True)
+    out = Path("bench") / "tuning.json"
+    out.write_text(json.dumps({"scenario": str(path), "budget": BUDGET, "results": results}, indent=2))
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))

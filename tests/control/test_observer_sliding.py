@@ -1,0 +1,64 @@
+import numpy as np
+import pytest
+
+from agent.control.observer import ExtendedStateObserver, ObserverGains
+from agent.control.sliding import IntegralSlidingSurface, SlidingGains, sig
+
+ALL = np.ones((1, 1), dtype=bool)
+
+
+def test_eso_eq20_by_hand() -> None:
+    obs = ExtendedStateObserver(ObserverGains(h_p=0.5, h_q=0.25), 1, np.full(6, 1.15), 0.02)
+    y = np.full((1, 6), 2.0)
+    u = np.ones((1, 6))
+    phi = np.ones((1, 6))
+    d = obs.update(y, u, phi, ALL)
+    # innovation = y - Φ̂u - d̂ = 1 -> d̂ = H·1
+    assert np.allclose(d, [[0.5] * 3 + [0.25] * 3])
+
+
+def test_eso_as_printed_includes_delta() -> None:
+    obs = ExtendedStateObserver(ObserverGains(h_p=1.0, h_q=1.0, include_delta=True), 1, np.full(6, 1.15), 0.02)
+    d = obs.update(np.full((1, 6), 1.0), np.ones((1, 6)), np.ones((1, 6)), ALL)
+    # with (Φ̂ + δ)u the observer learns -δ·u: it cancels the δ the paper added
+    assert np.allclose(d, -1.15)
+
+
+def test_eso_limit_and_mask() -> None:
+    obs = ExtendedStateObserver(ObserverGains(h_p=1.0, h_q=1.0, limit=0.3), 2, np.zeros(6), 0.02)
+    d = obs.update(np.full((2, 6), 5.0), np.zeros((2, 6)), np.ones((2, 6)), np.array([[True], [False]]))
+    assert np.allclose(d[0], 0.3) and np.allclose(d[1], 0.0)
+
+
+def test_eso_rejects_a_constant_disturbance() -> None:
+    obs = ExtendedStateObserver(ObserverGains(h_p=0.2, h_q=0.2), 1, np.zeros(6), 0.02)
+    for _ in range(200):
+        obs.update(np.full((1, 6), 0.7) + 1.0, np.ones((1, 6)), np.ones((1, 6)), ALL)
+    assert np.allclose(obs.d_hat, 0.7, atol=1e-6)
+
+
+def test_sig() -> None:
+    assert sig(np.array([-8.0, 0.0, 8.0]), 1 / 3) == pytest.approx([-2.0, 0.0, 2.0])
+
+
+def test_surface_starts_at_zero_and_integrates() -> None:
+    surf = IntegralSlidingSurface(SlidingGains(k1=(0.1, 0.2), k2=(0.0, 0.0)), 1)
+    e0 = np.full((1, 6), 3.0)
+    assert np.allclose(surf.surface(e0), 0.0)          # e(k0) is subtracted: no reaching phase
+    surf.accumulate(surf.reaching_term(e0))
+    # nominal closed loop e(k+1) = (1 - K1) e(k): s stays on the surface
+    e1 = e0 * (1 - surf.K1)
+    assert np.allclose(surf.surface(e1), 0.0)
+    # a drone that did not move: s = K1 e0 (departure from the model)
+    surf.accumulate(surf.reaching_term(e1))
+    assert np.allclose(surf.surface(e1), surf.K1 * e0 + surf.K1 * e1 - (e0 - e1))
+
+
+def test_switching_boundary_layer_and_freeze() -> None:
+    surf = IntegralSlidingSurface(SlidingGains(lambda_s=(1.0, 2.0), boundary=0.1, s_limit=5.0), 1)
+    out = surf.switching(np.array([[0.05, 1.0, -1.0, 0.05, 1.0, -1.0]]))
+    assert np.allclose(out, [[0.5, 1.0, -1.0, 1.0, 2.0, -2.0]])
+    surf.surface(np.zeros((1, 6)))
+    surf.accumulate(np.ones((1, 6)), frozen=np.array([[True]]))
+    assert np.allclose(surf.acc, 0.0)
+    assert np.allclose(IntegralSlidingSurface(SlidingGains(), 1).switching(np.ones((1, 6))), 0.0)

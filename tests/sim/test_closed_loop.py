@@ -1,0 +1,84 @@
+"""Closed-loop behaviour of the laws on the batch simulator (short flights, a few seeds)."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agent.scenario import parse_scenario
+from sitl.batch import simulate
+
+SMALL = {
+    "name": "small", "duration_s": 20, "seeds": [11, 12],
+    "leader": {"trajectory": {"type": "line", "speed_mps": 1.0, "altitude_m": 10}},
+    "drones": [
+        {"id": 1, "offset_m": [0, -2, 0], "start_m": [2, -4, 0.5], "sees_leader": True},
+        {"id": 2, "offset_m": [-1.2, -4, 0], "start_m": [-3, -5, -0.5], "neighbours": [1]},
+        {"id": 3, "offset_m": [1.2, -4, 0], "start_m": [3, -3, 0.4], "neighbours": [1, 2]},
+    ],
+    "wind": {"mean_mps": 2, "max_mps": 3, "direction_deg": 45},
+}
+
+
+@pytest.mark.parametrize("kind", ["ddsmc", "baseline"])
+def test_small_swarm_converges(kind: str) -> None:
+    res = simulate(parse_scenario(SMALL), kind)
+    m = res.metrics
+    assert res.errors[:, 0].mean() > 2.0                  # it really started out of formation
+    assert not m["diverged"]
+    assert m["settle_time_s"] is not None and m["settle_time_s"] < 10.0
+    assert m["steady_error_m"] < 0.05
+
+
+def test_mfac_variant_flies_without_crashing() -> None:
+    res = simulate(parse_scenario(SMALL), "mfac")
+    assert np.all(np.isfinite(res.errors))
+
+
+def test_seeds_are_independent_of_the_batch() -> None:
+    sc = parse_scenario(SMALL)
+    alone = simulate(sc, "ddsmc", seeds=[12]).errors[0]
+    together = simulate(sc, "ddsmc", seeds=[11, 12]).errors[1]
+    assert np.array_equal(alone, together)
+
+
+def test_the_eso_rejects_a_drag_offset_the_inner_loop_does_not() -> None:
+    """No velocity integrator and 3x drag in steady wind: the ESO removes the offset a PD keeps."""
+    data = dict(SMALL, duration_s=30, plant={"velocity_integral_gain": 0.0, "drag_per_s": 0.9})
+    sc = parse_scenario(data)
+    with_eso = simulate(sc, "ddsmc").metrics["steady_error_m"]
+    without = simulate(sc, "ddsmc", gains={"eso": False}).metrics["steady_error_m"]
+    assert with_eso < 0.6 * without
+
+
+def test_formation_change_reconverges() -> None:
+    data = dict(SMALL, duration_s=30, formation_changes=[{"t_s": 12, "scale": 0.5}])
+    m = simulate(parse_scenario(data), "ddsmc").metrics
+    assert m["reconverge_time_s"][0] is not None and m["reconverge_time_s"][0] < 5.0
+
+
+def test_experiment_cli_writes_metrics_and_plots(tmp_path: Path) -> None:
+    import json
+
+    import yaml
+    from typer.testing import CliRunner
+
+    from agent.cli import app
+
+    scen = tmp_path / "s.yaml"
+    scen.write_text(yaml.safe_dump(dict(SMALL, duration_s=6, seeds=[1])))
+    out = tmp_path / "out"
+    result = CliRunner().invoke(app, ["experiment", str(scen), "--out", str(out), "--controller", "baseline"])
+    assert result.exit_code == 0, result.output
+    m = json.loads((out / "metrics.json").read_text())
+    for key in ("error_at_s", "settle_time_s", "steady_error_m", "peak_gust_error_m", "reconverge_time_s",
+                "per_seed", "diverged"):
+        assert key in m
+    assert set(m["error_at_s"]) == {"2", "5", "10", "30", "50", "70"}
+    assert m["controller"] == "baseline"
+    for png in ("error.png", "trajectories.png"):
+        assert (out / png).read_bytes()[:4] == b"\x89PNG"
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nduration_s: 5\ndrones: []\n")
+    result = CliRunner().invoke(app, ["experiment", str(bad), "--out", str(out)])
+    assert result.exit_code == 2 and "drones" in result.output
