@@ -133,8 +133,9 @@ class Launcher:
             self.control_port = self._control.getsockname()[1]
         self.stats = LoopStats()
         self.record = record
-        self.trace: list[tuple[int, FloatArray]] = []
-        """(step, velocity setpoints (m,3)) applied to the plant, when record=True."""
+        self.trace: list[tuple[int, FloatArray, FloatArray, list[int]]] = []
+        """Per physics step when record=True: (step, velocity setpoints (m,3) fed to the plant,
+        positions (m,3) after the step, indices of vehicles held inert on the ground)."""
         self._last_publish = 0.0
         self._calls: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()
         self._stop = threading.Event()
@@ -199,9 +200,9 @@ class Launcher:
         if self._control is not None:
             sel.register(self._control, selectors.EVENT_READ, None)
         dt = self.dt
-        t0 = time.monotonic()
-        step = 0
-        self._publish(0.0)
+        step = self.stats.steps  # continue after advance(), if any
+        t0 = time.monotonic() - step * dt
+        self._publish(step * dt)
         try:
             while not self._stop.is_set():
                 wall = time.monotonic() - t0
@@ -239,6 +240,19 @@ class Launcher:
             if self._thread is None:
                 self.close()
 
+    def advance(self, seconds: float) -> None:
+        """Step physics and telemetry as fast as possible, without wall-clock pacing.
+
+        For tests and batch use on a launcher whose loop is not running: the same step function
+        as the real-time loop, so what is true here is true in real time too.
+        """
+        if self._thread is not None and self._thread.is_alive():
+            raise RuntimeError("advance() only on a launcher whose loop is not running")
+        for _ in range(round(seconds / self.dt)):
+            self._physics_step(self.stats.steps)
+            self.stats.steps += 1
+            self._publish(self.stats.steps * self.dt)
+
     def _drain(self, sock: socket.socket, link: VehicleLink) -> None:
         for _ in range(256):  # bounded: a flood on one socket must not starve the physics
             try:
@@ -272,8 +286,6 @@ class Launcher:
             self._wind_now = self.wind.velocity(plant.position + self.offsets, t)
         before = plant.position.copy()  # step() may update in place in future versions
         plant.step(vsp, self._wind_now)
-        if self.record:
-            self.trace.append((step, vsp))
         # Ground contact: NED z = 0 is the ground under each vehicle's home; z > 0 is underground.
         under = plant.position[:, 2] > 0.0
         if under.any():
@@ -286,6 +298,8 @@ class Launcher:
             plant.acceleration[inert] = 0.0
             plant.acceleration_command[inert] = 0.0
             plant.integrator[inert] = 0.0
+        if self.record:
+            self.trace.append((step, vsp, plant.position.copy(), inert))
 
     def _publish(self, t: float) -> None:
         plant = self.plant

@@ -303,6 +303,8 @@ class VehicleCore:
             self._enter(FlightMode.HOLD, pos)
 
     def _set_mode(self, t: float, p: tuple[float, ...], pos: Vec3) -> int:
+        if not all(math.isfinite(x) and abs(x) < 2**31 for x in p[:3]):
+            return MAV_RESULT_DENIED  # found by hypothesis: int(inf) would raise
         if not int(p[0]) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return MAV_RESULT_UNSUPPORTED
         mode = FlightMode.from_main_sub(int(p[1]), int(p[2]))
@@ -807,7 +809,11 @@ class VehicleLink:
 
     def _command(self, msg: mavlink.MAVLink_message, cmd: int, p: tuple[float, ...], frame: int | None) -> None:
         self.stats.commands[cmd] = self.stats.commands.get(cmd, 0) + 1
-        result = self._execute(cmd, p, frame)
+        try:
+            result = self._execute(cmd, p, frame)
+        except (ValueError, OverflowError) as e:  # e.g. int(NaN) of a message id: NACK, keep going
+            self._warn("cmd", f"vehicle {self.sysid}: command {cmd} with bad params: {e}")
+            result = MAV_RESULT_DENIED
         if result not in (MAV_RESULT_ACCEPTED,):
             log.info("vehicle %d: command %d %s -> result %d", self.sysid, cmd,
                      [round(x, 3) if math.isfinite(x) else x for x in p], result)

@@ -1,0 +1,198 @@
+"""The PX4-like state machine without sockets or wall clock: VehicleCore alone, and the launcher's
+physics step fast-forwarded with Launcher.advance() (the same code the real-time loop runs)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import common as mavlink
+
+from sitl.launcher import Launcher, line_specs
+from sitl.vehicle import FORCE_DISARM_MAGIC, FlightMode, LandedState, VehicleCore
+from sitl.wind import WindParams
+
+ACC, TMP, DEN, UNS = (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_TEMPORARILY_REJECTED,
+                      mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED)
+ARM, TAKEOFF, LAND, SET_MODE = (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_CMD_NAV_TAKEOFF,
+                                mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_CMD_DO_SET_MODE)
+NAN7 = (math.nan,) * 7
+OFFBOARD = (1.0, 6.0, 0.0, 0, 0, 0, 0)
+HOLD = (1.0, 4.0, 3.0, 0, 0, 0, 0)
+ORIGIN = (0.0, 0.0, 0.0)
+
+
+@pytest.fixture
+def sim() -> Launcher:
+    launcher = Launcher(line_specs(1), base_port=9, physics_hz=200.0)  # never started: no traffic
+    yield launcher
+    launcher.close()
+
+
+def cmd(sim: Launcher, c: int, *p: float) -> int:
+    p7 = (*p, *([0.0] * (7 - len(p))))
+    return sim.cores[0].command(sim.sim_time, c, p7, tuple(sim.plant.position[0].tolist()))
+
+
+def test_heartbeat_mode_encoding_matches_px4() -> None:
+    core = VehicleCore()
+    assert core.mode.custom_mode == 0x03040000  # what PX4 SITL sends disarmed on the ground
+    assert core.base_mode == 29 and core.system_status == mavlink.MAV_STATE_STANDBY
+    assert FlightMode.OFFBOARD.custom_mode == 6 << 16
+    assert FlightMode.LAND.custom_mode == (6 << 24) | (4 << 16)
+
+
+def test_offboard_needs_a_live_setpoint_stream() -> None:
+    core = VehicleCore()
+    assert core.command(0.0, SET_MODE, OFFBOARD, ORIGIN) == TMP  # nothing streamed yet
+    core.setpoint(0.0, None, (1.0, 0.0, 0.0))
+    assert core.command(1.5, SET_MODE, OFFBOARD, ORIGIN) == TMP  # stale: older than COM_OF_LOSS_T
+    core.setpoint(1.6, None, (1.0, 0.0, 0.0))
+    assert core.command(1.7, SET_MODE, OFFBOARD, ORIGIN) == ACC
+    assert core.mode is FlightMode.OFFBOARD
+    assert not core.setpoint(1.8, (math.nan, 0.0, 0.0), None)  # nothing usable: ignored
+
+
+def test_arming_rules() -> None:
+    core = VehicleCore()
+    core.position_valid = False
+    assert core.command(0.0, ARM, (1, 0, 0, 0, 0, 0, 0), ORIGIN) == DEN
+    core.position_valid = True
+    assert core.command(0.0, ARM, (1, 0, 0, 0, 0, 0, 0), ORIGIN) == ACC and core.armed
+    assert core.command(0.0, ARM, (7, 0, 0, 0, 0, 0, 0), ORIGIN) == DEN  # out of range
+    core.landed = False
+    assert core.command(0.0, ARM, (0, 0, 0, 0, 0, 0, 0), ORIGIN) == DEN  # no disarm in the air
+    assert core.command(0.0, ARM, (0, FORCE_DISARM_MAGIC, 0, 0, 0, 0, 0), ORIGIN) == ACC
+    assert not core.armed
+    assert core.command(0.0, 4242, NAN7, ORIGIN) == UNS
+    assert core.command(0.0, SET_MODE, (1, 3, 0, 0, 0, 0, 0), ORIGIN) == TMP  # POSCTL: no RC
+
+
+def test_takeoff_to_mis_takeoff_alt_then_hold(sim: Launcher) -> None:
+    core = sim.cores[0]
+    assert cmd(sim, ARM, 1) == ACC
+    assert cmd(sim, TAKEOFF, *NAN7) == ACC
+    sim.advance(0.5)
+    assert core.landed_state is LandedState.TAKEOFF
+    sim.advance(6.0)
+    assert core.mode is FlightMode.HOLD and core.landed_state is LandedState.IN_AIR
+    assert sim.plant.position[0, 2] == pytest.approx(-2.5, abs=0.2)  # PX4 MIS_TAKEOFF_ALT
+    sim.advance(3.0)
+    assert sim.plant.position[0, 2] == pytest.approx(-2.5, abs=0.03)
+    # Absolute (AMSL) takeoff altitude in param7, as MAVLink defines it.
+    assert cmd(sim, TAKEOFF, *NAN7[:6], sim.homes[0].alt_m + 6.0) == ACC
+    sim.advance(8.0)
+    assert sim.plant.position[0, 2] == pytest.approx(-6.0, abs=0.05)
+
+
+def test_offboard_loss_falls_back_to_hold_and_says_so(sim: Launcher) -> None:
+    core = sim.cores[0]
+    sim.set_param(1, "COM_OF_LOSS_T", 0.5)
+    cmd(sim, ARM, 1)
+    cmd(sim, TAKEOFF, *NAN7)
+    sim.advance(8.0)
+    for _ in range(40):  # 2 s of 20 Hz velocity setpoints, then the agent falls silent
+        core.setpoint(sim.sim_time, None, (0.0, 2.0, 0.0))
+        if core.mode is not FlightMode.OFFBOARD:
+            assert cmd(sim, SET_MODE, *OFFBOARD[:3]) == ACC
+        sim.advance(0.05)
+    assert core.mode is FlightMode.OFFBOARD
+    v_before = sim.plant.velocity[0, 1]
+    assert v_before > 1.5
+    sim.advance(0.45)
+    assert core.mode is FlightMode.OFFBOARD  # not yet: 0.5 s have not passed since the last one
+    sim.advance(0.1)
+    assert core.mode is FlightMode.HOLD and core.failsafe
+    assert core.system_status == mavlink.MAV_STATE_CRITICAL
+    sim.advance(4.0)
+    assert abs(sim.plant.velocity[0, 1]) < 0.05  # stopped instead of flying on at 2 m/s
+    # Setpoints coming back do not re-enter offboard by themselves (PX4 neither).
+    core.setpoint(sim.sim_time, None, (0.0, 2.0, 0.0))
+    sim.advance(0.2)
+    assert core.mode is FlightMode.HOLD
+
+
+def test_land_touchdown_then_auto_disarm_after_com_disarm_land(sim: Launcher) -> None:
+    core = sim.cores[0]
+    cmd(sim, ARM, 1)
+    cmd(sim, TAKEOFF, *NAN7)
+    sim.advance(8.0)
+    assert cmd(sim, LAND) == ACC
+    sim.advance(1.0)
+    assert core.landed_state is LandedState.LANDING
+    vz = sim.plant.velocity[0, 2]
+    assert vz == pytest.approx(0.7, abs=0.1)  # MPC_LAND_SPEED below MPC_LAND_ALT2
+    t = 0.0
+    while not core.landed and t < 10:
+        sim.advance(0.05)
+        t += 0.05
+    assert core.landed and core.armed and sim.plant.position[0, 2] == pytest.approx(0.0, abs=1e-6)
+    sim.advance(1.9)
+    assert core.armed  # COM_DISARM_LAND = 2 s
+    sim.advance(0.2)
+    assert not core.armed
+
+
+def test_preflight_auto_disarm(sim: Launcher) -> None:
+    core = sim.cores[0]
+    cmd(sim, ARM, 1)
+    sim.advance(9.9)
+    assert core.armed
+    sim.advance(0.2)
+    assert not core.armed  # COM_DISARM_PRFLT = 10 s, like PX4
+
+
+def test_deterministic_when_seeded() -> None:
+    def fly(seed: int) -> np.ndarray:
+        sim = Launcher(line_specs(3), base_port=9, wind=WindParams(mean_mps=2.0, max_mps=3.0), seed=seed)
+        try:
+            for c in sim.cores:
+                c.command(0.0, ARM, (1, 0, 0, 0, 0, 0, 0), ORIGIN)
+                c.command(0.0, TAKEOFF, NAN7, ORIGIN)
+            sim.advance(6.0)
+            return sim.plant.position.copy()
+        finally:
+            sim.close()
+
+    a, b, c = fly(3), fly(3), fly(4)
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c)
+    assert not np.allclose(a[0], a[1] - [0, 3, 0])  # vehicles 3 m apart feel different wind
+
+
+def test_ground_is_solid_and_idle_vehicles_do_not_slide(sim: Launcher) -> None:
+    sim.set_wind(WindParams(mean_mps=5.0, max_mps=6.0))
+    cmd(sim, ARM, 1)
+    sim.advance(2.0)
+    assert np.array_equal(sim.plant.position[0], [0.0, 0.0, 0.0])
+    sim.cores[0].setpoint(sim.sim_time, None, (0.0, 0.0, 2.0))  # commanded into the ground
+    cmd(sim, SET_MODE, *OFFBOARD[:3])
+    sim.advance(1.0)
+    assert sim.plant.position[0, 2] <= 0.0
+
+
+commands = st.sampled_from([ARM, TAKEOFF, LAND, SET_MODE, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+                            mavlink.MAV_CMD_NAV_LOITER_UNLIM, 0, 31337])
+floats = st.floats(allow_nan=True, allow_infinity=True, width=32)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(commands, st.lists(floats, min_size=7, max_size=7),
+                          st.tuples(floats, floats, floats)), max_size=12))
+def test_any_command_sequence_keeps_the_state_sane(seq: list) -> None:
+    sim = Launcher(line_specs(1), base_port=9)
+    try:
+        core = sim.cores[0]
+        for c, p, v in seq:
+            r = core.command(sim.sim_time, c, tuple(p), tuple(sim.plant.position[0].tolist()))
+            assert r in (ACC, TMP, DEN, UNS)
+            core.setpoint(sim.sim_time, None, v)
+            sim.advance(0.1)
+            assert np.isfinite(sim.plant.position).all() and np.isfinite(sim.plant.velocity).all()
+            assert sim.plant.position[0, 2] <= 0.0
+            assert isinstance(core.mode, FlightMode)
+    finally:
+        sim.close()
