@@ -17,7 +17,8 @@ import contextlib
 import logging
 import os
 import socket
-from collections.abc import Mapping
+import time
+from collections.abc import Callable, Mapping
 
 log = logging.getLogger(__name__)
 
@@ -79,8 +80,11 @@ class SystemdNotifier:
     True when a datagram was sent, and never raise.
     """
 
-    def __init__(self, environ: Mapping[str, str] | None = None) -> None:
+    def __init__(self, environ: Mapping[str, str] | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         env = os.environ if environ is None else environ
+        self._clock = clock
+        self._last_ping: float | None = None
         raw = env.get("NOTIFY_SOCKET", "")
         self._address = parse_notify_address(raw) if raw else None
         self._watchdog_s = watchdog_interval_s(env)
@@ -122,7 +126,22 @@ class SystemdNotifier:
         return self.notify(**fields)
 
     def watchdog(self) -> bool:
-        return self.notify(WATCHDOG=1)
+        """Ping the watchdog; calls closer together than min_ping_interval_s are dropped (return False).
+
+        The agent calls this on every good control tick (50 Hz); systemd only needs one ping per half
+        period, and a datagram per tick would be pure overhead on a small companion computer.
+        """
+        now = self._clock()
+        if self._last_ping is not None and now - self._last_ping < self.min_ping_interval_s():
+            return False
+        sent = self.notify(WATCHDOG=1)
+        if sent:
+            self._last_ping = now
+        return sent
+
+    def min_ping_interval_s(self) -> float:
+        # A quarter of the period (half of the advised ping interval): one late ping still fits twice.
+        return self._watchdog_s / 2 if self._watchdog_s is not None else 0.5
 
     def status(self, text: str) -> bool:
         return self.notify(STATUS=text)

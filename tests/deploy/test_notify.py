@@ -109,3 +109,17 @@ def test_watchdog_interval():
 
 def test_newlines_in_status_cannot_inject_keys():
     assert format_message({"STATUS": "a\nREADY=1"}) == b"STATUS=a READY=1\n"
+
+
+def test_watchdog_pings_are_rate_limited(fake_systemd):
+    path, sock = fake_systemd
+    now = [100.0]
+    # WatchdogSec=2s -> ping every 1 s advised; at most one ping per 0.5 s is sent.
+    n = SystemdNotifier({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "2000000"}, clock=lambda: now[0])
+    sent = []
+    for _ in range(100):  # 2 s of a 50 Hz control loop
+        sent.append(n.watchdog())
+        now[0] += 0.02
+    n.close()
+    assert sum(sent) == 4  # t = 0, 0.5, 1.0, 1.5
+    assert _recv_all(sock) == [b"WATCHDOG=1\n"] * 4

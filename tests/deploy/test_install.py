@@ -1,0 +1,193 @@
+"""deploy/install.sh into a staging root, and `systemd-analyze verify` of the units it lays down."""
+
+from __future__ import annotations
+
+import configparser
+import os
+import shutil
+import stat
+import subprocess
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+INSTALL = REPO / "deploy" / "install.sh"
+UNINSTALL = REPO / "deploy" / "uninstall.sh"
+UNITS = ["ddsmc-agent@.service", "ddsmc-leader.service", "ddsmc-dashboard.service"]
+
+
+def run(*args: str | Path, check: bool = True) -> subprocess.CompletedProcess[str]:
+    res = subprocess.run(["bash", *map(str, args)], capture_output=True, text=True, timeout=60)
+    if check:
+        assert res.returncode == 0, res.stdout + res.stderr
+    return res
+
+
+def mode(p: Path) -> int:
+    return stat.S_IMODE(p.lstat().st_mode)
+
+
+@pytest.fixture
+def tls_src(tmp_path: Path) -> Path:
+    from agent.io.zenoh_security import write_swarm_certificates
+
+    d = tmp_path / "certs"
+    write_swarm_certificates(d, "field", [1, 2, 3])
+    return d
+
+
+def test_staging_install_lays_down_everything(tmp_path: Path, tls_src: Path):
+    root = tmp_path / "root"
+    cfg = REPO / "configs" / "field" / "drone-1.yaml"
+    run(INSTALL, "--root", root, "--no-venv", "--config", cfg, "--config", REPO / "configs/field/swarm.yaml",
+        "--tls", tls_src, "--node", "drone-1", "--enable", "ddsmc-agent@1.service")
+    for u in UNITS:
+        unit = root / "etc/systemd/system" / u
+        assert unit.read_text() == (REPO / "deploy/systemd" / u).read_text()
+        assert mode(unit) == 0o644
+    wants = root / "etc/systemd/system/multi-user.target.wants/ddsmc-agent@1.service"
+    assert wants.is_symlink() and os.readlink(wants) == "/etc/systemd/system/ddsmc-agent@.service"
+    assert mode(root / "etc/ddsmc") == 0o750
+    assert mode(root / "etc/ddsmc/tls") == 0o750
+    assert mode(root / "var/lib/ddsmc") == 0o750
+    assert (root / "etc/ddsmc/drone-1.yaml").read_text() == cfg.read_text()
+    assert mode(root / "etc/ddsmc/drone-1.yaml") == 0o640
+    assert mode(root / "etc/ddsmc/tls/drone-1-key.pem") == 0o640
+    assert (root / "etc/ddsmc/tls/ca.pem").is_file() and (root / "etc/ddsmc/tls/drone-1.pem").is_file()
+    # Only this node's pair, and never the CA key.
+    assert sorted(p.name for p in (root / "etc/ddsmc/tls").iterdir()) == ["ca.pem", "drone-1-key.pem", "drone-1.pem"]
+    sysusers = (root / "usr/lib/sysusers.d/ddsmc.conf").read_text()
+    assert 'u ddsmc - "ddsmc-swarm flight agent" /var/lib/ddsmc /usr/sbin/nologin' in sysusers
+    assert "m ddsmc dialout" in sysusers
+    tmpfiles = (root / "usr/lib/tmpfiles.d/ddsmc.conf").read_text()
+    assert "d /var/lib/ddsmc 0750 ddsmc ddsmc -" in tmpfiles
+    assert (root / "opt/ddsmc/share/configs/field/drone-3.yaml").is_file()
+    assert (root / "opt/ddsmc/share/docs/operations.md").is_file()
+    assert not (root / "opt/ddsmc/venv").exists()
+
+
+def test_reinstall_keeps_operator_edits_unless_forced(tmp_path: Path):
+    root = tmp_path / "root"
+    cfg = tmp_path / "drone-1.yaml"
+    cfg.write_text("drone_id: 1\n")
+    run(INSTALL, "--root", root, "--no-venv", "--config", cfg)
+    installed = root / "etc/ddsmc/drone-1.yaml"
+    installed.write_text("drone_id: 1  # edited on the drone\n")
+    before = sorted(str(p.relative_to(root)) for p in root.rglob("*"))
+    res = run(INSTALL, "--root", root, "--no-venv", "--config", cfg)
+    assert "kept existing" in res.stdout
+    assert installed.read_text() == "drone_id: 1  # edited on the drone\n"
+    assert sorted(str(p.relative_to(root)) for p in root.rglob("*")) == before  # idempotent
+    run(INSTALL, "--root", root, "--no-venv", "--config", cfg, "--force")
+    assert installed.read_text() == "drone_id: 1\n"
+
+
+def test_uninstall_keeps_data_and_purge_removes_it(tmp_path: Path):
+    root = tmp_path / "root"
+    run(INSTALL, "--root", root, "--no-venv", "--enable", "ddsmc-leader.service")
+    (root / "var/lib/ddsmc/flight-1.rrd").write_text("log")
+    run(UNINSTALL, "--root", root)
+    for u in UNITS:
+        assert not (root / "etc/systemd/system" / u).exists()
+    assert not (root / "etc/systemd/system/multi-user.target.wants/ddsmc-leader.service").is_symlink()
+    assert not (root / "opt/ddsmc").exists()
+    assert not (root / "usr/lib/sysusers.d/ddsmc.conf").exists()
+    assert (root / "var/lib/ddsmc/flight-1.rrd").exists() and (root / "etc/ddsmc").is_dir()
+    run(UNINSTALL, "--root", root, "--purge")
+    assert not (root / "var/lib/ddsmc").exists() and not (root / "etc/ddsmc").exists()
+    left = [p for p in root.rglob("*") if p.is_file() or p.is_symlink()]
+    assert left == []
+    run(UNINSTALL, "--root", root, "--purge")  # idempotent on an empty root
+
+
+@pytest.mark.skipif(shutil.which("systemd-sysusers") is None or os.geteuid() != 0,
+                    reason="needs systemd-sysusers and root (chown) to create the user in a staging root")
+def test_user_created_in_an_image_root(tmp_path: Path):
+    root = tmp_path / "root"
+    (root / "etc").mkdir(parents=True)
+    (root / "etc/passwd").write_text("root:x:0:0:root:/root:/bin/bash\n")
+    (root / "etc/group").write_text("root:x:0:\ndialout:x:20:\n")
+    for f in ("shadow", "gshadow"):
+        (root / "etc" / f).write_text("")
+        (root / "etc" / f).chmod(0o600)
+    run(INSTALL, "--root", root, "--no-venv")
+    run(INSTALL, "--root", root, "--no-venv")  # second run must not add a second user
+    passwd = [ln.split(":") for ln in (root / "etc/passwd").read_text().splitlines()]
+    ddsmc = [p for p in passwd if p[0] == "ddsmc"]
+    assert len(ddsmc) == 1 and ddsmc[0][6] == "/usr/sbin/nologin"
+    uid = int(ddsmc[0][2])
+    groups = {ln.split(":")[0]: ln.split(":") for ln in (root / "etc/group").read_text().splitlines()}
+    assert "ddsmc" in groups["dialout"][3].split(",")
+    gid = int(groups["ddsmc"][2])
+    st = (root / "var/lib/ddsmc").stat()
+    assert (st.st_uid, st.st_gid) == (uid, gid)
+    assert ((root / "etc/ddsmc").stat().st_uid, (root / "etc/ddsmc").stat().st_gid) == (0, gid)
+
+
+def test_refusals(tmp_path: Path):
+    res = run(INSTALL, "--root", tmp_path / "r", check=False)
+    assert res.returncode == 2 and "--no-venv" in res.stderr
+    res = run(INSTALL, "--root", tmp_path / "r", "--no-venv", "--tls", tmp_path, check=False)
+    assert res.returncode == 2 and "--node" in res.stderr
+    res = run(INSTALL, "--root", tmp_path / "r", "--no-venv", "--enable", "nonesuch.service", check=False)
+    assert res.returncode == 2 and "no unit" in res.stderr
+    res = run(INSTALL, "--bogus", check=False)
+    assert res.returncode == 2
+
+
+def _unit(name: str) -> configparser.ConfigParser:
+    cp = configparser.ConfigParser(strict=False, interpolation=None)
+    cp.optionxform = str  # type: ignore[assignment,method-assign]
+    cp.read(REPO / "deploy/systemd" / name)
+    return cp
+
+
+def test_agent_unit_contract():
+    u = _unit("ddsmc-agent@.service")
+    s = u["Service"]
+    assert s["ExecStart"] == "/opt/ddsmc/venv/bin/ddsmc agent --config /etc/ddsmc/drone-%i.yaml"
+    assert s["Type"] == "notify" and s["NotifyAccess"] == "main" and s["WatchdogSec"] == "2s"
+    assert s["Restart"] == "on-failure" and s["KillSignal"] == "SIGTERM"
+    assert s["User"] == "ddsmc" and s["SupplementaryGroups"] == "dialout"
+    assert s["ProtectSystem"] == "strict" and s["NoNewPrivileges"] == "yes"
+    assert s["ReadWritePaths"] == "/var/lib/ddsmc"
+    assert set(s["RestrictAddressFamilies"].split()) == {"AF_INET", "AF_INET6", "AF_UNIX", "AF_NETLINK"}
+    assert u["Unit"]["StartLimitBurst"] and u["Unit"]["StartLimitIntervalSec"]
+    assert "network-online.target" in u["Unit"]["After"] and "network-online.target" in u["Unit"]["Wants"]
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze not installed "
+                    "(Debian package: systemd)")
+def test_units_pass_systemd_analyze_verify(tmp_path: Path):
+    root = tmp_path / "root"
+    run(INSTALL, "--root", root, "--no-venv")
+    # verify resolves ExecStart= and the default dependencies (sysinit.target, ...) inside --root:
+    # give it a stub binary and the host's stock units.
+    stub = root / "opt/ddsmc/venv/bin/ddsmc"
+    stub.parent.mkdir(parents=True)
+    stub.write_text("#!/bin/sh\nexit 0\n")
+    stub.chmod(0o755)
+    host_units = Path("/usr/lib/systemd/system") if Path("/usr/lib/systemd/system").is_dir() \
+        else Path("/lib/systemd/system")
+    shutil.copytree(host_units, root / "usr/lib/systemd/system", symlinks=True)
+    (root / "etc/ddsmc/drone-1.yaml").write_text("drone_id: 1\n")
+    for unit in ("ddsmc-agent@1.service", "ddsmc-leader.service", "ddsmc-dashboard.service"):
+        res = subprocess.run(["systemd-analyze", "verify", "--man=no", "--generators=no", f"--root={root}", unit],
+                             capture_output=True, text=True, timeout=60)
+        # verify exits 0 on unknown keys and unparsable values (it only warns): any output is a failure.
+        assert res.returncode == 0 and res.stdout.strip() == "" and res.stderr.strip() == "", \
+            f"{unit}:\n{res.stdout}{res.stderr}"
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze not installed")
+def test_verify_would_catch_a_broken_unit(tmp_path: Path):
+    # Guards the test above: prove that the same invocation reports a typo.
+    root = tmp_path / "root"
+    run(INSTALL, "--root", root, "--no-venv")
+    shutil.copytree(Path("/usr/lib/systemd/system"), root / "usr/lib/systemd/system", symlinks=True)
+    unit = root / "etc/systemd/system/ddsmc-leader.service"
+    unit.write_text(unit.read_text().replace("NoNewPrivileges=yes", "NoNewPrivileges=yes\nWatchdogSecs=2s"))
+    res = subprocess.run(["systemd-analyze", "verify", "--man=no", "--generators=no", f"--root={root}",
+                          "ddsmc-leader.service"], capture_output=True, text=True, timeout=60)
+    assert "WatchdogSecs" in res.stderr
