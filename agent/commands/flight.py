@@ -1,9 +1,80 @@
-"""CLI commands registered on the main `ddsmc` app (see agent/cli.py)."""
+"""`ddsmc agent`, `ddsmc leader`, `ddsmc demo`: thin wrappers over agent.app, agent.leader, agent.demo."""
 
 from __future__ import annotations
+
+import asyncio
+import logging
+import sys
+from typing import Annotated
 
 import typer
 
 
+def _logging(level: str) -> None:
+    logging.basicConfig(level=getattr(logging, level.upper(), logging.INFO),
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+
+
 def register(app: typer.Typer) -> None:
-    """Add this module's subcommands to `app`."""
+    @app.command("agent")
+    def agent_cmd(
+        config: str = typer.Option(..., "--config", "-c", help="Drone config (configs/drone-N.yaml)."),
+        stats: str | None = typer.Option(None, "--stats", help="Write loop/latency statistics (JSON) at exit."),
+        log_level: str = typer.Option("info", "--log-level"),
+    ) -> None:
+        """Fly one drone: MAVSDK to its autopilot, Zenoh to its neighbours, formation control."""
+        from agent.app import run_agent
+        from agent.config import ConfigError, load_config
+
+        _logging(log_level)
+        try:
+            plan = load_config(config)
+        except ConfigError as exc:
+            print(f"{exc}\nrefusing to connect or arm with an invalid config", file=sys.stderr)
+            raise typer.Exit(2) from None
+        raise typer.Exit(asyncio.run(run_agent(plan, stats_path=stats)))
+
+    @app.command("leader")
+    def leader_cmd(
+        scenario: str = typer.Option(..., "--scenario", help="Scenario file (trajectory, formation)."),
+        swarm: str = typer.Option("demo", "--swarm", help="Key prefix of the swarm."),
+        listen: Annotated[list[str] | None, typer.Option("--listen", help="Zenoh listen endpoint.")] = None,
+        connect: Annotated[list[str] | None, typer.Option("--connect", help="Zenoh connect endpoint.")] = None,
+        duration: float | None = typer.Option(None, "--duration", help="Seconds of formation flight."),
+        log_level: str = typer.Option("info", "--log-level"),
+    ) -> None:
+        """Virtual leader: TAKEOFF, START when all hover, trajectory + formation offsets, LAND."""
+        from agent.config import ConfigError, ZenohSpec, _zenoh_errors
+        from agent.leader import run_leader
+        from agent.scenario import ScenarioError, load_scenario
+
+        _logging(log_level)
+        try:
+            scn = load_scenario(scenario)
+        except ScenarioError as exc:
+            print(exc, file=sys.stderr)
+            raise typer.Exit(2) from None
+        spec = ZenohSpec(listen=listen or ["tcp/127.0.0.1:7450"], connect=connect or [])
+        errs = _zenoh_errors(spec)
+        if errs:
+            print(ConfigError("leader", errs), file=sys.stderr)
+            raise typer.Exit(2)
+        summary = asyncio.run(run_leader(scn, swarm, spec, duration_s=duration))
+        print(summary)
+        raise typer.Exit(0 if summary["landed"] else 1)
+
+    @app.command("demo")
+    def demo_cmd(
+        drones: int = typer.Option(5, "--drones", "-n", min=1, max=32, help="Number of drones."),
+        scenario: str | None = typer.Option(None, "--scenario", help="Default: configs/experiments/paper-gust-7.yaml"),
+        out: str = typer.Option("out/demo", "--out", help="Output directory (metrics.json, logs, configs)."),
+        duration: float | None = typer.Option(None, "--duration", help="Shorten the formation flight (s)."),
+        no_batch: bool = typer.Option(False, "--no-batch", help="Skip the batch-simulator comparison."),
+        log_level: str = typer.Option("warning", "--log-level"),
+    ) -> None:
+        """Full stack: N SITL vehicles, N agent processes, the leader; prints the error table."""
+        from agent.demo import run_demo
+
+        _logging(log_level)
+        res = run_demo(drones=drones, scenario=scenario, out=out, duration_s=duration, batch=not no_batch)
+        raise typer.Exit(0 if res.ok else 1)

@@ -1,0 +1,225 @@
+"""MAVSDK 4.x adapter: telemetry in (converted to the swarm frame), actions and offboard out.
+
+Own position comes from GLOBAL_POSITION_INT (MAVSDK `position`) converted to the swarm NED frame
+about the configured swarm origin with pymap3d; never from LOCAL_POSITION_NED, whose origin is
+each vehicle's own home (a few metres apart between drones). Velocity is NED (origin-free), from
+`position_velocity_ned`, which carries floats rather than GLOBAL_POSITION_INT's cm/s integers.
+Both rates are requested explicitly (MAV_CMD_SET_MESSAGE_INTERVAL).
+
+Safety notes:
+* After the first `set_velocity_ned` MAVSDK re-sends the last setpoint at 20 Hz by itself until
+  `offboard.stop()`. `hold()` therefore first zeroes the setpoint, then stops offboard (PX4 falls
+  back to Hold); the watchdog thread uses `zero_velocity_from_thread()` when the event loop stalls.
+* `close()` never calls `Mavsdk.destroy()` while a command still awaits its ACK (that hangs the
+  process at exit): it waits for in-flight commands first.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pymap3d
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+log = logging.getLogger("ddsmc.mavsdk")
+
+Vec = np.ndarray
+
+
+class LinkError(RuntimeError):
+    pass
+
+
+class GeoToSwarm:
+    """Geodetic (lat, lon, AMSL) -> swarm NED about the swarm origin (AMSL treated as ellipsoidal,
+    as the SITL stub does; the same convention both ways keeps the frame exact)."""
+
+    def __init__(self, origin: tuple[float, float, float]) -> None:
+        self.origin = origin
+
+    def __call__(self, lat: float, lon: float, alt: float) -> Vec:
+        n, e, d = pymap3d.geodetic2ned(lat, lon, alt, *self.origin)
+        return np.array([float(n), float(e), float(d)])
+
+
+class MavsdkLink:
+    def __init__(self, url: str, origin: tuple[float, float, float]) -> None:
+        self.url = url
+        self.to_swarm = GeoToSwarm(origin)
+        self.mavsdk: Mavsdk | None = None
+        self.system: Any = None
+        self.action: ActionAsync | None = None
+        self.offboard: OffboardAsync | None = None
+        self.telemetry: TelemetryAsync | None = None
+        self.streaming = False
+        """True once a setpoint has been set and until offboard.stop(): MAVSDK is re-sending one."""
+        self._tasks: list[asyncio.Task[None]] = []
+        self._in_flight = 0
+        self._stream_lock = threading.Lock()
+
+    # -- connection ----------------------------------------------------------------------
+    async def connect(self, timeout_s: float) -> None:
+        self.mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        await self.mavsdk.add_any_connection(self.url)
+        self.system = await self.mavsdk.first_autopilot(timeout_s=timeout_s)
+        if self.system is None:
+            raise LinkError(f"no autopilot on {self.url} within {timeout_s:.0f} s")
+        self.action = ActionAsync(self.system)
+        self.offboard = OffboardAsync(self.system)
+        self.telemetry = TelemetryAsync(self.system)
+
+    async def start_telemetry(self, rate_hz: float, on_position: Callable[[Vec, float], None],
+                              on_velocity: Callable[[Vec, float], None],
+                              on_status: Callable[[str, Any], None]) -> None:
+        tel = self.telemetry
+        assert tel is not None
+        for setter in (tel.set_rate_position, tel.set_rate_position_velocity_ned):
+            try:
+                await setter(rate_hz)
+            except Exception as exc:  # a vehicle that refuses keeps its default rate; say so
+                log.warning("telemetry rate request %s(%.0f Hz) failed: %s", setter.__name__, rate_hz, exc)
+
+        async def positions() -> None:
+            async for pos in tel.subscribe_position():
+                t = time.monotonic()
+                p = self.to_swarm(pos.latitude_deg, pos.longitude_deg, pos.absolute_altitude_m)
+                on_position(p, t)
+
+        async def velocities() -> None:
+            async for pv in tel.subscribe_position_velocity_ned():
+                v = pv.velocity
+                on_velocity(np.array([v.north_m_s, v.east_m_s, v.down_m_s]), time.monotonic())
+
+        async def health() -> None:
+            async for h in tel.subscribe_health():
+                on_status("healthy", bool(h.is_armable and h.is_global_position_ok and h.is_home_position_ok))
+
+        async def armed() -> None:
+            async for a in tel.subscribe_armed():
+                on_status("armed", bool(a))
+
+        async def in_air() -> None:
+            async for a in tel.subscribe_in_air():
+                on_status("in_air", bool(a))
+
+        async def connected() -> None:
+            async for c in self.system.is_connected_state():
+                on_status("connected", bool(c))
+
+        for fn in (positions, velocities, health, armed, in_air, connected):
+            self._tasks.append(asyncio.create_task(self._guard(fn), name=f"telemetry-{fn.__name__}"))
+
+    @staticmethod
+    async def _guard(fn: Callable[[], Any]) -> None:
+        try:
+            await fn()
+        except asyncio.CancelledError:
+            raise
+        except Exception:
+            log.exception("telemetry stream %s ended", fn.__name__)
+
+    # -- commands (each awaits an ACK) ------------------------------------------------------
+    async def _command(self, coro: Any) -> None:
+        self._in_flight += 1
+        try:
+            await coro
+        finally:
+            self._in_flight -= 1
+
+    async def arm(self) -> None:
+        assert self.action is not None
+        await self._command(self.action.arm())
+
+    async def takeoff(self, relative_altitude_m: float) -> None:
+        assert self.action is not None
+        await self._command(self.action.set_takeoff_altitude(float(relative_altitude_m)))
+        await self._command(self.action.takeoff())
+
+    async def land(self) -> None:
+        assert self.action is not None
+        # Stop the setpoint stream first: offboard.stop() switches PX4 to Hold, so calling it after
+        # land() would cancel the landing; stream stopped, Hold, then Land is the safe order.
+        await self._stop_stream()
+        await self._command(self.action.land())
+
+    async def start_offboard(self) -> None:
+        assert self.offboard is not None
+        if not self.streaming:
+            await self.set_velocity(np.zeros(3))  # MAVSDK refuses start() without a setpoint
+        await self._command(self.offboard.start())
+
+    async def hold(self) -> None:
+        """Stop formation velocity reaching the vehicle and put it in position hold."""
+        assert self.action is not None and self.offboard is not None
+        if self.streaming:
+            await self.zero_velocity()
+            await self._command(self.offboard.stop())  # PX4 falls back to Hold
+            with self._stream_lock:
+                self.streaming = False
+        else:
+            await self._command(self.action.hold())
+
+    async def _stop_stream(self) -> None:
+        if self.streaming and self.offboard is not None:
+            await self.zero_velocity()
+            with contextlib.suppress(Exception):
+                await self._command(self.offboard.stop())
+            with self._stream_lock:
+                self.streaming = False
+
+    # -- setpoints ----------------------------------------------------------------------------
+    async def set_velocity(self, v: Vec) -> None:
+        assert self.offboard is not None
+        with self._stream_lock:
+            self.streaming = True
+        await self.offboard.set_velocity_ned(VelocityNedYaw(float(v[0]), float(v[1]), float(v[2]), 0.0))
+
+    async def zero_velocity(self) -> None:
+        if self.streaming:
+            await self.set_velocity(np.zeros(3))
+
+    def zero_velocity_from_thread(self) -> bool:
+        """Watchdog path (any thread, event loop possibly stuck): overwrite the setpoint MAVSDK keeps
+        re-sending with zero. Calls the plugin's synchronous method (a local C call, no ACK)."""
+        with self._stream_lock:
+            if not self.streaming or self.offboard is None:
+                return False
+            self.offboard._plugin.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+        return True
+
+    # -- teardown -------------------------------------------------------------------------------
+    async def close(self, timeout_s: float = 5.0) -> None:
+        for t in self._tasks:
+            t.cancel()
+        for t in self._tasks:
+            with contextlib.suppress(BaseException):
+                await t
+        self._tasks.clear()
+        t0 = time.monotonic()
+        while self._in_flight and time.monotonic() - t0 < timeout_s:
+            await asyncio.sleep(0.05)
+        if self.mavsdk is not None:
+            if self._in_flight:
+                log.error("a MAVLink command still awaits its ACK: not destroying MAVSDK (it would hang)")
+                return
+            self.mavsdk.destroy()
+            self.mavsdk = None
+
+
+def relative_takeoff_altitude(target_altitude_m: float, current_position: Vec) -> float:
+    """MAVSDK takes off to an altitude above home; the target is above the swarm origin."""
+    z = float(current_position[2])
+    if not math.isfinite(z):
+        raise LinkError("no own position: cannot compute the takeoff altitude")
+    return target_altitude_m + z
