@@ -230,6 +230,25 @@ def node_security(swarm: str, common_name: str, drone_ids: Iterable[int], *,
     return frag
 
 
+def secure_if_tls(config: Any, *, swarm: str, common_name: str, drone_ids: Iterable[int],
+                  endpoints: Iterable[str], tls_dir: str | Path = DEFAULT_TLS_DIR, acl: bool = True) -> bool:
+    """Add TLS + ACL to `config` (a zenoh.Config) when the node's endpoints are `tls/…`; True if it did.
+
+    The one call the agent, the leader and the dashboard need after building their own config:
+        secure_if_tls(c, swarm=cfg.swarm, common_name=drone_cn(cfg.drone_id), drone_ids=plan.ids,
+                      endpoints=[*spec.listen, *spec.connect])
+    Plain tcp/udp endpoints (SITL, the demo, tests) get nothing, so one code path serves both.
+    """
+    eps = list(endpoints)
+    if not uses_tls(eps):
+        return False
+    problems = check_tls_endpoints(eps)
+    if problems:
+        raise SecurityConfigError("; ".join(problems))
+    apply_settings(config, node_security(swarm, common_name, drone_ids, tls_dir=tls_dir, acl=acl))
+    return True
+
+
 def zenoh_settings(fragment: Mapping[str, Any], prefix: str = "") -> list[tuple[str, str]]:
     """(path, JSON5 text) pairs for `zenoh.Config.insert_json5`, one per leaf section.
 

@@ -256,3 +256,35 @@ def test_tls_file_problems(tmp_path):
     (tmp_path / "ca-key.pem").unlink()
     (tmp_path / "drone-1-key.pem").chmod(0o644)
     assert "world-readable" in " ".join(zs.tls_file_problems("drone-1", tmp_path))
+
+
+@pytest.mark.timeout(30)
+def test_agent_config_builder_plus_security_flies_over_tls(certs: Path):
+    """zenoh_bus.zenoh_config (the agent's own builder) + secure_if_tls -> authorised traffic flows."""
+    zenoh_bus = pytest.importorskip("agent.io.zenoh_bus")
+    from agent.config import ZenohSpec
+
+    ep = f"tls/127.0.0.1:{_free_port()}"
+    specs = {"drone-1": ZenohSpec(mode="peer", listen=[ep]), "drone-2": ZenohSpec(mode="peer", connect=[ep])}
+    with ExitStack() as stack:
+        sessions = {}
+        for cn, spec in specs.items():
+            cfg = zenoh_bus.zenoh_config(spec)
+            assert zs.secure_if_tls(cfg, swarm=SWARM, common_name=cn, drone_ids=DRONES,
+                                    endpoints=[*spec.listen, *spec.connect], tls_dir=certs)
+            sessions[cn] = zenoh.open(cfg)
+            stack.callback(sessions[cn].close)
+        got: list[bytes] = []
+        sub = sessions["drone-1"].declare_subscriber("sw/**", lambda s: got.append(s.payload.to_bytes()))
+        stack.callback(sub.undeclare)
+        time.sleep(ROUTE_S)
+        sessions["drone-2"].put("sw/drone/2/state", b"ok")
+        sessions["drone-2"].put("sw/drone/1/state", b"forged")
+        time.sleep(DELIVERY_S)
+        assert got == [b"ok"]
+    plain = zenoh.Config()
+    assert not zs.secure_if_tls(plain, swarm=SWARM, common_name="drone-1", drone_ids=DRONES,
+                                endpoints=["tcp/127.0.0.1:7447"], tls_dir=certs)
+    with pytest.raises(zs.SecurityConfigError):
+        zs.secure_if_tls(plain, swarm=SWARM, common_name="drone-1", drone_ids=DRONES,
+                         endpoints=["tls/127.0.0.1:7447", "tcp/127.0.0.1:7448"], tls_dir=certs)
