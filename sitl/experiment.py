@@ -245,8 +245,8 @@ def run_paper_suite(suite: Path, out: Path, console: Any = None, quick: bool = F
 
     md += ["## Checks", "", markdown_table(["check", "result", "figures"],
                                            [[c.name, "PASS" if c.passed else "FAIL", c.detail] for c in checks]),
-           "", f"Suite time: {time.time() - t_start:.0f} s" + (" (quick mode: 2 seeds, reduced sweep)" if quick else ""),
-           ""]
+           "", f"Suite time: {time.time() - t_start:.0f} s"
+           + (" (quick mode: 2 seeds, reduced sweep)" if quick else ""), ""]
     text = "\n".join(md)
     path = out / "report.md"
     path.write_text(text)

@@ -12,10 +12,10 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from sitl.metrics import ERROR_TIMES_S  # noqa: E402
+from sitl.metrics import ERROR_TIMES_S
 
 # The paper's formation-error table (m) by gust peak (m/s), t = 2/5/10/30/50/70 s.
 PAPER_TABLE: dict[int, tuple[float, ...]] = {

@@ -1,13 +1,15 @@
 """One tuning procedure for every controller: the same objective, search and budget.
 
-Deterministic coordinate search in log-space: from the initial gains, try each free gain
-multiplied and divided by a factor; keep any improvement; when a full sweep improves nothing,
-shrink the factor (2 -> √2 -> 2^¼ ...). Stops after `budget` evaluations. The objective is
+Deterministic pattern search in log-space: from the initial gains, try each free gain
+multiplied (then divided) by a factor and keep stepping that way while it improves; when a full
+sweep improves nothing, shrink the factor (2 -> √2 -> 2^¼ ...). Stops after `budget` evaluations. The objective is
 measured on the tuning scenario's seeds only (the paper suite reports on other seeds):
 
-    J = mean_t error(t) + 2 · mean_{t >= 15 s} error(t)      (1e3 if the flight diverges)
+    J = mean_t error(t) + 2 · mean_{t >= 15 s} error(t) + 0.005 · settle_time_s
+                                                   (settle = duration if never; 1e3 if diverged)
 
-so both the transient and the steady state count. `python -m sitl.tuning` reruns the tuning
+so the transient, the steady state and the response time all count (0.005 m per second of
+settling: one second slower costs as much as 2.5 mm more steady error). `python -m sitl.tuning` reruns the tuning
 that produced the defaults in agent/control/{ddsmc,baseline}.py and prints the table.
 """
 
@@ -50,31 +52,44 @@ def objective(scenario: Scenario, controller: str, gains: dict[str, Any]) -> flo
         return 1e3
     mean_curve = res.errors.mean(axis=0)
     steady = mean_curve[res.t >= 15.0]
-    return float(mean_curve.mean() + 2.0 * (steady.mean() if steady.size else 0.0))
+    settle = res.metrics["settle_time_s"]
+    settle = scenario.duration_s if settle is None else settle
+    return float(mean_curve.mean() + 2.0 * (steady.mean() if steady.size else 0.0) + 0.005 * settle)
 
 
 def coordinate_search(evaluate: Callable[[dict[str, Any]], float], free: list[FreeGain],
                       fixed: dict[str, Any], budget: int, controller: str) -> TuningResult:
+    """Pattern search with line steps: a successful direction is followed until it stops paying."""
     current = {g.name: g.initial for g in free}
     best = evaluate({**fixed, **current})
     history = [(dict(current), best)]
     n_eval = 1
     factor = 2.0
+
+    def trial_of(name: str, value: float) -> tuple[dict[str, float], float] | None:
+        nonlocal n_eval
+        g = next(x for x in free if x.name == name)
+        v = float(np.clip(value, g.lo, g.hi))
+        if n_eval >= budget or math.isclose(v, current[name]):
+            return None
+        trial = dict(current)
+        trial[name] = v
+        result = evaluate({**fixed, **trial})
+        n_eval += 1
+        history.append((dict(trial), result))
+        return trial, result
+
     while n_eval < budget:
         improved = False
         for g in free:
             for direction in (factor, 1.0 / factor):
-                if n_eval >= budget:
-                    break
-                trial = dict(current)
-                trial[g.name] = float(np.clip(current[g.name] * direction, g.lo, g.hi))
-                if math.isclose(trial[g.name], current[g.name]):
-                    continue
-                value = evaluate({**fixed, **trial})
-                n_eval += 1
-                history.append((dict(trial), value))
-                if value < best:
-                    best, current, improved = value, trial, True
+                moved = False
+                while True:
+                    t = trial_of(g.name, current[g.name] * direction)
+                    if t is None or t[1] >= best:
+                        break
+                    current, best, moved, improved = t[0], t[1], True, True
+                if moved:
                     break
         if not improved:
             factor = math.sqrt(factor)
@@ -84,13 +99,14 @@ def coordinate_search(evaluate: Callable[[dict[str, Any]], float], free: list[Fr
 
 
 SEARCH_SPACES: dict[str, tuple[list[FreeGain], dict[str, Any]]] = {
-    "ddsmc": ([FreeGain("k1p", 2.5, 0.5, 30.0), FreeGain("k1q", 1.5, 0.05, 5.0),
-               FreeGain("h_p", 0.02, 1e-4, 0.2), FreeGain("eta", 0.2, 0.01, 1.0)], {}),
-    "baseline": ([FreeGain("kp", 2.0, 0.5, 30.0), FreeGain("kv", 0.5, 0.05, 5.0)], {}),
-    "baseline+I": ([FreeGain("kp", 2.0, 0.5, 30.0), FreeGain("kv", 0.5, 0.05, 5.0),
+    "ddsmc": ([FreeGain("k1p", 2.5, 0.5, 30.0), FreeGain("k1q", 1.5, 0.05, 10.0),
+               FreeGain("h_p", 0.02, 1e-4, 0.5), FreeGain("eta", 0.2, 0.01, 1.0),
+               FreeGain("lambda_sp", 0.05, 1e-3, 1.0), FreeGain("learn_gate_m", 0.5, 0.05, 2.0)], {}),
+    "baseline": ([FreeGain("kp", 2.0, 0.5, 30.0), FreeGain("kv", 0.5, 0.05, 10.0)], {}),
+    "baseline+I": ([FreeGain("kp", 2.0, 0.5, 30.0), FreeGain("kv", 0.5, 0.05, 10.0),
                     FreeGain("ki", 0.5, 0.01, 10.0)], {}),
 }
-BUDGET = 40
+BUDGET = 48
 
 
 def tune(scenario: Scenario, name: str, budget: int = BUDGET) -> TuningResult:

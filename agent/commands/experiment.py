@@ -15,8 +15,8 @@ def register(app: typer.Typer) -> None:
     def experiment(
         scenario: Path | None = typer.Argument(None, help="Scenario YAML (omit with --paper)."),
         out: Path = typer.Option(Path("out/experiment"), "--out", "-o", help="Output folder."),
-        controller: str | None = typer.Option(None, "--controller", "-c",
-                                              help=f"Override the scenario's controller: {'|'.join(CONTROLLER_TYPES)}."),
+        controller: str | None = typer.Option(
+            None, "--controller", "-c", help=f"Override the scenario's controller: {'|'.join(CONTROLLER_TYPES)}."),
         paper: bool = typer.Option(False, "--paper", help="Run the whole paper suite and write report.md."),
         suite_dir: Path = typer.Option(Path("configs/experiments"), "--suite", help="Where the suite lives."),
         quick: bool = typer.Option(False, "--quick", help="Paper suite with 2 seeds and a reduced sweep."),

@@ -43,10 +43,12 @@ class BaselineGains:
 
 
 # "baseline+I": the same law with integral action, tuned by the same procedure (bench/tuning.json).
-BASELINE_I_GAINS: dict[str, float] = {"kp": 4.7568, "kv": 0.8409, "ki": 2.0}
+BASELINE_I_GAINS: dict[str, float] = {"kp": 5.6569, "kv": 1.1892, "ki": 2.0}
 
 
 class ConsensusPD:
+    """The model-based comparison law for m drones; same lifecycle and outputs as DDSMC."""
+
     name = "baseline"
 
     def __init__(self, gains: BaselineGains, m: int, dt: float, limits: CommandLimits | None = None) -> None:

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from agent.control.estimator import EstimatorGains, PseudoJacobianEstimator, StandardMFACEstimator
-from agent.control.law import CommandLimits, LawInputs, LawOutput, finite_rows
+from agent.control.law import CommandLimits, FloatArray, LawInputs, LawOutput, finite_rows
 from agent.control.observer import ExtendedStateObserver, ObserverGains
 from agent.control.sliding import IntegralSlidingSurface, SlidingGains
 
@@ -38,8 +38,8 @@ class DDSMCGains:
 
     # Defaults: tuned once on configs/experiments/tuning.yaml by `python -m sitl.tuning` (bench/tuning.json);
     # the paper's printed values are k1p = 2.5, k1q = 1.5, h = 2e-4.
-    k1p: float = 5.0          # 1/s, position-row proportional rate (paper k1,p)
-    k1q: float = 1.5          # per step, velocity-row gain (paper k1,q)
+    k1p: float = 10.0         # 1/s, position-row proportional rate (paper k1,p)
+    k1q: float = 5.0          # per step, velocity-row gain (paper k1,q)
     k2p: float = 0.1          # 1/s, position-row fractional-power gain (paper k2,p)
     k2q: float = 0.05         # per step (paper k2,q)
     gamma1: float = 7.0 / 9.0
@@ -48,7 +48,7 @@ class DDSMCGains:
     delta_in_equivalent: bool = False
     # estimator (Eq. 17)
     estimator: str = "pjm"    # pjm | mfac
-    eta: float = 0.2
+    eta: float = 0.01
     mu: float = 0.1
     reset_threshold: float = 0.05
     adapt: bool = True
@@ -58,7 +58,7 @@ class DDSMCGains:
     adapt_velocity_row: bool = False  # the velocity row's one-step model is not identifiable (docs/controller.md)
     model_input: str = "command"      # command: position row regressed on the setpoint sent; row: on u_p (paper)
     # observer (Eq. 20)
-    h_p: float = 0.2
+    h_p: float = 0.08
     h_q: float = 0.0
     eso: bool = True
     eso_include_delta: bool = False
@@ -114,6 +114,7 @@ class DDSMC:
                                    rows=(True, g.adapt_velocity_row) if g.estimator == "pjm" else (True, True))
         est_cls = {"pjm": PseudoJacobianEstimator, "mfac": StandardMFACEstimator}[g.estimator]
         self.estimator = est_cls(est_gains, m, dt)
+        self._needs_increments = g.estimator == "mfac"
         self.delta = np.full(6, g.delta)
         self.observer = ExtendedStateObserver(
             ObserverGains(h_p=g.h_p, h_q=g.h_q, include_delta=g.eso_include_delta, limit=g.eso_limit,
@@ -139,46 +140,49 @@ class DDSMC:
         self._have_prev = np.zeros((m, 1), dtype=bool)
         self._prev_motion = np.zeros((m, 6))
         self._prev_eps = np.zeros((m, 3))
-        self._prev_eps2 = np.zeros((m, 3))
         self._prev_deg = np.zeros(m)
         self._u_prev = np.zeros((m, 6))
         self._u_prev2 = np.zeros((m, 6))
         self._xi_prev = np.zeros((m, 6))
         self._phi_prev = np.ones((m, 6))
         self._sat_prev = np.zeros((m, 1), dtype=bool)
+        self._phi0_deg: FloatArray | None = None
+        self._phi0_cache = np.ones((m, 6))
 
     # -- one sample -----------------------------------------------------------------------------
     def step(self, inputs: LawInputs) -> LawOutput:
         g, dt = self.gains, self.dt
         ok = finite_rows(inputs.xi_p, inputs.xi_q, inputs.eps, inputs.deg, inputs.xi_d) & (inputs.deg > 0)
-        xi_p = np.where(ok[:, None], inputs.xi_p, 0.0)
-        xi_q = np.where(ok[:, None], inputs.xi_q, 0.0)
-        eps = np.where(ok[:, None], inputs.eps, 0.0)
-        xi_d = np.where(ok[:, None], inputs.xi_d, 0.0)
-        deg = np.where(ok, inputs.deg, 1.0)
-        dcol = deg[:, None]
-        phi0 = np.concatenate([np.repeat(dt * dcol, 3, axis=1), np.repeat(dcol, 3, axis=1)], axis=1)
-
+        all_ok = bool(ok.all())
+        okc = ok[:, None]
+        if all_ok:
+            # The common case costs no masking; a drone with bad inputs is computed on zeros and
+            # its outputs and state are masked below.
+            xi_p, xi_q, eps, xi_d, deg = inputs.xi_p, inputs.xi_q, inputs.eps, inputs.xi_d, inputs.deg
+        else:
+            xi_p = np.where(okc, inputs.xi_p, 0.0)
+            xi_q = np.where(okc, inputs.xi_q, 0.0)
+            eps = np.where(okc, inputs.eps, 0.0)
+            xi_d = np.where(okc, inputs.xi_d, 0.0)
+            deg = np.where(ok, inputs.deg, 1.0)
+        phi0 = self._phi0(deg)
         xi = np.concatenate([xi_p, xi_q], axis=1)
-        lam_l = g.lam / dcol
+        lam_l = g.lam / deg[:, None]
         # Y without its accumulated position feed-forward: motion part (ξ_p + ξ_d) and ξ_q + λ/l̄ ε(k-1)
         motion = np.concatenate([xi_p + xi_d, xi_q + lam_l * self._prev_eps], axis=1)
         # Samples valid for estimation: have a previous one and the same topology.
-        hist = self._have_prev[:, 0] & ok & (deg == self._prev_deg)
-        hist_c = hist[:, None]
+        hist_c = self._have_prev & okc & (deg == self._prev_deg)[:, None]
 
-        # Measured output increment y(k) (normalised by Φ0), and the standard-MFAC raw increment Δξ.
+        # Measured output increment y(k), normalised by Φ0.
         y_raw = motion - self._prev_motion
         y_raw[:, :3] += dt * self._prev_eps
         y_n = y_raw / phi0
-        dxi_n = (xi - self._xi_prev) / phi0
-        du = self._u_prev - self._u_prev2
 
         if g.learn_gate_m is not None:
             # Dead zone on the tracking error (robust adaptive control's dead-zone modification):
             # a drone metres out of formation is limited by its acceleration and lag, and what
             # the one-step model misses there is not a disturbance; learning it winds up d̂.
-            gate = np.sqrt(np.einsum("ij,ij->i", xi_p, xi_p)) < g.learn_gate_m * deg
+            gate = np.einsum("ij,ij->i", xi_p, xi_p) < (g.learn_gate_m * deg) ** 2
             eso_mask = hist_c & gate[:, None]
         else:
             eso_mask = hist_c
@@ -187,13 +191,18 @@ class DDSMC:
             # was told; that shortfall is not a disturbance to learn.
             eso_mask = eso_mask & ~self._sat_prev
         est_mask = eso_mask if g.gate_estimator else hist_c
-        if np.any(hist):
+        if hist_c.any():
+            if self._needs_increments:
+                dxi_n = (xi - self._xi_prev) / phi0
+                du = self._u_prev - self._u_prev2
+            else:
+                dxi_n = du = y_n
             self.estimator.update(y_n, self._u_prev, dxi_n, du, est_mask)
             self.observer.update(y_n, self._u_prev, self._phi_prev, eso_mask)
         phi = self.estimator.phi
         d_hat = self.observer.d_hat
 
-        # Error and sliding surface.
+        # Error, sliding surface, equivalent and switching control.
         e = -xi
         reaching = self.surface.reaching_term(e)
         s = self.surface.surface(e)
@@ -201,37 +210,54 @@ class DDSMC:
         dyd = np.concatenate([dt * eps, lam_l * (eps - self._prev_eps)], axis=1)
         denom_eq = phi0 * (phi + self.delta) if g.delta_in_equivalent else phi0 * phi
         u_eq = (dyd + reaching) / denom_eq - d_hat / phi
-        u_sw = self.surface.switching(s) / (phi0 * (phi + self.delta))
+        u_sw = self.surface.switching(s) / (phi0 * (phi + self.delta)) if g.switching else np.zeros_like(u_eq)
         u = u_eq + u_sw
         v_raw = u[:, :3] + u[:, 3:]
-        v_raw = np.where(ok[:, None], v_raw, 0.0)
         command, saturated = self.limits.apply(v_raw)
-        # Non-finite output (cannot happen with finite inputs and bounded Φ̂, but never send it).
-        out_ok = np.isfinite(command).all(axis=1)
-        ok = ok & out_ok
-        command = np.where(ok[:, None], command, 0.0)
-        self.surface.accumulate(np.where(ok[:, None], reaching, 0.0), frozen=saturated[:, None])
-
-        # History for the next sample (only drones with good inputs advance).
+        # Non-finite output cannot happen with finite inputs and bounded Φ̂, but is never sent.
+        ok = ok & np.isfinite(command).all(axis=1)
+        all_ok = bool(ok.all())
         okc = ok[:, None]
-        self._prev_motion = np.where(okc, motion, self._prev_motion)
-        self._prev_eps2 = np.where(okc, self._prev_eps, self._prev_eps2)
-        self._prev_eps = np.where(okc, eps, self._prev_eps)
-        self._prev_deg = np.where(ok, deg, self._prev_deg)
-        self._u_prev2 = np.where(okc, self._u_prev, self._u_prev2)
+        sat_c = saturated[:, None]
         # What the data model's input was: for the position row, the setpoint the drone actually got
         # (v = u_p + u_q after limits: the drone moves with all of it), or u_p as the paper writes.
         u_model = np.concatenate([command, u[:, 3:]], axis=1) if g.model_input == "command" else u
-        self._u_prev = np.where(okc, u_model, self._u_prev)
-        self._xi_prev = np.where(okc, xi, self._xi_prev)
-        self._phi_prev = np.where(okc, phi, self._phi_prev)
-        self._sat_prev = saturated[:, None].copy()
+        if all_ok:
+            self.surface.accumulate(reaching, frozen=sat_c)
+            self._prev_motion = motion
+            self._prev_eps = eps.copy()
+            self._prev_deg = deg.copy()
+            self._u_prev2 = self._u_prev
+            self._u_prev = u_model
+            self._xi_prev = xi
+            self._phi_prev = phi
+        else:
+            command = np.where(okc, command, 0.0)
+            self.surface.accumulate(np.where(okc, reaching, 0.0), frozen=sat_c)
+            # Only drones with good inputs advance their history.
+            self._prev_motion = np.where(okc, motion, self._prev_motion)
+            self._prev_eps = np.where(okc, eps, self._prev_eps)
+            self._prev_deg = np.where(ok, deg, self._prev_deg)
+            self._u_prev2 = np.where(okc, self._u_prev, self._u_prev2)
+            self._u_prev = np.where(okc, u_model, self._u_prev)
+            self._xi_prev = np.where(okc, xi, self._xi_prev)
+            self._phi_prev = np.where(okc, phi, self._phi_prev)
+        self._sat_prev = sat_c
         # A drone with bad inputs loses its history: its next good sample starts a fresh increment.
-        self._have_prev = okc.copy()
+        self._have_prev = okc
 
         return LawOutput(command=command, valid=ok, saturated=saturated,
                          diagnostics={"xi": xi, "phi": phi, "d_hat": d_hat, "s": s, "u_sw": u_sw,
                                       "u_eq": u_eq})
+
+    def _phi0(self, deg: FloatArray) -> FloatArray:
+        """Nominal Jacobian Φ0 = [Ts·l̄ (x3), l̄ (x3)], cached while the degrees do not change."""
+        if self._phi0_deg is None or not np.array_equal(deg, self._phi0_deg):
+            dcol = np.asarray(deg, float)[:, None]
+            self._phi0_cache = np.concatenate([np.repeat(self.dt * dcol, 3, axis=1), np.repeat(dcol, 3, axis=1)],
+                                              axis=1)
+            self._phi0_deg = np.array(deg, float)
+        return self._phi0_cache
 
     # -- state for replay --------------------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
@@ -250,5 +276,5 @@ class DDSMC:
             setattr(self, k, np.array(snap["history"][k]).copy())
 
 
-_HISTORY = ("_have_prev", "_prev_motion", "_prev_eps", "_prev_eps2", "_prev_deg", "_u_prev", "_u_prev2",
+_HISTORY = ("_have_prev", "_prev_motion", "_prev_eps", "_prev_deg", "_u_prev", "_u_prev2",
             "_xi_prev", "_phi_prev", "_sat_prev")

@@ -30,6 +30,8 @@ class DroneCommand:
 
 
 class DroneController:
+    """One drone's controller: its neighbours' states in, one velocity setpoint out."""
+
     def __init__(self, drone_id: int, kind: str, gains: Mapping[str, Any] | None, dt: float,
                  limits: CommandLimits | None = None) -> None:
         self.drone_id = drone_id

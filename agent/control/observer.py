@@ -42,6 +42,8 @@ class ObserverGains:
 
 
 class ExtendedStateObserver:
+    """Eq. 20 for m drones: d̂ (m, 6) from the one-step prediction's innovation."""
+
     def __init__(self, gains: ObserverGains, m: int, delta: FloatArray, dt: float) -> None:
         self.gains = gains
         self.m = m

@@ -46,6 +46,8 @@ class SlidingGains:
 
 
 class IntegralSlidingSurface:
+    """Eq. 21 state (Σ and e(k0)) for m drones, and the switching law of Eq. 24."""
+
     def __init__(self, gains: SlidingGains, m: int) -> None:
         self.gains = gains
         self.m = m
