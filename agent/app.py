@@ -1,0 +1,278 @@
+"""The flight agent process: wires config, Zenoh, MAVSDK and the pure AgentCore together.
+
+    MAVSDK telemetry --(swarm frame)--> AgentCore <-- Zenoh neighbour/leader/command slots
+                                            |  tick at rate_hz (monotonic deadlines)
+              offboard velocity setpoint <--+--> own state on <swarm>/drone/<id>/state
+                         autopilot actions <--  (one at a time, each awaits its ACK)
+
+Three guards keep a stalled agent from flying on: the core holds on stale inputs; a watchdog
+*thread* (it runs even if the event loop is stuck) zeroes MAVSDK's re-sent setpoint when no tick
+has happened for timeouts.loop_stall_s; and PX4's own COM_OF_LOSS_T if the whole process dies.
+
+Notifier hook: `ready()` once MAVSDK is connected, Zenoh is up and the config is valid;
+`watchdog()` from the control loop only while it meets its deadlines; `status(text)` on every
+transition; `stopping()` on shutdown. agent/io/notify.py (sd_notify) plugs in here.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import signal
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from agent.config import SwarmPlan
+from agent.io.mavsdk_link import MavsdkLink, relative_takeoff_altitude
+from agent.io.messages import CommandMsg, LeaderMsg, StateMsg, command_key, leader_key, state_key
+from agent.io.zenoh_bus import ZenohBus
+from agent.runtime.core import AgentCore, CoreSettings
+from agent.runtime.loop import TickScheduler, loop_stalled, percentile
+from agent.runtime.state_machine import Action, ActionKind, VehicleStatus
+from agent.runtime.types import Phase
+
+log = logging.getLogger("ddsmc.agent")
+
+
+class Notifier(Protocol):
+    def ready(self) -> None: ...
+    def watchdog(self) -> None: ...
+    def status(self, text: str) -> None: ...
+    def stopping(self) -> None: ...
+
+
+class NullNotifier:
+    def ready(self) -> None:
+        pass
+
+    def watchdog(self) -> None:
+        pass
+
+    def status(self, text: str) -> None:
+        pass
+
+    def stopping(self) -> None:
+        pass
+
+
+@dataclass
+class AgentStats:
+    """Measured while flying; printed at exit and read by bench/bench_agent.py (via --stats FILE)."""
+
+    latency_s: list[float] = field(default_factory=list)
+    """Own-position receipt -> setpoint handed to MAVSDK, per FORMATION tick."""
+    zenoh_oneway_s: list[float] = field(default_factory=list)
+    """Sender wall time -> receive time of neighbour/leader states (same-host clocks)."""
+    watchdog_trips: int = 0
+
+    def summary(self, sched: TickScheduler) -> dict[str, Any]:
+        s: dict[str, Any] = dict(sched.stats())
+        s["latency_p50_ms"] = percentile(self.latency_s, 50) * 1e3
+        s["latency_p99_ms"] = percentile(self.latency_s, 99) * 1e3
+        s["zenoh_p50_ms"] = percentile(self.zenoh_oneway_s, 50) * 1e3
+        s["zenoh_p99_ms"] = percentile(self.zenoh_oneway_s, 99) * 1e3
+        s["watchdog_trips"] = self.watchdog_trips
+        return s
+
+
+class LoopWatchdog(threading.Thread):
+    """Zeroes the streamed setpoint when the control loop has not ticked for stall_s."""
+
+    def __init__(self, stall_s: float, link: MavsdkLink, stats: AgentStats) -> None:
+        super().__init__(name="loop-watchdog", daemon=True)
+        self.stall_s = stall_s
+        self.link = link
+        self.stats = stats
+        self.last_tick: float | None = None
+        self._stop = threading.Event()
+        self._tripped = False
+
+    def run(self) -> None:
+        while not self._stop.wait(self.stall_s / 4):
+            if loop_stalled(self.last_tick, time.monotonic(), self.stall_s):
+                if not self._tripped and self.link.zero_velocity_from_thread():
+                    self.stats.watchdog_trips += 1
+                    log.error("control loop stalled > %.2f s: setpoint zeroed by the watchdog", self.stall_s)
+                self._tripped = True
+            else:
+                self._tripped = False
+
+    def stop(self) -> None:
+        self._stop.set()
+
+
+class Agent:
+    def __init__(self, plan: SwarmPlan, notifier: Notifier | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.plan = plan
+        self.cfg = plan.config
+        self.notifier = notifier or NullNotifier()
+        self.clock = clock
+        self.core = AgentCore(CoreSettings.from_plan(plan))
+        self.stats = AgentStats()
+        self.stop_event = asyncio.Event()
+        self.sched: TickScheduler | None = None
+        self._vehicle: dict[str, bool] = {"connected": False, "healthy": False, "armed": False, "in_air": False}
+        self._action_task: asyncio.Task[None] | None = None
+        self.link = MavsdkLink(self.cfg.mavlink.url, self.cfg.origin.as_tuple())
+        self.bus: ZenohBus | None = None
+
+    # -- inputs ------------------------------------------------------------------------------
+    def _on_status(self, key: str, value: Any) -> None:
+        self._vehicle[key] = value
+
+    def _on_peer(self, msg: StateMsg, recv_t: float) -> None:
+        if self.core.on_peer(msg, recv_t):
+            self.stats.zenoh_oneway_s.append(time.time() - (self.clock() - recv_t) - msg.t)
+
+    def _on_leader(self, msg: LeaderMsg, recv_t: float) -> None:
+        if self.core.on_leader(msg, recv_t):
+            self.stats.zenoh_oneway_s.append(time.time() - (self.clock() - recv_t) - msg.t)
+
+    def _on_command(self, msg: CommandMsg, recv_t: float) -> None:
+        self.core.on_command(msg, recv_t)
+
+    # -- actions -----------------------------------------------------------------------------
+    async def _run_action(self, a: Action) -> None:
+        ok, detail = True, ""
+        try:
+            if a.kind is ActionKind.ARM:
+                await self.link.arm()
+            elif a.kind is ActionKind.TAKEOFF:
+                p, _, _ = self.core.own_state(self.clock())
+                await self.link.takeoff(relative_takeoff_altitude(a.altitude_m or 0.0, p))
+            elif a.kind is ActionKind.START_OFFBOARD:
+                await self.link.start_offboard()
+            elif a.kind is ActionKind.HOLD:
+                await self.link.hold()
+            elif a.kind is ActionKind.LAND:
+                await self.link.land()
+        except Exception as exc:
+            ok, detail = False, f"{type(exc).__name__}: {exc}"
+            log.warning("drone %d: %s failed: %s", self.plan.drone_id, a.kind.value, detail)
+        self.core.action_done(self.clock(), a.kind, ok, detail)
+
+    def _start_action(self, a: Action) -> None:
+        log.info("drone %d: action %s", self.plan.drone_id, a.kind.value)
+        self._action_task = asyncio.create_task(self._run_action(a), name=f"action-{a.kind.value}")
+
+    async def _wait_action(self, timeout_s: float = 10.0) -> None:
+        if self._action_task is not None and not self._action_task.done():
+            with contextlib.suppress(asyncio.TimeoutError, Exception):
+                await asyncio.wait_for(asyncio.shield(self._action_task), timeout_s)
+
+    # -- the control loop ----------------------------------------------------------------------
+    async def _control_loop(self, watchdog: LoopWatchdog) -> None:
+        period = 1.0 / self.cfg.rate_hz
+        sched = self.sched = TickScheduler(period, self.clock())
+        key = state_key(self.cfg.swarm, self.plan.drone_id)
+        last_overruns, last_warn = 0, -1e9
+        while not self.stop_event.is_set():
+            now = self.clock()
+            sched.begin(now)
+            v = self._vehicle
+            self.core.on_vehicle(VehicleStatus(v["connected"], v["healthy"], v["armed"], v["in_air"]))
+            out = self.core.tick(now, time.time())
+            if out.setpoint is not None:
+                await self.link.set_velocity(out.setpoint)
+                p_t = self.core._own.p_t
+                if p_t is not None:
+                    self.stats.latency_s.append(self.clock() - p_t)
+            for a in out.actions:
+                self._start_action(a)
+            assert self.bus is not None
+            self.bus.publish(key, out.state)
+            for tr in out.transitions:
+                self.notifier.status(f"{tr.target.name}: {tr.reason}")
+            watchdog.last_tick = now
+            if out.phase is Phase.ABORTED:
+                log.error("drone %d: aborted, agent exits", self.plan.drone_id)
+                return
+            nxt = sched.end(self.clock())
+            if sched.overruns != last_overruns:
+                if now - last_warn >= 5.0:  # counted always, logged at most every 5 s
+                    log.warning("drone %d: control tick overran (%d overruns, %d deadlines missed so far)",
+                                self.plan.drone_id, sched.overruns, sched.missed)
+                    last_warn = now
+                last_overruns = sched.overruns
+            else:
+                self.notifier.watchdog()
+            await asyncio.sleep(max(0.0, nxt - self.clock()))
+
+    async def run(self) -> int:
+        """Fly until stopped; returns the process exit code."""
+        cfg, plan = self.cfg, self.plan
+        loop = asyncio.get_running_loop()
+        watchdog = LoopWatchdog(cfg.timeouts.loop_stall_s, self.link, self.stats)
+        try:
+            self.bus = ZenohBus(cfg.zenoh, loop)
+            for j in plan.neighbours:
+                self.bus.subscribe(state_key(cfg.swarm, j), self._on_peer,
+                                   accept=lambda m, j=j: isinstance(m, StateMsg) and m.drone_id == j)
+            self.bus.subscribe(leader_key(cfg.swarm), self._on_leader, accept=lambda m: isinstance(m, LeaderMsg))
+            self.bus.subscribe(command_key(cfg.swarm), self._on_command, accept=lambda m: isinstance(m, CommandMsg))
+            log.info("drone %d: zenoh up (%s), connecting MAVLink %s", plan.drone_id, cfg.zenoh.mode, cfg.mavlink.url)
+            await self.link.connect(cfg.mavlink.connect_timeout_s)
+            self._vehicle["connected"] = True
+            await self.link.start_telemetry(cfg.telemetry_rate_hz, self.core.on_position, self.core.on_velocity,
+                                            self._on_status)
+            self.notifier.ready()
+            watchdog.start()
+            await self._control_loop(watchdog)
+            return 0 if self.core.sm.phase is not Phase.ABORTED else 1
+        finally:
+            self.notifier.stopping()
+            await self._shutdown()
+            watchdog.stop()
+            if self.bus is not None:
+                self.bus.close()
+            await self.link.close()
+            if self.sched is not None:
+                s = self.stats.summary(self.sched)
+                log.info("drone %d: loop %d ticks, %d missed, jitter p99 %.2f ms, latency p99 %.2f ms, "
+                         "zenoh p99 %.2f ms", plan.drone_id, s["ticks"], s["missed"], s["jitter_p99_ms"],
+                         s["latency_p99_ms"], s["zenoh_p99_ms"])
+
+    async def _shutdown(self) -> None:
+        """Never leave MAVSDK streaming a formation velocity: zero it, then hold or land."""
+        await self._wait_action()
+        if self.link.action is None:
+            return
+        with contextlib.suppress(Exception):
+            await self.link.zero_velocity()
+        for a in self.core.shutdown(self.clock(), self.cfg.on_shutdown):
+            self._start_action(a)
+            await self._wait_action()
+        if self.link.streaming:  # e.g. an ACK timed out above: at least stop re-sending
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(self.link.offboard.stop(), 3.0)  # type: ignore[union-attr]
+
+
+def write_stats(agent: Agent, path: str) -> None:
+    import json
+
+    if agent.sched is None:
+        return
+    s = agent.stats.summary(agent.sched)
+    s["drone_id"] = agent.plan.drone_id
+    s["cpu_s"] = time.process_time()
+    with open(path, "w") as fh:
+        json.dump({k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in s.items()}, fh)
+
+
+async def run_agent(plan: SwarmPlan, notifier: Notifier | None = None, stats_path: str | None = None) -> int:
+    agent = Agent(plan, notifier)
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, agent.stop_event.set)
+    try:
+        return await agent.run()
+    finally:
+        if stats_path:
+            write_stats(agent, stats_path)

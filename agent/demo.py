@@ -1,0 +1,340 @@
+"""`ddsmc demo`: the full stack on one machine.
+
+    SITL stub (in this process, one thread)  <-MAVLink/UDP->  N agent PROCESSES  <-Zenoh->  leader (here)
+
+1. N PX4-like vehicles start on the ground below their scenario start_m (sitl.launcher, calm air).
+2. One `ddsmc agent` process per drone (configs generated into OUT/configs), real MAVSDK, real
+   Zenoh over loopback TCP with explicit endpoints (no scouting: parallel demos never meet).
+3. The leader (in this process) commands TAKEOFF; when every drone hovers at the leader's altitude
+   it sends START and the trajectory clock starts: formation t = 0. The scenario wind (gusts
+   shifted to formation time) is switched on at that moment, as the batch simulator has it from t = 0.
+4. Every leader tick the TRUE vehicle states are sampled from the launcher and the formation
+   error is computed with sitl.metrics (the same definition as the batch simulator).
+5. After duration_s: LAND; table of error at t = 2/5/10/30/50/70 s: paper / batch / demo.
+
+Exit code 0 only if every drone came up, flew, landed, no agent failed and nothing diverged.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from agent.config import AgentConfig, FormationSpec, MavlinkSpec, OriginSpec, TimeoutsSpec, ZenohSpec, dump_config
+from agent.leader import LeaderCore, run_leader
+from agent.runtime.types import Phase
+from agent.scenario import Scenario, load_scenario, parse_scenario
+from sitl.geo import DEFAULT_SWARM_ORIGIN
+from sitl.launcher import Launcher, VehicleSpec
+from sitl.metrics import ERROR_TIMES_S, flight_metrics, formation_error
+from sitl.wind import Gust
+
+log = logging.getLogger("ddsmc.demo")
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_SCENARIO = ROOT / "configs/experiments/paper-gust-7.yaml"
+PAPER_GUST_7 = {"2": 1.842, "5": 0.760, "10": 0.098, "30": 0.089, "50": 0.085, "70": 0.082}
+"""The paper's formation-error row for the 7 m/s gust (its table, metres)."""
+
+
+def free_port_block(count: int, start: int = 20000, stop: int = 60000, udp: bool = False) -> int:
+    """First port P such that P..P+count-1 are free on loopback (TCP, or UDP for MAVLink)."""
+    kind = socket.SOCK_DGRAM if udp else socket.SOCK_STREAM
+    rng = np.random.default_rng(os.getpid() ^ int(time.time() * 1e3))
+    for _ in range(200):
+        p = int(rng.integers(start, stop - count))
+        socks = []
+        try:
+            for k in range(count):
+                s = socket.socket(socket.AF_INET, kind)
+                socks.append(s)
+                s.bind(("127.0.0.1" if not udp else "0.0.0.0", p + k))
+            return p
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free port block")
+
+
+def resize_scenario(scn: Scenario, n: int) -> Scenario:
+    """The scenario with n drones: the first n, or the paper's V extended (drone k hears k-2)."""
+    if n == len(scn.drones):
+        return scn
+    data = scn.model_dump(mode="json", exclude_none=True)
+    drones = data["drones"]
+    if n < len(drones):
+        drones = drones[:n]
+        keep = {d["id"] for d in drones}
+        for d in drones:
+            d["neighbours"] = [j for j in d.get("neighbours", []) if j in keep]
+    else:
+        rng = np.random.default_rng(n)
+        while len(drones) < n:
+            k = len(drones) + 1
+            a, b = np.array(drones[k - 3]["offset_m"]), np.array(drones[k - 5]["offset_m"])
+            off = a + (a - b)
+            start = off + np.append(rng.uniform(-2.5, 2.5, 2), rng.uniform(-0.6, 0.6))
+            drones.append({"id": k, "offset_m": off.round(3).tolist(), "start_m": start.round(2).tolist(),
+                           "neighbours": [k - 2]})
+    data["drones"] = drones
+    data["name"] = f"{scn.name}-{n}"
+    data["formation_changes"] = [c for c in data.get("formation_changes", []) if not c.get("offsets")]
+    return parse_scenario(data, data["name"])
+
+
+def with_duration(scn: Scenario, duration_s: float | None) -> Scenario:
+    if duration_s is None:
+        return scn
+    return scn.model_copy(update={"duration_s": float(duration_s)})
+
+
+@dataclass
+class TruthRecorder:
+    """Samples the launcher's true states each leader tick during formation flight."""
+
+    launcher: Launcher
+    scenario: Scenario
+    t: list[float] = field(default_factory=list)
+    errors: list[float] = field(default_factory=list)
+    ids: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        self.ids = self.scenario.ids
+        self._rows = [self.launcher._index[i] for i in self.ids]
+        self.formation = self.scenario.formation()
+
+    def sample(self, core: LeaderCore, now: float) -> None:
+        if core.t0 is None:
+            return
+        t = now - core.t0
+        # Up to and including the tick at duration_s (the one on which the leader says LAND), so
+        # the t = duration row of the table exists.
+        if t > self.scenario.duration_s + 0.5 * self.scenario.dt:
+            return
+        # Launcher has no batch truth snapshot API (state() is one thread hand-off per vehicle, too
+        # slow at 50 Hz x 9); read the plant arrays directly: a copy is atomic enough at this rate.
+        p = self.launcher.plant.position[self._rows].copy() + self.launcher.offsets[self._rows]
+        p0, _ = core.traj.state(t)
+        self.t.append(t)
+        self.errors.append(float(formation_error(p, p0, self.formation.offsets(t))))
+
+    def current(self) -> float | None:
+        return self.errors[-1] if self.errors else None
+
+
+def _shifted_wind(scn: Scenario, t0_sim: float) -> Any:
+    w = scn.wind_params()
+    return w.updated(gusts=tuple(Gust(g.t_s + t0_sim, g.duration_s, g.peak_mps, g.direction_deg) for g in w.gusts))
+
+
+def agent_config(scn_path: Path, drone_id: int, swarm: str, mav_url: str, zenoh_base: int,
+                 neighbours: list[int], rate_hz: float) -> AgentConfig:
+    connect = [f"tcp/127.0.0.1:{zenoh_base}"] + [f"tcp/127.0.0.1:{zenoh_base + j}" for j in neighbours]
+    return AgentConfig(
+        swarm=swarm, drone_id=drone_id, mavlink=MavlinkSpec(url=mav_url, connect_timeout_s=30),
+        origin=OriginSpec(lat_deg=DEFAULT_SWARM_ORIGIN[0], lon_deg=DEFAULT_SWARM_ORIGIN[1],
+                          alt_m=DEFAULT_SWARM_ORIGIN[2]),
+        zenoh=ZenohSpec(listen=[f"tcp/127.0.0.1:{zenoh_base + drone_id}"], connect=connect),
+        rate_hz=rate_hz, timeouts=TimeoutsSpec(), formation=FormationSpec(scenario=str(scn_path)))
+
+
+@dataclass
+class DemoResult:
+    ok: bool
+    metrics: dict[str, Any]
+    batch: dict[str, Any] | None
+    reasons: list[str]
+    summary: dict[str, Any]
+
+
+async def _fly(scn: Scenario, out: Path, seed: int, swarm: str, progress: Any,
+               extra_env: dict[str, str] | None = None, stats: bool = False,
+               hook: Any = None) -> tuple[TruthRecorder, dict[str, Any], list[int], Launcher]:
+    """Fly once; `hook(core, now, procs)` is called every leader tick (the bench samples CPU there)."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "configs").mkdir(exist_ok=True)
+    (out / "logs").mkdir(exist_ok=True)
+    scn_path = out / "configs" / "scenario.yaml"
+    scn_path.write_text(yaml.safe_dump(scn.model_dump(mode="json", exclude_none=True), sort_keys=False))
+    n = len(scn.drones)
+    ids = scn.ids
+    mav_base = free_port_block(max(ids), udp=True)
+    zenoh_base = free_port_block(max(ids) + 1)
+    leader_start = scn.leader_start_m()
+    specs = [VehicleSpec(d.id, (float(leader_start[0] + d.start_m[0]), float(leader_start[1] + d.start_m[1]), 0.0),
+                         scn.plant_for(d.id)) for d in scn.drones]
+    launcher = Launcher(specs, base_port=mav_base, physics_hz=scn.physics_hz, seed=seed)
+    launcher.start()
+    procs: list[subprocess.Popen[bytes]] = []
+    rec = TruthRecorder(launcher, scn)
+    try:
+        for d in scn.drones:
+            cfg = agent_config(scn_path, d.id, swarm, launcher.url_of(d.id), zenoh_base, list(d.neighbours),
+                               scn.rate_hz)
+            cpath = out / "configs" / f"drone-{d.id}.yaml"
+            cpath.write_text(dump_config(cfg))
+            cmd = [sys.executable, "-m", "agent.cli", "agent", "--config", str(cpath)]
+            if stats:
+                cmd += ["--stats", str(out / f"stats-{d.id}.json")]
+            logf = open(out / "logs" / f"agent-{d.id}.log", "wb")  # noqa: SIM115 - lives as long as the process
+            procs.append(subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, cwd=str(ROOT),
+                                          env={**os.environ, **(extra_env or {})}))
+        wind_on = [False]
+
+        def on_tick(core: LeaderCore, now: float) -> None:
+            if core.t0 is not None and not wind_on[0]:
+                wind_on[0] = True
+                launcher.set_wind(_shifted_wind(scn, launcher.sim_time), seed)
+            rec.sample(core, now)
+            if hook is not None:
+                hook(core, now, procs)
+            if progress is not None:
+                progress(core, rec)
+            for k, p in enumerate(procs):
+                if p.poll() is not None and p.returncode != 0 and not getattr(p, "_reported", False):
+                    p._reported = True  # type: ignore[attr-defined]
+                    log.error("agent %d exited with %d (see %s)", ids[k], p.returncode,
+                              out / "logs" / f"agent-{ids[k]}.log")
+
+        zspec = ZenohSpec(listen=[f"tcp/127.0.0.1:{zenoh_base}"])
+        summary = await run_leader(scn, swarm, zspec, on_tick=on_tick, up_timeout_s=60.0 + 5 * n)
+        return rec, summary, _stop_agents(procs), launcher
+    finally:
+        _stop_agents(procs)
+        launcher.stop()
+
+
+def _stop_agents(procs: list[subprocess.Popen[bytes]], timeout_s: float = 15.0) -> list[int]:
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    t0 = time.monotonic()
+    codes = []
+    for p in procs:
+        try:
+            codes.append(p.wait(max(0.1, timeout_s - (time.monotonic() - t0))))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            codes.append(p.wait())
+    return codes
+
+
+def _metrics(scn: Scenario, rec: TruthRecorder, seed: int) -> dict[str, Any]:
+    if not rec.t:
+        return {"error_at_s": {str(T): None for T in ERROR_TIMES_S}, "diverged": True}
+    t = np.array(rec.t)
+    err = np.array(rec.errors)[None]
+    m = flight_metrics(t, err, [seed], scn.event_times(), [c.t_s for c in scn.formation_changes],
+                       [g.t_s for g in scn.wind.all_gusts()], scn.duration_s)
+    m["controller"] = scn.controller.type
+    m["scenario"] = scn.name
+    m["seeds"] = [seed]
+    return m
+
+
+def run_demo(drones: int = 5, scenario: str | Path | None = None, out: str | Path = "out/demo",
+             duration_s: float | None = None, batch: bool = True, live: bool = True) -> DemoResult:
+    from rich.console import Console
+
+    console = Console()
+    base = load_scenario(scenario or DEFAULT_SCENARIO)
+    scn = with_duration(resize_scenario(base, drones), duration_s)
+    seed = scn.seeds[0]
+    out = Path(out)
+    swarm = f"demo{os.getpid()}"
+    last = [0.0]
+
+    def progress(core: LeaderCore, rec: TruthRecorder) -> None:
+        now = time.monotonic()
+        if not live or now - last[0] < 1.0:
+            return
+        last[0] = now
+        counts: dict[str, int] = {}
+        for p in core.phases.values():
+            counts[p.name] = counts.get(p.name, 0) + 1
+        t = core.trajectory_t(now)
+        err = rec.current()
+        console.print(f"[bold]{core.mode.name if core.mode else '-':8s}[/] t={t:6.1f}/{scn.duration_s:.0f} s  "
+                      f"error={'-' if err is None else f'{err:.3f} m':>9s}  "
+                      + " ".join(f"{k}:{v}" for k, v in sorted(counts.items())))
+
+    console.print(f"demo: {len(scn.drones)} SITL vehicles + {len(scn.drones)} agent processes + leader, "
+                  f"scenario {scn.name}, {scn.duration_s:.0f} s of formation, out {out}")
+    rec, summary, codes, _ = asyncio.run(_fly(scn, out, seed, swarm, progress))
+    metrics = _metrics(scn, rec, seed)
+    bm = None
+    if batch:
+        from sitl.batch import simulate
+
+        bm = simulate(scn).metrics
+    reasons = []
+    if summary.get("t0") is None:
+        reasons.append("the swarm never came up")
+    if not summary.get("landed"):
+        reasons.append(f"not every drone landed: {summary.get('phases')}")
+    if any(c != 0 for c in codes):
+        reasons.append(f"agent exit codes {codes}")
+    if metrics.get("diverged"):
+        reasons.append("formation diverged")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    if bm is not None:
+        (out / "batch-metrics.json").write_text(json.dumps(bm, indent=2))
+    np.savez(out / "truth.npz", t=np.array(rec.t), error=np.array(rec.errors))
+    print_table(console, scn, metrics, bm)
+    ok = not reasons
+    console.print("[green]flight succeeded[/]" if ok else f"[red]flight FAILED[/]: {'; '.join(reasons)}")
+    return DemoResult(ok, metrics, bm, reasons, summary)
+
+
+def print_table(console: Any, scn: Scenario, metrics: dict[str, Any], batch: dict[str, Any] | None) -> None:
+    from rich.table import Table
+
+    paper = PAPER_GUST_7 if scn.name.startswith("paper-gust-7") and len(scn.drones) == 5 else None
+    tab = Table(title=f"formation error (m), {scn.name}")
+    tab.add_column("t (s)", justify="right")
+    if paper:
+        tab.add_column("paper (7 m/s)", justify="right")
+    if batch:
+        tab.add_column("batch sim", justify="right")
+    tab.add_column("full stack", justify="right")
+    if batch:
+        tab.add_column("stack / batch", justify="right")
+
+    def f(v: float | None) -> str:
+        return "-" if v is None else f"{v:.3f}"
+
+    for T in ERROR_TIMES_S:
+        k = str(T)
+        row = [k]
+        if paper:
+            row.append(f(paper[k]))
+        b = batch["error_at_s"].get(k) if batch else None
+        d = metrics["error_at_s"].get(k)
+        if batch:
+            row.append(f(b))
+        row.append(f(d))
+        if batch:
+            row.append("-" if (b is None or d is None or b == 0) else f"{d / b:.2f}")
+        tab.add_row(*row)
+    console.print(tab)
+    console.print(f"steady error (t >= 15 s): stack {f(metrics.get('steady_error_m'))} m"
+                  + (f", batch {f(batch.get('steady_error_m'))} m" if batch else ""))
+
+
+__all__ = ["DemoResult", "Phase", "free_port_block", "resize_scenario", "run_demo"]

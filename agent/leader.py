@@ -1,0 +1,167 @@
+"""The virtual leader: publishes p0(t), q0(t) at the control rate on <swarm>/leader/state, the swarm
+mode (TAKEOFF / START / LAND, re-sent every MODE_REPEAT_S) and the formation offsets (on every
+change, including each step of a smooth transition, and every FORMATION_REPEAT_S) on
+<swarm>/command.
+
+`LeaderCore` is pure (time passed in): it decides what to publish each tick from the scenario and
+the phases the drones report. `run_leader` is the asyncio shell around it (Zenoh in/out).
+
+Sequence (orchestrate=True): TAKEOFF until every drone reports HOVER (or FORMATION), then START
+and the trajectory clock starts (t = 0); after duration_s, LAND; done when every drone reports
+LANDED (or gives up after a timeout).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from agent.config import ZenohSpec
+from agent.io.messages import CommandMsg, LeaderMsg, StateMsg, command_key, leader_key
+from agent.io.zenoh_bus import ZenohBus
+from agent.runtime.loop import TickScheduler
+from agent.runtime.types import CommandKind, Phase
+from agent.scenario import Scenario, leader_trajectory
+
+log = logging.getLogger("ddsmc.leader")
+
+MODE_REPEAT_S = 0.5
+FORMATION_REPEAT_S = 1.0
+UP = frozenset({Phase.HOVER, Phase.FORMATION, Phase.HOLD})
+
+
+@dataclass
+class LeaderCore:
+    scenario: Scenario
+    duration_s: float
+    orchestrate: bool = True
+    t0: float | None = None
+    """Monotonic time at which the trajectory started (formation t = 0)."""
+    mode: CommandKind | None = None
+    phases: dict[int, Phase] = field(default_factory=dict)
+    landed_at: float | None = None
+    _seq: int = 0
+    _last_mode_t: float = -1e9
+    _last_formation: tuple[tuple[int, tuple[float, float, float]], ...] | None = None
+    _last_formation_t: float = -1e9
+
+    def __post_init__(self) -> None:
+        self.traj = leader_trajectory(self.scenario)
+        self.formation = self.scenario.formation()
+        self.ids = self.scenario.ids
+
+    def on_state(self, msg: StateMsg) -> None:
+        if msg.drone_id in self.ids:
+            self.phases[msg.drone_id] = msg.flight_state
+
+    def trajectory_t(self, now: float) -> float:
+        return -1.0 if self.t0 is None else now - self.t0
+
+    def all_in(self, phases: frozenset[Phase]) -> bool:
+        return len(self.phases) == len(self.ids) and all(p in phases for p in self.phases.values())
+
+    @property
+    def finished(self) -> bool:
+        return self.landed_at is not None
+
+    def _next_seq(self) -> int:
+        self._seq += 1
+        return self._seq
+
+    def step(self, now: float, wall: float) -> tuple[LeaderMsg, list[CommandMsg]]:
+        """What to publish at `now`: the leader state and any commands due."""
+        out: list[CommandMsg] = []
+        if self.orchestrate:
+            mode = self.mode
+            if mode is None:
+                mode = CommandKind.TAKEOFF
+            elif mode is CommandKind.TAKEOFF and self.all_in(UP):
+                mode = CommandKind.START
+                self.t0 = now
+                log.info("all %d drones up: START, trajectory t = 0", len(self.ids))
+            elif mode is CommandKind.START and self.trajectory_t(now) >= self.duration_s:
+                mode = CommandKind.LAND
+                log.info("trajectory done after %.1f s: LAND", self.duration_s)
+            elif mode is CommandKind.LAND and self.landed_at is None and self.all_in(frozenset({Phase.LANDED})):
+                self.landed_at = now
+            if mode is not self.mode:
+                self.mode = mode
+                self._last_mode_t = -1e9
+        if self.mode is not None and now - self._last_mode_t >= MODE_REPEAT_S:
+            out.append(CommandMsg(self._next_seq(), wall, self.mode))
+            self._last_mode_t = now
+        t = max(0.0, self.trajectory_t(now))
+        d = self.formation.offsets(t)
+        offs = tuple((i, (float(d[k, 0]), float(d[k, 1]), float(d[k, 2]))) for k, i in enumerate(self.ids))
+        if offs != self._last_formation or now - self._last_formation_t >= FORMATION_REPEAT_S:
+            out.append(CommandMsg(self._next_seq(), wall, CommandKind.FORMATION, offs))
+            self._last_formation, self._last_formation_t = offs, now
+        p0, q0 = self.traj.state(self.trajectory_t(now))
+        state = LeaderMsg(self._next_seq(), wall, self.trajectory_t(now), _t3(p0), _t3(q0))
+        return state, out
+
+    def command(self, kind: CommandKind) -> None:
+        """Operator override (e.g. from a CLI key or a test): takes over the level sent."""
+        self.mode = kind
+        self._last_mode_t = -1e9
+        self.orchestrate = False
+
+
+def _t3(v: np.ndarray) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+TickHook = Callable[[LeaderCore, float], None]
+
+
+async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_s: float | None = None,
+                     orchestrate: bool = True, stop: asyncio.Event | None = None,
+                     on_tick: TickHook | None = None, land_timeout_s: float = 60.0,
+                     up_timeout_s: float = 120.0) -> dict[str, Any]:
+    """Publish until the swarm has landed (or `stop` is set); returns a small summary."""
+    loop = asyncio.get_running_loop()
+    core = LeaderCore(scenario, scenario.duration_s if duration_s is None else duration_s, orchestrate)
+    stop = stop or asyncio.Event()
+    rx: list[int] = [0]
+
+    def on_state(msg: StateMsg, _t: float) -> None:
+        rx[0] += 1
+        core.on_state(msg)
+
+    bus = ZenohBus(zenoh, loop)
+    try:
+        bus.subscribe(f"{swarm}/drone/*/state", on_state, accept=lambda m: isinstance(m, StateMsg))
+        sched = TickScheduler(scenario.dt, time.monotonic())
+        started = time.monotonic()
+        lk, ck = leader_key(swarm), command_key(swarm)
+        land_started: float | None = None
+        while not stop.is_set():
+            now = time.monotonic()
+            sched.begin(now)
+            state, cmds = core.step(now, time.time())
+            bus.publish(lk, state)
+            for c in cmds:
+                bus.publish(ck, c)
+            if on_tick is not None:
+                on_tick(core, now)
+            if core.mode is CommandKind.LAND and land_started is None:
+                land_started = now
+            if core.finished and now - (core.landed_at or now) > 0.5:
+                break
+            if land_started is not None and now - land_started > land_timeout_s:
+                log.error("swarm did not land within %.0f s: %s", land_timeout_s, core.phases)
+                break
+            if core.t0 is None and orchestrate and now - started > up_timeout_s:
+                log.error("swarm not up within %.0f s: %s", up_timeout_s, core.phases)
+                break
+            await asyncio.sleep(max(0.0, sched.end(time.monotonic()) - time.monotonic()))
+    finally:
+        bus.close()
+    return {"t0": core.t0, "landed": core.finished, "phases": {i: p.name for i, p in core.phases.items()},
+            "ticks": sched.ticks, "missed": sched.missed, "states_received": rx[0]}

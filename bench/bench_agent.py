@@ -1,0 +1,105 @@
+"""Agent benchmark: 9 SITL vehicles + 9 agent processes + the leader at 50 Hz on this machine.
+
+Measures, during formation flight only:
+  loop jitter p99     tick start - deadline, worst agent (ms)
+  latency p99         own GPS sample received -> setpoint handed to MAVSDK (ms); includes the
+                      sample's age at the tick, up to one telemetry period, as telemetry and the
+                      loop are not phase-locked
+  Zenoh one-way p99   sender wall clock -> receiver (same host clock) (ms)
+  CPU per agent       utime + stime over the formation window / window length (% of one core)
+  missed deadlines    summed over agents (whole flight)
+Prints a table and merges the figures into bench/results.json under the key "agent".
+
+    .venv/bin/python bench/bench_agent.py [--drones 9] [--duration 30]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from agent.demo import DEFAULT_SCENARIO, _fly, resize_scenario, with_duration  # noqa: E402
+from agent.runtime.types import CommandKind  # noqa: E402
+from agent.scenario import load_scenario  # noqa: E402
+
+TICKS = os.sysconf("SC_CLK_TCK")
+
+
+def cpu_s(pid: int) -> float:
+    try:
+        f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return float("nan")
+    return (int(f[11]) + int(f[12])) / TICKS
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--drones", type=int, default=9)
+    ap.add_argument("--duration", type=float, default=30.0)
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args()
+    scn = with_duration(resize_scenario(load_scenario(DEFAULT_SCENARIO), a.drones), a.duration)
+    out = Path(a.out or tempfile.mkdtemp(prefix="bench-agent-"))
+    window: dict[str, object] = {}
+
+    def hook(core, now, procs) -> None:
+        if core.mode is CommandKind.START and "t0" not in window:
+            window["t0"] = time.monotonic()
+            window["cpu0"] = [cpu_s(p.pid) for p in procs]
+            window["self0"] = time.process_time()
+        elif core.mode is CommandKind.LAND and "t1" not in window and "t0" in window:
+            window["t1"] = time.monotonic()
+            window["cpu1"] = [cpu_s(p.pid) for p in procs]
+            window["self1"] = time.process_time()
+
+    rec, summary, codes, _ = asyncio.run(_fly(scn, out, scn.seeds[0], f"bench{os.getpid()}", None,
+                                              stats=True, hook=hook))
+    stats = [json.loads((out / f"stats-{i}.json").read_text()) for i in scn.ids
+             if (out / f"stats-{i}.json").exists()]
+    span = float(window["t1"]) - float(window["t0"]) if "t1" in window else float("nan")
+    cpu = [(c1 - c0) / span * 100 for c0, c1 in zip(window.get("cpu0", []), window.get("cpu1", []), strict=False)]
+    own = (float(window["self1"]) - float(window["self0"])) / span * 100 if "t1" in window else float("nan")
+
+    def worst(key: str) -> float:
+        vals = [s[key] for s in stats if s.get(key) is not None]
+        return max(vals) if vals else float("nan")
+
+    res = {
+        "drones": len(scn.ids), "rate_hz": scn.rate_hz, "formation_s": a.duration,
+        "loop_jitter_p99_ms": worst("jitter_p99_ms"), "loop_jitter_p50_ms": worst("jitter_p50_ms"),
+        "telemetry_to_setpoint_p99_ms": worst("latency_p99_ms"),
+        "telemetry_to_setpoint_p50_ms": worst("latency_p50_ms"),
+        "zenoh_oneway_p99_ms": worst("zenoh_p99_ms"), "zenoh_oneway_p50_ms": worst("zenoh_p50_ms"),
+        "cpu_per_agent_pct_mean": sum(cpu) / len(cpu) if cpu else float("nan"),
+        "cpu_per_agent_pct_max": max(cpu) if cpu else float("nan"),
+        "cpu_sitl_plus_leader_pct": own,
+        "missed_deadlines_total": sum(int(s.get("missed", 0)) for s in stats),
+        "overruns_total": sum(int(s.get("overruns", 0)) for s in stats),
+        "watchdog_trips": sum(int(s.get("watchdog_trips", 0)) for s in stats),
+        "steady_error_m": (sum(rec.errors[len(rec.errors) // 2:]) / max(1, len(rec.errors) - len(rec.errors) // 2))
+        if rec.errors else None,
+        "landed": summary.get("landed"), "agent_exit_codes": codes, "host_cpus": os.cpu_count(),
+    }
+    width = max(len(k) for k in res)
+    print(f"bench_agent: {res['drones']} vehicles + {res['drones']} agents + leader at {res['rate_hz']:.0f} Hz")
+    for k, v in res.items():
+        print(f"  {k:<{width}}  {v:.3f}" if isinstance(v, float) else f"  {k:<{width}}  {v}")
+    path = ROOT / "bench/results.json"
+    merged = json.loads(path.read_text()) if path.exists() else {}
+    merged["agent"] = res
+    path.write_text(json.dumps(merged, indent=2, default=str) + "\n")
+    return 0 if res["landed"] and not any(codes) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,27 @@
+"""Full stack in CI: SITL stub (in-process) <-MAVLink-> real MAVSDK in separate agent processes
+<-real Zenoh-> the leader. 3 drones, a few seconds of formation, then land."""
+
+from __future__ import annotations
+
+import pytest
+
+from agent.demo import run_demo
+
+pytestmark = [pytest.mark.sitl, pytest.mark.slow]
+
+
+@pytest.mark.timeout(150)
+def test_three_drone_full_stack_flight_matches_the_batch_simulator(tmp_path):
+    res = run_demo(drones=3, duration_s=12.0, out=tmp_path, live=False)
+    assert res.ok, res.reasons
+    assert res.summary["landed"]
+    stack, batch = res.metrics["error_at_s"], res.batch["error_at_s"]
+    assert stack["2"] is not None and stack["10"] is not None
+    # Formation reached and held: the same error as the batch simulator within 20 % (+ 1 cm, as
+    # both are a few millimetres here and GPS quantisation alone is ~1 cm).
+    assert abs(stack["10"] - batch["10"]) <= 0.2 * batch["10"] + 0.01
+    assert stack["10"] < 0.1
+    assert (tmp_path / "metrics.json").exists()
+    for i in (1, 2, 3):
+        log = (tmp_path / "logs" / f"agent-{i}.log").read_text()
+        assert "FORMATION -> LANDING" in log and "LANDING -> LANDED" in log
