@@ -38,7 +38,11 @@ source_dir=""
 wheel=""
 wheelhouse=""
 extras=""
-python_bin="${PYTHON:-python3}"
+# The distribution's interpreter by default: a user-local one (pyenv, conda under /root or /home) is not
+# readable by the ddsmc service user, and the venv links to it.
+default_python=python3
+[[ -x /usr/bin/python3 ]] && default_python=/usr/bin/python3
+python_bin="${PYTHON:-$default_python}"
 no_venv=0
 uninstall=0
 purge=0
@@ -234,7 +238,15 @@ if [[ $no_venv -eq 0 ]]; then
     [[ -n "$wheelhouse" ]] && pip_args+=(--no-index --find-links "$wheelhouse")
     "$venv/bin/pip" install "${pip_args[@]}" --upgrade "$target"
     ln -sfn "$venv/bin/ddsmc" /usr/local/bin/ddsmc
-    "$venv/bin/ddsmc" --help >/dev/null  # the entry point imports: a broken install fails here, not at boot
+    # Smoke test as the service user: a broken install, or an interpreter the user cannot reach, fails
+    # here rather than at the drone's next boot.
+    if have runuser && user_exists; then
+        runuser -u "$USER_NAME" -- "$venv/bin/ddsmc" --help >/dev/null \
+            || die "$USER_NAME cannot run $venv/bin/ddsmc (base interpreter $(readlink -f "$venv/bin/python")" \
+                   "not readable by it? use --python /usr/bin/python3.11 and --uninstall first)"
+    else
+        "$venv/bin/ddsmc" --help >/dev/null
+    fi
     log "installed ddsmc into $venv"
 fi
 
