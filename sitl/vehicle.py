@@ -101,6 +101,7 @@ DEFAULT_PARAMS: dict[str, tuple[float, int]] = {
     # or agents may read. Values are PX4's defaults.
     "MIS_TAKEOFF_ALT": (2.5, PARAM_REAL32),
     "MPC_TKO_SPEED": (1.5, PARAM_REAL32),
+    "MPC_TKO_RAMP_T": (3.0, PARAM_REAL32),
     "MPC_LAND_SPEED": (0.7, PARAM_REAL32),
     "MPC_LAND_ALT1": (10.0, PARAM_REAL32),
     "MPC_LAND_ALT2": (5.0, PARAM_REAL32),
@@ -114,7 +115,7 @@ DEFAULT_PARAMS: dict[str, tuple[float, int]] = {
     "COM_DISARM_LAND": (2.0, PARAM_REAL32),
     "COM_DISARM_PRFLT": (10.0, PARAM_REAL32),
     "NAV_DLL_ACT": (0.0, PARAM_INT32),
-    "RTL_RETURN_ALT": (60.0, PARAM_REAL32),
+    "RTL_RETURN_ALT": (30.0, PARAM_REAL32),
     "MAV_SYS_ID": (1.0, PARAM_INT32),
     "MAV_TYPE": (2.0, PARAM_INT32),
     "SYS_AUTOSTART": (10040.0, PARAM_INT32),
@@ -167,6 +168,7 @@ class VehicleCore:
         self._landed_since: float | None = None
         self._rtl_phase = 0
         self._hold_speed = math.inf
+        self._takeoff_t = 0.0
 
     # -- parameters --------------------------------------------------------------------------
     def p(self, name: str) -> float:
@@ -225,7 +227,7 @@ class VehicleCore:
         if mode is FlightMode.RTL:
             self._rtl_phase = 0
         if mode is not FlightMode.OFFBOARD:
-            self.failsafe = self.failsafe and mode is FlightMode.HOLD
+            self.failsafe = self.failsafe and mode in (FlightMode.HOLD, FlightMode.RTL, FlightMode.LAND)
 
     def offboard_signal_ok(self, t: float) -> bool:
         sp = self.offboard_sp
@@ -243,6 +245,7 @@ class VehicleCore:
             if not rel > 0:
                 return MAV_RESULT_DENIED
             self._enter(FlightMode.TAKEOFF, pos, (pos[0], pos[1], -rel))
+            self._takeoff_t = t
             return MAV_RESULT_ACCEPTED
         if cmd == mavlink.MAV_CMD_NAV_LAND:
             self._enter(FlightMode.LAND, pos)
@@ -371,16 +374,28 @@ class VehicleCore:
                 self._disarm("Disarmed by auto preflight disarming", pos)
 
         if self.mode is FlightMode.OFFBOARD and not self.offboard_signal_ok(t):
-            # PX4: COM_OF_LOSS_T elapsed without setpoints -> failsafe. Without RC the fallback of
-            # COM_OBL_RC_ACT=0 (Position) is unavailable, so PX4 ends in Hold: we go there directly.
-            self._enter(FlightMode.HOLD, pos)
-            if self.armed and not self.landed:
-                self.failsafe = True
-                self._say(mavlink.MAV_SEVERITY_CRITICAL, "Failsafe activated: offboard signal lost, holding")
+            self._offboard_lost(pos)
 
         if self.mode is FlightMode.TAKEOFF and self.target is not None \
                 and abs(pos[2] - self.target[2]) < self.ACCEPTANCE_RADIUS_M and self.armed:
             self._enter(FlightMode.HOLD, pos, self.target)
+
+    OBL_ACTIONS: ClassVar[dict[int, FlightMode]] = {3: FlightMode.RTL, 4: FlightMode.LAND, 5: FlightMode.HOLD}
+
+    def _offboard_lost(self, pos: Vec3) -> None:
+        """COM_OF_LOSS_T elapsed without setpoints: PX4's offboard-loss failsafe (COM_OBL_RC_ACT).
+
+        3 Return, 4 Land, 5 Hold as PX4. 0..2 (Position/Altitude/Manual, the default 0) need RC;
+        real PX4 without RC then returns (RTL). The stub holds instead (docs/sitl.md): a dead
+        agent must leave the drone parked where it was, not flying home through the swarm.
+        """
+        action = self.OBL_ACTIONS.get(int(self.p("COM_OBL_RC_ACT")), FlightMode.HOLD)
+        if not self.armed or self.landed:
+            self._enter(FlightMode.HOLD, pos)
+            return
+        self._enter(action, pos)
+        self.failsafe = True
+        self._say(mavlink.MAV_SEVERITY_CRITICAL, f"Failsafe activated: offboard signal lost, {action.name}")
 
     def control(self, t: float, pos: Vec3, vel: Vec3) -> Vec3 | None:
         """Velocity setpoint (local NED) for the plant, or None: inert (on the ground, idle)."""
@@ -403,7 +418,12 @@ class VehicleCore:
         elif mode is FlightMode.TAKEOFF:
             tgt = self.target or pos
             v = self._track(pos, tgt, self.p("MPC_XY_CRUISE"))
-            v = (v[0], v[1], max(v[2], -self.p("MPC_TKO_SPEED")))
+            # PX4 ramps the climb-rate limit up over MPC_TKO_RAMP_T for a smooth liftoff. The
+            # ramp clock starts when the vehicle is armed and told to take off, whichever is later.
+            ramp_t = self.p("MPC_TKO_RAMP_T")
+            since = t - max(self._takeoff_t, self._armed_at)
+            ramp = 1.0 if ramp_t <= 0 else min(1.0, max(0.1, since / ramp_t))
+            v = (v[0], v[1], max(v[2], -self.p("MPC_TKO_SPEED") * ramp))
         elif mode is FlightMode.LAND:
             v = self._land_velocity(pos)
         elif mode is FlightMode.RTL:
@@ -473,7 +493,7 @@ DEFAULT_STREAM_HZ: dict[int, float] = {
     mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0,
     mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
     mavlink.MAVLINK_MSG_ID_ATTITUDE: 0.0,
-    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 10.0,
+    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 8.0,
     mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
     mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
     mavlink.MAVLINK_MSG_ID_VFR_HUD: 0.0,
@@ -824,7 +844,7 @@ class VehicleLink:
         if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             mid, us = int(p[0]), p[1]
             if mid not in self._encoders:
-                return MAV_RESULT_DENIED
+                return MAV_RESULT_FAILED  # what PX4 answers for a stream it does not have
             if us == -1:
                 self._set_rate(mid, 0.0, t)
             elif us == 0:

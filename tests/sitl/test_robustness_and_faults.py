@@ -93,7 +93,7 @@ def test_garbage_and_bad_commands_are_ignored_or_nacked(make_launcher, caplog) -
         assert gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 5.0) == mavlink.MAV_RESULT_DENIED
         assert gcs.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 99, 0) == mavlink.MAV_RESULT_UNSUPPORTED
         assert gcs.command(mavlink.MAV_CMD_DO_SET_MODE, 0, 4, 3) == mavlink.MAV_RESULT_UNSUPPORTED
-        assert gcs.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 99999, 1000) == mavlink.MAV_RESULT_DENIED
+        assert gcs.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 99999, 1000) == mavlink.MAV_RESULT_FAILED
         assert gcs.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 32, -5) == mavlink.MAV_RESULT_DENIED
         assert gcs.command(mavlink.MAV_CMD_REQUEST_MESSAGE, 4242) == mavlink.MAV_RESULT_DENIED
         assert gcs.command(mavlink.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 6), -100.0) == mavlink.MAV_RESULT_DENIED

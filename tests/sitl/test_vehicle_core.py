@@ -75,7 +75,7 @@ def test_takeoff_to_mis_takeoff_alt_then_hold(sim: Launcher) -> None:
     core = sim.cores[0]
     assert cmd(sim, ARM, 1) == ACC
     assert cmd(sim, TAKEOFF, *NAN7) == ACC
-    sim.advance(0.5)
+    sim.advance(1.5)  # MPC_TKO_RAMP_T: the climb rate ramps up over 3 s
     assert core.landed_state is LandedState.TAKEOFF
     sim.advance(6.0)
     assert core.mode is FlightMode.HOLD and core.landed_state is LandedState.IN_AIR
@@ -196,3 +196,17 @@ def test_any_command_sequence_keeps_the_state_sane(seq: list) -> None:
             assert isinstance(core.mode, FlightMode)
     finally:
         sim.close()
+
+
+@pytest.mark.parametrize(("action", "mode"), [(0, FlightMode.HOLD), (3, FlightMode.RTL), (4, FlightMode.LAND),
+                                              (5, FlightMode.HOLD)])
+def test_offboard_loss_action_follows_com_obl_rc_act(sim: Launcher, action: int, mode: FlightMode) -> None:
+    core = sim.cores[0]
+    sim.set_param(1, "COM_OBL_RC_ACT", action)
+    cmd(sim, ARM, 1)
+    cmd(sim, TAKEOFF, *NAN7)
+    sim.advance(8.0)
+    core.setpoint(sim.sim_time, None, (0.0, 0.0, 0.0))
+    assert cmd(sim, SET_MODE, *OFFBOARD[:3]) == ACC
+    sim.advance(1.2)
+    assert core.mode is mode and core.failsafe
