@@ -176,11 +176,12 @@ class Agent:
         while not self.stop_event.is_set():
             now = self.clock()
             sched.begin(now)
+            self.link.drain_telemetry()
             v = self._vehicle
             self.core.on_vehicle(VehicleStatus(v["connected"], v["healthy"], v["armed"], v["in_air"]))
             out = self.core.tick(now, time.time())
             if out.setpoint is not None:
-                await self.link.set_velocity(out.setpoint)
+                self.link.set_velocity_now(out.setpoint)
                 p_t = self.core._own.p_t
                 if p_t is not None:
                     self.stats.latency_s.append(self.clock() - p_t)

@@ -333,8 +333,11 @@ def print_table(console: Any, scn: Scenario, metrics: dict[str, Any], batch: dic
             row.append("-" if (b is None or d is None or b == 0) else f"{d / b:.2f}")
         tab.add_row(*row)
     console.print(tab)
-    console.print(f"steady error (t >= 15 s): stack {f(metrics.get('steady_error_m'))} m"
-                  + (f", batch {f(batch.get('steady_error_m'))} m" if batch else ""))
+    for label, key in (("steady error (mean, t >= 15 s)", "steady_error_m"),
+                       ("peak error after the gust", "peak_gust_error_m"), ("settle time (s)", "settle_time_s")):
+        b = batch.get(key) if batch else None
+        line = f"{label}: stack {f(metrics.get(key))}" + (f", batch {f(b)}" if batch else "")
+        console.print(line)
 
 
 __all__ = ["DemoResult", "Phase", "free_port_block", "resize_scenario", "run_demo"]

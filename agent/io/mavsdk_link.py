@@ -67,6 +67,22 @@ class MavsdkLink:
         self._tasks: list[asyncio.Task[None]] = []
         self._in_flight = 0
         self._stream_lock = threading.Lock()
+        self._pos_slot: tuple[Vec, float] | None = None
+        self._vel_slot: tuple[Vec, float] | None = None
+        self._taken: tuple[float, float] = (-1.0, -1.0)
+        self._unsubscribe: list[tuple[Callable[[Any], None], Any]] = []
+        self._on_position: Callable[[Vec, float], None] | None = None
+        self._on_velocity: Callable[[Vec, float], None] | None = None
+
+    def drain_telemetry(self) -> None:
+        """Hand the newest position/velocity samples (if new) to the callbacks; called each tick."""
+        pos, vel = self._pos_slot, self._vel_slot  # one read each: the MAVSDK thread replaces tuples
+        if pos is not None and pos[1] != self._taken[0] and self._on_position is not None:
+            self._on_position(pos[0], pos[1])
+            self._taken = (pos[1], self._taken[1])
+        if vel is not None and vel[1] != self._taken[1] and self._on_velocity is not None:
+            self._on_velocity(vel[0], vel[1])
+            self._taken = (self._taken[0], vel[1])
 
     # -- connection ----------------------------------------------------------------------
     async def connect(self, timeout_s: float) -> None:
@@ -90,16 +106,22 @@ class MavsdkLink:
             except Exception as exc:  # a vehicle that refuses keeps its default rate; say so
                 log.warning("telemetry rate request %s(%.0f Hz) failed: %s", setter.__name__, rate_hz, exc)
 
-        async def positions() -> None:
-            async for pos in tel.subscribe_position():
-                t = time.monotonic()
-                p = self.to_swarm(pos.latitude_deg, pos.longitude_deg, pos.absolute_altitude_m)
-                on_position(p, t)
+        # Position and velocity (the 50 Hz streams) go through the synchronous plugin's callbacks,
+        # which run on MAVSDK's thread and only overwrite a latest-value slot: no event-loop wake-up
+        # per message (that was half of an agent's CPU). The control tick drains the slots.
+        def on_pos(pos: Any, _ud: Any) -> None:
+            t = time.monotonic()
+            self._pos_slot = (self.to_swarm(pos.latitude_deg, pos.longitude_deg, pos.absolute_altitude_m), t)
 
-        async def velocities() -> None:
-            async for pv in tel.subscribe_position_velocity_ned():
-                v = pv.velocity
-                on_velocity(np.array([v.north_m_s, v.east_m_s, v.down_m_s]), time.monotonic())
+        def on_pv(pv: Any, _ud: Any) -> None:
+            v = pv.velocity
+            self._vel_slot = (np.array([v.north_m_s, v.east_m_s, v.down_m_s]), time.monotonic())
+
+        plugin = tel._plugin
+        self._unsubscribe.append((plugin.unsubscribe_position, plugin.subscribe_position(on_pos)))
+        self._unsubscribe.append((plugin.unsubscribe_position_velocity_ned,
+                                  plugin.subscribe_position_velocity_ned(on_pv)))
+        self._on_position, self._on_velocity = on_position, on_velocity
 
         async def health() -> None:
             async for h in tel.subscribe_health():
@@ -117,7 +139,7 @@ class MavsdkLink:
             async for c in self.system.is_connected_state():
                 on_status("connected", bool(c))
 
-        for fn in (positions, velocities, health, armed, in_air, connected):
+        for fn in (health, armed, in_air, connected):
             self._tasks.append(asyncio.create_task(self._guard(fn), name=f"telemetry-{fn.__name__}"))
 
     @staticmethod
@@ -180,10 +202,15 @@ class MavsdkLink:
 
     # -- setpoints ----------------------------------------------------------------------------
     async def set_velocity(self, v: Vec) -> None:
+        self.set_velocity_now(v)
+
+    def set_velocity_now(self, v: Vec) -> None:
+        """A local C call (~0.2 ms, no ACK): made on the loop thread rather than through the
+        executor, which would cost two thread hand-offs per tick for nothing."""
         assert self.offboard is not None
         with self._stream_lock:
             self.streaming = True
-        await self.offboard.set_velocity_ned(VelocityNedYaw(float(v[0]), float(v[1]), float(v[2]), 0.0))
+            self.offboard._plugin.set_velocity_ned(VelocityNedYaw(float(v[0]), float(v[1]), float(v[2]), 0.0))
 
     async def zero_velocity(self) -> None:
         if self.streaming:
@@ -200,6 +227,10 @@ class MavsdkLink:
 
     # -- teardown -------------------------------------------------------------------------------
     async def close(self, timeout_s: float = 5.0) -> None:
+        for unsub, handle in self._unsubscribe:
+            with contextlib.suppress(Exception):
+                unsub(handle)
+        self._unsubscribe.clear()
         for t in self._tasks:
             t.cancel()
         for t in self._tasks:
