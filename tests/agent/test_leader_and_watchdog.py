@@ -1,0 +1,105 @@
+"""Leader orchestration (pure LeaderCore) and the agent's loop watchdog thread."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agent.app import AgentStats, LoopWatchdog
+from agent.demo import resize_scenario
+from agent.leader import LeaderCore
+from agent.runtime.types import CommandKind, Phase, StateMsg
+from agent.scenario import load_scenario, parse_scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+pytestmark = pytest.mark.timeout(30)
+
+
+def report(core: LeaderCore, phase: Phase) -> None:
+    for i in core.ids:
+        core.on_state(StateMsg(i, 1, 0.0, (0, 0, -10), (0, 0, 0), phase, 1, True, False))
+
+
+def kinds(cmds) -> list[CommandKind]:
+    return [c.kind for c in cmds]
+
+
+def test_leader_sequence_takeoff_start_when_all_up_then_land():
+    scn = load_scenario(ROOT / "configs/experiments/paper-gust-7.yaml")
+    core = LeaderCore(scn, duration_s=5.0)
+    st, cmds = core.step(0.0, 0.0)
+    assert CommandKind.TAKEOFF in kinds(cmds) and CommandKind.FORMATION in kinds(cmds)
+    assert st.trajectory_t < 0 and np.allclose(st.position, (0, 0, -10))
+    report(core, Phase.HOVER)
+    core.phases.pop(5)                       # one drone not heard yet: no START
+    _, cmds = core.step(1.0, 1.0)
+    assert core.mode is CommandKind.TAKEOFF
+    report(core, Phase.HOVER)
+    _, cmds = core.step(1.02, 1.02)
+    assert core.mode is CommandKind.START and core.t0 == 1.02 and CommandKind.START in kinds(cmds)
+    st, cmds = core.step(1.04, 1.04)
+    assert cmds == [] and st.trajectory_t == pytest.approx(0.02)   # no repeat before MODE_REPEAT_S
+    _, cmds = core.step(1.6, 1.6)
+    assert kinds(cmds) == [CommandKind.START]                      # level re-sent
+    core.step(6.02, 6.02)
+    assert core.mode is CommandKind.LAND
+    report(core, Phase.LANDED)
+    core.step(7.0, 7.0)
+    assert core.finished
+
+
+def test_leader_sends_every_step_of_a_formation_transition():
+    scn = parse_scenario({"name": "fc", "duration_s": 10, "formation_transition_s": 1.0,
+                          "formation_changes": [{"t_s": 2.0, "scale": 2.0}],
+                          "drones": [{"id": 1, "offset_m": [0, 1, 0], "sees_leader": True}]})
+    core = LeaderCore(scn, duration_s=10.0)
+    report(core, Phase.HOVER)
+    core.step(0.0, 0.0)
+    core.step(0.02, 0.02)
+    sent = []
+    t = 0.04
+    while t < 0.02 + 4.0:
+        _, cmds = core.step(t, t)
+        sent += [(t, c.offsets_dict()[1][1]) for c in cmds if c.kind is CommandKind.FORMATION]
+        t += 0.02
+    during = [y for tt, y in sent if 2.02 < tt < 3.0]
+    assert len(during) > 40 and during == sorted(during) and 1.0 < during[0] < during[-1] < 2.0
+    assert sent[-1][1] == pytest.approx(2.0)
+
+
+def test_resize_scenario_to_nine_keeps_a_spanning_tree():
+    scn = resize_scenario(load_scenario(ROOT / "configs/experiments/paper-gust-7.yaml"), 9)
+    assert scn.ids == tuple(range(1, 10))
+    assert scn.graph().reachable_from_leader() == set(range(1, 10))
+    assert resize_scenario(scn, 3).ids == (1, 2, 3)
+
+
+class FakeLink:
+    def __init__(self) -> None:
+        self.zeroed = 0
+
+    def zero_velocity_from_thread(self) -> bool:
+        self.zeroed += 1
+        return True
+
+
+def test_watchdog_zeroes_once_per_stall_and_rearms():
+    link, stats = FakeLink(), AgentStats()
+    wd = LoopWatchdog(0.1, link, stats)  # type: ignore[arg-type]
+    wd.start()
+    try:
+        for _ in range(10):                    # ticking: never trips
+            wd.last_tick = time.monotonic()
+            time.sleep(0.02)
+        assert link.zeroed == 0
+        time.sleep(0.4)                        # stalled: trips once
+        assert link.zeroed == 1 and stats.watchdog_trips == 1
+        wd.last_tick = time.monotonic()
+        time.sleep(0.05)
+        time.sleep(0.3)                        # stalls again: trips again
+        assert link.zeroed == 2
+    finally:
+        wd.stop()
