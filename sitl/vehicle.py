@@ -584,7 +584,7 @@ class VehicleLink:
         self._frozen: PlantView | None = None
         self.t = 0.0
         self._clock = clock or time.monotonic
-        self._on_setpoint = on_setpoint
+        self.on_setpoint = on_setpoint
         self._interval: dict[int, float] = {}
         self._due: dict[int, float] = {}
         for mid, hz in DEFAULT_STREAM_HZ.items():
@@ -894,8 +894,8 @@ class VehicleLink:
         vel = None if mask & _IGNORE_VEL == _IGNORE_VEL else (msg.vx, msg.vy, msg.vz)
         if not self.core.setpoint(self.t, pos, vel):
             self._warn("sp", f"vehicle {self.sysid}: setpoint with type_mask {mask} has nothing usable")
-        elif self._on_setpoint is not None:
-            self._on_setpoint()
+        elif self.on_setpoint is not None:
+            self.on_setpoint()
 
     def _on_set_position_target_global_int(self, msg: mavlink.MAVLink_message) -> None:
         if not self._for_me(msg.target_system) or self.faults.drop_setpoints:
@@ -912,8 +912,8 @@ class VehicleLink:
                 return
             pos = self.plane.to_ned(msg.lat_int * 1e-7, msg.lon_int * 1e-7, alt)
         vel = None if mask & _IGNORE_VEL == _IGNORE_VEL else (msg.vx, msg.vy, msg.vz)
-        if self.core.setpoint(self.t, pos, vel) and self._on_setpoint is not None:
-            self._on_setpoint()
+        if self.core.setpoint(self.t, pos, vel) and self.on_setpoint is not None:
+            self.on_setpoint()
 
     # -- parameters (PX4 bytewise encoding: INT32 bits travel inside the float field) ---------
     def _param_index(self) -> list[str]:
