@@ -62,7 +62,7 @@ def main() -> int:
             window["cpu1"] = [cpu_s(p.pid) for p in procs]
             window["self1"] = time.process_time()
 
-    rec, summary, codes, _ = asyncio.run(_fly(scn, out, scn.seeds[0], f"bench{os.getpid()}", None,
+    rec, summary, codes, launcher = asyncio.run(_fly(scn, out, scn.seeds[0], f"bench{os.getpid()}", None,
                                               stats=True, hook=hook))
     stats = [json.loads((out / f"stats-{i}.json").read_text()) for i in scn.ids
              if (out / f"stats-{i}.json").exists()]
@@ -88,6 +88,7 @@ def main() -> int:
         "watchdog_trips": sum(int(s.get("watchdog_trips", 0)) for s in stats),
         "steady_error_m": (sum(rec.errors[len(rec.errors) // 2:]) / max(1, len(rec.errors) - len(rec.errors) // 2))
         if rec.errors else None,
+        "sitl_lag_s": launcher.stats.lag_s, "sitl_stalls": launcher.stats.overruns,
         "landed": summary.get("landed"), "agent_exit_codes": codes, "host_cpus": os.cpu_count(),
     }
     width = max(len(k) for k in res)
