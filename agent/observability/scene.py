@@ -1,0 +1,142 @@
+"""The swarm as the dashboard shows it, fed sample by sample (live from Zenoh, or merged logs in replay).
+
+Pure bookkeeping (latest positions, trails, leader, offsets, link ages) plus a ColumnBuffer; the
+caller decides the clock: `frame(w)` draws trails and the communication graph for wall time w
+(call it at ~10 Hz; trails and graph lines are whole shapes, re-sent each frame), `flush()` sends.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from agent.observability.rrd import TRAIL_S, ColumnBuffer, log_static_drone, log_static_world
+
+LINK_TIMEOUT_S = 0.5
+"""A link older than this is drawn as gone (the agents' own neighbour timeout)."""
+
+
+class SwarmScene:
+    def __init__(self, rec: Any, trail_s: float = TRAIL_S, link_timeout_s: float = LINK_TIMEOUT_S,
+                 graph: Mapping[int, Iterable[int]] | None = None, trail_hz: float = 5.0) -> None:
+        self.rec = rec
+        self.buf = ColumnBuffer(rec)
+        self.trail_s = trail_s
+        self.link_timeout_s = link_timeout_s
+        self.graph = {i: tuple(js) for i, js in (graph or {}).items()}
+        self.trail_period = 1.0 / trail_hz
+        self.pos: dict[int, tuple[float, np.ndarray]] = {}
+        self.trails: dict[int, deque[tuple[float, np.ndarray]]] = {}
+        self.leader_state: tuple[float, np.ndarray, np.ndarray] | None = None
+        self.leader_trail: deque[tuple[float, np.ndarray]] = deque()
+        self.offsets: dict[int, np.ndarray] = {}
+        self.own_offsets: dict[int, np.ndarray] = {}
+        """What each drone itself uses as its offset (from its log); wins over the swarm command."""
+        self.links: dict[int, dict[int, tuple[float, float]]] = {}
+        """links[i][j] = (wall time of the report, age s) for drone i hearing j."""
+        self.phases: dict[int, str] = {}
+        log_static_world(rec)
+
+    # -- inputs ----------------------------------------------------------------------------------
+    def _known(self, i: int) -> None:
+        if i not in self.trails:
+            self.trails[i] = deque()
+            log_static_drone(self.rec, i, self.graph.get(i, ()))
+
+    def set_offsets(self, offsets: Mapping[int, Sequence[float]]) -> None:
+        self.offsets = {int(i): np.asarray(d, float) for i, d in offsets.items()}
+
+    def set_own_offset(self, i: int, d: Sequence[float]) -> None:
+        self.own_offsets[i] = np.asarray(d, float)
+
+    def offset_of(self, i: int) -> np.ndarray | None:
+        return self.own_offsets.get(i, self.offsets.get(i))
+
+    def leader(self, w: float, p: Sequence[float], q: Sequence[float]) -> None:
+        if self.leader_state is not None and w <= self.leader_state[0]:
+            return  # several drones relay the same leader sample in replay: keep one
+        pa = np.asarray(p, float)
+        self.leader_state = (w, pa, np.asarray(q, float))
+        self.buf.point("world/leader", w, pa)
+        _push_trail(self.leader_trail, w, pa, self.trail_s, self.trail_period)
+
+    def leader_at(self, w: float) -> np.ndarray | None:
+        if self.leader_state is None:
+            return None
+        lw, p, q = self.leader_state
+        return p + q * max(0.0, w - lw)
+
+    def drone_state(self, i: int, w: float, p: Sequence[float], q: Sequence[float], phase: str | None = None) -> None:
+        self._known(i)
+        pa = np.asarray(p, float)
+        self.pos[i] = (w, pa)
+        _push_trail(self.trails[i], w, pa, self.trail_s, self.trail_period)
+        self.buf.point(f"world/drones/{i}", w, pa)
+        self.buf.scalars(f"series/velocity/{i}", w, [float(x) for x in q])
+        if phase is not None:
+            from agent.runtime.types import Phase
+
+            self.phases[i] = phase
+            self.buf.scalars(f"series/phase/{i}", w, float(Phase[phase]))
+        p0, d = self.leader_at(w), self.offset_of(i)
+        if p0 is not None and d is not None:
+            slot = p0 + d
+            self.buf.point(f"world/slots/{i}", w, slot)
+            self.buf.scalars(f"series/formation_error/{i}", w, float(np.linalg.norm(pa - slot)))
+
+    def controller(self, i: int, w: float, command: Sequence[float], xi: Sequence[float] | None = None,
+                   diag: Mapping[str, Sequence[float]] | None = None) -> None:
+        self._known(i)
+        self.buf.scalars(f"series/command/{i}", w, list(command))
+        if xi is not None:
+            self.buf.scalars(f"series/xi/{i}", w, list(xi))
+        for k, v in (diag or {}).items():
+            if k in ("phi", "d_hat", "s", "u_sw"):
+                self.buf.scalars(f"series/{k}/{i}", w, list(v))
+
+    def timing(self, i: int, w: float, jitter_ms: float | None, link_age_ms: Mapping[int, float]) -> None:
+        self._known(i)
+        if jitter_ms is not None and np.isfinite(jitter_ms):
+            self.buf.scalars(f"series/jitter_ms/{i}", w, float(jitter_ms))
+        row = self.links.setdefault(i, {})
+        for j, a in link_age_ms.items():
+            self.buf.scalars(f"series/link_age_ms/{i}/{j}", w, float(a))
+            row[int(j)] = (w, float(a) * 1e-3)
+
+    def text(self, w: float, text: str, level: str = "INFO") -> None:
+        self.buf.text("log", w, text, level)
+
+    # -- per frame ---------------------------------------------------------------------------------
+    def fresh_links(self, w: float) -> list[tuple[int, int]]:
+        """(j, i) for every link i hears j whose last known age, carried to w, is within the timeout.
+        Without any link report (no diag messages) the configured graph is drawn between present drones."""
+        out = []
+        for i, row in self.links.items():
+            for j, (tw, age) in row.items():
+                if age + max(0.0, w - tw) <= self.link_timeout_s:
+                    out.append((j, i))
+        if not self.links:
+            out = [(j, i) for i, js in self.graph.items() for j in js]
+        return sorted(p for p in out if p[0] in self.pos and p[1] in self.pos)
+
+    def frame(self, w: float) -> None:
+        for i, tr in self.trails.items():
+            if len(tr) >= 2:
+                self.buf.strips(f"world/trails/{i}", w, [np.array([p for _, p in tr])])
+        if len(self.leader_trail) >= 2:
+            self.buf.strips("world/trails/leader", w, [np.array([p for _, p in self.leader_trail])])
+        segs = [np.stack([self.pos[j][1], self.pos[i][1]]) for j, i in self.fresh_links(w)]
+        self.buf.strips("world/links", w, segs)
+
+    def flush(self) -> None:
+        self.buf.flush()
+
+
+def _push_trail(tr: deque[tuple[float, np.ndarray]], w: float, p: np.ndarray, trail_s: float, period: float) -> None:
+    if not tr or w - tr[-1][0] >= period:
+        tr.append((w, p))
+    while tr and w - tr[0][0] > trail_s:
+        tr.popleft()
