@@ -31,7 +31,8 @@ import numpy as np
 from agent.config import SwarmPlan
 from agent.io.mavsdk_link import MavsdkLink, relative_takeoff_altitude
 from agent.io.messages import CommandMsg, LeaderMsg, StateMsg, command_key, leader_key, state_key
-from agent.io.zenoh_bus import ZenohBus
+from agent.io.zenoh_bus import NodeIdentity, ZenohBus
+from agent.io.zenoh_security import drone_cn
 from agent.runtime.core import AgentCore, CoreSettings
 from agent.runtime.loop import TickScheduler, loop_stalled, percentile
 from agent.runtime.state_machine import Action, ActionKind, VehicleStatus
@@ -212,7 +213,7 @@ class Agent:
         loop = asyncio.get_running_loop()
         watchdog = LoopWatchdog(cfg.timeouts.loop_stall_s, self.link, self.stats)
         try:
-            self.bus = ZenohBus(cfg.zenoh, loop)
+            self.bus = ZenohBus(cfg.zenoh, loop, NodeIdentity(cfg.swarm, drone_cn(plan.drone_id), tuple(plan.ids)))
             for j in plan.neighbours:
                 self.bus.subscribe(state_key(cfg.swarm, j), self._on_peer,
                                    accept=lambda m, j=j: isinstance(m, StateMsg) and m.drone_id == j)

@@ -72,6 +72,8 @@ class ZenohSpec(_Strict):
     connect: list[str] = []
     multicast: bool = False
     """Multicast scouting is opt-in: on a shared network it makes unrelated swarms find each other."""
+    tls_dir: str = "/etc/ddsmc/tls"
+    """Where this node's ca.pem, <cn>.pem and <cn>.key live; used only when an endpoint is tls/…."""
 
 
 class TimeoutsSpec(_Strict):

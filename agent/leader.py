@@ -24,7 +24,8 @@ import numpy as np
 
 from agent.config import ZenohSpec
 from agent.io.messages import CommandMsg, LeaderMsg, StateMsg, command_key, leader_key
-from agent.io.zenoh_bus import ZenohBus
+from agent.io.zenoh_bus import NodeIdentity, ZenohBus
+from agent.io.zenoh_security import LEADER_CN
 from agent.runtime.loop import TickScheduler
 from agent.runtime.types import CommandKind, Phase
 from agent.scenario import Scenario, leader_trajectory
@@ -134,7 +135,7 @@ async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_
         rx[0] += 1
         core.on_state(msg)
 
-    bus = ZenohBus(zenoh, loop)
+    bus = ZenohBus(zenoh, loop, NodeIdentity(swarm, LEADER_CN, tuple(scenario.ids)))
     try:
         bus.subscribe(f"{swarm}/drone/*/state", on_state, accept=lambda m: isinstance(m, StateMsg))
         sched = TickScheduler(scenario.dt, time.monotonic())

@@ -1,15 +1,20 @@
 """One tuning procedure for every controller: the same objective, search and budget.
 
-Deterministic pattern search in log-space: from the initial gains, try each free gain
-multiplied (then divided) by a factor and keep stepping that way while it improves; when a full
-sweep improves nothing, shrink the factor (2 -> √2 -> 2^¼ ...). Stops after `budget` evaluations. The objective is
+Deterministic, the same for every controller: a third of the budget samples the log-box of the
+free gains on a Halton sequence (plus the initial point); from the best point, a pattern search
+tries each free gain multiplied (then divided) by a factor and keeps stepping that way while it
+improves; when a full sweep improves nothing the factor shrinks (2 -> √2 -> 2^¼ ...). Stops
+after `budget` evaluations. The objective is
 measured on the tuning scenario's seeds only (the paper suite reports on other seeds):
 
-    J = mean_t error(t) + 2 · mean_{t >= 15 s} error(t) + 0.005 · settle_time_s
+    J = mean_t error(t) + 2 · mean_{t >= 15 s} error(t) + 0.005 · settle_time_s + 0.5 · peak_gust_error
                                                    (settle = duration if never; 1e3 if diverged)
 
-so the transient, the steady state and the response time all count (0.005 m per second of
-settling: one second slower costs as much as 2.5 mm more steady error). `python -m sitl.tuning` reruns the tuning
+so the transient, the steady state, the response time and the rejection of the gust all count
+(0.005 m per second of settling: one second slower costs as much as 2.5 mm more steady error;
+the gust term is what a disturbance-rejection controller is for: without it, the nominal plant,
+whose velocity loop already integrates, gives an observer nothing to earn and the tuning would
+switch it off). `python -m sitl.tuning` reruns the tuning
 that produced the defaults in agent/control/{ddsmc,baseline}.py and prints the table.
 """
 
@@ -54,16 +59,41 @@ def objective(scenario: Scenario, controller: str, gains: dict[str, Any]) -> flo
     steady = mean_curve[res.t >= 15.0]
     settle = res.metrics["settle_time_s"]
     settle = scenario.duration_s if settle is None else settle
-    return float(mean_curve.mean() + 2.0 * (steady.mean() if steady.size else 0.0) + 0.005 * settle)
+    gust = res.metrics["peak_gust_error_m"] or 0.0
+    return float(mean_curve.mean() + 2.0 * (steady.mean() if steady.size else 0.0) + 0.005 * settle + 0.5 * gust)
+
+
+def _halton(index: int, base: int) -> float:
+    f, r = 1.0, 0.0
+    while index > 0:
+        f /= base
+        r += f * (index % base)
+        index //= base
+    return r
+
+
+_PRIMES = (2, 3, 5, 7, 11, 13, 17, 19)
 
 
 def coordinate_search(evaluate: Callable[[dict[str, Any]], float], free: list[FreeGain],
-                      fixed: dict[str, Any], budget: int, controller: str) -> TuningResult:
-    """Pattern search with line steps: a successful direction is followed until it stops paying."""
+                      fixed: dict[str, Any], budget: int, controller: str,
+                      global_fraction: float = 1.0 / 3.0) -> TuningResult:
+    """A third of the budget on a Halton sample of the log-box (plus the initial point), the rest on a
+    pattern search from the best point, with line steps: a successful direction is followed until it
+    stops paying."""
+    history: list[tuple[dict[str, Any], float]] = []
     current = {g.name: g.initial for g in free}
     best = evaluate({**fixed, **current})
-    history = [(dict(current), best)]
+    history.append((dict(current), best))
     n_eval = 1
+    for k in range(1, max(0, int(budget * global_fraction))):
+        point = {g.name: float(math.exp(math.log(g.lo) + _halton(k, _PRIMES[i]) * (math.log(g.hi) - math.log(g.lo))))
+                 for i, g in enumerate(free)}
+        value = evaluate({**fixed, **point})
+        n_eval += 1
+        history.append((dict(point), value))
+        if value < best:
+            best, current = value, point
     factor = 2.0
 
     def trial_of(name: str, value: float) -> tuple[dict[str, float], float] | None:
@@ -98,13 +128,16 @@ def coordinate_search(evaluate: Callable[[dict[str, Any]], float], free: list[Fr
     return TuningResult(controller, {**fixed, **{k: round(v, 4) for k, v in current.items()}}, best, n_eval, history)
 
 
+# Bounds are design ranges, not results: the observer gain h (per step) spans observer time constants
+# from 4 s (0.005) to 0.04 s (0.5) at 50 Hz -- below that the observer is off in all but name, and a
+# log-space search started down there cannot feel the slope (measured: it stalls at the bound).
 SEARCH_SPACES: dict[str, tuple[list[FreeGain], dict[str, Any]]] = {
     "ddsmc": ([FreeGain("k1p", 2.5, 0.5, 30.0), FreeGain("k1q", 1.5, 0.05, 10.0),
-               FreeGain("h_p", 0.02, 1e-4, 0.5), FreeGain("eta", 0.2, 0.01, 1.0),
+               FreeGain("h_p", 0.02, 0.005, 0.5), FreeGain("eta", 0.2, 0.01, 1.0),
                FreeGain("lambda_sp", 0.05, 1e-3, 1.0), FreeGain("learn_gate_m", 0.5, 0.05, 2.0)], {}),
     "baseline": ([FreeGain("kp", 2.0, 0.5, 30.0), FreeGain("kv", 0.5, 0.05, 10.0)], {}),
     "baseline+I": ([FreeGain("kp", 2.0, 0.5, 30.0), FreeGain("kv", 0.5, 0.05, 10.0),
-                    FreeGain("ki", 0.5, 0.01, 10.0)], {}),
+                    FreeGain("ki", 0.5, 0.01, 30.0)], {}),
 }
 BUDGET = 48
 

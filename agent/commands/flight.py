@@ -32,7 +32,10 @@ def register(app: typer.Typer) -> None:
         except ConfigError as exc:
             print(f"{exc}\nrefusing to connect or arm with an invalid config", file=sys.stderr)
             raise typer.Exit(2) from None
-        raise typer.Exit(asyncio.run(run_agent(plan, stats_path=stats)))
+        from agent.io.notify import SystemdNotifier
+
+        # Under systemd (Type=notify) READY/WATCHDOG/STATUS/STOPPING go to NOTIFY_SOCKET; elsewhere a no-op.
+        raise typer.Exit(asyncio.run(run_agent(plan, notifier=SystemdNotifier(), stats_path=stats)))
 
     @app.command("leader")
     def leader_cmd(

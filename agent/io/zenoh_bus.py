@@ -20,12 +20,14 @@ import logging
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import zenoh
 
 from agent.config import ZenohSpec
 from agent.io.messages import Message, MessageError, decode, encode
+from agent.io.zenoh_security import secure_if_tls
 
 log = logging.getLogger("ddsmc.zenoh")
 
@@ -33,8 +35,21 @@ Handler = Callable[[Any, float], None]
 """handler(message, receive_time_monotonic), called on the event loop thread."""
 
 
-def zenoh_config(spec: ZenohSpec) -> zenoh.Config:
-    """Explicit endpoints, multicast scouting only when opted in (so test swarms never cross-talk)."""
+@dataclass(frozen=True)
+class NodeIdentity:
+    """Who this node is on a secured swarm: TLS certificate common name and the ACL it enforces."""
+
+    swarm: str
+    common_name: str
+    drone_ids: tuple[int, ...]
+
+
+def zenoh_config(spec: ZenohSpec, identity: NodeIdentity | None = None) -> zenoh.Config:
+    """Explicit endpoints, multicast scouting only when opted in (so test swarms never cross-talk).
+
+    With `tls/…` endpoints and an identity, mutual TLS and the swarm's access control are added
+    (agent/io/zenoh_security.py); plain tcp endpoints (SITL, demo, tests) get neither.
+    """
     c = zenoh.Config()
     c.insert_json5("mode", json.dumps(spec.mode))
     c.insert_json5("scouting/multicast/enabled", json.dumps(spec.multicast))
@@ -45,13 +60,16 @@ def zenoh_config(spec: ZenohSpec) -> zenoh.Config:
     if spec.mode == "peer":
         # Keep retrying endpoints whose peer is not up yet (agents start in any order).
         c.insert_json5("connect/timeout_ms", "-1")
+    if identity is not None:
+        secure_if_tls(c, swarm=identity.swarm, common_name=identity.common_name, drone_ids=identity.drone_ids,
+                      endpoints=[*spec.listen, *spec.connect], tls_dir=spec.tls_dir)
     return c
 
 
 class ZenohBus:
-    def __init__(self, spec: ZenohSpec, loop: asyncio.AbstractEventLoop) -> None:
+    def __init__(self, spec: ZenohSpec, loop: asyncio.AbstractEventLoop, identity: NodeIdentity | None = None) -> None:
         self.loop = loop
-        self.session = zenoh.open(zenoh_config(spec))
+        self.session = zenoh.open(zenoh_config(spec, identity))
         self._publishers: dict[str, Any] = {}
         self._subscribers: list[Any] = []
         self._slots: dict[str, tuple[Message, float, Handler]] = {}
