@@ -112,6 +112,11 @@ def test_garbage_and_bad_commands_are_ignored_or_nacked(make_launcher, caplog) -
         assert launcher._thread is not None and launcher._thread.is_alive()
         assert launcher.cores[0].p("COM_OF_LOSS_T") == 1.0
         assert any("bad MAVLink" in r.message or "unknown" in r.message for r in caplog.records)
+        # The drop_commands fault swallows commands whole: no ACK, no effect.
+        launcher.set_fault(1, "drop_commands")
+        assert gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) is None
+        assert not launcher.state(1)["armed"]
+        launcher.set_fault(1, "drop_commands", on=False)
         # Still fully functional for a proper client afterwards.
         assert gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
         assert gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0) == mavlink.MAV_RESULT_ACCEPTED
