@@ -95,6 +95,8 @@ class Launcher:
         ids = [s.sysid for s in specs]
         if len(set(ids)) != len(ids) or any(not 1 <= i <= 255 for i in ids):
             raise ValueError("system ids must be unique and in 1..255")
+        if base_port < 1 or base_port + max(ids, default=1) - 1 > 65535:
+            raise ValueError(f"ports {base_port}..{base_port + max(ids, default=1) - 1} out of range")
         self.specs = list(specs)
         self.base_port = base_port
         self.host = host
