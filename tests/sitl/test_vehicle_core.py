@@ -210,3 +210,28 @@ def test_offboard_loss_action_follows_com_obl_rc_act(sim: Launcher, action: int,
     assert cmd(sim, SET_MODE, *OFFBOARD[:3]) == ACC
     sim.advance(1.2)
     assert core.mode is mode and core.failsafe
+
+
+def test_return_to_launch_climbs_flies_home_lands_and_disarms(sim: Launcher) -> None:
+    core = sim.cores[0]
+    sim.set_param(1, "RTL_RETURN_ALT", 8.0)
+    cmd(sim, ARM, 1)
+    cmd(sim, TAKEOFF, *NAN7)
+    sim.advance(8.0)
+    core.setpoint(sim.sim_time, (20.0, -10.0, -4.0), None)
+    cmd(sim, SET_MODE, *OFFBOARD[:3])
+    for _ in range(150):  # a 10 Hz position setpoint stream (offboard needs it to stay alive)
+        core.setpoint(sim.sim_time, (20.0, -10.0, -4.0), None)
+        sim.advance(0.1)
+    assert core.mode is FlightMode.OFFBOARD
+    assert np.allclose(sim.plant.position[0], [20.0, -10.0, -4.0], atol=0.2)
+    assert cmd(sim, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH) == ACC
+    highest = 0.0
+    for _ in range(600):
+        sim.advance(0.1)
+        highest = min(highest, float(sim.plant.position[0, 2]))
+        if not core.armed:
+            break
+    assert highest == pytest.approx(-8.0, abs=0.3)  # climbed to RTL_RETURN_ALT first
+    assert not core.armed and core.landed
+    assert np.hypot(*sim.plant.position[0, :2]) < 1.0  # landed at home
