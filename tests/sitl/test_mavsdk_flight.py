@@ -124,3 +124,28 @@ async def test_offboard_loss_when_setpoints_dropped_is_reported_to_mavsdk(make_l
         launcher.set_fault(1, "drop_setpoints", on=False)
         await land_and_disarm(action, tel)
         assert math.isfinite(launcher.state(1)["local_ned"][0])
+
+
+@pytest.mark.timeout(90)
+async def test_goto_location_and_return_to_launch(make_launcher) -> None:
+    from sitl.geo import TangentPlane
+
+    launcher = make_launcher(1)
+    launcher.set_param(1, "RTL_RETURN_ALT", 6.0)
+    async with mavsdk_vehicle(launcher.urls[0]) as drone:
+        action, tel = ActionAsync(drone), TelemetryAsync(drone)
+        await wait_healthy(tel)
+        home = await latest(tel.subscribe_home())
+        await takeoff(action, tel, 4.0)
+        plane = TangentPlane(launcher.homes[0])
+        lat, lon, alt = plane.to_geodetic(6.0, -4.0, -5.0)
+        await action.goto_location(lat, lon, alt, 0.0)  # DO_REPOSITION, absolute altitude
+        p = await first(tel.subscribe_position_velocity_ned(),
+                        lambda pv: abs(pv.position.north_m - 6.0) < 0.2 and abs(pv.position.east_m + 4.0) < 0.2
+                        and abs(pv.position.down_m + 5.0) < 0.2, 20.0)
+        assert p is not None
+        await action.return_to_launch()
+        assert await first(tel.subscribe_flight_mode(), lambda m: m == FlightMode.RETURN_TO_LAUNCH, 3.0)
+        await first(tel.subscribe_armed(), lambda a: not a, 45.0)
+        pos = await latest(tel.subscribe_position())
+        assert abs(pos.latitude_deg - home.latitude_deg) < 1e-5 and abs(pos.longitude_deg - home.longitude_deg) < 1e-5
