@@ -207,11 +207,12 @@ def test_velocity_response_shape(records: dict[str, Record]) -> None:
     x4_stub, x4_px4 = at(s, 4.0)[0], at(p, 4.0)[0]
     assert x4_stub == pytest.approx(expected_4s, abs=0.12)  # the stub is the plant
     assert 1.8 <= x4_px4 <= 3.2  # PX4: acceleration/jerk-limited; varies run to run (2.2-3.0 m seen)
-    for r in (s, p):
+    # 3 s after the zero setpoint the stub has stopped; PX4 SIH still creeps (0.02-0.17 m/s seen).
+    for r, creep in ((s, 0.05), (p, 0.3)):
         xs = [x for t, x, _ in r.step if 0.5 <= t <= 4.0]
         assert all(b >= a - 0.02 for a, b in itertools.pairwise(xs))  # monotone while commanded
         assert max(v for _, _, v in r.step) < 1.1  # no overshoot above 10 %
-        assert abs(r.step[-1][2]) < 0.15  # and it stops when told
+        assert abs(r.step[-1][2]) < creep  # and it stops when told
         assert 0.7 <= at(r, 4.0)[1] <= 1.05  # most of the commanded speed by 4 s
 
 
