@@ -314,7 +314,9 @@ class FlightLogger:
     def _handle(self, rec: tuple[Any, ...]) -> None:
         kind = rec[0]
         if kind == "step":
-            self._write(self._step_record(rec))
+            r = self._step_record(rec)
+            self._write(r)
+            self._step_to_rrd(r)
         elif kind == "tick":
             r = self._tick_record(rec)
             self._write(r)
@@ -465,13 +467,6 @@ class FlightLogger:
             b.scalars(f"series/jitter_ms/{i}", w, r["jitter"] * 1e3)
         for j, a in r["nb_age"].items():
             b.scalars(f"series/link_age_ms/{i}/{j}", w, a * 1e3)
-        st = self._last_step
-        if st is not None and st["t"] == r["t"]:
-            b.scalars(f"series/command/{i}", w, st["v"])
-            b.scalars(f"series/xi/{i}", w, st["xi"])
-            for k, v in st["diag"].items():
-                if k in _DIAG_KEYS:
-                    b.scalars(f"series/{k}/{i}", w, v)
         lead = r.get("leader")
         off = self._last_off_written
         if lead is not None and off is not None and str(i) in off:
@@ -479,6 +474,17 @@ class FlightLogger:
             slot = p0 + np.array(off[str(i)])
             b.point(f"world/slots/{i}", w, slot.tolist())
             b.scalars(f"series/formation_error/{i}", w, float(np.linalg.norm(np.array(r["p"]) - slot)))
+
+    def _step_to_rrd(self, st: dict[str, Any]) -> None:
+        b = self._buf
+        if b is None:
+            return
+        i, w = self.drone_id, st["w"]
+        b.scalars(f"series/command/{i}", w, st["v"])
+        b.scalars(f"series/xi/{i}", w, st["xi"])
+        for k, v in st["diag"].items():
+            if k in _DIAG_KEYS:
+                b.scalars(f"series/{k}/{i}", w, v)
 
     def _text_to_rrd(self, w: float, text: str, level: str) -> None:
         if self._buf is not None:

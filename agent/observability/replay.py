@@ -103,7 +103,9 @@ def _diff(a: np.ndarray, b: np.ndarray) -> float:
     """0.0 when bit-equal (NaN == NaN), else the largest absolute difference (inf for a NaN mismatch)."""
     if a.shape != b.shape:
         return math.inf
-    if np.array_equal(a, b, equal_nan=True) and np.array_equal(np.signbit(a), np.signbit(b)):
+    num = ~(np.isnan(a) | np.isnan(b))
+    # Bit-equal for numbers (incl. the sign of zero); NaN == NaN whatever its sign (JSON has one NaN).
+    if np.array_equal(a, b, equal_nan=True) and np.array_equal(np.signbit(a[num]), np.signbit(b[num])):
         return 0.0
     d = np.abs(a - b)
     d[np.isnan(a) != np.isnan(b)] = math.inf
@@ -260,6 +262,8 @@ def feed_scene(scene: Any, logs: dict[int, DroneLog], frame_hz: float = 10.0) ->
 
 def build_recording(flight_dir: str | Path, out_rrd: str | Path, spawn: bool = False) -> Path:
     """One .rrd with every drone's log merged (recording_id = flight id) and the dashboard blueprint."""
+    import rerun as rr
+
     from agent.observability.blueprint import dashboard_blueprint
     from agent.observability.rrd import new_stream
     from agent.observability.scene import SwarmScene
@@ -268,9 +272,13 @@ def build_recording(flight_dir: str | Path, out_rrd: str | Path, spawn: bool = F
     rec = new_stream(flight_id_of(logs))
     out_rrd = Path(out_rrd)
     out_rrd.parent.mkdir(parents=True, exist_ok=True)
-    rec.save(str(out_rrd), default_blueprint=dashboard_blueprint())
+    sinks: list[Any] = [rr.FileSink(str(out_rrd))]
     if spawn:
-        rec.spawn(default_blueprint=dashboard_blueprint())
+        port = _free_port()
+        rec.spawn(port=port, connect=False)
+        sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{port}/proxy"))
+    rec.set_sinks(*sinks)  # one stream, both sinks: spawn() alone would replace the file sink
+    rec.send_blueprint(dashboard_blueprint())
     scene = SwarmScene(rec, graph=graph_of(logs))
     feed_scene(scene, logs)
     rec.flush()

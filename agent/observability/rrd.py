@@ -183,12 +183,16 @@ def read_rrd(path: str | Path) -> dict[str, dict[str, list[Any]]]:
         # A file whose writer was killed has no footer; the reader falls back to a scan (what we want).
         warnings.simplefilter("ignore")
         chunks = RrdReader(str(path)).stream().to_chunks()
+    import pyarrow as pa
+
     for c in chunks:
-        cols = c.to_record_batch().to_pydict()
-        for name, values in cols.items():
+        batch = c.to_record_batch()
+        for name, col in zip(batch.schema.names, batch.columns, strict=True):
             if name == "rerun.controls.RowId":
                 continue
-            out[str(c.entity_path)][name].extend(values)
+            if pa.types.is_timestamp(col.type) or pa.types.is_duration(col.type):
+                col = col.cast(pa.int64())  # nanoseconds: datetime would round to µs (or refuse)
+            out[str(c.entity_path)][name].extend(col.to_pylist())
     return {k: dict(v) for k, v in out.items()}
 
 
@@ -211,12 +215,5 @@ def series(entities: dict[str, dict[str, list[Any]]], path: str) -> tuple[np.nda
     return t[order], v[order]
 
 
-def _seconds(x: Any) -> float:
-    # The reader returns timestamps as datetime (µs resolution) or as int nanoseconds.
-    if hasattr(x, "timestamp"):
-        import datetime as _dt
-
-        if x.tzinfo is None:
-            x = x.replace(tzinfo=_dt.UTC)
-        return float(x.timestamp())
-    return float(x) * 1e-9
+def _seconds(ns: int) -> float:
+    return float(ns) * 1e-9

@@ -1,0 +1,112 @@
+"""`ddsmc dashboard` (live Rerun view of a swarm) and `ddsmc replay` (flight logs: view, verify, report)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+
+def _scenario_layout(path: str | None) -> tuple[dict[int, Any], dict[int, list[int]]]:
+    if path is None:
+        return {}, {}
+    from agent.scenario import load_scenario
+
+    scn = load_scenario(path)
+    return ({d.id: tuple(d.offset_m) for d in scn.drones}, {d.id: list(d.neighbours) for d in scn.drones})
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("dashboard")
+    def dashboard_cmd(
+        swarm: str = typer.Option(..., "--swarm", help="Key prefix of the swarm (the agents' `swarm:`)."),
+        connect: Annotated[list[str] | None, typer.Option("--connect", help="Zenoh endpoint to connect to.")] = None,
+        listen: Annotated[list[str] | None, typer.Option("--listen", help="Zenoh endpoint to listen on.")] = None,
+        spawn: bool = typer.Option(False, "--spawn", help="Spawn a local Rerun viewer."),
+        connect_grpc: str | None = typer.Option(None, "--connect-grpc", help="Stream to a running viewer's URL "
+                                                "(rerun+http://HOST:9876/proxy)."),
+        web: bool = typer.Option(False, "--web", help="Serve the Rerun web viewer on localhost."),
+        web_port: int = typer.Option(9090, "--web-port"),
+        grpc_port: int = typer.Option(9876, "--grpc-port"),
+        save: str | None = typer.Option(None, "--save", help="Also (or only: headless) write FILE.rrd."),
+        duration: float | None = typer.Option(None, "--duration", help="Stop after this many seconds."),
+        flight_id: str | None = typer.Option(None, "--flight-id", help="Recording id (default: $DDSMC_FLIGHT_ID "
+                                             "or a new <swarm>-<UTC time> id)."),
+        scenario: str | None = typer.Option(None, "--scenario", help="Offsets and graph until the leader sends them."),
+    ) -> None:
+        """Live dashboard: 3D swarm, per-drone time series and transitions, from the swarm's Zenoh keys."""
+        from agent.io.flight_log import flight_id_from_env, new_flight_id
+        from agent.observability.dashboard import DashboardOptions, run_dashboard, web_url
+
+        offsets, graph = _scenario_layout(scenario)
+        opts = DashboardOptions(swarm=swarm, flight_id=flight_id or flight_id_from_env() or new_flight_id(swarm),
+                                listen=listen or [], connect=connect or [], spawn=spawn, connect_grpc=connect_grpc,
+                                web=web, web_port=web_port, grpc_port=grpc_port, save=save, duration_s=duration,
+                                offsets=offsets, graph=graph)
+        if not (spawn or connect_grpc or web or save):
+            print("give at least one of --spawn, --connect-grpc URL, --web, --save FILE.rrd", file=sys.stderr)
+            raise typer.Exit(2)
+        if web:
+            print(f"web viewer: {web_url(opts)}", flush=True)
+        dash = run_dashboard(opts)
+        print(f"{dash.received} samples ({dash.malformed} malformed, {dash.dropped} dropped)")
+
+    @app.command("replay")
+    def replay_cmd(
+        flight_dir: Path = typer.Argument(..., help="FLIGHT_DIR with drone-<id>/replay-*.jsonl logs."),
+        verify: bool = typer.Option(False, "--verify", help="Re-run each controller from its logged inputs."),
+        report: bool = typer.Option(False, "--report", help="Write metrics.json, report.md and PNG plots."),
+        report_dir: Path | None = typer.Option(None, "--report-dir", help="Default FLIGHT_DIR/report."),
+        save: Path | None = typer.Option(None, "--save", help="Write the merged recording here (no viewer)."),
+        screenshot: Path | None = typer.Option(None, "--screenshot", help="Render the merged recording to a PNG."),
+        spawn: bool = typer.Option(False, "--spawn", help="Open the merged recording in a local viewer."),
+        scenario: str | None = typer.Option(None, "--scenario", help="Events (gusts, changes) for the report."),
+    ) -> None:
+        """Merge all drones' logs onto one timeline (view/save/screenshot), verify, or report a flight."""
+        from rich.console import Console
+        from rich.table import Table
+
+        from agent.observability import replay as rp
+
+        console = Console()
+        code = 0
+        try:
+            if verify:
+                res = rp.verify_flight(flight_dir)
+                tab = Table(title=f"replay --verify {flight_dir}")
+                for c in ("drone", "steps", "verified", "resets", "mismatches", "max |diff|", "unverifiable", "first"):
+                    tab.add_column(c)
+                for i, r in res.items():
+                    tab.add_row(str(i), str(r.steps), str(r.verified), str(r.resets), str(r.mismatches),
+                                f"{r.max_abs_diff:.3g}", str(r.unverifiable), r.first_mismatch or "-")
+                console.print(tab)
+                for i, r in res.items():
+                    for note in r.notes:
+                        console.print(f"drone {i}: {note}")
+                ok = all(r.ok for r in res.values())
+                console.print("[green]bit-exact[/]" if ok else "[red]MISMATCH[/]: recomputed commands differ")
+                code = code or (0 if ok else 1)
+            if report:
+                scn = None
+                if scenario:
+                    from agent.scenario import load_scenario
+
+                    scn = load_scenario(scenario)
+                m = rp.write_report(flight_dir, report_dir, scn)
+                console.print(m["table"])
+                console.print(f"wrote {m['report_dir']}")
+            plain = not (verify or report or save is not None or screenshot is not None)
+            if spawn or plain or save is not None or screenshot is not None:
+                out = save or flight_dir / "merged.rrd"
+                # Plain `ddsmc replay DIR` opens a viewer; with --save/--screenshot it stays headless.
+                rp.build_recording(flight_dir, out, spawn=spawn or plain)
+                console.print(f"merged recording: {out}")
+                if screenshot is not None:
+                    rp.screenshot(out, screenshot)
+                    console.print(f"screenshot: {screenshot}")
+        except rp.ReplayError as exc:
+            console.print(f"[red]{exc}[/red]")
+            raise typer.Exit(2) from None
+        raise typer.Exit(code)

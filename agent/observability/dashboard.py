@@ -1,0 +1,189 @@
+"""`ddsmc dashboard`: the swarm's Zenoh keys streamed live into a Rerun viewer.
+
+    <swarm>/drone/*/state  (StateMsg, agent/io/messages.py)   -> 3D position, velocity, phase, formation error
+    <swarm>/drone/*/diag   (DiagMsg, agent/io/flight_log.py)  -> Φ̂, d̂, s, u_sw, command, loop jitter, link ages
+    <swarm>/leader/state   (LeaderMsg)                        -> leader, desired slots
+    <swarm>/command        (CommandMsg)                       -> formation offsets, swarm mode in the text log
+
+Zenoh callbacks only append (key, payload) to a bounded deque; one loop at `rate_hz` decodes, feeds
+the SwarmScene and sends columns. The dashboard is a plain subscriber: the agents publish with
+CongestionControl.DROP whether it runs or not, so it cannot slow a controller down (a slow
+dashboard drops its own backlog, counted in `Dashboard.dropped`).
+
+Sinks (any combination): spawn a local viewer, connect to a viewer's gRPC URL, serve gRPC + the web
+viewer on localhost, save an .rrd.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from agent.io.flight_log import DiagError, decode_diag
+from agent.io.messages import CommandKind, CommandMsg, LeaderMsg, MessageError, StateMsg, decode
+from agent.observability.scene import SwarmScene
+
+log = logging.getLogger("ddsmc.dashboard")
+
+
+@dataclass
+class DashboardOptions:
+    swarm: str
+    flight_id: str
+    listen: Sequence[str] = ()
+    connect: Sequence[str] = ()
+    spawn: bool = False
+    connect_grpc: str | None = None
+    web: bool = False
+    web_port: int = 9090
+    grpc_port: int = 9876
+    save: str | None = None
+    duration_s: float | None = None
+    rate_hz: float = 10.0
+    offsets: Mapping[int, Sequence[float]] = field(default_factory=dict)
+    graph: Mapping[int, Sequence[int]] = field(default_factory=dict)
+
+
+class Dashboard:
+    """Pure of sockets: `on_sample` from any thread, `pump(now)` from one loop."""
+
+    def __init__(self, rec: Any, swarm: str, offsets: Mapping[int, Sequence[float]] | None = None,
+                 graph: Mapping[int, Sequence[int]] | None = None, backlog: int = 50_000) -> None:
+        self.rec = rec
+        self.swarm = swarm
+        self.scene = SwarmScene(rec, graph=graph)
+        if offsets:
+            self.scene.set_offsets(offsets)
+        self._inbox: deque[tuple[str, bytes]] = deque()
+        self.backlog = backlog
+        self.received = 0
+        self.malformed = 0
+        self.dropped = 0
+        self._mode: CommandKind | None = None
+        self._prefix = f"{swarm}/"
+
+    def on_sample(self, key: str, payload: bytes) -> None:
+        if len(self._inbox) >= self.backlog:
+            self.dropped += 1
+            return
+        self._inbox.append((key, payload))
+
+    def pump(self, now_wall: float) -> int:
+        n = 0
+        q = self._inbox
+        while q:
+            key, payload = q.popleft()
+            self._handle(key, payload)
+            n += 1
+        self.scene.frame(now_wall)
+        self.scene.flush()
+        return n
+
+    def _handle(self, key: str, payload: bytes) -> None:
+        self.received += 1
+        try:
+            if key.endswith("/diag"):
+                d = decode_diag(payload)
+                self.scene.controller(d.drone_id, d.t, d.command, None,
+                                      {"phi": d.phi, "d_hat": d.d_hat, "s": d.s, "u_sw": d.u_sw})
+                self.scene.timing(d.drone_id, d.t, d.jitter_ms, dict(d.link_age_ms))
+                return
+            msg = decode(payload)
+        except (MessageError, DiagError):
+            self.malformed += 1
+            return
+        if isinstance(msg, StateMsg):
+            self.scene.drone_state(msg.drone_id, msg.t, msg.position, msg.velocity, msg.flight_state.name)
+        elif isinstance(msg, LeaderMsg):
+            self.scene.leader(msg.t, msg.position, msg.velocity)
+        elif isinstance(msg, CommandMsg):
+            if msg.kind is CommandKind.FORMATION:
+                self.scene.set_offsets(msg.offsets_dict())
+                self.scene.text(msg.t, f"swarm: new formation offsets for {sorted(msg.offsets_dict())}")
+            elif msg.kind is not self._mode:  # mode commands repeat as a level: log changes only
+                self._mode = msg.kind
+                self.scene.text(msg.t, f"swarm command {msg.kind.name}")
+
+
+def open_stream(opts: DashboardOptions) -> tuple[Any, str | None]:
+    """The RecordingStream with every requested sink; returns (stream, gRPC URL if served)."""
+    import rerun as rr
+
+    from agent.observability.blueprint import dashboard_blueprint
+    from agent.observability.rrd import new_stream
+
+    rec = new_stream(opts.flight_id)
+    sinks: list[Any] = []
+    url = None
+    if opts.web:
+        sinks.append(rr.GrpcServerSink(bind_ip="127.0.0.1", port=opts.grpc_port))
+        url = f"rerun+http://127.0.0.1:{opts.grpc_port}/proxy"
+    if opts.spawn:
+        rec.spawn(port=opts.grpc_port, connect=False, default_blueprint=dashboard_blueprint())
+        sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{opts.grpc_port}/proxy"))
+    if opts.connect_grpc:
+        sinks.append(rr.GrpcSink(opts.connect_grpc))
+    if opts.save:
+        sinks.append(rr.FileSink(opts.save))
+    if not sinks:
+        raise ValueError("no sink: give --spawn, --connect-grpc URL, --web or --save FILE.rrd")
+    rec.set_sinks(*sinks)
+    rec.send_blueprint(dashboard_blueprint())
+    if opts.web:
+        rr.serve_web_viewer(web_port=opts.web_port, open_browser=False, connect_to=url)
+    return rec, url
+
+
+def web_url(opts: DashboardOptions) -> str:
+    from urllib.parse import quote
+
+    return f"http://127.0.0.1:{opts.web_port}/?url={quote(f'rerun+http://127.0.0.1:{opts.grpc_port}/proxy', safe='')}"
+
+
+def run_dashboard(opts: DashboardOptions, stop: threading.Event | None = None,
+                  on_ready: Callable[[Dashboard], None] | None = None) -> Dashboard:
+    """Subscribe, stream until `duration_s` or `stop` (Ctrl-C also stops), close everything."""
+    import zenoh
+
+    from agent.config import ZenohSpec
+    from agent.io.zenoh_bus import zenoh_config
+
+    stop = stop or threading.Event()
+    rec, _ = open_stream(opts)
+    dash = Dashboard(rec, opts.swarm, opts.offsets, opts.graph)
+    spec = ZenohSpec(listen=list(opts.listen), connect=list(opts.connect))
+    session = zenoh.open(zenoh_config(spec))
+    subs = []
+    try:
+        def cb(sample: Any) -> None:  # Zenoh thread: no decoding here, just hand over
+            dash.on_sample(str(sample.key_expr), sample.payload.to_bytes())
+
+        for key in (f"{opts.swarm}/drone/*/state", f"{opts.swarm}/drone/*/diag", f"{opts.swarm}/leader/state",
+                    f"{opts.swarm}/command"):
+            subs.append(session.declare_subscriber(key, cb))
+        if on_ready is not None:
+            on_ready(dash)
+        t_end = None if opts.duration_s is None else time.monotonic() + opts.duration_s
+        period = 1.0 / opts.rate_hz
+        nxt = time.monotonic()
+        with contextlib.suppress(KeyboardInterrupt):
+            while not stop.is_set() and (t_end is None or time.monotonic() < t_end):
+                dash.pump(time.time())
+                nxt += period
+                stop.wait(max(0.0, nxt - time.monotonic()))
+        dash.pump(time.time())
+    finally:
+        for s in subs:
+            with contextlib.suppress(Exception):
+                s.undeclare()
+        session.close()  # an open session with subscribers hangs the interpreter at exit
+        rec.flush()
+        rec.disconnect()
+    log.info("dashboard: %d samples, %d malformed, %d dropped", dash.received, dash.malformed, dash.dropped)
+    return dash

@@ -1,0 +1,208 @@
+"""Onboard flight log: what is written (.rrd read back, replay log), verify bit-exact, tamper, rotation,
+queue overflow, no-rerun mode."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from agent.control.drone import DroneController
+from agent.io.flight_log import (
+    DiagError,
+    DiagMsg,
+    FlightLogger,
+    RecordingController,
+    decode_diag,
+    decode_value,
+    encode_diag,
+    encode_value,
+    read_records,
+    segments,
+)
+from agent.observability.replay import load_drone, verify_drone, verify_flight
+from agent.observability.rrd import read_rrd, recording_ids, series
+from tests.observability.flights import LoggedSwarm
+
+pytestmark = pytest.mark.timeout(60)
+
+
+def records(d: Path, kind: str) -> list[dict]:
+    return [r for s in segments(d) for r in read_records(s) if r["k"] == kind]
+
+
+def test_every_drone_logs_every_tick_and_step(flight):
+    d, f = flight
+    for i, lg in f.loggers.items():
+        assert lg.dropped == 0 and lg.write_errors == 0
+        dd = d / f"drone-{i}"
+        ticks, steps = records(dd, "tick"), records(dd, "step")
+        assert len(ticks) == round((f.swarm.now - 100.0) / f.swarm.dt)
+        assert len(steps) == sum(t["phase"] == "FORMATION" for t in ticks) > 250
+        header = next(read_records(segments(dd)[0]))
+        assert header["flight_id"] == "test-flight" and header["drone_id"] == i
+        # The transitions the state machine made are in the log, in order.
+        tr = [(r["src"], r["dst"]) for r in records(dd, "transition")]
+        assert ("HOVER", "FORMATION") in tr and tr[0][0] == "CONNECTING"
+
+
+def test_step_record_holds_inputs_outputs_and_internals(flight):
+    d, _f = flight
+    s = records(d / "drone-5", "step")[-1]
+    assert set(s["nb"]) == {"2", "3"}  # drone 5 listens to 2 and 3 in the paper graph
+    assert s["leader"] is None  # and does not see the leader
+    assert set(s["diag"]) >= {"phi", "d_hat", "s", "u_sw"} and all(len(v) == 6 for v in s["diag"].values())
+    t = records(d / "drone-5", "tick")[-1]
+    assert set(t["nb_age"]) == {"2", "3"} and all(0 <= a <= 0.05 for a in t["nb_age"].values())
+    # The setpoint the core sent is the logged command (valid, unsaturated at the end of the flight).
+    assert t["setpoint"] == s["v"]
+
+
+def test_rrd_read_back_entities_timeline_and_values(flight):
+    d, f = flight
+    for i in f.loggers:
+        rrd = d / f"drone-{i}" / "flight-00000.rrd"
+        assert recording_ids(rrd) == ["test-flight"]  # flight id = recording id: sources merge
+        ent = read_rrd(rrd)
+        for path in (f"/world/drones/{i}", f"/series/velocity/{i}", f"/series/phi/{i}", f"/series/d_hat/{i}",
+                     f"/series/s/{i}", f"/series/u_sw/{i}", f"/series/command/{i}", "/log"):
+            assert path in ent, path
+        ticks = records(d / f"drone-{i}", "tick")
+        t, v = series(ent, f"/series/velocity/{i}")
+        assert np.allclose(t, [r["w"] for r in ticks], atol=1e-6)  # "wall" timeline, ns resolution
+        assert np.array_equal(v, np.array([r["q"] for r in ticks]))  # float64 series: exact
+        steps = records(d / f"drone-{i}", "step")
+        _, phi = series(ent, f"/series/phi/{i}")
+        assert np.array_equal(phi, np.array([r["diag"]["phi"] for r in steps]))
+        text = [x for row in ent["/log"]["TextLog:text"] for x in row]  # component columns are lists per row
+        assert any(f"drone {i}: HOVER -> FORMATION" in x for x in text)
+
+
+def test_verify_is_bit_exact_on_a_flight(flight):
+    res = verify_flight(flight[0])
+    assert set(res) == {1, 2, 3, 4, 5}
+    for r in res.values():
+        assert r.ok, r
+        assert r.verified == r.steps > 250 and r.max_abs_diff == 0.0 and r.resets == 1
+
+
+def _rewrite(path: Path, edit) -> None:
+    lines = path.read_text().splitlines()
+    out, done = [], False
+    for line in lines:
+        r = json.loads(line)
+        if not done and r["k"] == "step" and r["n"] == 200:
+            edit(r)
+            done = True
+        out.append(json.dumps(r, separators=(",", ":")))
+    assert done
+    path.write_text("\n".join(out) + "\n")
+
+
+def test_verify_fails_when_a_logged_output_is_tampered(flight_copy):
+    seg = segments(flight_copy / "drone-3")[0]
+
+    def edit(r):
+        r["v"][0] += 1e-9
+
+    _rewrite(seg, edit)
+    r = verify_drone(load_drone(flight_copy / "drone-3"))
+    assert not r.ok and r.mismatches == 1
+    assert r.max_abs_diff == pytest.approx(1e-9, rel=1e-3)
+    assert r.first_mismatch is not None and "call 200" in r.first_mismatch and "velocity" in r.first_mismatch
+    assert all(v.ok for i, v in verify_flight(flight_copy).items() if i != 3)
+
+
+def test_verify_fails_when_a_logged_input_is_tampered(flight_copy):
+    def edit(r):
+        r["own"][0] += 0.01  # a different position in: the recomputed command differs from the logged one
+
+    _rewrite(segments(flight_copy / "drone-4")[0], edit)
+    r = verify_drone(load_drone(flight_copy / "drone-4"))
+    assert not r.ok and r.mismatches >= 1 and r.max_abs_diff > 1e-6
+
+
+def test_rotation_segments_each_replay_on_their_own(tmp_path):
+    f = LoggedSwarm(tmp_path / "rot", max_segment_bytes=60_000, rrd=False)
+    f.fly(4.0)
+    f.close()
+    segs = segments(tmp_path / "rot" / "drone-2")
+    assert len(segs) >= 4
+    for s in segs[1:]:
+        h = next(read_records(s))
+        assert h["k"] == "header" and h["snapshot"] is not None and h["controller"]["drone_id"] == 2
+    full = verify_drone(load_drone(tmp_path / "rot" / "drone-2"))
+    assert full.ok and full.verified == full.steps
+    # Rotation for disk space: the oldest segments gone, the rest still verifies from its snapshot.
+    for s in segs[:2]:
+        s.unlink()
+    part = verify_drone(load_drone(tmp_path / "rot" / "drone-2"))
+    assert part.ok and part.restored >= 1 and 0 < part.verified < full.verified
+    assert not list((tmp_path / "rot" / "drone-2").glob("*.rrd"))
+
+
+def test_full_queue_drops_counts_and_marks_a_gap(tmp_path):
+    lg = FlightLogger(tmp_path, 1, "gap", rrd=False, queue_size=3)
+    ctrl = RecordingController(DroneController(1, "ddsmc", {}, 0.02), lg)
+    off = {1: np.zeros(3), 2: np.ones(3)}
+    for k in range(60):  # faster than the writer's 50 ms poll: the 3-slot queue overflows
+        ctrl.step((np.zeros(3) + k * 1e-3, np.zeros(3)), {2: (np.ones(3), np.zeros(3))}, None, off)
+    for k in range(3):  # then slowly enough to be written: these follow the gap
+        time.sleep(0.12)
+        ctrl.step((np.full(3, 0.5 + k), np.zeros(3)), {2: (np.ones(3), np.zeros(3))}, None, off)
+    lg.close()
+    assert lg.dropped > 0
+    gaps = records(tmp_path / "drone-1", "gap")
+    assert gaps and sum(g["dropped"] for g in gaps) == lg.dropped
+    r = verify_drone(load_drone(tmp_path / "drone-1"))
+    assert r.mismatches == 0 and r.unverifiable > 0  # never a false mismatch across a gap
+
+
+def test_without_rerun_the_replay_log_still_works(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "rerun", None)  # `import rerun` now raises ImportError
+    lg = FlightLogger(tmp_path, 1, "norerun")
+    ctrl = RecordingController(DroneController(1, "baseline", {}, 0.02), lg)
+    off = {1: np.zeros(3), 2: np.ones(3)}
+    for k in range(20):
+        ctrl.step((np.full(3, 0.1 * k), np.zeros(3)), {2: (np.ones(3), np.zeros(3))}, None, off)
+    lg.close()
+    assert not list((tmp_path / "drone-1").glob("*.rrd"))
+    assert next(read_records(segments(tmp_path / "drone-1")[0]))["rrd"] is False
+    assert verify_drone(load_drone(tmp_path / "drone-1")).ok
+    with pytest.raises(ImportError):
+        FlightLogger(tmp_path / "x", 1, "norerun", rrd=True)
+
+
+@settings(max_examples=60, deadline=None)
+@given(arrays(np.float64, st.integers(0, 12), elements=st.floats(allow_nan=True, allow_infinity=True)),
+       arrays(np.bool_, st.integers(0, 4)))
+def test_snapshot_values_round_trip_bit_exact(a, b):
+    snap = {"law": {"x": a, "flags": b, "n": np.int64(3), "nested": [a, (1.5, None)]}}
+    back = decode_value(json.loads(json.dumps(encode_value(snap))))
+    x = back["law"]["x"]
+    # Bit-exact except a NaN's sign/payload (JSON has one NaN); -0.0, inf and subnormals survive.
+    finite = ~np.isnan(a)
+    assert x.dtype == a.dtype and np.array_equal(np.isnan(x), ~finite)
+    assert x[finite].tobytes() == a[finite].tobytes()
+    assert back["law"]["flags"].dtype == np.bool_ and np.array_equal(back["law"]["flags"], b)
+    assert back["law"]["n"] == 3
+
+
+def test_diag_codec_round_trip_and_rejects_corruption():
+    m = DiagMsg(3, 7, 1.8e9, 6, 0.25, tuple(np.arange(6.0)), (0.1,) * 6, (-1.0,) * 6, (0.0,) * 6, (1.0, 2.0, 3.0),
+                ((1, 12.5), (2, 40.0)))
+    buf = encode_diag(m)
+    assert decode_diag(buf) == m
+    bad = bytearray(buf)
+    bad[20] ^= 1
+    with pytest.raises(DiagError):
+        decode_diag(bytes(bad))
+    with pytest.raises(DiagError):
+        decode_diag(buf[:-3])
