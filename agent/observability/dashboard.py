@@ -66,6 +66,7 @@ class Dashboard:
         self.malformed = 0
         self.dropped = 0
         self._mode: CommandKind | None = None
+        self._offsets: dict[int, tuple[float, float, float]] | None = None
         self._prefix = f"{swarm}/"
 
     def on_sample(self, key: str, payload: bytes) -> None:
@@ -104,8 +105,11 @@ class Dashboard:
             self.scene.leader(msg.t, msg.position, msg.velocity)
         elif isinstance(msg, CommandMsg):
             if msg.kind is CommandKind.FORMATION:
-                self.scene.set_offsets(msg.offsets_dict())
-                self.scene.text(msg.t, f"swarm: new formation offsets for {sorted(msg.offsets_dict())}")
+                offs = msg.offsets_dict()
+                if offs != self._offsets:  # the leader re-sends them periodically: log changes only
+                    self._offsets = offs
+                    self.scene.set_offsets(offs)
+                    self.scene.text(msg.t, f"swarm: formation offsets for drones {sorted(offs)}")
             elif msg.kind is not self._mode:  # mode commands repeat as a level: log changes only
                 self._mode = msg.kind
                 self.scene.text(msg.t, f"swarm command {msg.kind.name}")

@@ -48,7 +48,9 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path):
     # The .rrd has no footer (the writer never closed it) but reads back up to its last flush.
     ent = read_rrd(d / "flight-00000.rrd")
     t, cmd = series(ent, "/series/command/2")
-    assert len(t) >= last - 2 * RATE_HZ
-    logged = {round(s["w"], 6): s["v"] for s in steps}
+    assert len(t) >= last - 2 * RATE_HZ, (len(t), last)
+    w = np.array([s["w"] for s in steps])
     k = len(t) // 2
-    assert np.array_equal(cmd[k], logged[round(float(t[k]), 6)])
+    j = int(np.argmin(np.abs(w - t[k])))  # the timeline keeps ns: match the step by nearest time
+    assert abs(w[j] - t[k]) < 1e-6
+    assert np.array_equal(cmd[k], steps[j]["v"])
