@@ -206,7 +206,9 @@ def test_velocity_response_shape(records: dict[str, Record]) -> None:
 
     x4_stub, x4_px4 = at(s, 4.0)[0], at(p, 4.0)[0]
     assert x4_stub == pytest.approx(expected_4s, abs=0.12)  # the stub is the plant
-    assert 1.8 <= x4_px4 <= 3.2  # PX4: acceleration/jerk-limited; varies run to run (2.2-3.0 m seen)
+    # PX4 is acceleration/jerk-limited and converges slowly: always well behind the stub's plant,
+    # by an amount that varies run to run (2.2-3.2 m after 4 s seen; the stub: 3.7 m).
+    assert 1.8 <= x4_px4 <= x4_stub - 0.3
     # 3 s after the zero setpoint the stub has stopped; PX4 SIH still creeps (0.02-0.17 m/s seen).
     for r, creep in ((s, 0.05), (p, 0.3)):
         xs = [x for t, x, _ in r.step if 0.5 <= t <= 4.0]
