@@ -304,6 +304,9 @@ class FlightLogger:
     def _drain(self) -> None:
         q = self._q
         while q:
+            # Hand the GIL back after every record: a control tick waiting for it then waits for
+            # one record's encoding (~20 µs), not for Python's 5 ms switch interval.
+            time.sleep(0)
             rec = q.popleft()
             if self.dropped != self._dropped_reported:
                 n = self.dropped - self._dropped_reported
@@ -421,7 +424,7 @@ class FlightLogger:
     def _flush(self) -> None:
         self._fsync()
         if self._buf is not None and len(self._buf):
-            self._buf.flush()
+            self._buf.flush(between=_yield_gil)
             self._rec.flush()
             path = self.dir / f"flight-{self._rrd_index:05d}.rrd"
             if path.exists() and path.stat().st_size > self.max_rrd_bytes:
@@ -507,6 +510,10 @@ class FlightLogger:
             self.publish(encode_diag(msg))
         except Exception:  # a closed session at shutdown: the dashboard is optional
             self.write_errors += 1
+
+
+def _yield_gil() -> None:
+    time.sleep(0)
 
 
 def _phase_value(name: str) -> int:

@@ -46,6 +46,10 @@ class DashboardOptions:
     save: str | None = None
     duration_s: float | None = None
     rate_hz: float = 10.0
+    """Frames (trails, graph) per second."""
+    flush_hz: float = 4.0
+    """Sends to the viewer per second: each send is one send_columns per entity (~110 µs each, ~110
+    entities for 9 drones), so this sets the dashboard's CPU; 4 Hz = 250 ms of added latency."""
     offsets: Mapping[int, Sequence[float]] = field(default_factory=dict)
     graph: Mapping[int, Sequence[int]] = field(default_factory=dict)
 
@@ -75,7 +79,8 @@ class Dashboard:
             return
         self._inbox.append((key, payload))
 
-    def pump(self, now_wall: float) -> int:
+    def pump(self, now_wall: float, flush: bool = True) -> int:
+        """Decode everything received, draw a frame at now_wall, send if `flush`."""
         n = 0
         q = self._inbox
         while q:
@@ -83,7 +88,8 @@ class Dashboard:
             self._handle(key, payload)
             n += 1
         self.scene.frame(now_wall)
-        self.scene.flush()
+        if flush:
+            self.scene.flush()
         return n
 
     def _handle(self, key: str, payload: bytes) -> None:
@@ -175,10 +181,13 @@ def run_dashboard(opts: DashboardOptions, stop: threading.Event | None = None,
             on_ready(dash)
         t_end = None if opts.duration_s is None else time.monotonic() + opts.duration_s
         period = 1.0 / opts.rate_hz
+        every = max(1, round(opts.rate_hz / opts.flush_hz))
         nxt = time.monotonic()
+        k = 0
         with contextlib.suppress(KeyboardInterrupt):
             while not stop.is_set() and (t_end is None or time.monotonic() < t_end):
-                dash.pump(time.time())
+                dash.pump(time.time(), flush=k % every == 0)
+                k += 1
                 nxt += period
                 stop.wait(max(0.0, nxt - time.monotonic()))
         dash.pump(time.time())

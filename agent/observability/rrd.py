@@ -29,7 +29,7 @@ Rerun is optional on the drones: this module imports it only inside functions.
 from __future__ import annotations
 
 from collections import defaultdict
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -139,8 +139,12 @@ class ColumnBuffer:
         ls.append(level)
         self.rows += 1
 
-    def flush(self) -> None:
+    def flush(self, between: Callable[[], None] | None = None) -> None:
+        """Send every buffered row; `between()` runs after each entity (the onboard writer yields the
+        GIL there so the control thread is never held up for a whole flush)."""
         import rerun as rr
+
+        pause = between or (lambda: None)
 
         def index(ts: list[float]) -> list[Any]:
             return [rr.TimeColumn(self.timeline, timestamp=np.asarray(ts, float))]
@@ -152,15 +156,19 @@ class ColumnBuffer:
             else:  # a width change (e.g. a neighbour set that changed): one call per row keeps it simple
                 for t, v in zip(ts, vs, strict=True):
                     self.rec.send_columns(path, indexes=index([t]), columns=rr.Scalars.columns(scalars=np.asarray([v])))
+            pause()
         for path, (ts, ps) in self._points.items():
             cols = rr.Points3D.columns(positions=np.asarray(ps, float).reshape(-1, 3)).partition([1] * len(ts))
             self.rec.send_columns(path, indexes=index(ts), columns=cols)
+            pause()
         for path, (ts, ss) in self._strips.items():
             flat = [np.asarray(s, float).reshape(-1, 3) for row in ss for s in row]
             cols = rr.LineStrips3D.columns(strips=flat).partition([len(row) for row in ss])
             self.rec.send_columns(path, indexes=index(ts), columns=cols)
+            pause()
         for path, (ts, xs, ls) in self._text.items():
             self.rec.send_columns(path, indexes=index(ts), columns=rr.TextLog.columns(text=xs, level=ls))
+            pause()
         self._scalars.clear()
         self._points.clear()
         self._strips.clear()

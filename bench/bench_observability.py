@@ -1,0 +1,263 @@
+"""Observability benchmark: what the flight log costs the control thread, and what the dashboard costs.
+
+  log overhead / tick   RecordingController.step − DroneController.step (same inputs, the logger's
+                        writer thread running) + FlightLogger.log_tick, median and p99 (µs); goal <= 50 µs
+  loop jitter p99       a real-time 50 Hz control loop (DroneController, 2 neighbours + leader), tick start −
+                        deadline, without and with the flight log (.rrd on) (ms)
+  writer CPU            the flight log's CPU share during that 50 Hz run, minus the bare loop's (% of a core)
+  dashboard CPU         `run_dashboard --save` in its own process, 9 drones at 50 Hz (+ 10 Hz diag) on
+                        Zenoh loopback: utime + stime / wall (% of one core)
+  publisher jitter p99  the 9-drone publisher's 50 Hz loop, dashboard absent vs running (ms): a
+                        subscriber must not slow the senders down
+Prints a table and merges the figures into bench/results.json under the key "observability".
+
+    .venv/bin/python bench/bench_observability.py [--seconds 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from agent.control.drone import DroneController  # noqa: E402
+from agent.io.flight_log import FlightLogger, RecordingController  # noqa: E402
+from agent.runtime.core import TickOutput  # noqa: E402
+from agent.runtime.failsafe import OK  # noqa: E402
+from agent.runtime.neighbours import LeaderWatch, NeighbourTable  # noqa: E402
+from agent.runtime.types import LeaderMsg, Phase, StateMsg  # noqa: E402
+from bench.common import print_table, update_results  # noqa: E402
+
+DT = 0.02
+OFFSETS = {1: np.zeros(3), 2: np.array([-3.0, 3.0, 0.0]), 3: np.array([-3.0, -3.0, 0.0])}
+
+
+def inputs(k: int) -> tuple:
+    s = k * DT
+    lead = (np.array([np.sin(0.2 * s), 0.5 * s, -10.0]), np.array([0.2 * np.cos(0.2 * s), 0.5, 0.0]))
+    nbs = {1: (lead[0] + OFFSETS[1] + 0.1 * np.sin(s), lead[1]), 3: (lead[0] + OFFSETS[3], lead[1])}
+    own = (lead[0] + OFFSETS[2] + 0.2 * np.cos(s), lead[1] * 0.9)
+    return own, nbs, lead
+
+
+class FakeCore:
+    """What log_tick reads from an AgentCore: the neighbour table and the leader watch."""
+
+    def __init__(self) -> None:
+        self.neighbours = NeighbourTable((1, 3), 0.5)
+        self.leader = LeaderWatch(0.5)
+
+    def hear(self, k: int, now: float) -> None:
+        for j in (1, 3):
+            self.neighbours.update(StateMsg(j, k + 1, now, (0.0, 0.0, -10.0), (0.5, 0.0, 0.0), Phase.FORMATION, 1,
+                                            True, False), now - 0.01)
+        self.leader.update(LeaderMsg(k + 1, now, k * DT, (0.0, 0.0, -10.0), (0.5, 0.0, 0.0)), now - 0.005)
+
+
+def tick_output(k: int, cmd) -> TickOutput:
+    st = StateMsg(2, k, time.time(), (1.0, 2.0, -10.0), (0.5, 0.0, 0.0), Phase.FORMATION, 2, True, False)
+    return TickOutput(Phase.FORMATION, cmd.velocity, [], st, OK, [], cmd)
+
+
+class Timed:
+    """Times the wrapped controller's own step, so RecordingController's extra work is measured on
+    the very same call (same inputs, same cache state) rather than against another instance."""
+
+    def __init__(self, inner: DroneController) -> None:
+        self.inner = inner
+        self.last_s = 0.0
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.inner, name)
+
+    def step(self, *a: object) -> object:
+        t = time.perf_counter()
+        out = self.inner.step(*a)  # type: ignore[arg-type]
+        self.last_s = time.perf_counter() - t
+        return out
+
+
+def control_loop(seconds: float, tmp: Path | None) -> dict[str, float]:
+    """A real-time 50 Hz loop, bare or through the flight log (.rrd on, writer thread running as in
+    flight). Overhead of a tick = RecordingController.step − the inner step it timed + log_tick."""
+    bare = DroneController(2, "ddsmc", {}, DT)
+    lg = rec = timed = None
+    if tmp is not None:
+        lg = FlightLogger(tmp / "paced", 2, "bench", neighbours=(1, 3))
+        timed = Timed(bare)
+        rec = RecordingController(timed, lg)
+    core = FakeCore()
+    late, t_bare, over = [], [], []
+    pc = time.perf_counter
+    cpu0, t0 = time.process_time(), time.monotonic()
+    k = 0
+    while (now := time.monotonic()) - t0 < seconds:
+        late.append(now - (t0 + k * DT))
+        own, nbs, lead = inputs(k)
+        core.hear(k, now)
+        if rec is None or lg is None or timed is None:
+            a = pc()
+            bare.step(own, nbs, lead, OFFSETS)
+            t_bare.append(pc() - a)
+        else:
+            b = pc()
+            cmd = rec.step(own, nbs, lead, OFFSETS)
+            c = pc()
+            out = tick_output(k, cmd)
+            d = pc()
+            lg.log_tick(now, out, core)
+            e = pc()
+            t_bare.append(timed.last_s)
+            over.append((c - b) - timed.last_s + (e - d))
+        k += 1
+        time.sleep(max(0.0, t0 + k * DT - time.monotonic()))
+    if lg is not None:
+        lg.close()
+    cpu = (time.process_time() - cpu0) / (time.monotonic() - t0)
+    r = {"jitter_p99_ms": float(np.percentile(late, 99) * 1e3), "cpu_pct": 100 * cpu,
+         "step_us_median": float(np.median(t_bare) * 1e6), "ticks": k}
+    if over:
+        o = np.array(over) * 1e6
+        r.update(log_overhead_us_median=float(np.median(o)), log_overhead_us_p99=float(np.percentile(o, 99)),
+                 log_overhead_us_max=float(o.max()), dropped=lg.dropped if lg else 0)
+    return r
+
+
+def warm_overhead(ticks: int, tmp: Path) -> dict[str, float]:
+    """The same per-tick overhead in a tight loop (caches and clocks warm, writer thread running):
+    the cost of the code itself, without the idle-wakeup slowdown that a 50 Hz loop sees on a VM."""
+    timed = Timed(DroneController(2, "ddsmc", {}, DT))
+    lg = FlightLogger(tmp / "warm", 2, "bench", neighbours=(1, 3), queue_size=100_000)
+    rec = RecordingController(timed, lg)
+    core = FakeCore()
+    over = []
+    pc = time.perf_counter
+    for k in range(ticks):
+        own, nbs, lead = inputs(k)
+        now = time.monotonic()
+        core.hear(k, now)
+        b = pc()
+        cmd = rec.step(own, nbs, lead, OFFSETS)
+        c = pc()
+        out = tick_output(k, cmd)
+        d = pc()
+        lg.log_tick(now, out, core)
+        e = pc()
+        over.append((c - b) - timed.last_s + (e - d))
+    lg.close()
+    o = np.array(over) * 1e6
+    return {"log_overhead_us_median_warm": float(np.median(o)), "log_overhead_us_p99_warm": float(np.percentile(o, 99))}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+DASH = """
+import sys, threading
+from agent.observability.dashboard import DashboardOptions, run_dashboard
+opts = DashboardOptions(swarm="bench", flight_id="bench", connect=[sys.argv[1]], save=sys.argv[2],
+                        duration_s=float(sys.argv[3]))
+d = run_dashboard(opts, on_ready=lambda d: print("ready", flush=True))
+print(d.received, d.dropped, d.malformed, flush=True)
+"""
+
+
+def publisher_jitter(session: object, seconds: float) -> tuple[float, int]:
+    from agent.observability.synthetic import publish_swarm
+
+    ends: list[float] = []
+    t0 = time.monotonic()
+    sent = publish_swarm(session, "bench", 9, seconds, on_tick=lambda k: ends.append(time.monotonic()))
+    # End of tick k vs its deadline t0 + k*dt: start lateness + time spent publishing.
+    busy = [e - (t0 + k * DT) for k, e in enumerate(ends)]
+    return float(np.percentile(busy, 99) * 1e3), sent
+
+
+def dashboard_cpu(seconds: float, tmp: Path) -> dict[str, float]:
+    import zenoh
+
+    from agent.config import ZenohSpec
+    from agent.io.zenoh_bus import zenoh_config
+
+    port = _free_port()
+    pub = zenoh.open(zenoh_config(ZenohSpec(listen=[f"tcp/127.0.0.1:{port}"])))
+    try:
+        time.sleep(0.5)
+        j_absent, _ = publisher_jitter(pub, min(5.0, seconds))
+        p = subprocess.Popen([sys.executable, "-c", DASH, f"tcp/127.0.0.1:{port}", str(tmp / "dash.rrd"),
+                              str(seconds + 3.0)], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+        assert p.stdout is not None
+        assert p.stdout.readline().strip() == "ready"
+        time.sleep(0.8)
+        pid = p.pid
+        c0, w0 = _cpu_s(pid), time.monotonic()
+        j_present, sent = publisher_jitter(pub, seconds)
+        c1, w1 = _cpu_s(pid), time.monotonic()
+        received, dropped, malformed = (int(x) for x in p.stdout.readline().split())
+        p.wait(30)
+    finally:
+        pub.close()
+    return {"dashboard_cpu_pct": 100 * (c1 - c0) / (w1 - w0), "dashboard_received": received,
+            "dashboard_dropped": dropped, "dashboard_malformed": malformed, "messages_sent": sent * (1 + 9 + 9 / 5),
+            "publisher_jitter_p99_ms_absent": j_absent, "publisher_jitter_p99_ms_present": j_present}
+
+
+def _cpu_s(pid: int) -> float:
+    f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seconds", type=float, default=10.0)
+    a = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="bench-obs-"))
+    warm = warm_overhead(2000, tmp)
+    bare = control_loop(a.seconds, None)
+    ov = logged = control_loop(a.seconds, tmp)
+    dash = dashboard_cpu(a.seconds, tmp)
+    figures = {**warm, "step_us_median": bare["step_us_median"], "log_overhead_us_median": ov["log_overhead_us_median"],
+               "log_overhead_us_p99": ov["log_overhead_us_p99"], "log_overhead_us_max": ov["log_overhead_us_max"],
+               "log_dropped": ov["dropped"], "loop_jitter_p99_ms_bare": bare["jitter_p99_ms"],
+               "loop_jitter_p99_ms_logged": logged["jitter_p99_ms"],
+               "writer_cpu_pct": logged["cpu_pct"] - bare["cpu_pct"], **dash,
+               "drones": 9, "rate_hz": 50, "cpus": os.cpu_count()}
+    update_results("observability", figures)
+    ok = warm["log_overhead_us_median_warm"] <= 50
+    paced_ok = figures["log_overhead_us_median"] <= 50
+    print_table("observability", [
+        ("log overhead / tick, warm (median)", f"{warm['log_overhead_us_median_warm']:.1f} µs", "<= 50 µs",
+         "yes" if ok else "NO"),
+        ("log overhead / tick, warm (p99)", f"{warm['log_overhead_us_p99_warm']:.1f} µs", "-", "-"),
+        ("log overhead / tick, 50 Hz (median)", f"{ov['log_overhead_us_median']:.1f} µs", "<= 50 µs",
+         "yes" if paced_ok else "NO"),
+        ("log overhead / tick, 50 Hz (p99)", f"{ov['log_overhead_us_p99']:.1f} µs", "-", "-"),
+        ("log overhead / tick, 50 Hz (max)", f"{ov['log_overhead_us_max']:.1f} µs", "-", "-"),
+        ("controller step alone, 50 Hz (median)", f"{bare['step_us_median']:.1f} µs", "-", "-"),
+        ("50 Hz loop jitter p99 bare / logged", f"{bare['jitter_p99_ms']:.2f} / {logged['jitter_p99_ms']:.2f} ms",
+         "-", "-"),
+        ("flight log CPU (control + writer thread)", f"{figures['writer_cpu_pct']:.1f} %", "-", "-"),
+        ("dashboard CPU, 9 drones @ 50 Hz", f"{dash['dashboard_cpu_pct']:.1f} %", "-", "-"),
+        ("dashboard samples received / dropped", f"{dash['dashboard_received']} / {dash['dashboard_dropped']}",
+         "0 dropped", "yes" if dash["dashboard_dropped"] == 0 else "NO"),
+        ("publisher tick p99 absent / present",
+         f"{dash['publisher_jitter_p99_ms_absent']:.2f} / {dash['publisher_jitter_p99_ms_present']:.2f} ms", "-", "-"),
+    ])
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
