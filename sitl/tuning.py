@@ -1,7 +1,9 @@
 """One tuning procedure for every controller: the same objective, search and budget.
 
-Deterministic, the same for every controller: a third of the budget samples the log-box of the
-free gains on a Halton sequence (plus the initial point); from the best point, a pattern search
+Deterministic, the same for every controller, in two stages of half the budget each: first the
+gains every law shares in meaning (proportional rate, velocity feedback), then all free gains
+from there. In a stage, a third of its budget samples the log-box on a Halton sequence (plus the
+initial point; stage 2 skips this); from the best point, a pattern search
 tries each free gain multiplied (then divided) by a factor and keeps stepping that way while it
 improves; when a full sweep improves nothing the factor shrinks (2 -> √2 -> 2^¼ ...). Stops
 after `budget` evaluations. The objective is
@@ -142,21 +144,41 @@ SEARCH_SPACES: dict[str, tuple[list[FreeGain], dict[str, Any]]] = {
 BUDGET = 48
 
 
+# Stage 1 tunes the gains every law shares in meaning (the proportional rate and the velocity
+# feedback: linearised, DDSMC *is* a consensus PD), stage 2 everything from there.
+CORE_GAINS = {"ddsmc": ("k1p", "k1q"), "baseline": ("kp", "kv"), "baseline+I": ("kp", "kv")}
+
+
 def tune(scenario: Scenario, name: str, budget: int = BUDGET) -> TuningResult:
+    """Two stages with half the budget each, the same for every controller."""
     free, fixed = SEARCH_SPACES[name]
     kind = "baseline" if name.startswith("baseline") else name
-    return coordinate_search(lambda g: objective(scenario, kind, g), free, fixed, budget, name)
+
+    def evaluate(g: dict[str, Any]) -> float:
+        return objective(scenario, kind, g)
+
+    core = [g for g in free if g.name in CORE_GAINS[name]]
+    rest = {g.name: g.initial for g in free if g.name not in CORE_GAINS[name]}
+    first = coordinate_search(evaluate, core, {**fixed, **rest}, budget // 2, name)
+    start = [FreeGain(g.name, float(first.gains.get(g.name, g.initial)), g.lo, g.hi) for g in free]
+    second = coordinate_search(evaluate, start, fixed, budget - first.evaluations, name, global_fraction=0.0)
+    best = second if second.objective <= first.objective else first
+    return TuningResult(name, best.gains, best.objective, first.evaluations + second.evaluations,
+                        first.history + second.history)
 
 
 def main(argv: list[str]) -> int:
+    """python -m sitl.tuning [SCENARIO] [NAME ...]: tune the named controllers (all by default)."""
     path = argv[0] if argv else "configs/experiments/tuning.yaml"
+    names = argv[1:] or ["ddsmc", "baseline", "baseline+I"]
     scenario = load_scenario(path)
-    results = {}
-    for name in ("ddsmc", "baseline", "baseline+I"):
+    out = Path("bench") / "tuning.json"
+    previous = json.loads(out.read_text()).get("results", {}) if out.exists() else {}
+    results = dict(previous)
+    for name in names:
         r = tune(scenario, name)
         results[name] = {"gains": r.gains, "objective": r.objective, "evaluations": r.evaluations}
         print(f"{name:11s} J={r.objective:.4f} after {r.evaluations} evaluations: {r.gains}", flush=True)
-    out = Path("bench") / "tuning.json"
     out.write_text(json.dumps({"scenario": str(path), "budget": BUDGET, "results": results}, indent=2))
     print(f"wrote {out}")
     return 0

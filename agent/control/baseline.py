@@ -4,7 +4,9 @@
 
 The neighbours' mean velocity is fed forward; the nominal model (a first-order velocity loop with
 time constant τ_nom) adds the lead τ_nom·a that makes the drone's *actual* velocity follow the
-neighbours' accelerating velocity. kp, kv are tuned on the nominal plant with the same procedure
+neighbours' accelerating velocity. The acceleration Δε/Ts is low-passed (accel_filter_s): raw, it
+is mostly velocity-sensor noise divided by Ts, and an earlier version of this baseline that fed it
+through unfiltered lost 15-30 % of its tuning objective to that noise (a straw man, now fixed). kp, kv are tuned on the nominal plant with the same procedure
 and budget as DDSMC (bench/tune.py). ki = 0 is the model-based law of the comparison; a nonzero
 ki (reported separately as "baseline+I") shows how much of DDSMC's advantage is plain integral
 action, for honesty.
@@ -23,10 +25,11 @@ from agent.control.law import CommandLimits, LawInputs, LawOutput, finite_rows
 @dataclass(frozen=True)
 class BaselineGains:
     # Defaults tuned on configs/experiments/tuning.yaml by `python -m sitl.tuning`, same budget as DDSMC.
-    kp: float = 6.7272     # 1/s
-    kv: float = 1.834      # dimensionless velocity-error feedback
+    kp: float = 11.8499     # 1/s
+    kv: float = 4.3569      # dimensionless velocity-error feedback
     ki: float = 0.0        # 1/s^2 integral on ξ_p (0: pure PD)
     tau_nominal_s: float = 0.25
+    accel_filter_s: float = 0.2  # s, low-pass on the neighbours' acceleration (raw Δε/Ts is mostly sensor noise)
     i_limit: float = 2.0   # m/s, anti-windup bound on the integral's velocity contribution
 
     @classmethod
@@ -43,7 +46,7 @@ class BaselineGains:
 
 
 # "baseline+I": the same law with integral action, tuned by the same procedure (bench/tuning.json).
-BASELINE_I_GAINS: dict[str, float] = {"kp": 5.6569, "kv": 1.1892, "ki": 2.0}
+BASELINE_I_GAINS: dict[str, float] = {"kp": 12.9224, "kv": 4.3569, "ki": 0.01}
 
 
 class ConsensusPD:
@@ -62,6 +65,7 @@ class ConsensusPD:
         self._prev_eps = np.zeros((self.m, 3))
         self._have_prev = np.zeros((self.m, 1), dtype=bool)
         self._integral = np.zeros((self.m, 3))
+        self._accel = np.zeros((self.m, 3))
 
     def reset_history(self) -> None:
         self._have_prev[:] = False
@@ -74,8 +78,10 @@ class ConsensusPD:
         xi_p = np.where(okc, inputs.xi_p, 0.0)
         xi_q = np.where(okc, inputs.xi_q, 0.0)
         eps = np.where(okc, inputs.eps, 0.0)
-        accel_ff = np.where(self._have_prev & okc, (eps - self._prev_eps) / dt, 0.0)
-        v = (eps + g.tau_nominal_s * accel_ff - g.kp * xi_p - g.kv * xi_q) / deg
+        raw_accel = np.where(self._have_prev & okc, (eps - self._prev_eps) / dt, 0.0)
+        alpha = 1.0 if g.accel_filter_s <= 0 else dt / (g.accel_filter_s + dt)
+        self._accel = np.where(okc, self._accel + alpha * (raw_accel - self._accel), self._accel)
+        v = (eps + g.tau_nominal_s * self._accel - g.kp * xi_p - g.kv * xi_q) / deg
         if g.ki:
             v = v + self._integral
         v = np.where(okc, v, 0.0)
@@ -90,9 +96,10 @@ class ConsensusPD:
 
     def snapshot(self) -> dict[str, Any]:
         return {"prev_eps": self._prev_eps.copy(), "have_prev": self._have_prev.copy(),
-                "integral": self._integral.copy()}
+                "integral": self._integral.copy(), "accel": self._accel.copy()}
 
     def restore(self, snap: dict[str, Any]) -> None:
         self._prev_eps = snap["prev_eps"].copy()
         self._have_prev = snap["have_prev"].copy()
         self._integral = snap["integral"].copy()
+        self._accel = snap["accel"].copy()

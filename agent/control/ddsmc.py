@@ -38,12 +38,13 @@ class DDSMCGains:
 
     # Defaults: tuned once on configs/experiments/tuning.yaml by `python -m sitl.tuning` (bench/tuning.json);
     # the paper's printed values are k1p = 2.5, k1q = 1.5, h = 2e-4.
-    k1p: float = 10.0         # 1/s, position-row proportional rate (paper k1,p)
-    k1q: float = 5.0          # per step, velocity-row gain (paper k1,q)
+    k1p: float = 18.2751         # 1/s, position-row proportional rate (paper k1,p)
+    k1q: float = 8.7137          # per step, velocity-row gain (paper k1,q)
     k2p: float = 0.1          # 1/s, position-row fractional-power gain (paper k2,p)
     k2q: float = 0.05         # per step (paper k2,q)
     gamma1: float = 7.0 / 9.0
     lam: float = 0.0          # paper λ: velocity-row feed-forward of the neighbours' velocity change
+    lam_filter_s: float = 0.2  # s, low-pass on ε inside the λ term (raw Δε is mostly sensor noise)
     delta: float = 1.15       # paper δ, in units of the nominal Jacobian (δ/Φ̂0 as printed)
     delta_in_equivalent: bool = False
     # estimator (Eq. 17)
@@ -58,18 +59,18 @@ class DDSMCGains:
     adapt_velocity_row: bool = False  # the velocity row's one-step model is not identifiable (docs/controller.md)
     model_input: str = "command"      # command: position row regressed on the setpoint sent; row: on u_p (paper)
     # observer (Eq. 20)
-    h_p: float = 0.08
+    h_p: float = 0.16
     h_q: float = 0.0
     eso: bool = True
     eso_include_delta: bool = False
     eso_limit: float = 5.0
     eso_lag_s: float = 0.3    # s, velocity-loop lag used by the observer's and estimator's data model (0: one-step)
     eso_freeze_saturated: bool = True
-    learn_gate_m: float | None = 0.5  # m: the ESO learns only while |ξ_p|/l̄ is below this (None: always)
+    learn_gate_m: float | None = 0.25  # m: the ESO learns only while |ξ_p|/l̄ is below this (None: always)
     gate_estimator: bool = True       # the same gate (and saturation freeze) for the PJM estimator
     # switching law (Eq. 24); position-row values are rates (scaled by Ts), velocity-row per step
     switching: bool = True
-    lambda_sp: float = 0.05
+    lambda_sp: float = 0.001
     lambda_sq: float = 0.0
     boundary: float = 0.05
     b1p: float = 0.0
@@ -115,6 +116,7 @@ class DDSMC:
         est_cls = {"pjm": PseudoJacobianEstimator, "mfac": StandardMFACEstimator}[g.estimator]
         self.estimator = est_cls(est_gains, m, dt)
         self._needs_increments = g.estimator == "mfac"
+        self._lam_alpha = 1.0 if g.lam_filter_s <= 0 else dt / (g.lam_filter_s + dt)
         self.delta = np.full(6, g.delta)
         self.observer = ExtendedStateObserver(
             ObserverGains(h_p=g.h_p, h_q=g.h_q, include_delta=g.eso_include_delta, limit=g.eso_limit,
@@ -140,6 +142,7 @@ class DDSMC:
         self._have_prev = np.zeros((m, 1), dtype=bool)
         self._prev_motion = np.zeros((m, 6))
         self._prev_eps = np.zeros((m, 3))
+        self._eps_f = np.zeros((m, 3))
         self._prev_deg = np.zeros(m)
         self._u_prev = np.zeros((m, 6))
         self._u_prev2 = np.zeros((m, 6))
@@ -169,7 +172,10 @@ class DDSMC:
         xi = np.concatenate([xi_p, xi_q], axis=1)
         lam_l = g.lam / deg[:, None]
         # Y without its accumulated position feed-forward: motion part (ξ_p + ξ_d) and ξ_q + λ/l̄ ε(k-1)
-        motion = np.concatenate([xi_p + xi_d, xi_q + lam_l * self._prev_eps], axis=1)
+        # The λ term uses a low-passed ε: its increment is the neighbours' acceleration, which raw is
+        # velocity-sensor noise / Ts (the same filter the baseline's acceleration feed-forward needs).
+        eps_f = self._eps_f + self._lam_alpha * (eps - self._eps_f) if self._have_prev.any() else eps
+        motion = np.concatenate([xi_p + xi_d, xi_q + lam_l * self._eps_f], axis=1)
         # Samples valid for estimation: have a previous one and the same topology.
         hist_c = self._have_prev & okc & (deg == self._prev_deg)[:, None]
 
@@ -207,7 +213,7 @@ class DDSMC:
         reaching = self.surface.reaching_term(e)
         s = self.surface.surface(e)
         # ΔY^d(k+1): Ts ε(k) for the position row, λ/l̄ (ε(k) - ε(k-1)) for the velocity row.
-        dyd = np.concatenate([dt * eps, lam_l * (eps - self._prev_eps)], axis=1)
+        dyd = np.concatenate([dt * eps, lam_l * (eps_f - self._eps_f)], axis=1)
         denom_eq = phi0 * (phi + self.delta) if g.delta_in_equivalent else phi0 * phi
         u_eq = (dyd + reaching) / denom_eq - d_hat / phi
         u_sw = self.surface.switching(s) / (phi0 * (phi + self.delta)) if g.switching else np.zeros_like(u_eq)
@@ -226,6 +232,7 @@ class DDSMC:
             self.surface.accumulate(reaching, frozen=sat_c)
             self._prev_motion = motion
             self._prev_eps = eps.copy()
+            self._eps_f = eps_f
             self._prev_deg = deg.copy()
             self._u_prev2 = self._u_prev
             self._u_prev = u_model
@@ -237,6 +244,7 @@ class DDSMC:
             # Only drones with good inputs advance their history.
             self._prev_motion = np.where(okc, motion, self._prev_motion)
             self._prev_eps = np.where(okc, eps, self._prev_eps)
+            self._eps_f = np.where(okc, eps_f, self._eps_f)
             self._prev_deg = np.where(ok, deg, self._prev_deg)
             self._u_prev2 = np.where(okc, self._u_prev, self._u_prev2)
             self._u_prev = np.where(okc, u_model, self._u_prev)
@@ -276,5 +284,5 @@ class DDSMC:
             setattr(self, k, np.array(snap["history"][k]).copy())
 
 
-_HISTORY = ("_have_prev", "_prev_motion", "_prev_eps", "_prev_deg", "_u_prev", "_u_prev2",
+_HISTORY = ("_have_prev", "_prev_motion", "_prev_eps", "_eps_f", "_prev_deg", "_u_prev", "_u_prev2",
             "_xi_prev", "_phi_prev", "_sat_prev")
