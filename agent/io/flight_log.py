@@ -189,6 +189,7 @@ class FlightLogger:
         self.write_errors = 0
         self._dropped_reported = 0
         self._rotate_requested = False
+        self._ctrl: RecordingController | None = None
         self._stop = threading.Event()
         self._wake = threading.Event()
         self._closed = False
@@ -235,6 +236,9 @@ class FlightLogger:
                  jitter_s: float | None = None) -> None:
         """After each AgentCore.tick: phase, own state, setpoint, link ages, transitions, faults."""
         w = self.wall() if wall is None else wall
+        if self._rotate_requested and self._ctrl is not None:
+            # Between two steps here too: a drone that hovers for hours (no steps) still rotates.
+            self._ctrl.take_snapshot(now, w)
         st = out.state
         nb_age: dict[int, float] = {}
         leader = None
@@ -390,8 +394,12 @@ class FlightLogger:
         self.written += 1
         self._seg_bytes += len(line) + 1  # text-mode tell() is slow; ASCII JSON: chars == bytes
         if self._seg_bytes > self.max_segment_bytes and not self._rotate_requested:
-            # Ask the control thread for a snapshot; the segment switches when it arrives.
-            self._rotate_requested = True
+            if self._ctrl_info is None:  # no controller logged here: nothing to snapshot
+                self._close_segment()
+                self._open_segment(snapshot=None)
+            else:
+                # Ask the control thread for a snapshot; the segment switches when it arrives.
+                self._rotate_requested = True
 
     def _open_segment(self, snapshot: Any, t: float | None = None, w: float | None = None) -> None:
         self._segment += 1
@@ -535,6 +543,7 @@ class RecordingController:
         self._n = 0
         self._now: float | None = None
         self._wall: float | None = None
+        logger._ctrl = self
         logger.put(("controller", logger.clock(), logger.wall(), controller_info(inner), inner.snapshot()))
 
     def __getattr__(self, name: str) -> Any:
@@ -559,14 +568,17 @@ class RecordingController:
     def snapshot(self) -> dict[str, Any]:
         return self.inner.snapshot()
 
+    def take_snapshot(self, now: float, wall: float) -> None:
+        """Control thread, between two calls: hand the logger the state a new segment starts from."""
+        self.logger._rotate_requested = False
+        self.logger.put(("snapshot", now, wall, self.inner.snapshot()))
+
     def step(self, own: tuple[Any, Any], neighbours: Mapping[int, tuple[Any, Any]], leader: tuple[Any, Any] | None,
              offsets: Mapping[int, Any]) -> Any:
         lg = self.logger
         now, wall = self._times()
         if lg.wants_snapshot():
-            # Segment rotation: the state *before* this step starts the new segment.
-            lg._rotate_requested = False
-            lg.put(("snapshot", now, wall, self.inner.snapshot()))
+            self.take_snapshot(now, wall)  # the state *before* this step starts the new segment
         cmd = self.inner.step(own, neighbours, leader, offsets)
         self._n += 1
         d = cmd.diagnostics

@@ -3,6 +3,7 @@ vehicles) with every controller wrapped in a RecordingController, logging into F
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 from agent.control.trajectory import LeaderTrajectory
@@ -19,7 +20,10 @@ WALL0 = 1_800_000_000.0
 
 class LoggedSwarm:
     def __init__(self, flight_dir: Path, flight_id: str = "test-flight", rrd: bool | None = None,
-                 traj: LeaderTrajectory | None = None, **logger_kw: object) -> None:
+                 traj: LeaderTrajectory | None = None, pace_s: float = 0.0, **logger_kw: object) -> None:
+        """pace_s: wall time to sleep per step (the harness runs far faster than real time; tests of
+        writer-side behaviour such as rotation need the writer to keep up as it does at 50 Hz)."""
+        self.pace_s = pace_s
         scn = load_scenario(PAPER)
         self.swarm = SteppedSwarm(scn, traj=traj or LeaderTrajectory(kind="circle", altitude_m=10, speed_mps=1.0,
                                                                       radius_m=20))
@@ -41,6 +45,8 @@ class LoggedSwarm:
         s.step()
         for i, core in s.cores.items():
             self.loggers[i].log_tick(now, s.outputs[i], core, wall)
+        if self.pace_s:
+            time.sleep(self.pace_s)
 
     def run(self, seconds: float) -> None:
         for _ in range(round(seconds / self.swarm.dt)):

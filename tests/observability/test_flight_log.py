@@ -130,7 +130,7 @@ def test_verify_fails_when_a_logged_input_is_tampered(flight_copy):
 
 
 def test_rotation_segments_each_replay_on_their_own(tmp_path):
-    f = LoggedSwarm(tmp_path / "rot", max_segment_bytes=60_000, rrd=False)
+    f = LoggedSwarm(tmp_path / "rot", max_segment_bytes=60_000, rrd=False, pace_s=0.004)
     f.fly(4.0)
     f.close()
     segs = segments(tmp_path / "rot" / "drone-2")
@@ -138,6 +138,10 @@ def test_rotation_segments_each_replay_on_their_own(tmp_path):
     for s in segs[1:]:
         h = next(read_records(s))
         assert h["k"] == "header" and h["snapshot"] is not None and h["controller"]["drone_id"] == 2
+    # Takeoff and hover have ticks but no controller steps: rotation happened there too (log_tick
+    # hands over the snapshot), so a drone hovering for hours does not grow one segment forever.
+    first_step_t = next(r["t"] for s in segs for r in read_records(s) if r["k"] == "step")
+    assert any(next(read_records(s))["t"] < first_step_t for s in segs[1:])
     full = verify_drone(load_drone(tmp_path / "rot" / "drone-2"))
     assert full.ok and full.verified == full.steps
     # Rotation for disk space: the oldest segments gone, the rest still verifies from its snapshot.
