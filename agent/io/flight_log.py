@@ -47,6 +47,7 @@ FORMAT_VERSION = 1
 REPLAY_GLOB = "replay-*.jsonl"
 RRD_GLOB = "flight-*.rrd"
 _DIAG_KEYS = ("phi", "d_hat", "s", "u_sw")
+_VERDICT_PHASES = frozenset({"FORMATION", "FAILSAFE_HOLD"})
 
 
 def drone_dir_name(drone_id: int) -> str:
@@ -381,7 +382,9 @@ class FlightLogger:
             r["leader"] = {"seq": leader[0], "t": leader[1], "traj_t": leader[2], "p": list(leader[3]),
                            "q": list(leader[4]), "age": leader[5]}
         if verdict != self._last_verdict:
-            if verdict != "OK" and self._last_verdict is not None:
+            # A verdict is a fault only where it acts (the core holds/lands on it in these phases);
+            # on the ground every neighbour looks "stale" (not airborne), which is no fault.
+            if verdict != "OK" and self._last_verdict is not None and phase in _VERDICT_PHASES:
                 self._write({"k": "fault", "t": t, "w": w, "what": f"verdict {verdict}", "detail": reason})
                 self._text_to_rrd(w, f"drone {self.drone_id}: {verdict}: {reason}", "WARN")
             self._last_verdict = verdict

@@ -24,6 +24,8 @@ class LoggedSwarm:
         """pace_s: wall time to sleep per step (the harness runs far faster than real time; tests of
         writer-side behaviour such as rotation need the writer to keep up as it does at 50 Hz)."""
         self.pace_s = pace_s
+        self.truth: list[tuple[float, float]] = []
+        """(formation time, true formation error) after every step once the trajectory started."""
         scn = load_scenario(PAPER)
         self.swarm = SteppedSwarm(scn, traj=traj or LeaderTrajectory(kind="circle", altitude_m=10, speed_mps=1.0,
                                                                       radius_m=20))
@@ -45,6 +47,8 @@ class LoggedSwarm:
         s.step()
         for i, core in s.cores.items():
             self.loggers[i].log_tick(now, s.outputs[i], core, wall)
+        if s.t0 is not None:
+            self.truth.append((now - s.t0, s.error()))  # vehicles as they were during tick `now`
         if self.pace_s:
             time.sleep(self.pace_s)
 

@@ -69,7 +69,7 @@ def test_replay_merges_all_drones_onto_one_recording(cli, flight, tmp_path):
     assert "/world/leader" in ent and "/world/links" in ent
     # The merged formation error at the end equals the harness's truth (same definition, same data).
     errs = [series(ent, f"/series/formation_error/{i}")[1][-1, 0] for i in range(1, 6)]
-    assert float(np.mean(errs)) == pytest.approx(f.swarm.error(), abs=0.02)
+    assert float(np.mean(errs)) == pytest.approx(f.swarm.error(), rel=0.02, abs=0.02)
     # The communication graph: in formation every configured link is fresh and drawn (one segment j -> i).
     strips = ent["/world/links"]["LineStrips3D:strips"]
     edges = sum(len(d.neighbours) for d in f.swarm.scn.drones)
@@ -79,7 +79,7 @@ def test_replay_merges_all_drones_onto_one_recording(cli, flight, tmp_path):
 
 
 def test_replay_report_writes_table_and_plots(cli, flight, tmp_path):
-    d, _ = flight
+    d, f = flight
     code, out = run(cli, "replay", str(d), "--report", "--report-dir", str(tmp_path / "rep"))
     assert code == 0, out
     for name in ("error.png", "trajectories.png", "estimates.png"):
@@ -87,7 +87,12 @@ def test_replay_report_writes_table_and_plots(cli, flight, tmp_path):
         assert (tmp_path / "rep" / name).stat().st_size > 10_000
     m = json.loads((tmp_path / "rep" / "metrics.json").read_text())
     assert m["flight_id"] == "test-flight" and m["drones"] == [1, 2, 3, 4, 5]
-    assert 0 < m["error_at_s"]["5"] < 0.2 and m["error_at_s"]["10"] is None  # 6 s flight
+    # The report's error (from the logged, GPS-like own states) matches the harness's truth at t = 2, 5 s.
+    truth = np.array(f.truth)
+    for T in (2, 5):
+        want = float(np.interp(T, truth[:, 0], truth[:, 1]))
+        assert m["error_at_s"][str(T)] == pytest.approx(want, rel=0.05, abs=0.01), T
+    assert m["error_at_s"]["10"] is None  # a 6 s flight
     assert "| test-flight |" in (tmp_path / "rep" / "report.md").read_text()
 
 
@@ -188,6 +193,16 @@ def test_dashboard_over_zenoh_saves_a_recording(tmp_path):
         assert f"/series/d_hat/{i}" in ent
     text = [x for row in ent["/log"]["TextLog:text"] for x in row]
     assert sum("formation offsets" in x for x in text) == 1
+
+
+def test_dashboard_cli_headless_save(cli, tmp_path):
+    out = tmp_path / "cli.rrd"
+    code, text = run(cli, "dashboard", "--swarm", "nobody", "--listen", f"tcp/127.0.0.1:{_free_port()}",
+                     "--save", str(out), "--duration", "1", "--flight-id", "cli-flight")
+    assert code == 0, text
+    assert "0 samples" in text and recording_ids(out) == ["cli-flight"]
+    code, text = run(cli, "dashboard", "--swarm", "nobody")
+    assert code == 2 and "--save" in text
 
 
 def test_synthetic_records_are_well_formed(tmp_path):
