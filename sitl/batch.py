@@ -24,6 +24,7 @@ from sitl.plant import PointMassPlant
 from sitl.wind import WindBatch, WindField
 
 FloatArray = NDArray[np.float64]
+NOISE_CHUNK = 500
 
 
 @dataclass
@@ -97,7 +98,11 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
         d = formation.offsets(t)
         p_true = plant.position.reshape(S, n, 3)
         errors[:, k] = formation_error(p_true, p0, d)
-        noise = np.stack([r.normal(size=(n, 6)) for r in rngs])
+        if k % NOISE_CHUNK == 0:
+            # Drawn per seed in chunks: the same stream as one draw per step, far fewer calls.
+            rows = min(NOISE_CHUNK, N - k)
+            noise_chunk = np.stack([r.normal(size=(rows, n, 6)) for r in rngs], axis=1)
+        noise = noise_chunk[k % NOISE_CHUNK]
         p_meas = p_true + sp * noise[..., :3]
         q_meas = plant.velocity.reshape(S, n, 3) + sv * noise[..., 3:]
         xi_p, xi_q, eps = swarm_errors(p_meas, q_meas, p0, q0, d, A, b)

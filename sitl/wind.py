@@ -146,17 +146,21 @@ class WindBatch:
         self._amp = np.stack([f._amp * f.params.sigma for f in self.fields])  # (S, 3, K)
         self._mean = np.stack([f._mean for f in self.fields])            # (S, 3)
         self._cap = np.array([f.params.effective_max for f in self.fields])
+        # Gusts depend on time only: with one set of gust parameters, evaluate them once per call.
+        self._shared_gusts = all(f.params.gusts == self.fields[0].params.gusts and
+                                 f.params.direction_deg == self.fields[0].params.direction_deg for f in self.fields)
 
     def velocity(self, positions: FloatArray, t: float) -> FloatArray:
         p = positions - self._mean[:, None, :] * t
         arg = np.einsum("snc,skc->snk", p, self._wavevec) + (self._omega * t)[:, None, :]
-        w = np.empty_like(positions)
-        for c in range(3):
-            w[..., c] = np.einsum("snk,sk->sn", np.cos(arg + self._phase[:, None, c, :]), self._amp[:, c, :])
+        # One cos over (S, n, 3, K): every velocity component with its own phases at once.
+        waves = np.cos(arg[:, :, None, :] + self._phase[:, None, :, :])
+        w = np.einsum("snck,sck->snc", waves, self._amp)
         w[..., :2] += self._mean[:, None, :2]
         h = np.hypot(w[..., 0], w[..., 1])
         scale = np.minimum(1.0, self._cap[:, None] / np.maximum(h, 1e-12))
         w[..., 0] *= scale
         w[..., 1] *= scale
-        gust = np.stack([f.gust(t) for f in self.fields])
-        return w + gust[:, None, :]
+        if self._shared_gusts:
+            return w + self.fields[0].gust(t)
+        return w + np.stack([f.gust(t) for f in self.fields])[:, None, :]
