@@ -1,15 +1,16 @@
 """The model-based comparison law: consensus PD with velocity and acceleration feed-forward.
 
-    v_i = ε_i / l̄_i  +  τ_nom · Δε_i / (Ts l̄_i)  -  (kp ξ_p,i + kv ξ_q,i) / l̄_i  [-  ki Σ ξ_p,i Ts / l̄_i]
+    v_i = ε_i / l̄_i  +  τ_nom · â_i  -  (kp ξ_p,i + kv ξ_q,i) / l̄_i  [-  ki Σ ξ_p,i Ts / l̄_i]
+    â_i = Δε_i / (Ts l̄_i), low-passed over accel_filter_s
 
 The neighbours' mean velocity is fed forward; the nominal model (a first-order velocity loop with
-time constant τ_nom) adds the lead τ_nom·a that makes the drone's *actual* velocity follow the
-neighbours' accelerating velocity. The acceleration Δε/Ts is low-passed (accel_filter_s): raw, it
-is mostly velocity-sensor noise divided by Ts, and an earlier version of this baseline that fed it
-through unfiltered lost 15-30 % of its tuning objective to that noise (a straw man, now fixed). kp, kv are tuned on the nominal plant with the same procedure
-and budget as DDSMC (bench/tune.py). ki = 0 is the model-based law of the comparison; a nonzero
-ki (reported separately as "baseline+I") shows how much of DDSMC's advantage is plain integral
-action, for honesty.
+time constant τ_nom) adds the lead τ_nom·â that makes the drone's *actual* velocity follow the
+neighbours' accelerating velocity. The acceleration is low-passed: raw, Δε/Ts is mostly
+velocity-sensor noise divided by Ts, and an earlier version of this baseline that fed it through
+unfiltered lost 15-30 % of its tuning objective to that noise (a straw man, now fixed).
+kp, kv are tuned on the nominal plant with the same procedure and budget as DDSMC (sitl/tuning.py).
+ki = 0 is the model-based law of the comparison; a nonzero ki (reported as "baseline+I") shows
+how much of DDSMC's advantage plain integral action would give, for honesty.
 """
 
 from __future__ import annotations

@@ -174,7 +174,7 @@ class DDSMC:
         # Y without its accumulated position feed-forward: motion part (ξ_p + ξ_d) and ξ_q + λ/l̄ ε(k-1)
         # The λ term uses a low-passed ε: its increment is the neighbours' acceleration, which raw is
         # velocity-sensor noise / Ts (the same filter the baseline's acceleration feed-forward needs).
-        eps_f = self._eps_f + self._lam_alpha * (eps - self._eps_f) if self._have_prev.any() else eps
+        eps_f = np.where(self._have_prev, self._eps_f + self._lam_alpha * (eps - self._eps_f), eps)
         motion = np.concatenate([xi_p + xi_d, xi_q + lam_l * self._eps_f], axis=1)
         # Samples valid for estimation: have a previous one and the same topology.
         hist_c = self._have_prev & okc & (deg == self._prev_deg)[:, None]

@@ -1,22 +1,26 @@
 """The per-drone path: what one agent runs each tick, from what that drone hears.
 
 `DroneController` turns own state, the neighbours currently heard (fresh ones only: the runtime
-drops stale ones), the leader (if heard) and the formation offsets into one velocity setpoint,
-through the same vectorised law the batch simulator uses (with m = 1). A test proves the two
-paths give the same commands.
+drops stale ones), the leader (if heard) and the formation offsets into one velocity setpoint.
+DDSMC and its MFAC variant run on `ScalarDDSMC` (agent/control/scalar.py: the same law in plain
+floats, ~10x cheaper for one drone); the baseline runs the vectorised law with m = 1. Tests prove
+both paths give the simulator's commands (tests/control/test_ddsmc.py, test_scalar.py).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from agent.control.ddsmc import DDSMCGains
 from agent.control.errors import NeighbourView, drone_errors
 from agent.control.factory import make_law
 from agent.control.law import CommandLimits, FloatArray, LawInputs
+from agent.control.scalar import ScalarDDSMC
 
 
 @dataclass(frozen=True)
@@ -37,7 +41,15 @@ class DroneController:
         self.drone_id = drone_id
         self.kind = kind
         self.dt = dt
-        self.law = make_law(kind, dict(gains or {}), 1, dt, limits)
+        self.scalar: ScalarDDSMC | None = None
+        if kind in ("ddsmc", "mfac"):
+            g = dict(gains or {})
+            if kind == "mfac":
+                g.setdefault("estimator", "mfac")
+            self.scalar = ScalarDDSMC(DDSMCGains.from_mapping(g), dt, limits)
+            self.law = self.scalar  # the lifecycle (reset, reset_history, snapshot, restore) is the same
+        else:
+            self.law = make_law(kind, dict(gains or {}), 1, dt, limits)
         self._last_sources: frozenset[int | str] = frozenset()
 
     def reset(self) -> None:
@@ -47,6 +59,8 @@ class DroneController:
     def step(self, own: tuple[FloatArray, FloatArray], neighbours: Mapping[int, tuple[FloatArray, FloatArray]],
              leader: tuple[FloatArray, FloatArray] | None, offsets: Mapping[int, FloatArray]) -> DroneCommand:
         """One control sample. `neighbours` maps id -> (p, q) of the neighbours heard this tick."""
+        if self.scalar is not None:
+            return self._step_scalar(own, neighbours, leader, offsets)
         p, q = (np.asarray(x, float) for x in own)
         d_i = np.asarray(offsets[self.drone_id], float)
         views = [NeighbourView(np.asarray(pj, float), np.asarray(qj, float), np.asarray(offsets[j], float))
@@ -64,6 +78,41 @@ class DroneController:
         diag = {k: v[0] for k, v in out.diagnostics.items()}
         return DroneCommand(velocity=out.command[0], valid=bool(out.valid[0]), saturated=bool(out.saturated[0]),
                             xi=np.concatenate([xi_p, xi_q]), diagnostics=diag)
+
+    def _step_scalar(self, own: tuple[FloatArray, FloatArray], neighbours: Mapping[int, tuple[FloatArray, FloatArray]],
+                     leader: tuple[FloatArray, FloatArray] | None, offsets: Mapping[int, FloatArray]) -> DroneCommand:
+        """drone_errors in floats, then ScalarDDSMC: the same numbers without NumPy's per-call cost."""
+        assert self.scalar is not None
+        p, q = [float(v) for v in own[0]], [float(v) for v in own[1]]
+        d_i = [float(v) for v in offsets[self.drone_id]]
+        x = [p[0] - d_i[0], p[1] - d_i[1], p[2] - d_i[2]]
+        xi_p = [0.0, 0.0, 0.0]
+        eps = [0.0, 0.0, 0.0]
+        sum_d = [0.0, 0.0, 0.0]
+        deg = 0.0
+        for j, (pj, qj) in sorted(neighbours.items()):
+            dj = offsets[j]
+            for c in range(3):
+                dc = float(dj[c])
+                xi_p[c] += x[c] - (float(pj[c]) - dc)
+                eps[c] += float(qj[c])
+                sum_d[c] += dc
+            deg += 1.0
+        if leader is not None:
+            p0, q0 = leader
+            for c in range(3):
+                xi_p[c] += x[c] - float(p0[c])
+                eps[c] += float(q0[c])
+            deg += 1.0
+        xi_q = [deg * q[c] - eps[c] for c in range(3)]
+        xi_d = [deg * d_i[c] - sum_d[c] for c in range(3)]
+        sources = frozenset([*neighbours.keys(), *(["leader"] if leader is not None else [])])
+        if sources != self._last_sources:
+            self.scalar.reset_history()
+        self._last_sources = sources
+        cmd, valid, sat, diag = self.scalar.step(xi_p, xi_q, eps, deg if deg > 0 else math.nan, xi_d)
+        return DroneCommand(velocity=np.array(cmd), valid=valid, saturated=sat, xi=np.array([*xi_p, *xi_q]),
+                            diagnostics=diag)  # type: ignore[arg-type]
 
     def snapshot(self) -> dict[str, Any]:
         return {"law": self.law.snapshot(), "sources": sorted(map(str, self._last_sources))}

@@ -107,7 +107,7 @@ def test_topology_change_resets_history_not_estimates() -> None:
     for k in range(50):
         c.step((np.array([0, -2.0 + 0.01 * k, 0]), np.zeros(3)), {1: (np.zeros(3), np.zeros(3)),
                                                                   3: (np.zeros(3), np.zeros(3))}, None, offs)
-    phi = c.law.snapshot()["estimator"]["phi"].copy()
+    phi = list(c.law.snapshot()["phi"])
     out = c.step((np.array([0, -1.5, 0]), np.zeros(3)), {1: (np.zeros(3), np.zeros(3))}, None, offs)
     assert out.valid
-    assert np.array_equal(c.law.snapshot()["estimator"]["phi"], phi)  # no increment spans the change
+    assert list(c.law.snapshot()["phi"]) == phi  # no increment spans the change
