@@ -5,18 +5,19 @@ Subcommands live next to what they drive and register themselves here:
   agent, leader, demo agent/commands/flight.py      (the flight agent and the full-stack demo)
   sitl                sitl/cli.py                   (the MAVLink SITL stub launcher)
   config, certs       agent/commands/deploy.py      (field deployment)
+  dashboard, replay   agent/commands/observe.py     (live Rerun dashboard, flight replay)
 """
 
 from __future__ import annotations
 
 import typer
 
-from agent.commands import deploy, experiment, flight
+from agent.commands import deploy, experiment, flight, observe
 
 app = typer.Typer(no_args_is_help=True, add_completion=False,
                   help="ddsmc-swarm: quadrotor swarm formation flight with the DDSMC controller.")
 
-for module in (experiment, flight, deploy):
+for module in (experiment, flight, deploy, observe):
     module.register(app)
 
 

@@ -34,6 +34,7 @@ import numpy as np
 import yaml
 
 from agent.config import AgentConfig, FormationSpec, MavlinkSpec, OriginSpec, TimeoutsSpec, ZenohSpec, dump_config
+from agent.io.flight_log import new_flight_id
 from agent.leader import LeaderCore, run_leader
 from agent.runtime.types import Phase
 from agent.scenario import Scenario, load_scenario, parse_scenario
@@ -182,6 +183,9 @@ async def _fly(scn: Scenario, out: Path, seed: int, swarm: str, progress: Any,
     launcher.start()
     procs: list[subprocess.Popen[bytes]] = []
     rec = TruthRecorder(launcher, scn)
+    # One flight id for every agent: the Rerun recording id and the log folder OUT/flights/<id>/.
+    flight_id = os.environ.get("DDSMC_FLIGHT_ID") or new_flight_id(swarm)
+    log_env = {"DDSMC_LOG_DIR": str(out.resolve()), "DDSMC_FLIGHT_ID": flight_id}
     try:
         for d in scn.drones:
             cfg = agent_config(scn_path, d.id, swarm, launcher.url_of(d.id), zenoh_base, list(d.neighbours),
@@ -193,7 +197,7 @@ async def _fly(scn: Scenario, out: Path, seed: int, swarm: str, progress: Any,
                 cmd += ["--stats", str(out / f"stats-{d.id}.json")]
             logf = open(out / "logs" / f"agent-{d.id}.log", "wb")  # noqa: SIM115 - lives as long as the process
             procs.append(subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, cwd=str(ROOT),
-                                          env={**os.environ, **(extra_env or {})}))
+                                          env={**os.environ, **log_env, **(extra_env or {})}))
         wind_on = [False]
 
         def on_tick(core: LeaderCore, now: float) -> None:
@@ -297,6 +301,9 @@ def run_demo(drones: int = 5, scenario: str | Path | None = None, out: str | Pat
         (out / "batch-metrics.json").write_text(json.dumps(bm, indent=2))
     np.savez(out / "truth.npz", t=np.array(rec.t), error=np.array(rec.errors))
     print_table(console, scn, metrics, bm)
+    for flight in sorted((out / "flights").glob("*")) if (out / "flights").is_dir() else []:
+        console.print(f"flight logs: {flight}\n  replay:  ddsmc replay {flight} --verify\n"
+                      f"  report:  ddsmc replay {flight} --report\n  view:    ddsmc replay {flight} --spawn")
     ok = not reasons
     console.print("[green]flight succeeded[/]" if ok else f"[red]flight FAILED[/]: {'; '.join(reasons)}")
     return DemoResult(ok, metrics, bm, reasons, summary)
