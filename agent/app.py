@@ -19,16 +19,21 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
 import signal
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
+import zenoh
 
+from agent.chaos.bus import maybe_wrap
 from agent.config import SwarmPlan
+from agent.io.flight_log import FlightLogger, RecordingController, diag_key, flight_id_from_env, new_flight_id
 from agent.io.mavsdk_link import MavsdkLink, relative_takeoff_altitude
 from agent.io.messages import CommandMsg, LeaderMsg, StateMsg, command_key, leader_key, state_key
 from agent.io.zenoh_bus import NodeIdentity, ZenohBus
@@ -116,6 +121,14 @@ class Agent:
         self.notifier = notifier or NullNotifier()
         self.clock = clock
         self.core = AgentCore(CoreSettings.from_plan(plan))
+        # Onboard flight log (agent/io/flight_log.py): every controller call and tick, off the control
+        # thread. On when DDSMC_LOG_DIR is set (the demo sets it; systemd units set /var/lib/ddsmc).
+        self.flight_log: FlightLogger | None = None
+        if os.environ.get("DDSMC_LOG_DIR"):
+            fid = flight_id_from_env() or new_flight_id(self.cfg.swarm)
+            self.flight_log = FlightLogger(Path(os.environ["DDSMC_LOG_DIR"]) / "flights" / fid, plan.drone_id, fid,
+                                           neighbours=tuple(plan.neighbours))
+            self.core.controller = RecordingController(self.core.controller, self.flight_log)  # type: ignore[assignment]
         self.stats = AgentStats()
         self.stop_event = asyncio.Event()
         self.sched: TickScheduler | None = None
@@ -139,6 +152,13 @@ class Agent:
     def _on_command(self, msg: CommandMsg, recv_t: float) -> None:
         self.core.on_command(msg, recv_t)
 
+    async def _watch_battery(self) -> None:
+        """Battery level for the land-on-low-battery layer; a missing stream just leaves it unknown."""
+        with contextlib.suppress(Exception):
+            async for b in self.link.telemetry.subscribe_battery():  # type: ignore[union-attr]
+                if b.remaining_percent is not None:
+                    self.core.on_battery(float(b.remaining_percent))
+
     # -- actions -----------------------------------------------------------------------------
     async def _run_action(self, a: Action) -> None:
         ok, detail = True, ""
@@ -157,6 +177,8 @@ class Agent:
         except Exception as exc:
             ok, detail = False, f"{type(exc).__name__}: {exc}"
             log.warning("drone %d: %s failed: %s", self.plan.drone_id, a.kind.value, detail)
+            if self.flight_log is not None:
+                self.flight_log.log_fault(self.clock(), f"action {a.kind.value} failed", detail)
         self.core.action_done(self.clock(), a.kind, ok, detail)
 
     def _start_action(self, a: Action) -> None:
@@ -180,7 +202,12 @@ class Agent:
             self.link.drain_telemetry()
             v = self._vehicle
             self.core.on_vehicle(VehicleStatus(v["connected"], v["healthy"], v["armed"], v["in_air"]))
-            out = self.core.tick(now, time.time())
+            wall = time.time()
+            if self.flight_log is not None:
+                self.core.controller.set_time(now, wall)  # type: ignore[attr-defined]
+            out = self.core.tick(now, wall)
+            if self.flight_log is not None:
+                self.flight_log.log_tick(now, out, self.core, wall, sched.jitter_s[-1] if sched.jitter_s else 0.0)
             if out.setpoint is not None:
                 self.link.set_velocity_now(out.setpoint)
                 p_t = self.core._own.p_t
@@ -212,24 +239,43 @@ class Agent:
         cfg, plan = self.cfg, self.plan
         loop = asyncio.get_running_loop()
         watchdog = LoopWatchdog(cfg.timeouts.loop_stall_s, self.link, self.stats)
+        battery: asyncio.Task[None] | None = None
         try:
             self.bus = ZenohBus(cfg.zenoh, loop, NodeIdentity(cfg.swarm, drone_cn(plan.drone_id), tuple(plan.ids)))
+            # Fault-injection seam for `ddsmc chaos` (agent/chaos/bus.py): a no-op unless
+            # DDSMC_CHAOS_FILE is set, and then refused for any non-loopback endpoint.
+            self.bus = maybe_wrap(self.bus, [*cfg.zenoh.listen, *cfg.zenoh.connect], loop)
             for j in plan.neighbours:
                 self.bus.subscribe(state_key(cfg.swarm, j), self._on_peer,
                                    accept=lambda m, j=j: isinstance(m, StateMsg) and m.drone_id == j)
+            # Every other drone too, for the separation guard only (one subscription per key: the
+            # bus keeps one latest-value slot per key, so overlapping subscriptions would race).
+            for j in plan.ids:
+                if j != plan.drone_id and j not in plan.neighbours:
+                    self.bus.subscribe(state_key(cfg.swarm, j), self.core.on_proximity,
+                                       accept=lambda m, j=j: isinstance(m, StateMsg) and m.drone_id == j)
             self.bus.subscribe(leader_key(cfg.swarm), self._on_leader, accept=lambda m: isinstance(m, LeaderMsg))
+            if self.flight_log is not None:
+                diag_pub = self.bus.session.declare_publisher(diag_key(cfg.swarm, plan.drone_id),
+                                                              congestion_control=zenoh.CongestionControl.DROP)
+                self.flight_log.publish = diag_pub.put
             self.bus.subscribe(command_key(cfg.swarm), self._on_command, accept=lambda m: isinstance(m, CommandMsg))
             log.info("drone %d: zenoh up (%s), connecting MAVLink %s", plan.drone_id, cfg.zenoh.mode, cfg.mavlink.url)
             await self.link.connect(cfg.mavlink.connect_timeout_s)
             self._vehicle["connected"] = True
             await self.link.start_telemetry(cfg.telemetry_rate_hz, self.core.on_position, self.core.on_velocity,
                                             self._on_status)
+            battery = asyncio.create_task(self._watch_battery(), name="telemetry-battery")
             self.notifier.ready()
             watchdog.start()
             await self._control_loop(watchdog)
             return 0 if self.core.sm.phase is not Phase.ABORTED else 1
         finally:
             self.notifier.stopping()
+            if self.flight_log is not None:
+                self.flight_log.close()
+            if battery is not None:
+                battery.cancel()
             await self._shutdown()
             watchdog.stop()
             if self.bus is not None:

@@ -94,6 +94,28 @@ class LimitsConfig(_Strict):
     max_vertical_speed_mps: float = Field(3.0, gt=0)
 
 
+class GeofenceSpec(_Strict):
+    """Box in the swarm frame (NED metres, [min, max] per axis; an axis left out is unbounded)."""
+
+    north_m: tuple[float, float] | None = None
+    east_m: tuple[float, float] | None = None
+    down_m: tuple[float, float] | None = None
+    """e.g. [-60, -2]: between 2 m and 60 m above the swarm origin."""
+
+
+class SafetySpec(_Strict):
+    guard: bool = True
+    """Separation guard + geofence on every formation setpoint (agent/runtime/guard.py)."""
+    min_separation_m: float = Field(1.0, ge=0)
+    """The paper's V has neighbours 2.33 m apart: min + margin stays below that, so the guard never
+    bends a healthy formation and only acts when something goes wrong."""
+    separation_margin_m: float = Field(0.5, ge=0)
+    guard_gain_per_s: float = Field(1.5, gt=0)
+    geofence: GeofenceSpec | None = None
+    land_battery_pct: float = Field(15.0, ge=0, le=100)
+    """Land below this battery percentage (0 disables)."""
+
+
 class FormationSpec(_Strict):
     scenario: str | None = None
     drones: list[DroneSpec] | None = None
@@ -115,6 +137,7 @@ class AgentConfig(_Strict):
     auto_takeoff: bool = False
     """Arm and climb as soon as healthy (else wait for a TAKEOFF or START command)."""
     on_shutdown: Literal["hold", "land"] = "hold"
+    safety: SafetySpec = SafetySpec()
     formation: FormationSpec
 
 
@@ -187,6 +210,11 @@ def resolve(cfg: AgentConfig, base_dir: Path, source: str = "<config>") -> Swarm
     if not _SWARM_NAME.match(cfg.swarm):
         errs.append(("swarm", f"{cfg.swarm!r} is not a valid key prefix (letters, digits, _ - /)"))
     errs += _mavlink_errors(cfg.mavlink.url) + _zenoh_errors(cfg.zenoh)
+    g = cfg.safety.geofence
+    for axis in ("north_m", "east_m", "down_m"):
+        b = getattr(g, axis) if g is not None else None
+        if b is not None and not b[0] < b[1]:
+            errs.append((f"safety.geofence.{axis}", f"min {b[0]} must be below max {b[1]}"))
     f = cfg.formation
     scenario: Scenario | None = None
     drones: list[DroneSpec] = []

@@ -18,8 +18,9 @@ import numpy as np
 
 from agent.control.drone import DroneCommand, DroneController
 from agent.control.law import CommandLimits
-from agent.runtime.failsafe import Assessment, Verdict, assess_inputs, escalate
-from agent.runtime.neighbours import LeaderWatch, NeighbourTable, hops_to_leader
+from agent.runtime.failsafe import Assessment, Level, Verdict, assess_inputs, battery_verdict, escalate
+from agent.runtime.guard import GuardResult, GuardSettings, guard_setpoint
+from agent.runtime.neighbours import LeaderWatch, NeighbourTable, PeerSlot, _newer, hops_to_leader
 from agent.runtime.state_machine import Action, ActionKind, FlightStateMachine, Transition, VehicleStatus
 from agent.runtime.types import AIRBORNE, NO_PATH, CommandKind, CommandMsg, LeaderMsg, Phase, StateMsg
 
@@ -47,6 +48,12 @@ class CoreSettings:
     hold_before_land_s: float = 30.0
     recover_s: float = 0.5
     auto_takeoff: bool = False
+    guard: GuardSettings = field(default_factory=GuardSettings)
+    """Separation / geofence / speed limits applied to every formation setpoint (runtime/guard.py)."""
+    proximity_timeout_s: float = 0.5
+    """States of *any* swarm drone (not only graph neighbours) count for separation this long."""
+    land_battery_pct: float = 0.0
+    """LAND below this battery percentage (0: off)."""
 
     @classmethod
     def from_plan(cls, plan: object) -> CoreSettings:
@@ -59,7 +66,31 @@ class CoreSettings:
                    rate_hz=cfg.rate_hz, takeoff_altitude_m=plan.takeoff_altitude_m,  # type: ignore[attr-defined]
                    neighbour_timeout_s=t.neighbour_s, own_timeout_s=t.own_state_s, leader_timeout_s=t.leader_s,
                    healthy_timeout_s=t.healthy_s, hold_before_land_s=t.hold_before_land_s,
-                   recover_s=t.recover_s, auto_takeoff=cfg.auto_takeoff)
+                   recover_s=t.recover_s, auto_takeoff=cfg.auto_takeoff,
+                   guard=_guard_settings(cfg, plan.limits),  # type: ignore[attr-defined]
+                   proximity_timeout_s=t.neighbour_s,
+                   land_battery_pct=float(getattr(getattr(cfg, "safety", None), "land_battery_pct", 0.0)))
+
+
+def _guard_settings(cfg: object, limits: CommandLimits) -> GuardSettings:
+    from agent.runtime.guard import Geofence
+
+    sf = getattr(cfg, "safety", None)
+    base = GuardSettings(max_speed_mps=limits.max_speed_mps, max_vertical_speed_mps=limits.max_vertical_speed_mps)
+    if sf is None:
+        return base
+    fence = None
+    if sf.geofence is not None:
+        g = sf.geofence
+        fence = Geofence(_pair(g.north_m), _pair(g.east_m), _pair(g.down_m))
+    return GuardSettings(min_separation_m=sf.min_separation_m, margin_m=sf.separation_margin_m,
+                         gain=sf.guard_gain_per_s, max_speed_mps=limits.max_speed_mps,
+                         max_vertical_speed_mps=limits.max_vertical_speed_mps, geofence=fence,
+                         enabled=sf.guard)
+
+
+def _pair(v: object) -> tuple[float, float] | None:
+    return None if v is None else (float(v[0]), float(v[1]))  # type: ignore[index]
 
 
 @dataclass
@@ -72,6 +103,8 @@ class TickOutput:
     assessment: Assessment
     transitions: list[Transition]
     command: DroneCommand | None = None
+    level: Level = Level.OK
+    guard: GuardResult | None = None
 
 
 @dataclass
@@ -80,6 +113,8 @@ class _Own:
     q: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     p_t: float | None = None
     q_t: float | None = None
+    changed_t: float | None = None
+    """Last receive time at which position or velocity differed from the sample before."""
 
 
 class AgentCore:
@@ -101,19 +136,47 @@ class AgentCore:
         self._saturated = False
         self._formation_entries = 0
         self.rejected_commands = 0
+        self.proximity: dict[int, PeerSlot] = {}
+        self.battery_pct: float | None = None
+        self.level = Level.OK
+        self.level_reason = "start"
+        self.level_log: list[tuple[float, Level, Level, str]] = []
+        self.guard_active_ticks = 0
+        self._moving_since: float | None = None
+        self._frozen_at: float | None = None
 
     # -- inputs -------------------------------------------------------------------------------
     def on_position(self, p: np.ndarray, t: float) -> None:
         """Own position in the swarm frame (from GPS), received at monotonic time t."""
-        self._own.p, self._own.p_t = np.asarray(p, float), t
+        p = np.asarray(p, float)
+        if self._own.changed_t is None or not np.array_equal(p, self._own.p):
+            self._own.changed_t = t
+        self._own.p, self._own.p_t = p, t
 
     def on_velocity(self, q: np.ndarray, t: float) -> None:
-        self._own.q, self._own.q_t = np.asarray(q, float), t
+        q = np.asarray(q, float)
+        if self._own.changed_t is None or not np.array_equal(q, self._own.q):
+            self._own.changed_t = t
+        self._own.q, self._own.q_t = q, t
+
+    def on_battery(self, remaining_pct: float) -> None:
+        self.battery_pct = float(remaining_pct)
+
+    def on_proximity(self, msg: StateMsg, recv_t: float) -> bool:
+        """Any swarm drone's state, for the separation guard only (never for the consensus)."""
+        if msg.drone_id == self.s.drone_id or msg.drone_id not in self.s.ids:
+            return False
+        old = self.proximity.get(msg.drone_id)
+        if old is not None and not _newer(msg.seq, msg.t, old.msg.seq, old.msg.t):
+            return False
+        self.proximity[msg.drone_id] = PeerSlot(msg, recv_t)
+        return True
 
     def on_vehicle(self, status: VehicleStatus) -> None:
         self.vehicle = status
 
     def on_peer(self, msg: StateMsg, recv_t: float) -> bool:
+        self.on_proximity(msg, recv_t)
         return self.neighbours.update(msg, recv_t)
 
     def on_leader(self, msg: LeaderMsg, recv_t: float) -> bool:
@@ -165,19 +228,39 @@ class AgentCore:
         if self.sm.phase is not Phase.FORMATION:
             # Re-judged on the next formation entry; otherwise an invalid output would latch the hold.
             self._controller_ok = True
-        inputs = assess_inputs(age, [*p, *q], self.s.own_timeout_s, hops, set(self.s.neighbours) - set(fresh),
-                               lead is not None, self.s.sees_leader, self._controller_ok)
+        stale = set(self.s.neighbours) - set(fresh)
+        # Frozen telemetry keeps arriving (fresh receive times) with bit-identical values; it is
+        # only judged while the drone has been commanded to move, since a still drone in calm air
+        # may legitimately repeat its values.
+        frozen = None
+        changed = self._own.changed_t
+        if self._frozen_at is not None and changed is not None and changed > self._frozen_at:
+            self._frozen_at = None  # values move again
+        if self._frozen_at is not None and changed is not None:
+            # Latched: out of FORMATION nothing is commanded any more, and a sensor that froze
+            # while moving must not look fine just because the drone now holds.
+            frozen = now - changed
+        elif self._moving_since is not None and changed is not None and self.sm.phase is Phase.FORMATION:
+            frozen = now - max(changed, self._moving_since)
+            if frozen > self.s.own_timeout_s:
+                self._frozen_at = now
+        inputs = assess_inputs(age, [*p, *q], self.s.own_timeout_s, hops, stale,
+                               lead is not None, self.s.sees_leader, self._controller_ok, frozen)
+        low = battery_verdict(self.battery_pct, self.s.land_battery_pct)
         flying = self.sm.phase in (Phase.FORMATION, Phase.FAILSAFE_HOLD)
         if inputs.ok or not flying:
             self._bad_since = None
         elif self._bad_since is None:
             self._bad_since = now
         verdict = escalate(inputs, self._bad_since, now, self.s.hold_before_land_s)
+        if low is not None and self.sm.phase in (Phase.FORMATION, Phase.FAILSAFE_HOLD):
+            verdict = low
         vehicle = VehicleStatus(self.vehicle.connected, self.vehicle.healthy, self.vehicle.armed,
                                 self.vehicle.in_air, self.altitude())
         actions = self.sm.step(now, vehicle, self.mode, verdict)
         setpoint = None
         command = None
+        guarded = None
         if self.sm.phase is Phase.FORMATION:
             if self.sm.entered_formation != self._formation_entries:
                 # A fresh entry (first time or after a hold): no estimator history spans the gap.
@@ -190,8 +273,16 @@ class AgentCore:
                 self._controller_ok = command.valid and bool(np.all(np.isfinite(command.velocity)))
                 self._saturated = command.saturated
                 setpoint = command.velocity if self._controller_ok else np.zeros(3)
+                guarded = guard_setpoint(setpoint, p, self._proximity_states(now), self.s.guard)
+                setpoint = guarded.velocity
+                self.guard_active_ticks += guarded.separation_active
             else:
                 setpoint = np.zeros(3)
+        if setpoint is not None and float(np.linalg.norm(setpoint)) > 0.05:
+            self._moving_since = now if self._moving_since is None else self._moving_since
+        else:
+            self._moving_since = None
+        self._update_level(now, stale, verdict)
         self._seq += 1
         state = StateMsg(drone_id=self.s.drone_id, seq=self._seq, t=now if wall_t is None else wall_t,
                          position=_tuple3(p), velocity=_tuple3(q), flight_state=self.sm.phase,
@@ -200,7 +291,29 @@ class AgentCore:
         transitions = self.sm.drain_transitions()
         for tr in transitions:
             log.info("drone %d: %s -> %s (%s)", self.s.drone_id, tr.source.name, tr.target.name, tr.reason)
-        return TickOutput(self.sm.phase, setpoint, actions, state, verdict, transitions, command)
+        return TickOutput(self.sm.phase, setpoint, actions, state, verdict, transitions, command, self.level,
+                          guarded)
+
+    def _proximity_states(self, now: float) -> list[tuple[np.ndarray, np.ndarray]]:
+        # Only airborne drones: one on the ground below the swarm is not a collision partner, and
+        # its zero-position report (no GPS yet) must not push anyone away.
+        return [sl.extrapolated(now) for sl in self.proximity.values()
+                if sl.age(now) <= self.s.proximity_timeout_s and sl.msg.flight_state in AIRBORNE]
+
+    def _update_level(self, now: float, stale: set[int], verdict: Assessment) -> None:
+        ph = self.sm.phase
+        if ph is Phase.LANDING:
+            level, reason = Level.LAND, verdict.reason if verdict.verdict is Verdict.LAND else "landing"
+        elif ph is Phase.FAILSAFE_HOLD:
+            level, reason = Level.HOLD, verdict.reason
+        elif ph is Phase.FORMATION and stale:
+            level, reason = Level.DEGRADED, f"neighbours {sorted(stale)} stale: dropped from the consensus"
+        else:
+            level, reason = Level.OK, "formation inputs complete" if ph is Phase.FORMATION else ph.name.lower()
+        if level is not self.level:
+            log.warning("drone %d: failsafe %s -> %s (%s)", self.s.drone_id, self.level.name, level.name, reason)
+            self.level_log.append((now, self.level, level, reason))
+            self.level, self.level_reason = level, reason
 
     def shutdown(self, now: float, how: str) -> list[Action]:
         actions = self.sm.shutdown(now, how)

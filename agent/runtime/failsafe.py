@@ -1,10 +1,16 @@
 """The escalation ladder, as one pure function of what the drone knows right now.
 
     inputs good                                   -> OK   (formation setpoints allowed)
-    own state stale or non-finite                 -> HOLD (no formation setpoint is trustworthy)
+    inputs good but some neighbour stale          -> DEGRADED (that neighbour is dropped from the
+                                                     consensus; formation continues on the rest)
+    own state stale, frozen or non-finite         -> HOLD (no formation setpoint is trustworthy)
     no fresh path to the leader                   -> HOLD (consensus would drift with the rest)
     controller output invalid                     -> HOLD
     any of the above for longer than hold_before_land_s -> LAND
+    battery below land_battery_pct                -> LAND (at once: holding only drains it further)
+
+`Level` names these layers for logs and the chaos runner; PX4's own offboard-loss failsafe
+(COM_OF_LOSS_T) is the layer below all of them, for when the agent itself is gone.
 
 The order is the order of blame in the reason text: the first failing check is reported.
 """
@@ -14,7 +20,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
-from enum import Enum
+from enum import Enum, IntEnum
 
 from agent.runtime.types import NO_PATH
 
@@ -38,18 +44,42 @@ class Assessment:
 OK = Assessment(Verdict.OK, "inputs fresh")
 
 
+class Level(IntEnum):
+    """The failsafe layer a drone is in, in escalating order (what logs and the chaos runner report)."""
+
+    OK = 0
+    DEGRADED = 1
+    HOLD = 2
+    LAND = 3
+
+
+def battery_verdict(remaining_pct: float | None, land_pct: float) -> Assessment | None:
+    """LAND when the battery is below land_pct; None when it is fine or unknown (no report yet)."""
+    if remaining_pct is None or not math.isfinite(remaining_pct) or land_pct <= 0:
+        return None
+    if remaining_pct < land_pct:
+        return Assessment(Verdict.LAND, f"battery {remaining_pct:.0f} % below {land_pct:.0f} %: landing")
+    return None
+
+
 def _finite(values: Iterable[float]) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
 def assess_inputs(own_age_s: float | None, own_values: Iterable[float], own_timeout_s: float,
                   hops: int, stale_neighbours: Iterable[int], leader_fresh: bool, sees_leader: bool,
-                  controller_valid: bool = True) -> Assessment:
-    """Whether formation setpoints may be sent this tick (HOLD with a reason if not)."""
+                  controller_valid: bool = True, frozen_s: float | None = None) -> Assessment:
+    """Whether formation setpoints may be sent this tick (HOLD with a reason if not).
+
+    `frozen_s`: how long own telemetry has repeated bit-identical values while the drone was being
+    commanded to move (None: not judged). Receive times alone cannot catch a frozen sensor that
+    keeps sending."""
     if own_age_s is None:
         return Assessment(Verdict.HOLD, "no own state yet")
     if own_age_s > own_timeout_s:
         return Assessment(Verdict.HOLD, f"own state stale ({own_age_s:.2f} s > {own_timeout_s:.2f} s)")
+    if frozen_s is not None and frozen_s > own_timeout_s:
+        return Assessment(Verdict.HOLD, f"own state frozen ({frozen_s:.2f} s unchanged while moving)")
     if not _finite(own_values):
         return Assessment(Verdict.HOLD, "own state not finite")
     if hops == NO_PATH:
