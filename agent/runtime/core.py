@@ -54,6 +54,8 @@ class CoreSettings:
     """States of *any* swarm drone (not only graph neighbours) count for separation this long."""
     land_battery_pct: float = 0.0
     """LAND below this battery percentage (0: off)."""
+    obstacle_memory_s: float = 300.0
+    """A drone silent for longer than proximity_timeout_s stays a still obstacle at its last position this long."""
 
     @classmethod
     def from_plan(cls, plan: object) -> CoreSettings:
@@ -144,6 +146,7 @@ class AgentCore:
         self.guard_active_ticks = 0
         self._moving_since: float | None = None
         self._frozen_at: float | None = None
+        self._last_finite_p: np.ndarray | None = None
 
     # -- inputs -------------------------------------------------------------------------------
     def on_position(self, p: np.ndarray, t: float) -> None:
@@ -284,6 +287,12 @@ class AgentCore:
             self._moving_since = None
         self._update_level(now, stale, verdict)
         self._seq += 1
+        if np.all(np.isfinite(p)):
+            self._last_finite_p = p.copy()
+        elif self._last_finite_p is not None:
+            # Own position lost (NaN, GPS gone): the vehicle holds where it last knew it was, and
+            # the others' separation guards must keep avoiding that spot, not the origin.
+            p, q = self._last_finite_p, np.zeros(3)
         state = StateMsg(drone_id=self.s.drone_id, seq=self._seq, t=now if wall_t is None else wall_t,
                          position=_tuple3(p), velocity=_tuple3(q), flight_state=self.sm.phase,
                          hops_to_leader=hops if hops <= NO_PATH else NO_PATH,
@@ -297,8 +306,17 @@ class AgentCore:
     def _proximity_states(self, now: float) -> list[tuple[np.ndarray, np.ndarray]]:
         # Only airborne drones: one on the ground below the swarm is not a collision partner, and
         # its zero-position report (no GPS yet) must not push anyone away.
-        return [sl.extrapolated(now) for sl in self.proximity.values()
-                if sl.age(now) <= self.s.proximity_timeout_s and sl.msg.flight_state in AIRBORNE]
+        out = []
+        for sl in self.proximity.values():
+            if sl.msg.flight_state not in AIRBORNE:
+                continue
+            if sl.age(now) <= self.s.proximity_timeout_s:
+                out.append(sl.extrapolated(now))
+            elif sl.age(now) <= self.s.obstacle_memory_s:
+                # A drone gone silent in the air is most likely parked by PX4's offboard-loss Hold
+                # where it last reported: keep avoiding that spot as a still obstacle.
+                out.append((np.array(sl.msg.position), np.zeros(3)))
+        return out
 
     def _update_level(self, now: float, stale: set[int], verdict: Assessment) -> None:
         ph = self.sm.phase

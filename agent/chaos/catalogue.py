@@ -1,0 +1,216 @@
+"""The fault catalogue: each fault, what the swarm must do, and how the runner judges it.
+
+Targets are chosen on the paper's V graph (drone 1 hears the leader; 2 and 3 hear 1; 4 hears 2;
+5 hears 3 and 2): drone 4 is a leaf (nobody depends on it), drone 3 is a relay that drone 5 can do
+without (it also hears 2), so "neighbour killed" shows the DEGRADED layer and not a cascade.
+Bounds: a stale input is detected within its timeout (own state 0.3 s, neighbour/leader 0.5 s) and
+the drone is safe (zero setpoint or PX4 Hold) one or two ticks later; a dead agent is caught by PX4's
+COM_OF_LOSS_T (1.0 s). The `safe_within_s` values below add 0.3-0.5 s of slack for 2 shared cores.
+"""
+
+from __future__ import annotations
+
+import random
+import struct
+import threading
+import time
+import zlib
+from collections.abc import Callable
+
+import zenoh
+
+from agent.chaos.runner import COM_OF_LOSS_T, HOLD_BEFORE_LAND_S, FaultPlan, Flight
+from agent.config import ZenohSpec
+from agent.io.messages import LeaderMsg, StateMsg, encode, leader_key, state_key
+from agent.io.zenoh_bus import zenoh_config
+from agent.runtime.types import Phase
+from sitl.wind import WindParams
+
+FORMATION = frozenset({Phase.FORMATION})
+DOWN = frozenset({Phase.LANDING, Phase.LANDED})
+
+
+class BackgroundPublisher(threading.Thread):
+    """A foreign Zenoh session on loopback that puts `make(k)` -> [(key, bytes)] at `rate_hz`."""
+
+    def __init__(self, endpoint: str, make: Callable[[int], list[tuple[str, bytes]]], rate_hz: float) -> None:
+        super().__init__(name="chaos-publisher", daemon=True)
+        if not endpoint.startswith("tcp/127.0.0.1:"):
+            raise ValueError("chaos publishers connect to loopback only")
+        self.endpoint, self.make, self.period = endpoint, make, 1.0 / rate_hz
+        self._halt = threading.Event()
+        self.sent = 0
+
+    def run(self) -> None:
+        with zenoh.open(zenoh_config(ZenohSpec(connect=[self.endpoint]))) as session:
+            pubs: dict[str, zenoh.Publisher] = {}
+            k = 0
+            while not self._halt.wait(self.period):
+                for key, data in self.make(k):
+                    pub = pubs.get(key) or pubs.setdefault(key, session.declare_publisher(key))
+                    pub.put(data)
+                    self.sent += 1
+                k += 1
+
+    def stop(self) -> None:
+        self._halt.set()
+        self.join(5)
+
+
+def _start_bg(fl: Flight, make: Callable[[int], list[tuple[str, bytes]]], rate_hz: float) -> None:
+    bg = BackgroundPublisher(fl.leader_endpoint, make, rate_hz)
+    fl.background.append(bg)
+    bg.start()
+
+
+def _stop_bg(fl: Flight) -> None:
+    while fl.background:
+        fl.background.pop().stop()
+
+
+def foreign_messages(fl: Flight) -> Callable[[int], list[tuple[str, bytes]]]:
+    """Well-formed messages no agent may accept: wrong id for the key, wrong type for the key,
+    a replay (sequence 1, an old timestamp) of every drone, and an unknown drone's state."""
+    ids = fl.scenario.ids
+
+    def make(k: int) -> list[tuple[str, bytes]]:
+        now = time.time()
+        out = []
+        for i in ids:
+            other = ids[(ids.index(i) + 1) % len(ids)]
+            far = (1e3, 1e3, -50.0)
+            out.append((state_key(fl.swarm, i), encode(StateMsg(other, 10**9 + k, now, far, (9.0, 0, 0),
+                                                                Phase.FORMATION, 1, True, False))))
+            out.append((state_key(fl.swarm, i), encode(LeaderMsg(10**9 + k, now, 0.0, far, (0.0, 0.0, 0.0)))))
+            out.append((state_key(fl.swarm, i), encode(StateMsg(i, 1, now - 100.0, far, (0, 0, 0),
+                                                                Phase.FORMATION, 1, True, False))))
+        out.append((state_key(fl.swarm, 200), encode(StateMsg(200, k + 1, now, far, (0, 0, 0), Phase.FORMATION, 1,
+                                                              True, False))))
+        return out
+
+    return make
+
+
+def malformed_messages(fl: Flight, seed: int = 11) -> Callable[[int], list[tuple[str, bytes]]]:
+    """Random bytes, truncations, bit flips (bad CRC), a wrong version, oversized lengths, NaN
+    positions with a valid CRC: on every swarm key."""
+    rng = random.Random(seed)
+    keys = [state_key(fl.swarm, i) for i in fl.scenario.ids] + [leader_key(fl.swarm), f"{fl.swarm}/command"]
+    good = encode(StateMsg(1, 5, time.time(), (0, 0, -10.0), (0, 0, 0), Phase.FORMATION, 1, True, False))
+
+    def nan_state() -> bytes:
+        body = bytearray(good[:-4])
+        struct.pack_into("<d", body, 6 + 2 + 4 + 8, float("nan"))
+        return bytes(body) + struct.pack("<I", zlib.crc32(bytes(body)))
+
+    def one() -> bytes:
+        kind = rng.randrange(6)
+        if kind == 0:
+            return rng.randbytes(rng.randrange(0, 200))
+        if kind == 1:
+            return good[: rng.randrange(len(good))]
+        if kind == 2:
+            b = bytearray(good)
+            b[rng.randrange(len(b))] ^= 1 << rng.randrange(8)
+            return bytes(b)
+        if kind == 3:
+            return good[:2] + b"\x09" + good[3:]
+        if kind == 4:
+            return good[:4] + struct.pack("<H", 65535) + good[6:]
+        return nan_state()
+
+    return lambda k: [(key, one()) for key in keys]
+
+
+def catalogue(drones: int = 5) -> list[FaultPlan]:
+    """The full catalogue on the 5-drone V (`ddsmc chaos`); each fault flies its own flight."""
+    ids = tuple(range(1, drones + 1))
+    leaf, relay, dependant = 4, 3, 5
+
+    def chaos_all(**spec: float) -> Callable[[Flight], None]:
+        return lambda fl: [fl.set_chaos(i, **spec) for i in ids]  # type: ignore[func-returns-value]
+
+    calm = chaos_all()
+
+    def wind15(fl: Flight) -> None:
+        fl.launcher.set_wind(WindParams(mean_mps=15.0, max_mps=15.5, direction_deg=90.0, turbulence_mps=0.5), 3)
+
+    def wind_back(fl: Flight) -> None:
+        fl.launcher.set_wind(WindParams(mean_mps=2.0, max_mps=3.0, direction_deg=45.0), 3)
+
+    def restart(fl: Flight) -> None:
+        fl.kill_agent(leaf)
+        # systemd's Restart=on-failure with RestartSec=2: the vehicle sits in PX4 Hold meanwhile.
+        threading.Timer(2.0, fl.start_agent, args=(leaf,)).start()
+
+    return [
+        FaultPlan("neighbour agent killed", f"drone {relay}'s vehicle: PX4 offboard loss -> Hold within "
+                  f"{COM_OF_LOSS_T:.0f} s; drone {dependant}: DEGRADED (drops {relay}), keeps formation via 2; "
+                  "others fly on around the parked drone",
+                  lambda fl: fl.kill_agent(relay), target=relay, duration_s=10.0, after_s=0.0,
+                  safe=(relay,), safe_within_s=COM_OF_LOSS_T + 0.4, final_phase={dependant: FORMATION}),
+        FaultPlan("leader publisher killed", "every drone: no path to the leader -> HOLD within ~0.5 s, "
+                  f"then LAND after {HOLD_BEFORE_LAND_S:.0f} s of hold",
+                  lambda fl: setattr(fl, "leader_publishing", False), duration_s=HOLD_BEFORE_LAND_S + 6.0,
+                  after_s=0.0, safe=ids, safe_within_s=1.0, final_phase={i: DOWN for i in ids},
+                  healthy=(), ends_flight=True),
+        FaultPlan("30 % Zenoh packet loss", "no failsafe (timeouts 0.5 s >> gaps of a few 20 ms ticks); "
+                  "formation error stays small", chaos_all(loss=0.3, seed=5), calm, duration_s=10.0,
+                  final_phase={i: FORMATION for i in ids}, max_healthy_error_m=0.5),
+        FaultPlan("200 ms extra delay", "no failsafe (200 ms < 500 ms timeouts); formation error grows a little",
+                  chaos_all(delay_s=0.2), calm, duration_s=10.0, final_phase={i: FORMATION for i in ids},
+                  max_healthy_error_m=1.0),
+        FaultPlan("MAVLink link severed", f"drone {leaf}: own state stale -> HOLD; PX4 offboard loss -> Hold "
+                  f"within {COM_OF_LOSS_T:.0f} s; after the link is back: re-joins or lands",
+                  lambda fl: fl.launcher.set_fault(leaf, "sever", True),
+                  lambda fl: fl.launcher.set_fault(leaf, "sever", False), target=leaf, duration_s=5.0,
+                  after_s=10.0, safe=(leaf,), safe_within_s=COM_OF_LOSS_T + 0.4),
+        FaultPlan("telemetry frozen", f"drone {leaf}: own state frozen (unchanged while moving) -> HOLD within "
+                  "~0.5 s; re-joins when telemetry moves again",
+                  lambda fl: fl.launcher.set_fault(leaf, "freeze_telemetry", True),
+                  lambda fl: fl.launcher.set_fault(leaf, "freeze_telemetry", False), target=leaf, duration_s=4.0,
+                  after_s=8.0, safe=(leaf,), safe_within_s=1.0, final_phase={leaf: FORMATION}),
+        FaultPlan("NaN position", f"drone {leaf}: own state not finite / stale -> HOLD within ~0.4 s; re-joins",
+                  lambda fl: fl.launcher.set_fault(leaf, "nan_position", True),
+                  lambda fl: fl.launcher.set_fault(leaf, "nan_position", False), target=leaf, duration_s=4.0,
+                  after_s=8.0, safe=(leaf,), safe_within_s=0.9, final_phase={leaf: FORMATION}),
+        FaultPlan("agent SIGKILL + restart", f"drone {leaf}: PX4 Hold within {COM_OF_LOSS_T:.0f} s; the restarted "
+                  "agent reconnects mid-air and re-joins the formation", restart, target=leaf, duration_s=2.0,
+                  after_s=25.0, safe=(leaf,), safe_within_s=COM_OF_LOSS_T + 0.4, final_phase={leaf: FORMATION}),
+        FaultPlan("wind step to 15 m/s", "setpoints saturate at the speed limit; formation stretches, no "
+                  "collision; recovers when the wind drops", wind15, wind_back, duration_s=8.0, after_s=10.0,
+                  max_healthy_error_m=8.0),
+        FaultPlan("clock jump on one agent", "drone 2's wall clock +1 h then back: no effect (staleness on the "
+                  "receiver's monotonic clock, order by sequence)", lambda fl: fl.set_chaos(2, clock_jump_s=3600.0),
+                  lambda fl: fl.set_chaos(2), duration_s=6.0, final_phase={i: FORMATION for i in ids},
+                  max_healthy_error_m=0.5),
+        FaultPlan("foreign publisher on the swarm keys", "forged ids, wrong types, replays, unknown drone: all "
+                  "rejected; no failsafe, formation unaffected",
+                  lambda fl: _start_bg(fl, foreign_messages(fl), 50.0), _stop_bg, duration_s=6.0,
+                  final_phase={i: FORMATION for i in ids}, max_healthy_error_m=0.5),
+        FaultPlan("bursts of malformed messages", "all dropped by the decoder (counted); no failsafe, formation "
+                  "unaffected", lambda fl: _start_bg(fl, malformed_messages(fl), 100.0), _stop_bg, duration_s=6.0,
+                  final_phase={i: FORMATION for i in ids}, max_healthy_error_m=0.5),
+    ]
+
+
+def ci_programme() -> list[FaultPlan]:
+    """The fast part on 3 drones, one flight (1 hears the leader, 2 and 3 hear 1): a malformed
+    burst, NaN position on drone 3 (hold, re-join), 30 % loss, then drone 3's agent killed."""
+    ids = (1, 2, 3)
+    return [
+        FaultPlan("bursts of malformed messages", "dropped, no failsafe",
+                  lambda fl: _start_bg(fl, malformed_messages(fl), 100.0), _stop_bg, start_s=2.0,
+                  duration_s=2.0, after_s=0.0, final_phase={i: FORMATION for i in ids}, max_healthy_error_m=0.5),
+        FaultPlan("NaN position", "drone 3 HOLD, re-joins", lambda fl: fl.launcher.set_fault(3, "nan_position", True),
+                  lambda fl: fl.launcher.set_fault(3, "nan_position", False), target=3, start_s=0.5, duration_s=2.0,
+                  after_s=4.0, safe=(3,), safe_within_s=0.9, final_phase={3: FORMATION}),
+        FaultPlan("30 % Zenoh packet loss", "no failsafe",
+                  lambda fl: [fl.set_chaos(i, loss=0.3, seed=5) for i in ids],  # type: ignore[func-returns-value]
+                  lambda fl: [fl.set_chaos(i) for i in ids],  # type: ignore[func-returns-value]
+                  start_s=0.0, duration_s=3.0, after_s=0.0, final_phase={i: FORMATION for i in ids},
+                  max_healthy_error_m=0.5),
+        FaultPlan("neighbour agent killed", "drone 3's vehicle PX4 Hold", lambda fl: fl.kill_agent(3), target=3,
+                  start_s=0.5, duration_s=2.0, after_s=0.0, safe=(3,), safe_within_s=COM_OF_LOSS_T + 0.4,
+                  final_phase={1: FORMATION, 2: FORMATION}),
+    ]

@@ -1,0 +1,462 @@
+"""Fly the full stack (SITL stub + agent processes + leader) and inject faults on a schedule.
+
+    SITL Launcher (this process)  <-MAVLink->  N `ddsmc agent` processes (DDSMC_CHAOS_FILE each)
+                                                 <-Zenoh (loopback)->  chaos leader loop (here)
+
+The leader loop is `LeaderCore` (the same decisions as `ddsmc leader`) with a switch that silences
+its publisher, so "leader killed" is a real loss of every leader and command message. Faults act
+only through the SITL hooks (launcher.set_fault / kill / set_wind), the agents' chaos files
+(agent/chaos/bus.py), signals to agent processes, and extra Zenoh sessions on loopback.
+
+Every leader tick the runner samples the SITL *truth* (plant positions, vehicle modes, the
+offboard setpoint each vehicle is flying and its age) and judges from it, not from what the agents
+say: separation between every pair of airborne drones, how long any vehicle flew on a stale
+velocity setpoint, when the affected drone reached a safe state, and the formation error of the
+healthy drones. Detection times come from the agents' own log lines ("failsafe A -> B (reason)").
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import datetime as dt
+import json
+import logging
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from agent.config import (
+    AgentConfig,
+    FormationSpec,
+    MavlinkSpec,
+    OriginSpec,
+    SafetySpec,
+    TimeoutsSpec,
+    ZenohSpec,
+    dump_config,
+)
+from agent.demo import DEFAULT_SCENARIO, free_port_block, resize_scenario
+from agent.io.messages import StateMsg, command_key, leader_key
+from agent.io.zenoh_bus import ZenohBus
+from agent.leader import LeaderCore
+from agent.runtime.loop import TickScheduler
+from agent.runtime.types import CommandKind, Phase
+from agent.scenario import Scenario, load_scenario
+from sitl.geo import DEFAULT_SWARM_ORIGIN
+from sitl.launcher import Launcher, VehicleSpec
+from sitl.metrics import formation_error
+from sitl.vehicle import FlightMode
+
+log = logging.getLogger("ddsmc.chaos")
+
+ROOT = Path(__file__).resolve().parents[2]
+HOLD_BEFORE_LAND_S = 6.0
+"""Shorter than the 30 s default so the LAND layer shows within a chaos flight."""
+COM_OF_LOSS_T = 1.0
+STALE_SETPOINT_MARGIN_S = 0.1
+"""One telemetry/physics period on top of COM_OF_LOSS_T for sampling."""
+MIN_SEPARATION_M = SafetySpec().min_separation_m
+
+
+@dataclass
+class Sample:
+    t: float
+    """Formation time (s since START)."""
+    wall: float
+    p: np.ndarray
+    """(n, 3) true positions, swarm frame."""
+    modes: list[FlightMode]
+    sp_velocity: list[tuple[float, float, float] | None]
+    sp_age: list[float]
+    """Sim seconds since the vehicle last received an offboard setpoint (inf: never)."""
+    p0: np.ndarray
+    d: np.ndarray
+    phases: dict[int, Phase]
+
+
+@dataclass
+class Flight:
+    """Everything a fault's inject/clear hooks may touch."""
+
+    launcher: Launcher
+    scenario: Scenario
+    out: Path
+    swarm: str
+    zenoh_base: int
+    procs: dict[int, subprocess.Popen[bytes]]
+    env: dict[int, dict[str, str]]
+    cmds: dict[int, list[str]]
+    leader_publishing: bool = True
+    background: list[Any] = field(default_factory=list)
+    """Objects with .stop() started by faults (foreign publishers), stopped at the end."""
+    log_files: list[Any] = field(default_factory=list)
+
+    def chaos_file(self, drone: int) -> Path:
+        return self.out / f"chaos-{drone}.json"
+
+    def set_chaos(self, drone: int, **spec: Any) -> None:
+        # Write-then-rename: the agent never reads a half-written file.
+        tmp = self.chaos_file(drone).with_suffix(".tmp")
+        tmp.write_text(json.dumps(spec))
+        os.replace(tmp, self.chaos_file(drone))
+
+    def start_agent(self, drone: int) -> None:
+        logf = open(self.out / "logs" / f"agent-{drone}.log", "ab")  # noqa: SIM115 - closed at the end
+        self.log_files.append(logf)
+        self.procs[drone] = subprocess.Popen(self.cmds[drone], stdout=logf, stderr=subprocess.STDOUT, cwd=str(ROOT),
+                                             env={**os.environ, **self.env[drone]})
+
+    def kill_agent(self, drone: int) -> None:
+        p = self.procs[drone]
+        if p.poll() is None:
+            p.send_signal(signal.SIGKILL)
+            p.wait(5)
+
+    @property
+    def leader_endpoint(self) -> str:
+        return f"tcp/127.0.0.1:{self.zenoh_base}"
+
+
+Hook = Callable[[Flight], None]
+
+
+@dataclass(frozen=True)
+class FaultPlan:
+    """One fault in a flight: when (formation time), how long, and what counts as passing."""
+
+    name: str
+    expected: str
+    inject: Hook
+    clear: Hook | None = None
+    target: int | None = None
+    """The drone the fault hits (None: the whole swarm); excluded from the healthy-drone error."""
+    start_s: float = 6.0
+    """Formation flight before the fault (after START, or after the previous fault's window)."""
+    duration_s: float = 6.0
+    after_s: float = 6.0
+    """Formation flight after the fault is cleared, before the next fault or LAND."""
+    safe: tuple[int, ...] = ()
+    """Drones that must reach a safe state (hold/land, or a ~zero setpoint) ..."""
+    safe_within_s: float | None = None
+    """... this soon after the fault starts."""
+    final_phase: dict[int, frozenset[Phase]] = field(default_factory=dict)
+    """Reported phase required at the end of the window (e.g. re-joined: FORMATION)."""
+    max_healthy_error_m: float = 1.0
+    healthy: tuple[int, ...] | None = None
+    """Drones whose formation error is reported (None: all but the target; (): none, e.g. leader lost)."""
+    ends_flight: bool = False
+    """The swarm lands by itself (leader gone): the runner waits for LANDED instead of sending LAND."""
+
+
+@dataclass
+class FaultResult:
+    name: str
+    expected: str
+    observed: str
+    detect_s: float | None
+    safe_s: float | None
+    healthy_error_mean_m: float | None
+    healthy_error_max_m: float | None
+    min_separation_m: float
+    max_stale_setpoint_s: float
+    passed: bool
+    reasons: list[str]
+
+    def row(self) -> dict[str, Any]:
+        return {k: getattr(self, k) for k in ("name", "expected", "observed", "detect_s", "safe_s",
+                                               "healthy_error_mean_m", "healthy_error_max_m", "min_separation_m",
+                                               "max_stale_setpoint_s", "passed", "reasons")}
+
+
+_LEVEL_LINE = re.compile(r"^(\S+ \S+) WARNING ddsmc\.agent: drone (\d+): failsafe (\w+) -> (\w+) \((.*)\)$")
+_PHASE_LINE = re.compile(r"^(\S+ \S+) INFO ddsmc\.agent: drone (\d+): (\w+) -> (\w+) \((.*)\)$")
+
+
+def level_events(out: Path) -> list[tuple[float, int, str, str, str]]:
+    """(wall time, drone, from, to, reason) of every failsafe-level and phase change in the agent logs."""
+    ev = []
+    for f in sorted((out / "logs").glob("agent-*.log")):
+        for line in f.read_text(errors="replace").splitlines():
+            m = _LEVEL_LINE.match(line) or _PHASE_LINE.match(line)
+            if m:
+                ts = dt.datetime.strptime(m.group(1), "%Y-%m-%d %H:%M:%S,%f").timestamp()
+                ev.append((ts, int(m.group(2)), m.group(3), m.group(4), m.group(5)))
+    return sorted(ev)
+
+
+def _safe(mode: FlightMode, sp: tuple[float, float, float] | None) -> bool:
+    if mode in (FlightMode.HOLD, FlightMode.LAND):
+        return True
+    return mode is FlightMode.OFFBOARD and sp is not None and float(np.linalg.norm(sp)) < 0.05
+
+
+class ChaosFlight:
+    def __init__(self, faults: list[FaultPlan], drones: int = 5, out: str | Path = "out/chaos",
+                 scenario: str | Path | None = None, seed: int = 7) -> None:
+        self.faults = faults
+        base = load_scenario(scenario or DEFAULT_SCENARIO)
+        scn = resize_scenario(base, drones)
+        # Steady scenario wind (mean + turbulence) but no scripted gust: the gust would blur what
+        # the fault does to the formation error.
+        w = scn.wind_params().updated(gusts=())
+        self.wind = w
+        self.scn = scn
+        self.out = Path(out)
+        self.seed = seed
+        self.samples: list[Sample] = []
+        self.windows: list[tuple[FaultPlan, float, float, float, float]] = []
+        """(fault, start t, clear t, end t, inject wall time)."""
+
+    def _schedule(self) -> list[tuple[float, str, FaultPlan]]:
+        t = 0.0
+        ev = []
+        for f in self.faults:
+            start = t + f.start_s  # lead-in of formation flight before this fault
+            ev.append((start, "inject", f))
+            ev.append((start + f.duration_s, "clear", f))
+            t = start + f.duration_s + f.after_s
+            ev.append((t, "end", f))
+        return ev
+
+    async def _fly(self) -> dict[str, Any]:
+        scn, out = self.scn, self.out
+        out.mkdir(parents=True, exist_ok=True)
+        for sub in ("configs", "logs"):
+            (out / sub).mkdir(exist_ok=True)
+        for old in (out / "logs").glob("*.log"):
+            old.unlink()
+        scn_path = out / "configs" / "scenario.yaml"
+        scn_path.write_text(yaml.safe_dump(scn.model_dump(mode="json", exclude_none=True), sort_keys=False))
+        ids = scn.ids
+        mav_base = free_port_block(max(ids), udp=True)
+        zenoh_base = free_port_block(max(ids) + 1)
+        start = scn.leader_start_m()
+        specs = [VehicleSpec(d.id, (float(start[0] + d.start_m[0]), float(start[1] + d.start_m[1]), 0.0),
+                             scn.plant_for(d.id), {"COM_OF_LOSS_T": COM_OF_LOSS_T}) for d in scn.drones]
+        launcher = Launcher(specs, base_port=mav_base, physics_hz=scn.physics_hz, seed=self.seed)
+        launcher.start()
+        swarm = f"chaos{os.getpid()}"
+        fl = Flight(launcher, scn, out, swarm, zenoh_base, {}, {}, {})
+        try:
+            for d in scn.drones:
+                connect = [fl.leader_endpoint] + [f"tcp/127.0.0.1:{zenoh_base + j}" for j in d.neighbours]
+                cfg = AgentConfig(
+                    swarm=swarm, drone_id=d.id, mavlink=MavlinkSpec(url=launcher.url_of(d.id), connect_timeout_s=30),
+                    origin=OriginSpec(lat_deg=DEFAULT_SWARM_ORIGIN[0], lon_deg=DEFAULT_SWARM_ORIGIN[1],
+                                      alt_m=DEFAULT_SWARM_ORIGIN[2]),
+                    zenoh=ZenohSpec(listen=[f"tcp/127.0.0.1:{zenoh_base + d.id}"], connect=connect),
+                    rate_hz=scn.rate_hz, timeouts=TimeoutsSpec(hold_before_land_s=HOLD_BEFORE_LAND_S),
+                    formation=FormationSpec(scenario=str(scn_path)))
+                cpath = out / "configs" / f"drone-{d.id}.yaml"
+                cpath.write_text(dump_config(cfg))
+                fl.cmds[d.id] = [sys.executable, "-m", "agent.cli", "agent", "--config", str(cpath)]
+                fl.env[d.id] = {"DDSMC_CHAOS_FILE": str(fl.chaos_file(d.id))}
+                fl.set_chaos(d.id)
+                fl.start_agent(d.id)
+            return await self._lead(fl)
+        finally:
+            for b in fl.background:
+                with contextlib.suppress(Exception):
+                    b.stop()
+            for p in fl.procs.values():
+                if p.poll() is None:
+                    p.send_signal(signal.SIGTERM)
+            for p in fl.procs.values():
+                try:
+                    p.wait(15)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+            for f in fl.log_files:
+                f.close()
+            launcher.stop()
+
+    async def _lead(self, fl: Flight) -> dict[str, Any]:
+        scn = self.scn
+        schedule = self._schedule()
+        total = schedule[-1][0] if schedule else 5.0
+        core = LeaderCore(scn, duration_s=1e9)
+        loop = asyncio.get_running_loop()
+        bus = ZenohBus(ZenohSpec(listen=[fl.leader_endpoint]), loop)
+        rows = [fl.launcher._index[i] for i in scn.ids]
+        cores = [fl.launcher.cores[r] for r in rows]
+        lk, ck = leader_key(fl.swarm), command_key(fl.swarm)
+        wind_on = False
+        ends_flight = False
+        landing_t: float | None = None
+        pending = list(schedule)
+        open_: dict[str, tuple[float, float, float]] = {}
+        try:
+            heard: dict[int, float] = {}
+
+            def on_state(m: StateMsg, t_rx: float) -> None:
+                core.on_state(m)
+                heard[m.drone_id] = t_rx
+
+            bus.subscribe(f"{fl.swarm}/drone/*/state", on_state, accept=lambda m: isinstance(m, StateMsg))
+
+            def all_down(now: float) -> bool:
+                # A drone whose agent is dead reports nothing: judge only the ones still talking.
+                live = [i for i in scn.ids if now - heard.get(i, -1e9) < 2.0]
+                return all(core.phases.get(i) in (Phase.LANDED, Phase.ABORTED) for i in live)
+            sched = TickScheduler(scn.dt, time.monotonic())
+            started = time.monotonic()
+            while True:
+                now = time.monotonic()
+                sched.begin(now)
+                state, cmds = core.step(now, time.time())
+                if fl.leader_publishing:
+                    bus.publish(lk, state)
+                    for c in cmds:
+                        bus.publish(ck, c)
+                if core.t0 is not None:
+                    t = now - core.t0
+                    if not wind_on:
+                        wind_on = True
+                        fl.launcher.set_wind(self.wind, self.seed)
+                    while pending and pending[0][0] <= t:
+                        _, what, f = pending.pop(0)
+                        if what == "inject":
+                            log.warning("chaos: inject %s at t=%.1f s", f.name, t)
+                            open_[f.name] = (t, 0.0, time.time())
+                            f.inject(fl)
+                            ends_flight |= f.ends_flight
+                        elif what == "clear":
+                            if f.clear is not None:
+                                f.clear(fl)
+                            open_[f.name] = (open_[f.name][0], t, open_[f.name][2])
+                        else:
+                            s0, s1, w0 = open_.pop(f.name)
+                            self.windows.append((f, s0, s1, t, w0))
+                    self._sample(fl, core, cores, rows, t, now)
+                    if not pending and landing_t is None and not ends_flight:
+                        core.command(CommandKind.LAND)
+                        landing_t = now
+                    if ends_flight and landing_t is None and t >= total:
+                        landing_t = now
+                    if landing_t is not None and (all_down(now) or now - landing_t > 60.0):
+                        break
+                elif now - started > 90.0 + 5 * len(scn.ids):
+                    log.error("swarm not up: %s", core.phases)
+                    break
+                await asyncio.sleep(max(0.0, sched.end(time.monotonic()) - time.monotonic()))
+        finally:
+            bus.close()
+        return {"t0": core.t0, "phases": {i: p.name for i, p in core.phases.items()},
+                "landed": core.all_in(frozenset({Phase.LANDED}))}
+
+    def _sample(self, fl: Flight, core: LeaderCore, cores: list[Any], rows: list[int], t: float,
+                now: float) -> None:
+        la = fl.launcher
+        p = la.plant.position[rows].copy() + la.offsets[rows]
+        sim_t = la.sim_time
+        sp_v, sp_age = [], []
+        for c in cores:
+            sp = c.offboard_sp
+            sp_v.append(None if sp is None or sp.velocity is None else tuple(sp.velocity))
+            sp_age.append(np.inf if sp is None else sim_t - sp.t)
+        p0, _ = core.traj.state(t)
+        self.samples.append(Sample(t, time.time(), p, [c.mode for c in cores], sp_v, sp_age, np.asarray(p0),
+                                   core.formation.offsets(t), dict(core.phases)))
+
+    # -- judging ------------------------------------------------------------------------------
+    def judge(self, summary: dict[str, Any]) -> list[FaultResult]:
+        ids = list(self.scn.ids)
+        events = level_events(self.out)
+        results = []
+        if summary.get("t0") is None or not self.samples:
+            return [FaultResult(f.name, f.expected, "swarm never came up", None, None, None, None, np.nan, np.nan,
+                                False, ["swarm never came up"]) for f in self.faults]
+        for f, s0, s1, s_end, w0 in self.windows:
+            reasons: list[str] = []
+            win = [s for s in self.samples if s0 <= s.t <= s_end]
+            healthy = ([k for k, i in enumerate(ids) if i != f.target] if f.healthy is None
+                       else [ids.index(i) for i in f.healthy])
+            errs = np.array([float(formation_error(s.p[healthy], s.p0, s.d[healthy])) for s in win
+                             if s0 <= s.t <= s1 + 2.0]) if healthy else np.array([])
+            min_sep, stale_max = self._separation_and_staleness(win)
+            w1 = w0 + (s_end - s0)
+            detect = next((ts - w0 for ts, d, a, b, _r in events
+                           if w0 - 0.05 <= ts <= w1 and a != b and f.target in (None, d)), None)
+            safe_s = None
+            if f.safe:
+                ks = [ids.index(i) for i in f.safe]
+                for s in win:
+                    if all(_safe(s.modes[k], s.sp_velocity[k]) for k in ks):
+                        safe_s = s.t - s0
+                        break
+                if safe_s is None:
+                    reasons.append(f"drones {list(f.safe)} never reached a safe state")
+                elif f.safe_within_s is not None and safe_s > f.safe_within_s:
+                    reasons.append(f"safe after {safe_s:.2f} s > {f.safe_within_s:.2f} s")
+            if min_sep < MIN_SEPARATION_M:
+                reasons.append(f"separation {min_sep:.2f} m < {MIN_SEPARATION_M:.2f} m")
+            if stale_max > COM_OF_LOSS_T + STALE_SETPOINT_MARGIN_S:
+                reasons.append(f"a vehicle flew on a {stale_max:.2f} s old setpoint")
+            emean = float(errs.mean()) if errs.size else None
+            emax = float(errs.max()) if errs.size else None
+            if emax is not None and emax > f.max_healthy_error_m:
+                reasons.append(f"healthy-drone error {emax:.2f} m > {f.max_healthy_error_m:.2f} m")
+            end_phases = win[-1].phases if win else {}
+            for i, want in f.final_phase.items():
+                got = end_phases.get(i)
+                if got not in want:
+                    reasons.append(f"drone {i} ended the window in {got.name if got else None}, "
+                                   f"expected {'/'.join(sorted(p.name for p in want))}")
+            observed = self._observed(f, events, w0, win, ids)
+            results.append(FaultResult(f.name, f.expected, observed, detect, safe_s, emean, emax, min_sep,
+                                       stale_max, not reasons, reasons))
+        return results
+
+    @staticmethod
+    def _separation_and_staleness(win: list[Sample]) -> tuple[float, float]:
+        min_sep, stale_max = np.inf, 0.0
+        for s in win:
+            air = [k for k in range(len(s.p)) if s.p[k, 2] < -1.0]  # above 1 m: on the ground is not flying
+            for a in range(len(air)):
+                for b in range(a + 1, len(air)):
+                    min_sep = min(min_sep, float(np.linalg.norm(s.p[air[a]] - s.p[air[b]])))
+            for k, m in enumerate(s.modes):
+                if m is FlightMode.OFFBOARD and np.isfinite(s.sp_age[k]):
+                    stale_max = max(stale_max, float(s.sp_age[k]))
+        return float(min_sep), stale_max
+
+    @staticmethod
+    def _observed(f: FaultPlan, events: list[tuple[float, int, str, str, str]], w0: float, win: list[Sample],
+                  ids: list[int]) -> str:
+        seen: list[str] = []
+        for ts, d, a, b, _r in events:
+            if w0 - 0.05 <= ts <= w0 + (win[-1].t - win[0].t if win else 0) and a != b:
+                txt = f"{d}:{b}"
+                if txt not in seen:
+                    seen.append(txt)
+                if len(seen) >= 6:
+                    break
+        modes = sorted({m.name for s in win[-1:] for m in s.modes})
+        w1 = w0 + (win[-1].t - win[0].t if win else 0)
+        first = next((r for ts, _d, _a, _b, r in events if w0 - 0.05 <= ts <= w1), "")
+        head = f"{', '.join(seen) or 'no failsafe change'}"
+        return f"{head}; first reason: {first[:70]}; vehicle modes at end {modes}" if first else \
+            f"{head}; vehicle modes at end {modes}"
+
+    def run(self) -> tuple[list[FaultResult], dict[str, Any]]:
+        summary = asyncio.run(self._fly())
+        results = self.judge(summary)
+        if self.samples:
+            np.savez(self.out / "truth.npz", t=np.array([s.t for s in self.samples]),
+                     p=np.array([s.p for s in self.samples]),
+                     modes=np.array([[m.name for m in s.modes] for s in self.samples]),
+                     sp_age=np.array([s.sp_age for s in self.samples]))
+        (self.out / "results.json").write_text(json.dumps([r.row() for r in results], indent=2, default=str))
+        return results, summary
