@@ -387,8 +387,11 @@ class ChaosFlight:
                              if s0 <= s.t <= s1 + 2.0]) if healthy else np.array([])
             min_sep, stale_max = self._separation_and_staleness(win)
             w1 = w0 + (s_end - s0)
-            detect = next((ts - w0 for ts, d, a, b, _r in events
-                           if w0 - 0.05 <= ts <= w1 and a != b and f.target in (None, d)), None)
+            in_win = [(ts, d) for ts, d, a, b, _r in events if w0 - 0.05 <= ts <= w1 and a != b]
+            # The hit drone's own first reaction; if it has none (its agent is dead), the first
+            # reaction of any other drone (e.g. a dependant dropping it from the consensus).
+            detect = next((ts - w0 for ts, d in in_win if f.target in (None, d)),
+                          next((ts - w0 for ts, _d in in_win), None))
             safe_s = None
             if f.safe:
                 ks = [ids.index(i) for i in f.safe]

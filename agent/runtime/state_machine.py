@@ -175,6 +175,11 @@ class FlightStateMachine:
                 self._go(now, Phase.READY, "vehicle healthy (armable, position ok)")
             elif now - self.entered_t > self.healthy_timeout_s:
                 self._go(now, Phase.ABORTED, f"not healthy after {self.healthy_timeout_s:.0f} s")
+        elif ph is Phase.READY and vehicle.armed and vehicle.in_air:
+            # The agent (re)started while the vehicle flies (e.g. restarted by systemd after a crash;
+            # PX4's offboard-loss failsafe is holding it). A takeoff would be refused in the air:
+            # hold where it is, and a START re-joins the formation from HOLD as usual.
+            self._go(now, Phase.HOLD, "vehicle already airborne (agent restarted): holding")
         elif ph is Phase.READY:
             wants_air = mode in (CommandKind.TAKEOFF, CommandKind.START) or (self.auto_takeoff and mode is None)
             if wants_air and vehicle.healthy:

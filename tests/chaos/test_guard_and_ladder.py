@@ -16,6 +16,7 @@ from agent.chaos.bus import ChaosBus, ChaosError, ChaosSpec, check_loopback
 from agent.control.trajectory import LeaderTrajectory
 from agent.runtime.failsafe import Level
 from agent.runtime.guard import Geofence, GuardSettings, clamp, guard_setpoint
+from agent.runtime.state_machine import ActionKind
 from agent.runtime.types import CommandKind, Phase, StateMsg
 from agent.scenario import load_scenario
 from tests.agent.stepped import SteppedSwarm
@@ -208,3 +209,22 @@ async def test_chaos_bus_loss_is_seeded_and_delay_shifts_receive_time(tmp_path):
     m = StateMsg(4, 10, 1.0, (0.0,) * 3, (0.0,) * 3, Phase.FORMATION, 2, True, False)
     bus.publish("k", m)
     assert inner.sent[-1].t == 101.0
+
+
+def test_agent_restarted_mid_air_holds_then_rejoins_on_start():
+    from agent.runtime.core import AgentCore
+    from tests.agent.stepped import settings_for
+
+    scn = load_scenario(PAPER)
+    s = SteppedSwarm(scn, traj=LeaderTrajectory(kind="hover", altitude_m=10))
+    s.fly_to_formation()
+    s.run(5.0)
+    s.cores[4] = AgentCore(settings_for(scn, 4))  # a fresh process: CONNECTING, knows nothing
+    s.vehicles[4].act(ActionKind.HOLD, None)  # PX4's offboard-loss failsafe parked it
+    s.vehicles[4].reject = {ActionKind.TAKEOFF}  # as PX4 (and the SITL stub) refuse a takeoff in the air
+    s.run(0.5)
+    s.command(CommandKind.START)  # the leader re-sends its level every 0.5 s
+    assert s.run(5.0, lambda sw: sw.phases()[4] is Phase.FORMATION), s.phases()
+    assert s.vehicles[4].in_air
+    s.run(10.0)
+    assert s.error() < 0.2
