@@ -23,6 +23,7 @@ import os
 import signal
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,6 +45,9 @@ from agent.runtime.state_machine import Action, ActionKind, VehicleStatus
 from agent.runtime.types import Phase
 
 log = logging.getLogger("ddsmc.agent")
+
+STATS_WINDOW = 30_000
+"""Latency samples kept for the exit summary (10 min of 50 Hz ticks)."""
 
 
 class Notifier(Protocol):
@@ -71,9 +75,11 @@ class NullNotifier:
 class AgentStats:
     """Measured while flying; printed at exit and read by bench/bench_agent.py (via --stats FILE)."""
 
-    latency_s: list[float] = field(default_factory=list)
+    # Bounded (the newest STATS_WINDOW samples): an unbounded list grows ~0.4 MB/min per agent,
+    # which a long flight (the soak, bench/soak.py) sees as a leak.
+    latency_s: deque[float] = field(default_factory=lambda: deque(maxlen=STATS_WINDOW))
     """Own-position receipt -> setpoint handed to MAVSDK, per FORMATION tick."""
-    zenoh_oneway_s: list[float] = field(default_factory=list)
+    zenoh_oneway_s: deque[float] = field(default_factory=lambda: deque(maxlen=STATS_WINDOW))
     """Sender wall time -> receive time of neighbour/leader states (same-host clocks)."""
     watchdog_trips: int = 0
 
