@@ -177,8 +177,8 @@ def catalogue(drones: int = 5) -> list[FaultPlan]:
         FaultPlan("agent SIGKILL + restart", f"drone {leaf}: PX4 Hold within {COM_OF_LOSS_T:.0f} s; the restarted "
                   "agent reconnects mid-air and re-joins the formation", restart, target=leaf, duration_s=2.0,
                   after_s=25.0, safe=(leaf,), safe_within_s=COM_OF_LOSS_T + 0.4, final_phase={leaf: FORMATION}),
-        FaultPlan("wind step to 15 m/s", "setpoints saturate at the speed limit; formation stretches, no "
-                  "collision; recovers when the wind drops", wind15, wind_back, duration_s=8.0, after_s=10.0,
+        FaultPlan("wind step to 15 m/s", "no failsafe, no collision; the formation may stretch and "
+                  "recovers when the wind drops", wind15, wind_back, duration_s=8.0, after_s=10.0,
                   max_healthy_error_m=8.0),
         FaultPlan("clock jump on one agent", "drone 2's wall clock +1 h then back: no effect (staleness on the "
                   "receiver's monotonic clock, order by sequence)", lambda fl: fl.set_chaos(2, clock_jump_s=3600.0),
