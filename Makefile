@@ -39,5 +39,9 @@ paper: $(STAMP)
 tune: $(STAMP)
 	$(BIN)/python -m sitl.tuning configs/experiments/tuning.yaml
 
+# 9 drones for 30 minutes (not in CI): missed deadlines, memory, logs. See docs/reliability.md.
+soak: $(STAMP)
+	$(BIN)/python bench/soak.py --drones 9 --minutes 30 --out out/soak
+
 clean:
 	rm -rf $(VENV) out .pytest_cache .ruff_cache
