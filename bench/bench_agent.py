@@ -47,6 +47,7 @@ def main() -> int:
     ap.add_argument("--drones", type=int, default=9)
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--no-log", action="store_true", help="Agents without their flight log (DDSMC_LOG_DIR unset).")
     a = ap.parse_args()
     scn = with_duration(resize_scenario(load_scenario(DEFAULT_SCENARIO), a.drones), a.duration)
     out = Path(a.out or tempfile.mkdtemp(prefix="bench-agent-"))
@@ -63,6 +64,7 @@ def main() -> int:
             window["self1"] = time.process_time()
 
     rec, summary, codes, launcher = asyncio.run(_fly(scn, out, scn.seeds[0], f"bench{os.getpid()}", None,
+                                              extra_env={"DDSMC_LOG_DIR": ""} if a.no_log else None,
                                               stats=True, hook=hook))
     stats = [json.loads((out / f"stats-{i}.json").read_text()) for i in scn.ids
              if (out / f"stats-{i}.json").exists()]
@@ -97,7 +99,7 @@ def main() -> int:
         print(f"  {k:<{width}}  {v:.3f}" if isinstance(v, float) else f"  {k:<{width}}  {v}")
     path = ROOT / "bench/results.json"
     merged = json.loads(path.read_text()) if path.exists() else {}
-    merged["agent"] = res
+    merged["agent_no_log" if a.no_log else "agent"] = res
     path.write_text(json.dumps(merged, indent=2, default=str) + "\n")
     return 0 if res["landed"] and not any(codes) else 1
 

@@ -10,9 +10,15 @@ HERE = Path(__file__).resolve().parent
 
 if __name__ == "__main__":
     only = sys.argv[1:]
+    failed: list[str] = []
     for script in sorted(HERE.glob("bench_*.py")):
         if only and script.stem.removeprefix("bench_") not in only:
             continue
         print(f"== {script.name}", flush=True)
-        runpy.run_path(str(script), run_name="__main__")
-    print(f"\nresults: {HERE / 'results.json'}")
+        try:
+            runpy.run_path(str(script), run_name="__main__")
+        except SystemExit as exc:  # a bench's own exit code must not end the others
+            if exc.code not in (0, None):
+                failed.append(script.name)
+    print(f"\nresults: {HERE / 'results.json'}" + (f"; failed: {failed}" if failed else ""))
+    sys.exit(1 if failed else 0)
