@@ -83,26 +83,25 @@ class DroneController:
                      leader: tuple[FloatArray, FloatArray] | None, offsets: Mapping[int, FloatArray]) -> DroneCommand:
         """drone_errors in floats, then ScalarDDSMC: the same numbers without NumPy's per-call cost."""
         assert self.scalar is not None
-        p, q = [float(v) for v in own[0]], [float(v) for v in own[1]]
-        d_i = [float(v) for v in offsets[self.drone_id]]
+        p, q = _floats(own[0]), _floats(own[1])
+        d_i = _floats(offsets[self.drone_id])
         x = [p[0] - d_i[0], p[1] - d_i[1], p[2] - d_i[2]]
         xi_p = [0.0, 0.0, 0.0]
         eps = [0.0, 0.0, 0.0]
         sum_d = [0.0, 0.0, 0.0]
         deg = 0.0
-        for j, (pj, qj) in sorted(neighbours.items()):
-            dj = offsets[j]
+        for j, (pj_, qj_) in sorted(neighbours.items()):
+            dj, pj, qj = _floats(offsets[j]), _floats(pj_), _floats(qj_)
             for c in range(3):
-                dc = float(dj[c])
-                xi_p[c] += x[c] - (float(pj[c]) - dc)
-                eps[c] += float(qj[c])
-                sum_d[c] += dc
+                xi_p[c] += x[c] - (pj[c] - dj[c])
+                eps[c] += qj[c]
+                sum_d[c] += dj[c]
             deg += 1.0
         if leader is not None:
-            p0, q0 = leader
+            p0, q0 = _floats(leader[0]), _floats(leader[1])
             for c in range(3):
-                xi_p[c] += x[c] - float(p0[c])
-                eps[c] += float(q0[c])
+                xi_p[c] += x[c] - p0[c]
+                eps[c] += q0[c]
             deg += 1.0
         xi_q = [deg * q[c] - eps[c] for c in range(3)]
         xi_d = [deg * d_i[c] - sum_d[c] for c in range(3)]
@@ -120,3 +119,8 @@ class DroneController:
     def restore(self, snap: dict[str, Any]) -> None:
         self.law.restore(snap["law"])
         self._last_sources = frozenset(int(s) if s.isdigit() else s for s in snap["sources"])
+
+
+def _floats(v: FloatArray | list[float] | tuple[float, ...]) -> list[float]:
+    """Python floats from an array or a sequence (ndarray.tolist is the fast path)."""
+    return v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]

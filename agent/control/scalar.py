@@ -29,7 +29,9 @@ def _sig(x: float, gamma: float) -> float:
 
 
 def _finite(values: Sequence[float]) -> bool:
-    return all(math.isfinite(v) for v in values)
+    """All finite. One sum instead of a loop: NaN and ±inf propagate through it; a sum that
+    overflows (|values| near 1e308) also reads as not finite, which errs on the safe side."""
+    return math.isfinite(math.fsum(values)) if len(values) != 3 else math.isfinite(values[0] + values[1] + values[2])
 
 
 class ScalarDDSMC:
