@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from typing import Generic, TypeVar
 
 import numpy as np
 
@@ -19,9 +20,14 @@ RESTART_GAP_S = 1.0
 """A sender whose sequence number goes back but whose timestamp moved on by this much restarted."""
 
 
+M = TypeVar("M", StateMsg, LeaderMsg)
+
+
 @dataclass(frozen=True)
-class PeerSlot:
-    msg: StateMsg
+class Slot(Generic[M]):
+    """The latest message from one source and when it was received (monotonic)."""
+
+    msg: M
     recv_t: float
 
     def age(self, now: float) -> float:
@@ -33,17 +39,8 @@ class PeerSlot:
         return np.array(self.msg.position) + q * max(0.0, self.age(now)), q
 
 
-@dataclass(frozen=True)
-class LeaderSlot:
-    msg: LeaderMsg
-    recv_t: float
-
-    def age(self, now: float) -> float:
-        return now - self.recv_t
-
-    def extrapolated(self, now: float) -> tuple[np.ndarray, np.ndarray]:
-        q = np.array(self.msg.velocity)
-        return np.array(self.msg.position) + q * max(0.0, self.age(now)), q
+PeerSlot = Slot[StateMsg]
+LeaderSlot = Slot[LeaderMsg]
 
 
 def _newer(seq: int, t: float, old_seq: int, old_t: float) -> bool:
