@@ -167,6 +167,9 @@ async def _fly(scn: Scenario, out: Path, seed: int, swarm: str, progress: Any,
                extra_env: dict[str, str] | None = None, stats: bool = False,
                hook: Any = None) -> tuple[TruthRecorder, dict[str, Any], list[int], Launcher]:
     """Fly once; `hook(core, now, procs)` is called every leader tick (the bench samples CPU there)."""
+    # Absolute: the agents' configs name the scenario relative to themselves, and the agents run
+    # from the repository root (a relative --out such as the default out/demo was resolved twice).
+    out = out.resolve()
     out.mkdir(parents=True, exist_ok=True)
     (out / "configs").mkdir(exist_ok=True)
     (out / "logs").mkdir(exist_ok=True)

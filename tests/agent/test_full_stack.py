@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -14,8 +16,10 @@ pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 
 
 @pytest.mark.timeout(150)
-def test_three_drone_full_stack_flight_matches_the_batch_simulator(tmp_path):
-    res = run_demo(drones=3, duration_s=12.0, out=tmp_path, live=False)
+def test_three_drone_full_stack_flight_matches_the_batch_simulator(tmp_path, monkeypatch):
+    # A relative --out, as `make demo` uses (out/demo): it once reached the agents resolved twice.
+    monkeypatch.chdir(tmp_path.parent)
+    res = run_demo(drones=3, duration_s=12.0, out=Path(tmp_path.name), live=False)
     assert res.ok, res.reasons
     assert res.summary["landed"]
     stack, batch = res.metrics["error_at_s"], res.batch["error_at_s"]
