@@ -22,7 +22,6 @@ import json
 import logging
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -41,6 +40,7 @@ from agent.scenario import Scenario, load_scenario, parse_scenario
 from sitl.geo import DEFAULT_SWARM_ORIGIN
 from sitl.launcher import Launcher, VehicleSpec
 from sitl.metrics import ERROR_TIMES_S, flight_metrics, formation_error
+from sitl.ports import free_port_block
 from sitl.wind import Gust
 
 log = logging.getLogger("ddsmc.demo")
@@ -49,27 +49,6 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SCENARIO = ROOT / "configs/experiments/paper-gust-7.yaml"
 PAPER_GUST_7 = {"2": 1.842, "5": 0.760, "10": 0.098, "30": 0.089, "50": 0.085, "70": 0.082}
 """The paper's formation-error row for the 7 m/s gust (its table, metres)."""
-
-
-def free_port_block(count: int, start: int = 20000, stop: int = 60000, udp: bool = False) -> int:
-    """First port P such that P..P+count-1 are free on loopback (TCP, or UDP for MAVLink)."""
-    kind = socket.SOCK_DGRAM if udp else socket.SOCK_STREAM
-    rng = np.random.default_rng(os.getpid() ^ int(time.time() * 1e3))
-    for _ in range(200):
-        p = int(rng.integers(start, stop - count))
-        socks = []
-        try:
-            for k in range(count):
-                s = socket.socket(socket.AF_INET, kind)
-                socks.append(s)
-                s.bind(("127.0.0.1" if not udp else "0.0.0.0", p + k))
-            return p
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free port block")
 
 
 def resize_scenario(scn: Scenario, n: int) -> Scenario:

@@ -22,7 +22,6 @@ import argparse
 import asyncio
 import os
 import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -42,25 +41,13 @@ sys.path.insert(0, str(REPO / "bench"))
 from common import RESULTS, print_table, update_results  # noqa: E402
 
 from sitl.launcher import Launcher, line_specs  # noqa: E402
+from sitl.ports import free_port_block  # noqa: E402
 
 TICK = os.sysconf("SC_CLK_TCK")
 
 
 def free_base(n: int) -> int:
-    for base in range(31000, 60000, 97):
-        socks = []
-        try:
-            for p in range(base, base + n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("0.0.0.0", p))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free ports")
+    return free_port_block(n, 31000, 60000, udp=True)
 
 
 def cpu_seconds(pid: int) -> float:

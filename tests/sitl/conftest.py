@@ -9,34 +9,18 @@ Rules every MAVSDK test here follows (see /work/shared/library-facts.md for why)
 
 from __future__ import annotations
 
-import random
-import socket
 from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
 
 from sitl.launcher import Launcher, VehicleSpec, line_specs
+from sitl.ports import free_port_block as _free_port_block
 
 
 def free_port_block(n: int, lo: int = 30000, hi: int = 60000) -> int:
     """A base port P such that UDP ports P..P+n-1 are free right now (best effort)."""
-    rng = random.Random()
-    for _ in range(200):
-        base = rng.randrange(lo, hi - n)
-        socks: list[socket.socket] = []
-        try:
-            for p in range(base, base + n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("0.0.0.0", p))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free UDP port block")
+    return _free_port_block(n, lo, hi, udp=True)
 
 
 @pytest.fixture
