@@ -5,6 +5,9 @@
 1. N PX4-like vehicles start on the ground below their scenario start_m (sitl.launcher, calm air).
 2. One `ddsmc agent` process per drone (configs generated into OUT/configs), real MAVSDK, real
    Zenoh over loopback TCP with explicit endpoints (no scouting: parallel demos never meet).
+   With `--tls` the same over mutual TLS with the swarm ACL: a CA and one certificate per node
+   (drone-<i>, leader, ground) are made into OUT/tls by the code `ddsmc certs` uses, every endpoint
+   is `tls/127.0.0.1:PORT`, and the leader connects with its own `leader` certificate.
 3. The leader (in this process) commands TAKEOFF; when every drone hovers at the leader's altitude
    it sends START and the trajectory clock starts: formation t = 0. The scenario wind (gusts
    shifted to formation time) is switched on at that moment, as the batch simulator has it from t = 0.
@@ -33,6 +36,7 @@ import numpy as np
 import yaml
 
 from agent.config import AgentConfig, FormationSpec, MavlinkSpec, OriginSpec, TimeoutsSpec, ZenohSpec, dump_config
+from agent.io import zenoh_security as zs
 from agent.io.flight_log import new_flight_id
 from agent.leader import LeaderCore, run_leader
 from agent.runtime.types import Phase
@@ -122,15 +126,45 @@ def _shifted_wind(scn: Scenario, t0_sim: float) -> Any:
     return w.updated(gusts=tuple(Gust(g.t_s + t0_sim, g.duration_s, g.peak_mps, g.direction_deg) for g in w.gusts))
 
 
+LOOPBACK = "127.0.0.1"
+
+
 def agent_config(scn_path: Path, drone_id: int, swarm: str, mav_url: str, zenoh_base: int,
-                 neighbours: list[int], rate_hz: float) -> AgentConfig:
-    connect = [f"tcp/127.0.0.1:{zenoh_base}"] + [f"tcp/127.0.0.1:{zenoh_base + j}" for j in neighbours]
+                 neighbours: list[int], rate_hz: float, tls_dir: Path | None = None) -> AgentConfig:
+    """One drone's config; with `tls_dir` every endpoint is tls/… and the node's files are read there."""
+    scheme = "tcp" if tls_dir is None else "tls"
+    connect = [f"{scheme}/{LOOPBACK}:{zenoh_base}"] + [f"{scheme}/{LOOPBACK}:{zenoh_base + j}" for j in neighbours]
+    zenoh = ZenohSpec(listen=[f"{scheme}/{LOOPBACK}:{zenoh_base + drone_id}"], connect=connect)
+    if tls_dir is not None:
+        zenoh = zenoh.model_copy(update={"tls_dir": str(tls_dir)})
     return AgentConfig(
         swarm=swarm, drone_id=drone_id, mavlink=MavlinkSpec(url=mav_url, connect_timeout_s=30),
         origin=OriginSpec(lat_deg=DEFAULT_SWARM_ORIGIN[0], lon_deg=DEFAULT_SWARM_ORIGIN[1],
                           alt_m=DEFAULT_SWARM_ORIGIN[2]),
-        zenoh=ZenohSpec(listen=[f"tcp/127.0.0.1:{zenoh_base + drone_id}"], connect=connect),
-        rate_hz=rate_hz, timeouts=TimeoutsSpec(), formation=FormationSpec(scenario=str(scn_path)))
+        zenoh=zenoh, rate_hz=rate_hz, timeouts=TimeoutsSpec(), formation=FormationSpec(scenario=str(scn_path)))
+
+
+def leader_zenoh(zenoh_base: int, tls_dir: Path | None = None) -> ZenohSpec:
+    """The leader listens on the block's base port; the agents dial it (same scheme as theirs)."""
+    if tls_dir is None:
+        return ZenohSpec(listen=[f"tcp/{LOOPBACK}:{zenoh_base}"])
+    return ZenohSpec(listen=[f"tls/{LOOPBACK}:{zenoh_base}"], tls_dir=str(tls_dir))
+
+
+def make_demo_certificates(tls_dir: Path, swarm: str, drone_ids: list[int] | tuple[int, ...]) -> dict[str, Path]:
+    """The swarm CA and every node's certificate, exactly as `ddsmc certs --out tls_dir` makes them.
+
+    Every node gets 127.0.0.1 in its SANs: the nodes dial tls/127.0.0.1:PORT and verify the listener's
+    name on connect, as in the field. A fresh CA each run (`force`): the swarm name, which the ACL is
+    built from, changes with every demo, and a demo CA must not outlive its demo. The CA key stays in
+    tls_dir because the whole demo is one machine; on a real swarm it never leaves the ground station.
+    """
+    hosts = {cn: [LOOPBACK] for cn in zs.swarm_common_names(drone_ids)}
+    written = zs.write_swarm_certificates(tls_dir, swarm, drone_ids, hosts=hosts, force=True)
+    # Same reference file `ddsmc certs` writes: what every node enforces, for reading or a zenohd.
+    (tls_dir / "access_control.json5").write_text(zs.to_json5({"access_control": zs.access_control_config(
+        swarm, drone_ids)}))
+    return written
 
 
 @dataclass
@@ -144,8 +178,11 @@ class DemoResult:
 
 async def _fly(scn: Scenario, out: Path, seed: int, swarm: str, progress: Any,
                extra_env: dict[str, str] | None = None, stats: bool = False,
-               hook: Any = None) -> tuple[TruthRecorder, dict[str, Any], list[int], Launcher]:
-    """Fly once; `hook(core, now, procs)` is called every leader tick (the bench samples CPU there)."""
+               hook: Any = None, tls: bool = False) -> tuple[TruthRecorder, dict[str, Any], list[int], Launcher]:
+    """Fly once; `hook(core, now, procs)` is called every leader tick (the bench samples CPU there).
+
+    With `tls` the swarm talks mutual TLS + ACL with certificates made into OUT/tls (see module doc).
+    """
     # Absolute: the agents' configs name the scenario relative to themselves, and the agents run
     # from the repository root (a relative --out such as the default out/demo was resolved twice).
     out = out.resolve()
@@ -156,6 +193,9 @@ async def _fly(scn: Scenario, out: Path, seed: int, swarm: str, progress: Any,
     scn_path.write_text(yaml.safe_dump(scn.model_dump(mode="json", exclude_none=True), sort_keys=False))
     n = len(scn.drones)
     ids = scn.ids
+    tls_dir = out / "tls" if tls else None
+    if tls_dir is not None:
+        make_demo_certificates(tls_dir, swarm, ids)
     mav_base = free_port_block(max(ids), udp=True)
     zenoh_base = free_port_block(max(ids) + 1)
     leader_start = scn.leader_start_m()
@@ -171,7 +211,7 @@ async def _fly(scn: Scenario, out: Path, seed: int, swarm: str, progress: Any,
     try:
         for d in scn.drones:
             cfg = agent_config(scn_path, d.id, swarm, launcher.url_of(d.id), zenoh_base, list(d.neighbours),
-                               scn.rate_hz)
+                               scn.rate_hz, tls_dir)
             cpath = out / "configs" / f"drone-{d.id}.yaml"
             cpath.write_text(dump_config(cfg))
             cmd = [sys.executable, "-m", "agent.cli", "agent", "--config", str(cpath)]
@@ -197,7 +237,7 @@ async def _fly(scn: Scenario, out: Path, seed: int, swarm: str, progress: Any,
                     log.error("agent %d exited with %d (see %s)", ids[k], p.returncode,
                               out / "logs" / f"agent-{ids[k]}.log")
 
-        zspec = ZenohSpec(listen=[f"tcp/127.0.0.1:{zenoh_base}"])
+        zspec = leader_zenoh(zenoh_base, tls_dir)
         summary = await run_leader(scn, swarm, zspec, on_tick=on_tick, up_timeout_s=60.0 + 5 * n)
         return rec, summary, _stop_agents(procs), launcher
     finally:
@@ -234,7 +274,9 @@ def _metrics(scn: Scenario, rec: TruthRecorder, seed: int) -> dict[str, Any]:
 
 
 def run_demo(drones: int = 5, scenario: str | Path | None = None, out: str | Path = "out/demo",
-             duration_s: float | None = None, batch: bool = True, live: bool = True) -> DemoResult:
+             duration_s: float | None = None, batch: bool = True, live: bool = True, tls: bool = False,
+             hook: Any = None) -> DemoResult:
+    """Fly the demo and print the table; `tls` secures Zenoh, `hook` goes to `_fly` (tests use it)."""
     from rich.console import Console
 
     console = Console()
@@ -261,7 +303,9 @@ def run_demo(drones: int = 5, scenario: str | Path | None = None, out: str | Pat
 
     console.print(f"demo: {len(scn.drones)} SITL vehicles + {len(scn.drones)} agent processes + leader, "
                   f"scenario {scn.name}, {scn.duration_s:.0f} s of formation, out {out}")
-    rec, summary, codes, _ = asyncio.run(_fly(scn, out, seed, swarm, progress))
+    if tls:
+        console.print(f"zenoh: mutual TLS + access control, swarm CA and node certificates in {out / 'tls'}")
+    rec, summary, codes, _ = asyncio.run(_fly(scn, out, seed, swarm, progress, hook=hook, tls=tls))
     metrics = _metrics(scn, rec, seed)
     bm = None
     if batch:
@@ -329,4 +373,5 @@ def print_table(console: Any, scn: Scenario, metrics: dict[str, Any], batch: dic
         console.print(line)
 
 
-__all__ = ["DemoResult", "Phase", "free_port_block", "resize_scenario", "run_demo"]
+__all__ = ["DemoResult", "Phase", "agent_config", "free_port_block", "leader_zenoh", "make_demo_certificates",
+           "resize_scenario", "run_demo"]

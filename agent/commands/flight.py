@@ -73,11 +73,13 @@ def register(app: typer.Typer) -> None:
         out: str = typer.Option("out/demo", "--out", help="Output directory (metrics.json, logs, configs)."),
         duration: float | None = typer.Option(None, "--duration", help="Shorten the formation flight (s)."),
         no_batch: bool = typer.Option(False, "--no-batch", help="Skip the batch-simulator comparison."),
+        tls: bool = typer.Option(False, "--tls", help="Zenoh over mutual TLS with the swarm ACL (certificates "
+                                 "made into OUT/tls, as `ddsmc certs` makes them)."),
         log_level: str = typer.Option("warning", "--log-level"),
     ) -> None:
         """Full stack: N SITL vehicles, N agent processes, the leader; prints the error table."""
         from agent.demo import run_demo
 
         _logging(log_level)
-        res = run_demo(drones=drones, scenario=scenario, out=out, duration_s=duration, batch=not no_batch)
+        res = run_demo(drones=drones, scenario=scenario, out=out, duration_s=duration, batch=not no_batch, tls=tls)
         raise typer.Exit(0 if res.ok else 1)
