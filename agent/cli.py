@@ -7,18 +7,19 @@ Subcommands live next to what they drive and register themselves here:
   config, certs       agent/commands/deploy.py      (field deployment)
   dashboard, replay   agent/commands/observe.py     (live Rerun dashboard, flight replay)
   chaos               agent/commands/chaos.py       (the fault catalogue in full-stack SITL)
+  identify            agent/commands/identify.py    (fit a vehicle's velocity loop from a short flight)
 """
 
 from __future__ import annotations
 
 import typer
 
-from agent.commands import chaos, deploy, experiment, flight, observe
+from agent.commands import chaos, deploy, experiment, flight, identify, observe
 
 app = typer.Typer(no_args_is_help=True, add_completion=False,
                   help="ddsmc-swarm: quadrotor swarm formation flight with the DDSMC controller.")
 
-for module in (experiment, flight, deploy, observe, chaos):
+for module in (experiment, flight, deploy, observe, chaos, identify):
     module.register(app)
 
 

@@ -12,12 +12,6 @@ from __future__ import annotations
 import asyncio
 import itertools
 import json
-import os
-import shutil
-import signal
-import socket
-import subprocess
-import time
 from collections.abc import Iterator
 from dataclasses import asdict
 from pathlib import Path
@@ -25,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import free_port_block
+from px4_runner import px4_available, px4_instances
 from px4_scenario import Record, fly
 
 from sitl.launcher import Launcher, line_specs
@@ -32,12 +27,11 @@ from sitl.plant import PlantParams, PointMassPlant
 from sitl.vehicle import FlightMode
 
 REPO = Path(__file__).resolve().parents[2]
-PX4_DIR = REPO / ".." / "shared" / "px4-sitl"
 
 pytestmark = [
     pytest.mark.px4,
     pytest.mark.sitl,
-    pytest.mark.skipif(not (PX4_DIR / "bin" / "px4").exists(), reason="no ../shared/px4-sitl here"),
+    pytest.mark.skipif(not px4_available(), reason="no ../shared/px4-sitl here"),
 ]
 
 KNOWN_DIFFERENCES = {
@@ -52,70 +46,14 @@ KNOWN_MODE_DIFFERENCES = {
 }
 
 
-def _port_free(port: int) -> bool:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("0.0.0.0", port))
-        return True
-    except OSError:
-        return False
-    finally:
-        s.close()
-
-
-def _pick_instance() -> int:
-    # Instances 1..9 (PX4 maps > 9 onto one shared port); skip any another run is using.
-    for i in range(9, 0, -1):
-        ports = (14540 + i, 14580 + i, 18570 + i, 19450 + i, 14280 + i, 13030 + i)
-        if not Path(f"/tmp/px4_lock-{i}").exists() and all(_port_free(p) for p in ports):
-            return i
-    pytest.skip("no free PX4 SITL instance slot")
-
-
 @pytest.fixture(scope="module")
 def px4(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, int]]:
-    """One real PX4 SITL+SIH instance; yields (MAVSDK url, udp port)."""
-    root = tmp_path_factory.mktemp("px4")
-    # The shared folder is read-only and its px4-* command aliases are plain files: build a bin
-    # folder with the binary and real symlinks, which is what PX4's startup scripts expect.
-    bindir = root / "bin"
-    bindir.mkdir()
-    shutil.copy2(PX4_DIR / "bin" / "px4", bindir / "px4")
-    (bindir / "px4").chmod(0o755)
-    for f in (PX4_DIR / "bin").iterdir():
-        if f.name.startswith("px4-"):
-            if f.name.endswith(".sh"):
-                shutil.copy2(f, bindir / f.name)
-            else:
-                (bindir / f.name).symlink_to("px4")
-    inst = _pick_instance()
-    work = root / f"w{inst}"
-    work.mkdir()
-    log = root / "px4.log"
-    env = {**os.environ, "HEADLESS": "1", "PX4_SIM_MODEL": "sihsim_quadx", "PX4_SIMULATOR": "sihsim"}
-    with log.open("w") as out:
-        proc = subprocess.Popen([str(bindir / "px4"), "-i", str(inst), "-d", str(PX4_DIR.resolve() / "etc")],
-                                cwd=work, env=env, stdout=out, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL, start_new_session=True)
+    """One real PX4 SITL+SIH instance at PX4's default home; yields (MAVSDK url, udp port)."""
     try:
-        for _ in range(200):
-            if "Ready for takeoff" in log.read_text(errors="replace"):
-                break
-            if proc.poll() is not None:
-                pytest.fail(f"PX4 exited: {log.read_text(errors='replace')[-2000:]}")
-            time.sleep(0.1)
-        else:
-            pytest.fail("PX4 SITL not ready within 20 s")
-        yield f"udpin://0.0.0.0:{14540 + inst}", 14540 + inst
-    finally:
-        os.killpg(proc.pid, signal.SIGTERM)
-        try:
-            proc.wait(5)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(5)
-        for leftover in (f"/tmp/px4-sock-{inst}", f"/tmp/px4_lock-{inst}"):
-            Path(leftover).unlink(missing_ok=True)
+        with px4_instances(tmp_path_factory.mktemp("px4"), [None]) as (inst,):
+            yield inst.url, inst.port
+    except LookupError as e:
+        pytest.skip(str(e))
 
 
 @pytest.fixture(scope="module")
