@@ -46,6 +46,8 @@ class LeaderCore:
     """Monotonic time at which the trajectory started (formation t = 0)."""
     mode: CommandKind | None = None
     phases: dict[int, Phase] = field(default_factory=dict)
+    states: dict[int, StateMsg] = field(default_factory=dict)
+    """Each drone's latest state message (its own estimate): what a ground observer can see."""
     landed_at: float | None = None
     _seq: int = 0
     _last_mode_t: float = -1e9
@@ -60,6 +62,7 @@ class LeaderCore:
     def on_state(self, msg: StateMsg) -> None:
         if msg.drone_id in self.ids:
             self.phases[msg.drone_id] = msg.flight_state
+            self.states[msg.drone_id] = msg
 
     def trajectory_t(self, now: float) -> float:
         return -1.0 if self.t0 is None else now - self.t0
