@@ -66,6 +66,7 @@ class DDSMCGains:
     eso_limit: float = 5.0
     eso_lag_s: float = 0.3    # s, velocity-loop lag used by the observer's and estimator's data model (0: one-step)
     eso_freeze_saturated: bool = True
+    eso_order: int = 2        # 1: Eq. 20 (first-order on the increment); 2: linear ESO on the output (observer.py)
     learn_gate_m: float | None = 0.25  # m: the ESO learns only while |ξ_p|/l̄ is below this (None: always)
     gate_estimator: bool = True       # the same gate (and saturation freeze) for the PJM estimator
     # switching law (Eq. 24); position-row values are rates (scaled by Ts), velocity-row per step
@@ -120,7 +121,7 @@ class DDSMC:
         self.delta = np.full(6, g.delta)
         self.observer = ExtendedStateObserver(
             ObserverGains(h_p=g.h_p, h_q=g.h_q, include_delta=g.eso_include_delta, limit=g.eso_limit,
-                          enabled=g.eso, lag_s=g.eso_lag_s), m, self.delta, dt)
+                          enabled=g.eso, lag_s=g.eso_lag_s, order=g.eso_order), m, self.delta, dt)
         self.surface = IntegralSlidingSurface(
             SlidingGains(k1=(g.k1p * dt, g.k1q), k2=(g.k2p * dt, g.k2q), gamma1=g.gamma1,
                          lambda_s=(g.lambda_sp * dt, g.lambda_sq), boundary=g.boundary,

@@ -83,28 +83,42 @@ class DroneController:
                      leader: tuple[FloatArray, FloatArray] | None, offsets: Mapping[int, FloatArray]) -> DroneCommand:
         """drone_errors in floats, then ScalarDDSMC: the same numbers without NumPy's per-call cost."""
         assert self.scalar is not None
-        p, q = _floats(own[0]), _floats(own[1])
-        d_i = _floats(offsets[self.drone_id])
-        x = [p[0] - d_i[0], p[1] - d_i[1], p[2] - d_i[2]]
-        xi_p = [0.0, 0.0, 0.0]
-        eps = [0.0, 0.0, 0.0]
-        sum_d = [0.0, 0.0, 0.0]
+        # Channels unrolled and sums kept in the order drone_errors uses (sorted ids, then the
+        # leader), so the result is the vectorised path's to the last bit of each sum.
+        px, py, pz = _floats(own[0])
+        qx, qy, qz = _floats(own[1])
+        di0, di1, di2 = _floats(offsets[self.drone_id])
+        x0, x1, x2 = px - di0, py - di1, pz - di2
+        xp0 = xp1 = xp2 = e0 = e1 = e2 = sd0 = sd1 = sd2 = 0.0
         deg = 0.0
         for j, (pj_, qj_) in sorted(neighbours.items()):
-            dj, pj, qj = _floats(offsets[j]), _floats(pj_), _floats(qj_)
-            for c in range(3):
-                xi_p[c] += x[c] - (pj[c] - dj[c])
-                eps[c] += qj[c]
-                sum_d[c] += dj[c]
+            d0, d1, d2 = _floats(offsets[j])
+            pj0, pj1, pj2 = _floats(pj_)
+            qj0, qj1, qj2 = _floats(qj_)
+            xp0 += x0 - (pj0 - d0)
+            xp1 += x1 - (pj1 - d1)
+            xp2 += x2 - (pj2 - d2)
+            e0 += qj0
+            e1 += qj1
+            e2 += qj2
+            sd0 += d0
+            sd1 += d1
+            sd2 += d2
             deg += 1.0
         if leader is not None:
-            p0, q0 = _floats(leader[0]), _floats(leader[1])
-            for c in range(3):
-                xi_p[c] += x[c] - p0[c]
-                eps[c] += q0[c]
+            l0, l1, l2 = _floats(leader[0])
+            v0, v1, v2 = _floats(leader[1])
+            xp0 += x0 - l0
+            xp1 += x1 - l1
+            xp2 += x2 - l2
+            e0 += v0
+            e1 += v1
+            e2 += v2
             deg += 1.0
-        xi_q = [deg * q[c] - eps[c] for c in range(3)]
-        xi_d = [deg * d_i[c] - sum_d[c] for c in range(3)]
+        xi_p = [xp0, xp1, xp2]
+        eps = [e0, e1, e2]
+        xi_q = [deg * qx - e0, deg * qy - e1, deg * qz - e2]
+        xi_d = [deg * di0 - sd0, deg * di1 - sd1, deg * di2 - sd2]
         sources = frozenset([*neighbours.keys(), *(["leader"] if leader is not None else [])])
         if sources != self._last_sources:
             self.scalar.reset_history()

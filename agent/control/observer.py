@@ -19,6 +19,18 @@ looks like a disturbance during every transient, and an integrating observer win
 (measured: a 5x longer settling). With the lag in the predictor, d̂ learns only what the lag
 does not explain: wind, drag and gain errors. The lag needs no model accuracy to help: at 2x
 the true value it still removes most of the transient innovation (docs/controller.md).
+
+`order` (beyond the paper): 1 is Eq. 20, a first-order filter of the innovation ν = y - ŷ. The
+position row's y is a position *difference* over one sample, so 1 cm of sensor noise reads as
+~0.7 m/s of innovation, and a first-order observer passes h/Ts of it (flat, up to Nyquist) into
+d̂ and so into the setpoint. `order = 2` is the standard linear ESO on the accumulated output
+(output and disturbance as states, both poles at 1 - h): with w the observer's output residual,
+
+    w(k) = (1 - β1) w(k-1) + ν(k),    d̂(k) = d̂(k-1) + β2 w(k),    β1 = 2h - h², β2 = h²,
+
+which is Eq. 20 again for β1 = 1, β2 = h. The same bandwidth, but sensor noise reaches d̂
+through a second integration (roll-off instead of a flat h/Ts), so the observer can be fast
+without injecting noise. Measured in docs/controller.md (ablation "first-order ESO").
 """
 
 from __future__ import annotations
@@ -39,6 +51,7 @@ class ObserverGains:
     limit: float = 5.0
     enabled: bool = True
     lag_s: float = 0.0
+    order: int = 1
 
 
 class ExtendedStateObserver:
@@ -48,13 +61,19 @@ class ExtendedStateObserver:
         self.gains = gains
         self.m = m
         self._alpha = 1.0 if gains.lag_s <= 0 else dt / (gains.lag_s + dt)
+        if gains.order not in (1, 2):
+            raise ValueError("observer order must be 1 or 2")
         self.H = np.array([gains.h_p] * 3 + [gains.h_q] * 3)
+        # Order 2: both poles at 1 - h (see the module docstring).
+        self.beta1 = 2.0 * self.H - self.H * self.H
+        self.beta2 = self.H * self.H
         self.delta = delta if gains.include_delta else np.zeros(6)
         self.reset()
 
     def reset(self) -> None:
         self.d_hat = np.zeros((self.m, 6))
         self.u_lag = np.zeros((self.m, 6))
+        self.w = np.zeros((self.m, 6))
 
     def update(self, y_norm: FloatArray, u_prev: FloatArray, phi_prev: FloatArray, mask: FloatArray) -> FloatArray:
         """Correct d̂ with the innovation of the one-step prediction made at k-1 (where mask is true)."""
@@ -65,13 +84,19 @@ class ExtendedStateObserver:
             u_prev = self.u_lag
         y_pred = (phi_prev + self.delta) * u_prev + self.d_hat
         lim = self.gains.limit
-        d_new = np.minimum(np.maximum(self.d_hat + self.H * (y_norm - y_pred), -lim), lim)
+        if self.gains.order == 2:
+            w = (1.0 - self.beta1) * self.w + (y_norm - y_pred)
+            d_new = np.minimum(np.maximum(self.d_hat + self.beta2 * w, -lim), lim)
+            self.w = np.where(mask, w, self.w)
+        else:
+            d_new = np.minimum(np.maximum(self.d_hat + self.H * (y_norm - y_pred), -lim), lim)
         self.d_hat = np.where(mask, d_new, self.d_hat)
         return self.d_hat
 
     def snapshot(self) -> dict[str, FloatArray]:
-        return {"d_hat": self.d_hat.copy(), "u_lag": self.u_lag.copy()}
+        return {"d_hat": self.d_hat.copy(), "u_lag": self.u_lag.copy(), "w": self.w.copy()}
 
     def restore(self, snap: dict[str, FloatArray]) -> None:
         self.d_hat = snap["d_hat"].copy()
         self.u_lag = snap["u_lag"].copy()
+        self.w = snap["w"].copy() if "w" in snap else np.zeros_like(self.d_hat)

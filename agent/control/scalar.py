@@ -55,6 +55,11 @@ class ScalarDDSMC:
         self._alpha_o = 1.0 if g.eso_lag_s <= 0 else dt / (g.eso_lag_s + dt)
         self._lam_alpha = 1.0 if g.lam_filter_s <= 0 else dt / (g.lam_filter_s + dt)
         self._H = [g.h_p] * 3 + [g.h_q] * 3
+        if g.eso_order not in (1, 2):
+            raise ValueError("observer order must be 1 or 2")
+        self._eso2 = g.eso_order == 2
+        self._beta1 = [2.0 * h - h * h for h in self._H]  # order 2: both poles at 1 - h (observer.py)
+        self._beta2 = [h * h for h in self._H]
         self._delta_o = g.delta if g.eso_include_delta else 0.0
         self._K1 = [g.k1p * dt] * 3 + [g.k1q] * 3
         self._K2 = [g.k2p * dt] * 3 + [g.k2q] * 3
@@ -64,6 +69,25 @@ class ScalarDDSMC:
         self._B2 = [g.b2p * dt] * 3 + [g.b2q] * 3
         self._use_b1 = any(self._B1)
         self._use_b2 = any(self._B2)
+        # Everything step() reads per sample, hoisted out of the frozen gains (attribute lookups
+        # on a dataclass are a measurable share of a 20 µs step).
+        self._k1p, self._k1q = g.k1p * dt, g.k1q
+        self._k2p, self._k2q, self._gamma1 = g.k2p * dt, g.k2q, g.gamma1
+        self._lam = g.lam
+        self._gate_m = g.learn_gate_m
+        self._freeze_sat = g.eso_freeze_saturated
+        self._gate_est = g.gate_estimator
+        self._adapt = g.adapt
+        self._eso = g.eso
+        self._eso_limit = g.eso_limit
+        self._s_limit = g.s_limit
+        self._delta = g.delta
+        self._delta_eq = g.delta_in_equivalent
+        self._switching = g.switching
+        self._model_command = g.model_input == "command"
+        self._adapt_rows = tuple(c for c in range(6) if self._rows[c])
+        self._vmax = self.limits.max_speed_mps
+        self._vmax_z = self.limits.max_vertical_speed_mps
         self.reset()
 
     # -- lifecycle ----------------------------------------------------------------------------
@@ -71,7 +95,7 @@ class ScalarDDSMC:
         z6 = [0.0] * 6
         self.phi = [1.0] * 6
         self._y_f, self._u_f, self._u_lag = z6[:], z6[:], z6[:]
-        self.d_hat, self._u_lag_o = z6[:], z6[:]
+        self.d_hat, self._u_lag_o, self._w = z6[:], z6[:], z6[:]
         self._acc, self._e0 = z6[:], z6[:]
         self._active = False
         self.reset_history()
@@ -91,81 +115,106 @@ class ScalarDDSMC:
     # -- one sample -----------------------------------------------------------------------------
     def step(self, xi_p: Vec, xi_q: Vec, eps: Vec, deg: float, xi_d: Vec
              ) -> tuple[Vec, bool, bool, dict[str, Vec]]:
-        """(command, valid, saturated, diagnostics) for one drone; inputs are 3-sequences and l̄."""
-        g, dt = self.gains, self.dt
-        ok = _finite(xi_p) and _finite(xi_q) and _finite(eps) and math.isfinite(deg) and _finite(xi_d) and deg > 0
-        if not ok:
-            xi_p = xi_q = eps = xi_d = [0.0, 0.0, 0.0]
-            deg = 1.0
-        phi0 = [dt * deg] * 3 + [deg] * 3
-        xi = [*xi_p, *xi_q]
-        lam_l = g.lam / deg
-        ef_old = self._eps_f
-        a = self._lam_alpha
-        eps_f = [ef_old[c] + a * (eps[c] - ef_old[c]) for c in range(3)] if self._have_prev else list(eps)
-        motion = [xi_p[c] + xi_d[c] for c in range(3)] + [xi_q[c] + lam_l * ef_old[c] for c in range(3)]
-        hist = self._have_prev and ok and deg == self._prev_deg
-        pm, pe = self._prev_motion, self._prev_eps
-        y_n = [((motion[c] - pm[c]) + dt * pe[c]) / phi0[c] if c < 3 else (motion[c] - pm[c]) / phi0[c]
-               for c in range(6)]
-        if g.learn_gate_m is not None:
-            gate = xi_p[0] * xi_p[0] + xi_p[1] * xi_p[1] + xi_p[2] * xi_p[2] < (g.learn_gate_m * deg) ** 2
-            eso_mask = hist and gate
-        else:
-            eso_mask = hist
-        if g.eso_freeze_saturated:
-            eso_mask = eso_mask and not self._sat_prev
-        est_mask = eso_mask if g.gate_estimator else hist
-        if hist:
-            self._estimate(y_n, xi, phi0, est_mask)
-            self._observe(y_n, eso_mask)
-        phi, d_hat = self.phi, self.d_hat
+        """(command, valid, saturated, diagnostics) for one drone; inputs are 3-sequences and l̄.
 
-        e = [-x for x in xi]
-        K1, K2 = self._K1, self._K2
-        if self._use_k2:
-            reaching = [K1[c] * e[c] + K2[c] * _sig(e[c], g.gamma1) for c in range(6)]
+        Written channel by channel (the six channels unrolled, each row's gains hoisted into
+        locals in __init__): at one drone the cost is CPython's per-operation overhead, and list
+        comprehensions over range(6) with indexing cost about twice as much as the same
+        arithmetic spelled out. The operations and their order are those of ddsmc.py.
+        """
+        dt = self.dt
+        px, py, pz = xi_p
+        qx, qy, qz = xi_q
+        ex, ey, ez = eps
+        dx, dy, dz = xi_d
+        isfinite = math.isfinite
+        # Row-wise finiteness (a sum propagates NaN and ±inf), as _finite does.
+        ok = (isfinite(px + py + pz) and isfinite(qx + qy + qz) and isfinite(ex + ey + ez) and isfinite(deg)
+              and isfinite(dx + dy + dz) and deg > 0)
+        if not ok:
+            px = py = pz = qx = qy = qz = ex = ey = ez = dx = dy = dz = 0.0
+            deg = 1.0
+        f0 = dt * deg  # Φ0 of the position row; the velocity row's is l̄ itself
+        xi = [px, py, pz, qx, qy, qz]
+        lam_l = self._lam / deg
+        ef0, ef1, ef2 = self._eps_f
+        have_prev = self._have_prev
+        if have_prev:
+            a = self._lam_alpha
+            eps_f = [ef0 + a * (ex - ef0), ef1 + a * (ey - ef1), ef2 + a * (ez - ef2)]
         else:
-            reaching = [K1[c] * e[c] for c in range(6)]
+            eps_f = [ex, ey, ez]
+        motion = [px + dx, py + dy, pz + dz, qx + lam_l * ef0, qy + lam_l * ef1, qz + lam_l * ef2]
+        if have_prev and ok and deg == self._prev_deg:
+            pm, pe = self._prev_motion, self._prev_eps
+            y_n = [((motion[0] - pm[0]) + dt * pe[0]) / f0, ((motion[1] - pm[1]) + dt * pe[1]) / f0,
+                   ((motion[2] - pm[2]) + dt * pe[2]) / f0, (motion[3] - pm[3]) / deg,
+                   (motion[4] - pm[4]) / deg, (motion[5] - pm[5]) / deg]
+            gate_m = self._gate_m
+            eso_mask = gate_m is None or px * px + py * py + pz * pz < (gate_m * deg) ** 2
+            if self._freeze_sat and self._sat_prev:
+                eso_mask = False
+            if self._adapt and (eso_mask or not self._gate_est):
+                self._estimate(y_n, xi, f0, deg)
+            if eso_mask and self._eso:
+                self._observe(y_n)
+        phi, d_hat = self.phi, self.d_hat
+        f0q = deg
+
+        # Reaching term K1 e + K2 sig(e)^γ1 with e = -ξ.
+        k1p, k1q = self._k1p, self._k1q
+        if self._use_k2:
+            k2p, k2q, g1 = self._k2p, self._k2q, self._gamma1
+            reaching = [k1p * -px + k2p * _sig(-px, g1), k1p * -py + k2p * _sig(-py, g1),
+                        k1p * -pz + k2p * _sig(-pz, g1), k1q * -qx + k2q * _sig(-qx, g1),
+                        k1q * -qy + k2q * _sig(-qy, g1), k1q * -qz + k2q * _sig(-qz, g1)]
+        else:
+            reaching = [k1p * -px, k1p * -py, k1p * -pz, k1q * -qx, k1q * -qy, k1q * -qz]
         if not self._active:
-            self._e0 = e[:]
+            self._e0 = [-px, -py, -pz, -qx, -qy, -qz]
             self._active = True
-        lim = g.s_limit
-        s = [min(max(e[c] - self._e0[c] + self._acc[c], -lim), lim) for c in range(6)]
-        dyd = [dt * eps[c] for c in range(3)] + [lam_l * (eps_f[c] - ef_old[c]) for c in range(3)]
-        delta = g.delta
-        u_eq = [0.0] * 6
-        u_sw = [0.0] * 6
-        for c in range(6):
-            denom = phi0[c] * (phi[c] + delta) if g.delta_in_equivalent else phi0[c] * phi[c]
-            u_eq[c] = (dyd[c] + reaching[c]) / denom - d_hat[c] / phi[c]
-            if g.switching:
-                sw = self._lam_s[c] * min(max(s[c] / g.boundary, -1.0), 1.0)
-                if self._use_b1:
-                    sw = sw + self._B1[c] * s[c]
-                if self._use_b2:
-                    sw = sw + self._B2[c] * _sig(s[c], g.gamma2)
-                u_sw[c] = sw / (phi0[c] * (phi[c] + delta))
-        u = [u_eq[c] + u_sw[c] for c in range(6)]
+        e0, acc, lim = self._e0, self._acc, self._s_limit
+        s = [min(max(-px - e0[0] + acc[0], -lim), lim), min(max(-py - e0[1] + acc[1], -lim), lim),
+             min(max(-pz - e0[2] + acc[2], -lim), lim), min(max(-qx - e0[3] + acc[3], -lim), lim),
+             min(max(-qy - e0[4] + acc[4], -lim), lim), min(max(-qz - e0[5] + acc[5], -lim), lim)]
+        dyd = [dt * ex, dt * ey, dt * ez, lam_l * (eps_f[0] - ef0), lam_l * (eps_f[1] - ef1),
+               lam_l * (eps_f[2] - ef2)]
+        p0, p1, p2, p3, p4, p5 = phi
+        delta = self._delta
+        if self._delta_eq:
+            dens = (f0 * (p0 + delta), f0 * (p1 + delta), f0 * (p2 + delta),
+                    f0q * (p3 + delta), f0q * (p4 + delta), f0q * (p5 + delta))
+        else:
+            dens = (f0 * p0, f0 * p1, f0 * p2, f0q * p3, f0q * p4, f0q * p5)
+        u_eq = [(dyd[0] + reaching[0]) / dens[0] - d_hat[0] / p0, (dyd[1] + reaching[1]) / dens[1] - d_hat[1] / p1,
+                (dyd[2] + reaching[2]) / dens[2] - d_hat[2] / p2, (dyd[3] + reaching[3]) / dens[3] - d_hat[3] / p3,
+                (dyd[4] + reaching[4]) / dens[4] - d_hat[4] / p4, (dyd[5] + reaching[5]) / dens[5] - d_hat[5] / p5]
+        if self._switching:
+            u_sw = self._switch(s, phi, f0, f0q)
+            u = [u_eq[0] + u_sw[0], u_eq[1] + u_sw[1], u_eq[2] + u_sw[2],
+                 u_eq[3] + u_sw[3], u_eq[4] + u_sw[4], u_eq[5] + u_sw[5]]
+        else:
+            u_sw = [0.0] * 6
+            u = [u_eq[0] + 0.0, u_eq[1] + 0.0, u_eq[2] + 0.0, u_eq[3] + 0.0, u_eq[4] + 0.0, u_eq[5] + 0.0]
         vx, vy, vz = u[0] + u[3], u[1] + u[4], u[2] + u[5]
         h = math.sqrt(vx * vx + vy * vy)
-        scale = min(1.0, self.limits.max_speed_mps / max(h, 1e-12))
-        vmax_z = self.limits.max_vertical_speed_mps
+        scale = min(1.0, self._vmax / max(h, 1e-12))
+        vmax_z = self._vmax_z
         command = [vx * scale, vy * scale, min(max(vz, -vmax_z), vmax_z)]
         saturated = scale < 1.0 or abs(vz) > vmax_z
-        ok = ok and _finite(command)
-        u_model = [*command, *u[3:]] if g.model_input == "command" else u
+        ok = ok and isfinite(command[0] + command[1] + command[2])
         if ok:
-            acc = self._acc
-            self._acc = acc[:] if saturated else [acc[c] + reaching[c] for c in range(6)]
+            if not saturated:
+                self._acc = [acc[0] + reaching[0], acc[1] + reaching[1], acc[2] + reaching[2],
+                             acc[3] + reaching[3], acc[4] + reaching[4], acc[5] + reaching[5]]
             self._prev_motion = motion
-            self._prev_eps = list(eps)
+            self._prev_eps = [ex, ey, ez]
             self._eps_f = eps_f
             self._prev_deg = deg
             self._u_prev2 = self._u_prev
-            self._u_prev = u_model
+            self._u_prev = [*command, u[3], u[4], u[5]] if self._model_command else u
             self._xi_prev = xi
-            self._phi_prev = phi[:]
+            self._phi_prev = phi
         else:
             command = [0.0, 0.0, 0.0]
         self._sat_prev = saturated
@@ -173,12 +222,26 @@ class ScalarDDSMC:
         return command, ok, saturated, {"xi": xi, "phi": phi[:], "d_hat": d_hat[:], "s": s, "u_sw": u_sw,
                                         "u_eq": u_eq}
 
-    def _estimate(self, y: Vec, xi: Vec, phi0: Vec, mask: bool) -> None:
+    def _switch(self, s: Vec, phi: Vec, f0: float, f0q: float) -> Vec:
+        """Eq. 24 before the sum: (λ_s sat(s/φ_b) + B1 s + B2 sig(s)^γ2) / (Φ0 (Φ̂ + δ))."""
         g = self.gains
-        if not g.adapt or not mask:
-            return
+        out = [0.0] * 6
+        delta, b = g.delta, g.boundary
+        for c in range(6):
+            sw = self._lam_s[c] * min(max(s[c] / b, -1.0), 1.0)
+            if self._use_b1:
+                sw = sw + self._B1[c] * s[c]
+            if self._use_b2:
+                sw = sw + self._B2[c] * _sig(s[c], g.gamma2)
+            out[c] = sw / ((f0 if c < 3 else f0q) * (phi[c] + delta))
+        return out
+
+    def _estimate(self, y: Vec, xi: Vec, f0: float, f0q: float) -> None:
+        """Eq. 17 (or the standard MFAC law) for this sample; the caller checked the mask."""
+        g = self.gains
         phi = self.phi
         if self.mfac:
+            phi0 = (f0, f0, f0, f0q, f0q, f0q)
             du = [self._u_prev[c] - self._u_prev2[c] for c in range(6)]
             dxi = [(xi[c] - self._xi_prev[c]) / phi0[c] for c in range(6)]
             norm2 = sum(d * d for d in du)
@@ -187,40 +250,42 @@ class ScalarDDSMC:
             return
         u = self._u_prev
         if self._beta < 1.0:
-            self._u_lag = [self._u_lag[c] + self._beta * (u[c] - self._u_lag[c]) for c in range(6)]
-            u = self._u_lag
+            b, ul = self._beta, self._u_lag
+            u = self._u_lag = [ul[c] + b * (u[c] - ul[c]) for c in range(6)]
         if self._alpha_f < 1.0:
-            a = self._alpha_f
-            self._y_f = [self._y_f[c] + a * (y[c] - self._y_f[c]) for c in range(6)]
-            self._u_f = [self._u_f[c] + a * (u[c] - self._u_f[c]) for c in range(6)]
-            y, u = self._y_f, self._u_f
+            a, yf, uf = self._alpha_f, self._y_f, self._u_f
+            y = self._y_f = [yf[c] + a * (y[c] - yf[c]) for c in range(6)]
+            u = self._u_f = [uf[c] + a * (u[c] - uf[c]) for c in range(6)]
         out = phi[:]
-        for c in range(6):
-            if not self._rows[c]:
-                continue
-            step = g.eta * (y[c] - phi[c] * u[c]) * u[c] / (g.mu + u[c] * u[c])
-            if self._dead_zone > 0 and not abs(u[c]) > self._dead_zone:
+        eta, mu, dz, rt, bounds = g.eta, g.mu, self._dead_zone, g.reset_threshold, self._bounds
+        for c in self._adapt_rows:
+            uc = u[c]
+            step = eta * (y[c] - phi[c] * uc) * uc / (mu + uc * uc)
+            if dz > 0 and not abs(uc) > dz:
                 step = 0.0
             p = phi[c] + step
-            if abs(p) <= g.reset_threshold:
+            if abs(p) <= rt:
                 p = 1.0
-            if self._bounds is not None:
-                p = min(max(p, self._bounds[0]), self._bounds[1])
+            if bounds is not None:
+                p = min(max(p, bounds[0]), bounds[1])
             out[c] = p
         self.phi = out
 
-    def _observe(self, y: Vec, mask: bool) -> None:
-        g = self.gains
-        if not g.eso or not mask:
-            return
+    def _observe(self, y: Vec) -> None:
+        """Eq. 20 (order 1) or the output-level ESO (order 2); the caller checked the mask."""
         u = self._u_prev
         if self._alpha_o < 1.0:
-            self._u_lag_o = [self._u_lag_o[c] + self._alpha_o * (u[c] - self._u_lag_o[c]) for c in range(6)]
-            u = self._u_lag_o
-        lim = g.eso_limit
-        d = self.d_hat
-        self.d_hat = [min(max(d[c] + self._H[c] * (y[c] - ((self._phi_prev[c] + self._delta_o) * u[c] + d[c])),
-                              -lim), lim) for c in range(6)]
+            a, ul = self._alpha_o, self._u_lag_o
+            u = self._u_lag_o = [ul[c] + a * (u[c] - ul[c]) for c in range(6)]
+        lim, d, pp, do = self._eso_limit, self.d_hat, self._phi_prev, self._delta_o
+        nu = [y[c] - ((pp[c] + do) * u[c] + d[c]) for c in range(6)]
+        if self._eso2:
+            b1, b2, w = self._beta1, self._beta2, self._w
+            w = self._w = [(1.0 - b1[c]) * w[c] + nu[c] for c in range(6)]
+            self.d_hat = [min(max(d[c] + b2[c] * w[c], -lim), lim) for c in range(6)]
+            return
+        H = self._H
+        self.d_hat = [min(max(d[c] + H[c] * nu[c], -lim), lim) for c in range(6)]
 
     # -- state for replay ----------------------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
@@ -233,6 +298,6 @@ class ScalarDDSMC:
             setattr(self, k, list(v) if isinstance(v, list | tuple | np.ndarray) else v)
 
 
-_STATE = ("phi", "_y_f", "_u_f", "_u_lag", "d_hat", "_u_lag_o", "_acc", "_e0", "_active", "_have_prev",
+_STATE = ("phi", "_y_f", "_u_f", "_u_lag", "d_hat", "_u_lag_o", "_w", "_acc", "_e0", "_active", "_have_prev",
           "_prev_motion", "_prev_eps", "_eps_f", "_prev_deg", "_u_prev", "_u_prev2", "_xi_prev", "_phi_prev",
           "_sat_prev")

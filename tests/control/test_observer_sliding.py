@@ -37,6 +37,35 @@ def test_eso_rejects_a_constant_disturbance() -> None:
     assert np.allclose(obs.d_hat, 0.7, atol=1e-6)
 
 
+def test_eso_order2_by_hand() -> None:
+    # h = 0.5: β1 = 2h - h² = 0.75, β2 = h² = 0.25. Innovation 1 on the first step:
+    # w = 0.25·0 + 1 = 1, d̂ = 0.25; second step innovation 1 - 0.25 = 0.75: w = 0.25 + 0.75 = 1, d̂ = 0.5.
+    obs = ExtendedStateObserver(ObserverGains(h_p=0.5, h_q=0.5, order=2), 1, np.zeros(6), 0.02)
+    y, u, phi = np.full((1, 6), 2.0), np.ones((1, 6)), np.ones((1, 6))
+    assert np.allclose(obs.update(y, u, phi, ALL), 0.25)
+    assert np.allclose(obs.update(y, u, phi, ALL), 0.5)
+
+
+def test_eso_order2_rejects_a_constant_disturbance_and_filters_noise() -> None:
+    rng = np.random.default_rng(0)
+    noise = rng.normal(size=(400, 1, 6)) * 0.5
+    out = {}
+    for order in (1, 2):
+        obs = ExtendedStateObserver(ObserverGains(h_p=0.2, h_q=0.2, order=order), 1, np.zeros(6), 0.02)
+        trace = []
+        for k in range(400):
+            # A position-difference measurement: white position noise differenced (the real case).
+            obs.update(1.7 + noise[k] - (noise[k - 1] if k else 0.0), np.ones((1, 6)), np.ones((1, 6)), ALL)
+            trace.append(obs.d_hat.copy())
+        out[order] = np.array(trace)[200:]
+    for order in (1, 2):
+        assert np.allclose(out[order].mean(), 0.7, atol=0.02)
+    # The second-order observer passes far less of the differenced noise into d̂.
+    assert out[2].std() < 0.5 * out[1].std()
+    with pytest.raises(ValueError):
+        ExtendedStateObserver(ObserverGains(order=3), 1, np.zeros(6), 0.02)
+
+
 def test_sig() -> None:
     assert sig(np.array([-8.0, 0.0, 8.0]), 1 / 3) == pytest.approx([-2.0, 0.0, 2.0])
 

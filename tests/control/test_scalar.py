@@ -19,6 +19,7 @@ VARIANTS = [
     {"lam": 12.0, "lam_filter_s": 0.0}, {"lam": 5.0},
     {"k2p": 0.0, "k2q": 0.0}, {"b1p": 0.5, "b2p": 0.3, "b1q": 0.1, "b2q": 0.2, "lambda_sq": 0.2},
     {"estimator": "mfac"},
+    {"eso_order": 2}, {"eso_order": 2, "h_q": 0.1, "eso_lag_s": 0.0},
     {"k1p": 2.5, "k1q": 1.5, "h_p": 2e-4, "eta": 0.5},
 ]
 DT = 0.02
