@@ -76,6 +76,11 @@ class PointMassPlant:
 
     `params` holds one PlantParams per vehicle (heterogeneous swarms and seeds stacked along
     the first axis). `dt` is the physics step; latency is rounded to whole physics steps.
+
+    The state arrays (position, velocity, integrator, acceleration, acceleration_command) are
+    updated in place by step(): at a hundred vehicles a step is a few dozen tiny array
+    operations, so not allocating a fresh array for each is a large share of its cost. Copy what
+    you keep across a step; writing into them (ground contact, resets) is fine.
     """
 
     def __init__(self, params: Sequence[PlantParams], dt: float,
@@ -92,6 +97,13 @@ class PointMassPlant:
         self.acceleration_command = np.zeros((self.m, 3))
         self.acceleration = np.zeros((self.m, 3))
         self._delay_steps = np.zeros(self.m, dtype=np.int64)
+        self._rows = np.arange(self.m)
+        # Scratch for step(): two acceleration-command buffers used in turn, so the jerk limit can
+        # read the previous command while the new one is written.
+        self._acc_buffers = (np.zeros((self.m, 3)), np.zeros((self.m, 3)))
+        self._err, self._raw, self._tmp, self._air = (np.empty((self.m, 3)) for _ in range(4))
+        self._h, self._z = np.empty(self.m), np.empty(self.m)
+        self._mask = np.empty((self.m, 3), dtype=bool)
         self.set_params(params)
         self._buffer = np.zeros((int(self._delay_steps.max()) + 1, self.m, 3))
         self._head = 0
@@ -112,6 +124,7 @@ class PointMassPlant:
         self._ki = np.array([p.velocity_integral_gain for p in ps])[:, None]
         self._a_xy = np.array([p.max_acceleration_mps2 for p in ps])
         self._a_z = np.array([p.max_vertical_acceleration_mps2 for p in ps])
+        self._neg_a_z = -self._a_z
         self._v_xy = np.array([p.max_speed_mps for p in ps])
         self._v_z = np.array([p.max_vertical_speed_mps for p in ps])
         self._drag = np.array([p.drag_per_s for p in ps])[:, None]
@@ -124,11 +137,15 @@ class PointMassPlant:
             grown = np.repeat(self._buffer[self._head][None], int(delay.max()) + 1, axis=0)
             self._buffer, self._head = grown, 0
         self._delay_steps = delay
+        # One delay for every vehicle (the usual case): the delayed setpoints are one row of the
+        # ring buffer, read as a view instead of a gather.
+        self._uniform_delay: int | None = int(delay[0]) if bool(np.all(delay == delay[0])) else None
 
     # -- dynamics ----------------------------------------------------------------------------
     def limit_setpoint(self, v_sp: FloatArray) -> FloatArray:
         """PX4-style setpoint limits: horizontal speed norm and vertical speed, NaN -> hold (0)."""
-        v = np.where(np.isfinite(v_sp), v_sp, 0.0)
+        # A finite sum means every entry is finite (NaN and inf propagate): skip the masking then.
+        v = v_sp if np.isfinite(np.sum(v_sp)) else np.where(np.isfinite(v_sp), v_sp, 0.0)
         h = np.hypot(v[:, 0], v[:, 1])
         scale = np.minimum(1.0, self._v_xy / np.maximum(h, 1e-12))
         out = np.empty_like(v)
@@ -140,42 +157,70 @@ class PointMassPlant:
     def step(self, velocity_setpoint: FloatArray, wind: FloatArray, substeps: int = 1) -> None:
         """Advance every vehicle by substeps·dt under a velocity setpoint (m, 3) and local wind (m, 3),
         both held constant over the substeps (zero-order hold, as a 50 Hz setpoint is in PX4)."""
+        # Every operation below is the model's formula in the same order as written in the module
+        # docstring, only computed into preallocated arrays (the batch simulator's outputs are
+        # pinned bit for bit by tests/sim/test_batch_identical.py).
         dt = self.dt
         sp = self.limit_setpoint(np.asarray(velocity_setpoint, float).reshape(self.m, 3))
         wind = np.asarray(wind, float).reshape(self.m, 3)
-        n_buf = self._buffer.shape[0]
-        rows = np.arange(self.m)
+        buf = self._buffer
+        n_buf = buf.shape[0]
         if not self._buffer_filled:
             # Before the first command the vehicle has held its initial setpoint (zero velocity).
-            self._buffer[:] = 0.0
+            buf[:] = 0.0
             self._buffer_filled = True
+        kp, ki, drag = self._kp, self._ki, self._drag
+        v, p, integ, accel = self.velocity, self.position, self.integrator, self.acceleration
+        err, raw, tmp, air, mask = self._err, self._raw, self._tmp, self._air, self._mask
+        uniform = self._uniform_delay
         for _ in range(substeps):
             # Latency: a ring buffer of past setpoints, read per vehicle at its own delay.
             self._head = (self._head + 1) % n_buf
-            self._buffer[self._head] = sp
-            delayed = self._buffer[(self._head - self._delay_steps) % n_buf, rows] if n_buf > 1 else sp
-            err = delayed - self.velocity
-            raw = self._kp * err + self.integrator
-            acc = self._limit_acceleration(raw)
+            buf[self._head] = sp
+            if n_buf == 1:
+                delayed = sp
+            elif uniform is not None:
+                delayed = buf[(self._head - uniform) % n_buf]
+            else:
+                delayed = buf[(self._head - self._delay_steps) % n_buf, self._rows]
+            np.subtract(delayed, v, out=err)
+            np.multiply(kp, err, out=raw)
+            raw += integ
+            a0, a1 = self._acc_buffers
+            acc = self._limit_acceleration(raw, out=a1 if self.acceleration_command is a0 else a0)
             if self._jerk is not None:
                 dj = (self._jerk * dt)[:, None]
                 prev = self.acceleration_command
-                acc = self._limit_acceleration(prev + np.minimum(np.maximum(acc - prev, -dj), dj))
+                acc = self._limit_acceleration(prev + np.minimum(np.maximum(acc - prev, -dj), dj), out=acc)
             # Conditional integration (anti-windup): integrate only on axes the limiter left alone.
-            self.integrator += np.where(np.abs(acc - raw) < 1e-9, self._ki * err * dt, 0.0)
+            # Adding only where the mask holds equals adding np.where(mask, ·, 0.0): the integrator
+            # is never -0.0 (it starts at +0.0 and a sum is -0.0 only if both terms are).
+            np.subtract(acc, raw, out=tmp)
+            np.abs(tmp, out=tmp)
+            np.less(tmp, 1e-9, out=mask)
+            np.multiply(ki, err, out=tmp)
+            tmp *= dt
+            np.add(integ, tmp, out=integ, where=mask)
             self.acceleration_command = acc
-            air = self.velocity - wind
-            drag = self._drag * air
+            np.subtract(v, wind, out=air)
+            np.multiply(drag, air, out=tmp)
             if self._any_qdrag:
-                drag += self._qdrag * np.linalg.norm(air, axis=1, keepdims=True) * air
-            self.acceleration = acc - drag
-            self.velocity = self.velocity + self.acceleration * dt
-            self.position = self.position + self.velocity * dt
+                tmp += self._qdrag * np.linalg.norm(air, axis=1, keepdims=True) * air
+            np.subtract(acc, tmp, out=accel)
+            np.multiply(accel, dt, out=tmp)
+            v += tmp
+            np.multiply(v, dt, out=tmp)
+            p += tmp
 
-    def _limit_acceleration(self, a: FloatArray) -> FloatArray:
-        h = np.hypot(a[:, 0], a[:, 1])
-        out = a * np.minimum(1.0, self._a_xy / np.maximum(h, 1e-12))[:, None]
-        out[:, 2] = np.minimum(np.maximum(a[:, 2], -self._a_z), self._a_z)
+    def _limit_acceleration(self, a: FloatArray, out: FloatArray | None = None) -> FloatArray:
+        """Tilt limit on the horizontal norm, clamp on the vertical; into `out` (not `a`) if given."""
+        h = np.hypot(a[:, 0], a[:, 1], out=self._h)
+        np.maximum(h, 1e-12, out=h)
+        np.divide(self._a_xy, h, out=h)
+        np.minimum(1.0, h, out=h)
+        out = np.multiply(a, h[:, None], out=out)
+        z = np.maximum(a[:, 2], self._neg_a_z, out=self._z)
+        np.minimum(z, self._a_z, out=out[:, 2])
         return out
 
     def reset_integrators(self, indices: Sequence[int] | None = None) -> None:
