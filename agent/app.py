@@ -206,6 +206,8 @@ class Agent:
             now = self.clock()
             sched.begin(now)
             self.link.drain_telemetry()
+            assert self.bus is not None
+            self.bus.drain()
             v = self._vehicle
             self.core.on_vehicle(VehicleStatus(v["connected"], v["healthy"], v["armed"], v["in_air"]))
             wall = time.time()
@@ -247,7 +249,12 @@ class Agent:
         watchdog = LoopWatchdog(cfg.timeouts.loop_stall_s, self.link, self.stats)
         battery: asyncio.Task[None] | None = None
         try:
-            self.bus = ZenohBus(cfg.zenoh, loop, NodeIdentity(cfg.swarm, drone_cn(plan.drone_id), tuple(plan.ids)))
+            # Polled: the control tick drains the bus (no event-loop wake-up per sample); drones
+            # that are not neighbours are downsampled inside Zenoh (see agent/io/zenoh_bus.py).
+            others = [j for j in plan.ids if j != plan.drone_id and j not in plan.neighbours]
+            self.bus = ZenohBus(cfg.zenoh, loop, NodeIdentity(cfg.swarm, drone_cn(plan.drone_id), tuple(plan.ids)),
+                                polled=True,
+                                downsample={state_key(cfg.swarm, j): cfg.zenoh.proximity_rate_hz for j in others})
             # Fault-injection seam for `ddsmc chaos` (agent/chaos/bus.py): a no-op unless
             # DDSMC_CHAOS_FILE is set, and then refused for any non-loopback endpoint.
             self.bus = maybe_wrap(self.bus, [*cfg.zenoh.listen, *cfg.zenoh.connect], loop)
@@ -256,16 +263,16 @@ class Agent:
                                    accept=lambda m, j=j: isinstance(m, StateMsg) and m.drone_id == j)
             # Every other drone too, for the separation guard only (one subscription per key: the
             # bus keeps one latest-value slot per key, so overlapping subscriptions would race).
-            for j in plan.ids:
-                if j != plan.drone_id and j not in plan.neighbours:
-                    self.bus.subscribe(state_key(cfg.swarm, j), self.core.on_proximity,
-                                       accept=lambda m, j=j: isinstance(m, StateMsg) and m.drone_id == j)
+            for j in others:
+                self.bus.subscribe(state_key(cfg.swarm, j), self.core.on_proximity,
+                                   accept=lambda m, j=j: isinstance(m, StateMsg) and m.drone_id == j)
             self.bus.subscribe(leader_key(cfg.swarm), self._on_leader, accept=lambda m: isinstance(m, LeaderMsg))
             if self.flight_log is not None:
                 diag_pub = self.bus.session.declare_publisher(diag_key(cfg.swarm, plan.drone_id),
                                                               congestion_control=zenoh.CongestionControl.DROP)
                 self.flight_log.publish = diag_pub.put
-            self.bus.subscribe(command_key(cfg.swarm), self._on_command, accept=lambda m: isinstance(m, CommandMsg))
+            self.bus.subscribe(command_key(cfg.swarm), self._on_command, accept=lambda m: isinstance(m, CommandMsg),
+                               queue=True)
             log.info("drone %d: zenoh up (%s), connecting MAVLink %s", plan.drone_id, cfg.zenoh.mode, cfg.mavlink.url)
             await self.link.connect(cfg.mavlink.connect_timeout_s)
             self._vehicle["connected"] = True

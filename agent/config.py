@@ -74,6 +74,10 @@ class ZenohSpec(_Strict):
     """Multicast scouting is opt-in: on a shared network it makes unrelated swarms find each other."""
     tls_dir: str = "/etc/ddsmc/tls"
     """Where this node's ca.pem, <cn>.pem and <cn>.key live; used only when an endpoint is tls/…."""
+    proximity_rate_hz: float = Field(10.0, ge=0)
+    """Ingress rate for drones that are not graph neighbours (heard for the separation guard only,
+    which extrapolates them with their velocity); 0 = their full rate. Neighbours and the leader
+    are always heard at full rate."""
 
 
 class TimeoutsSpec(_Strict):

@@ -128,7 +128,7 @@ class ChaosBus:
         self.inner.publish(key, msg)
 
     def subscribe(self, key_expr: str, handler: Callable[[Any, float], None],
-                  accept: Callable[[Any], bool] | None = None) -> None:
+                  accept: Callable[[Any], bool] | None = None, queue: bool = False) -> None:
         def faulty(msg: Any, recv_t: float) -> None:  # event-loop thread (ZenohBus drains there)
             self._reload()
             s = self.spec
@@ -141,7 +141,7 @@ class ChaosBus:
                 return
             handler(msg, recv_t)
 
-        self.inner.subscribe(key_expr, faulty, accept)
+        self.inner.subscribe(key_expr, faulty, accept, queue=queue)
 
     def close(self) -> None:
         self.inner.close()

@@ -2,10 +2,22 @@
 
 Zenoh calls subscriber callbacks on its own threads. The callback here only decodes (a few µs;
 malformed payloads are counted and dropped) and stores the message in a latest-value slot per
-key, then schedules one drain on the event loop with `loop.call_soon_threadsafe`. It never waits
-on the loop: if the loop is slow, newer samples overwrite older ones in the slot instead of queuing
-up, so a stalled agent catches up with the freshest state, not a backlog. The receive time is
-taken on the Zenoh thread (time.monotonic), the closest we get to the wire.
+key (state streams) or appends it to a bounded queue (commands: two different commands on one key
+within a tick must both arrive). It never waits on the loop: if the loop is slow, newer samples
+overwrite older ones in the slot instead of queuing up, so a stalled agent catches up with the
+freshest state, not a backlog. The receive time is taken on the Zenoh thread (time.monotonic),
+the closest we get to the wire.
+
+Two ways to hand messages to the loop:
+* default: the first sample after a drain schedules one drain with `loop.call_soon_threadsafe`
+  (the leader and the dashboard, which have no tick of their own to drain on);
+* `polled=True`: nothing is scheduled; the owner calls `drain()` (the agent does, at the top of
+  each control tick). A 9-drone swarm delivers ~450 state samples a second to every agent; each
+  wake-up of the event loop costs tens of µs of Python, for data the tick reads once anyway.
+
+`downsample={key: hz}` limits a key's ingress rate inside Zenoh (its downsampling interceptor, in
+Rust, before any Python runs): the agent hears non-neighbour drones for its separation guard at
+10 Hz rather than at their 50 Hz (the guard extrapolates their position with their velocity).
 
 Always `close()` the bus (the app and test fixtures do, also on errors): a session left open with
 a subscriber at interpreter exit hangs the process (see /work/shared/library-facts.md).
@@ -14,6 +26,7 @@ a subscriber at interpreter exit hangs the process (see /work/shared/library-fac
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import json
 import logging
@@ -44,7 +57,8 @@ class NodeIdentity:
     drone_ids: tuple[int, ...]
 
 
-def zenoh_config(spec: ZenohSpec, identity: NodeIdentity | None = None) -> zenoh.Config:
+def zenoh_config(spec: ZenohSpec, identity: NodeIdentity | None = None,
+                 downsample: dict[str, float] | None = None) -> zenoh.Config:
     """Explicit endpoints, multicast scouting only when opted in (so test swarms never cross-talk).
 
     With `tls/…` endpoints and an identity, mutual TLS and the swarm's access control are added
@@ -60,19 +74,31 @@ def zenoh_config(spec: ZenohSpec, identity: NodeIdentity | None = None) -> zenoh
     if spec.mode == "peer":
         # Keep retrying endpoints whose peer is not up yet (agents start in any order).
         c.insert_json5("connect/timeout_ms", "-1")
+    if downsample:
+        rules = [{"key_expr": k, "freq": float(hz)} for k, hz in sorted(downsample.items()) if hz > 0]
+        if rules:
+            c.insert_json5("downsampling", json.dumps([{"flows": ["ingress"], "messages": ["put"], "rules": rules}]))
     if identity is not None:
         secure_if_tls(c, swarm=identity.swarm, common_name=identity.common_name, drone_ids=identity.drone_ids,
                       endpoints=[*spec.listen, *spec.connect], tls_dir=spec.tls_dir)
     return c
 
 
+QUEUE_MAX = 256
+"""Queued (command) messages kept between two drains; older ones are dropped and counted."""
+
+
 class ZenohBus:
-    def __init__(self, spec: ZenohSpec, loop: asyncio.AbstractEventLoop, identity: NodeIdentity | None = None) -> None:
+    def __init__(self, spec: ZenohSpec, loop: asyncio.AbstractEventLoop, identity: NodeIdentity | None = None,
+                 *, polled: bool = False, downsample: dict[str, float] | None = None) -> None:
         self.loop = loop
-        self.session = zenoh.open(zenoh_config(spec, identity))
+        self.polled = polled
+        self.session = zenoh.open(zenoh_config(spec, identity, downsample))
         self._publishers: dict[str, Any] = {}
         self._subscribers: list[Any] = []
         self._slots: dict[str, tuple[Message, float, Handler]] = {}
+        self._queue: collections.deque[tuple[Message, float, Handler]] = collections.deque()
+        self.queue_dropped = 0
         self._lock = threading.Lock()
         self._drain_scheduled = False
         self.malformed = 0
@@ -88,7 +114,10 @@ class ZenohBus:
         pub.put(encode(msg))
 
     # -- incoming --------------------------------------------------------------------------
-    def subscribe(self, key_expr: str, handler: Handler, accept: Callable[[Message], bool] | None = None) -> None:
+    def subscribe(self, key_expr: str, handler: Handler, accept: Callable[[Message], bool] | None = None,
+                  queue: bool = False) -> None:
+        """Deliver key_expr's messages to handler on the loop: the latest per key, or (queue=True) all."""
+
         def on_sample(sample: zenoh.Sample) -> None:  # Zenoh thread: never block here
             recv_t = time.monotonic()
             try:
@@ -102,21 +131,36 @@ class ZenohBus:
                 return
             with self._lock:
                 self.received += 1
-                self._slots[str(sample.key_expr)] = (msg, recv_t, handler)
-                if self._drain_scheduled:
+                if queue:
+                    if len(self._queue) >= QUEUE_MAX:
+                        self._queue.popleft()
+                        self.queue_dropped += 1
+                    self._queue.append((msg, recv_t, handler))
+                else:
+                    self._slots[str(sample.key_expr)] = (msg, recv_t, handler)
+                if self.polled or self._drain_scheduled:
                     return
                 self._drain_scheduled = True
             with contextlib.suppress(RuntimeError):  # the loop closed during shutdown
-                self.loop.call_soon_threadsafe(self._drain)
+                self.loop.call_soon_threadsafe(self.drain)
 
         self._subscribers.append(self.session.declare_subscriber(key_expr, on_sample))
 
-    def _drain(self) -> None:
+    def drain(self) -> int:
+        """Hand every pending message to its handler (on the caller's thread); returns how many."""
         with self._lock:
+            if not self._slots and not self._queue:
+                self._drain_scheduled = False
+                return 0
             slots, self._slots = self._slots, {}
+            queued, self._queue = self._queue, collections.deque()
             self._drain_scheduled = False
+        for msg, recv_t, handler in queued:
+            handler(msg, recv_t)
         for msg, recv_t, handler in slots.values():
             handler(msg, recv_t)
+        return len(queued) + len(slots)
+
 
     def close(self) -> None:
         if self.closed:

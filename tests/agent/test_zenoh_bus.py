@@ -96,3 +96,60 @@ async def test_sessions_on_other_ports_do_not_cross_talk():
     finally:
         a.close()
         b.close()
+
+
+async def test_polled_bus_delivers_only_on_drain_and_queues_every_command():
+    from agent.io.messages import CommandKind, CommandMsg, command_key
+
+    loop = asyncio.get_running_loop()
+    p = free_port()
+    states: list[StateMsg] = []
+    cmds: list[CommandMsg] = []
+    a = ZenohBus(ZenohSpec(listen=[f"tcp/127.0.0.1:{p}"]), loop)
+    b = ZenohBus(ZenohSpec(connect=[f"tcp/127.0.0.1:{p}"]), loop, polled=True)
+    try:
+        b.subscribe(state_key("t", 1), lambda m, t: states.append(m))
+        b.subscribe(command_key("t"), lambda m, t: cmds.append(m), queue=True)
+        await asyncio.sleep(0.7)
+        for k in range(1, 4):
+            a.publish(state_key("t", 1), st(1, k))
+        a.publish(command_key("t"), CommandMsg(1, time.time(), CommandKind.FORMATION, ((1, (0.0, 1.0, 0.0)),)))
+        a.publish(command_key("t"), CommandMsg(2, time.time(), CommandKind.START))
+        await wait_for(lambda: b.received >= 5)
+        await asyncio.sleep(0.05)
+        assert states == [] and cmds == []  # nothing reached the loop by itself
+        assert b.drain() == 3
+        assert [m.seq for m in states] == [3]  # state: the latest only
+        assert [m.kind for m in cmds] == [CommandKind.FORMATION, CommandKind.START]  # commands: all, in order
+        assert b.drain() == 0
+    finally:
+        a.close()
+        b.close()
+
+
+async def test_downsampled_key_arrives_at_its_rate_inside_zenoh_others_at_full_rate():
+    loop = asyncio.get_running_loop()
+    p = free_port()
+    a = ZenohBus(ZenohSpec(listen=[f"tcp/127.0.0.1:{p}"]), loop)
+    b = ZenohBus(ZenohSpec(connect=[f"tcp/127.0.0.1:{p}"]), loop, polled=True,
+                 downsample={state_key("t", 2): 10.0})
+    n = {1: 0, 2: 0}
+    try:
+        for i in (1, 2):
+            b.subscribe(state_key("t", i), lambda m, t: n.__setitem__(m.drone_id, n[m.drone_id] + 1), queue=True)
+        await asyncio.sleep(0.7)
+        t0 = time.monotonic()
+        k = 0
+        while time.monotonic() - t0 < 2.0:
+            k += 1
+            a.publish(state_key("t", 1), st(1, k))
+            a.publish(state_key("t", 2), st(2, k))
+            await asyncio.sleep(0.02)
+        await asyncio.sleep(0.1)
+        b.drain()
+        assert n[1] >= 0.9 * k
+        assert 12 <= n[2] <= 25  # 10 Hz over 2 s (+ the first sample, + timer slack)
+        assert b.received == n[1] + n[2]  # the dropped samples never reached Python
+    finally:
+        a.close()
+        b.close()

@@ -177,7 +177,7 @@ class _Inner:
         self.handlers: list = []
         self.sent: list = []
 
-    def subscribe(self, key, handler, accept=None):
+    def subscribe(self, key, handler, accept=None, queue=False):
         self.handlers.append(handler)
 
     def publish(self, key, msg):
