@@ -130,6 +130,9 @@ class PointMassPlant:
         self._drag = np.array([p.drag_per_s for p in ps])[:, None]
         self._qdrag = np.array([p.quadratic_drag_per_m for p in ps])[:, None]
         self._any_qdrag = bool(np.any(self._qdrag > 0))
+        # The per-vehicle gains repeated over the three axes: the same products, but a same-shape
+        # multiply takes NumPy's fast loop where an (m, 1) x (m, 3) broadcast costs ~5x more.
+        self._kp3, self._ki3, self._drag3 = (np.repeat(g, 3, axis=1) for g in (self._kp, self._ki, self._drag))
         jerk = [p.max_jerk_mps3 for p in ps]
         self._jerk = None if all(j is None for j in jerk) else np.array([np.inf if j is None else j for j in jerk])
         delay = np.array([round(p.latency_s / self.dt) for p in ps], dtype=np.int64)
@@ -169,7 +172,7 @@ class PointMassPlant:
             # Before the first command the vehicle has held its initial setpoint (zero velocity).
             buf[:] = 0.0
             self._buffer_filled = True
-        kp, ki, drag = self._kp, self._ki, self._drag
+        kp, ki, drag = self._kp3, self._ki3, self._drag3
         v, p, integ, accel = self.velocity, self.position, self.integrator, self.acceleration
         err, raw, tmp, air, mask = self._err, self._raw, self._tmp, self._air, self._mask
         uniform = self._uniform_delay
