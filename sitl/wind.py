@@ -146,21 +146,61 @@ class WindBatch:
         self._amp = np.stack([f._amp * f.params.sigma for f in self.fields])  # (S, 3, K)
         self._mean = np.stack([f._mean for f in self.fields])            # (S, 3)
         self._cap = np.array([f.params.effective_max for f in self.fields])
+        self._cache: dict[int, _Broadcast] = {}
         # Gusts depend on time only: with one set of gust parameters, evaluate them once per call.
         self._shared_gusts = all(f.params.gusts == self.fields[0].params.gusts and
                                  f.params.direction_deg == self.fields[0].params.direction_deg for f in self.fields)
 
     def velocity(self, positions: FloatArray, t: float) -> FloatArray:
-        p = positions - self._mean[:, None, :] * t
-        arg = np.einsum("snc,skc->snk", p, self._wavevec) + (self._omega * t)[:, None, :]
+        # The operations and their order are those of WindField.velocity (outputs are pinned bit for
+        # bit by tests/sim/test_batch_identical.py). What is tuned is NumPy's cost per call: every
+        # per-seed constant is repeated once over the drone axis, so each step's arithmetic runs on
+        # same-shape arrays (NumPy's fast loop; a broadcast costs several times more at this size).
+        # What remains is the cos over (S, n, 3, K), about half the call, and it is libm's: any
+        # other way of computing it would change the numbers.
+        c = self._broadcast(positions.shape[1])
+        p = positions - c.mean * t
+        arg = np.einsum("snc,skc->snk", p, self._wavevec)
+        arg += c.omega * t
+        waves = c.waves
+        np.copyto(waves, arg[:, :, None, :])
+        waves += c.phase
         # One cos over (S, n, 3, K): every velocity component with its own phases at once.
-        waves = np.cos(arg[:, :, None, :] + self._phase[:, None, :, :])
+        np.cos(waves, out=waves)
         w = np.einsum("snck,sck->snc", waves, self._amp)
-        w[..., :2] += self._mean[:, None, :2]
+        w[..., :2] += c.mean_xy
         h = np.hypot(w[..., 0], w[..., 1])
-        scale = np.minimum(1.0, self._cap[:, None] / np.maximum(h, 1e-12))
+        np.maximum(h, 1e-12, out=h)
+        scale = np.minimum(1.0, np.divide(c.cap, h, out=h), out=h)
         w[..., 0] *= scale
         w[..., 1] *= scale
         if self._shared_gusts:
-            return w + self.fields[0].gust(t)
+            g = self.fields[0].gust(t)
+            # w + (0, 0, 0) is w + 0.0 element by element: the scalar form takes the fast loop.
+            return w + 0.0 if not g.any() else w + g
         return w + np.stack([f.gust(t) for f in self.fields])[:, None, :]
+
+    def _broadcast(self, n: int) -> _Broadcast:
+        """The per-seed constants repeated over n drones (and the cos buffer), made once per n."""
+        c = self._cache.get(n)
+        if c is None:
+            S, K = self._omega.shape
+            rep = lambda a, shape: np.ascontiguousarray(np.broadcast_to(a, shape))  # noqa: E731
+            c = _Broadcast(mean=rep(self._mean[:, None, :], (S, n, 3)),
+                           mean_xy=rep(self._mean[:, None, :2], (S, n, 2)),
+                           omega=rep(self._omega[:, None, :], (S, n, K)),
+                           phase=rep(self._phase[:, None, :, :], (S, n, 3, K)),
+                           cap=rep(self._cap[:, None], (S, n)),
+                           waves=np.empty((S, n, 3, K)))
+            self._cache[n] = c
+        return c
+
+
+@dataclass(frozen=True)
+class _Broadcast:
+    mean: FloatArray      # (S, n, 3)
+    mean_xy: FloatArray   # (S, n, 2)
+    omega: FloatArray     # (S, n, K)
+    phase: FloatArray     # (S, n, 3, K)
+    cap: FloatArray       # (S, n)
+    waves: FloatArray     # (S, n, 3, K) scratch, overwritten by every call
