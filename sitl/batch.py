@@ -85,8 +85,17 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
     phi_max = 0.0
     d_max = 0.0
     report_every = max(1, round(scenario.rate_hz))
+    # The loop below is per-step Python around a few array operations, so what it does not
+    # recompute is what it saves: ξ_d only when the offsets change, the noise scaled once per chunk,
+    # the formation error once per chunk over the stored states. Each value is computed by the
+    # same operations as one step at a time (tests/sim/test_batch_identical.py pins them).
+    blk = min(NOISE_CHUNK, N)
+    pos_blk, p0_blk, d_blk = np.empty((blk, S, n, 3)), np.empty((blk, 3)), np.empty((blk, n, 3))
+    d_key = b""
+    xi_d_all = np.empty((m, 3))
     for k in range(N):
         t = k * dt
+        j = k % NOISE_CHUNK
         if progress is not None and k % report_every == 0:
             progress(t)
         while next_change < len(changes) and changes[next_change].t_s <= t + 1e-9:
@@ -96,19 +105,27 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
             next_change += 1
         p0, q0 = traj.state(t)
         d = formation.offsets(t)
+        if d.tobytes() != d_key:
+            # Compared as bytes, not values: -0.0 == 0.0 but could give a differently signed zero.
+            # Laws do not write into their inputs (deg is shared across steps the same way).
+            d_key = d.tobytes()
+            xi_d_all = np.tile(graph.degrees[:, None] * d - A @ d, (S, 1))
         p_true = plant.position.reshape(S, n, 3)
-        errors[:, k] = formation_error(p_true, p0, d)
-        if k % NOISE_CHUNK == 0:
+        pos_blk[j], p0_blk[j], d_blk[j] = p_true, p0, d
+        if j == 0:
             # Drawn per seed in chunks: the same stream as one draw per step, far fewer calls.
             rows = min(NOISE_CHUNK, N - k)
             noise_chunk = np.stack([r.normal(size=(rows, n, 6)) for r in rngs], axis=1)
-        noise = noise_chunk[k % NOISE_CHUNK]
-        p_meas = p_true + sp * noise[..., :3]
-        q_meas = plant.velocity.reshape(S, n, 3) + sv * noise[..., 3:]
+            p_noise, q_noise = sp * noise_chunk[..., :3], sv * noise_chunk[..., 3:]
+        if j == rows - 1:
+            # Chunk complete (or the last step): the true formation error of every step in it.
+            k0 = k - j
+            errors[:, k0:k + 1] = formation_error(pos_blk[:rows], p0_blk[:rows, None, :], d_blk[:rows, None]).T
+        p_meas = p_true + p_noise[j]
+        q_meas = plant.velocity.reshape(S, n, 3) + q_noise[j]
         xi_p, xi_q, eps = swarm_errors(p_meas, q_meas, p0, q0, d, A, b)
-        xi_d = graph.degrees[:, None] * d - A @ d
         out = law.step(LawInputs(xi_p=xi_p.reshape(m, 3), xi_q=xi_q.reshape(m, 3), eps=eps.reshape(m, 3),
-                                 deg=deg, xi_d=np.tile(xi_d, (S, 1))))
+                                 deg=deg, xi_d=xi_d_all))
         if "phi" in out.diagnostics:
             phi_max = max(phi_max, float(np.abs(out.diagnostics["phi"]).max()))
             d_max = max(d_max, float(np.abs(out.diagnostics["d_hat"]).max()))
@@ -118,7 +135,7 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
                 phi_r[k], dh_r[k] = out.diagnostics["phi"][:n], out.diagnostics["d_hat"][:n]
         if k == N - 1:
             break
-        w = wind.velocity(plant.position.reshape(S, n, 3), t).reshape(m, 3)
+        w = wind.velocity(p_true, t).reshape(m, 3)
         plant.step(out.command, w, substeps=sub)
 
     gust_times = [g.t_s for g in scenario.wind.all_gusts()]
