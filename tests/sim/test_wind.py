@@ -43,3 +43,34 @@ def test_batch_equals_individual_fields() -> None:
     for t in (0.0, 1.2, 9.0):
         want = np.stack([f.velocity(pos[k], t) for k, f in enumerate(fields)])
         assert np.allclose(WindBatch(fields).velocity(pos, t), want, atol=1e-12)
+
+
+def _reference_batch_velocity(batch: WindBatch, positions: np.ndarray, t: float) -> np.ndarray:
+    """WindBatch.velocity as first written (broadcasting, one fresh array per operation): what the
+    tuned version must reproduce bit for bit."""
+    p = positions - batch._mean[:, None, :] * t
+    arg = np.einsum("snc,skc->snk", p, batch._wavevec) + (batch._omega * t)[:, None, :]
+    waves = np.cos(arg[:, :, None, :] + batch._phase[:, None, :, :])
+    w = np.einsum("snck,sck->snc", waves, batch._amp)
+    w[..., :2] += batch._mean[:, None, :2]
+    h = np.hypot(w[..., 0], w[..., 1])
+    scale = np.minimum(1.0, batch._cap[:, None] / np.maximum(h, 1e-12))
+    w[..., 0] *= scale
+    w[..., 1] *= scale
+    if batch._shared_gusts:
+        return w + batch.fields[0].gust(t)
+    return w + np.stack([f.gust(t) for f in batch.fields])[:, None, :]
+
+
+@pytest.mark.parametrize("shared_gusts", [True, False])
+def test_batch_is_bit_identical_to_the_reference_formulas(shared_gusts: bool) -> None:
+    gusts = (Gust(1.0, 0.5, 7.0), Gust(1.2, 1.0, 4.0, direction_deg=200.0))
+    params = [WindParams(mean_mps=2, max_mps=3, direction_deg=45, gusts=gusts)] * 3
+    if not shared_gusts:
+        params[1] = params[1].updated(gusts=(Gust(0.5, 2.0, 9.0),))
+    batch = WindBatch([WindField(p, s) for s, p in zip((4, 5, 6), params, strict=True)])
+    rng = np.random.default_rng(8)
+    for n in (5, 2, 5):   # the per-n constants are cached: change n and come back
+        for t in (0.0, 0.9, 1.1, 1.45, 2.0, 37.3):
+            pos = rng.normal(size=(3, n, 3)) * 20
+            assert batch.velocity(pos, t).tobytes() == _reference_batch_velocity(batch, pos, t).tobytes()
