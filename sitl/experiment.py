@@ -198,6 +198,7 @@ def run_paper_suite(suite: Path, out: Path, console: Any = None, quick: bool = F
         ("without PJM adaptation (Φ̂ frozen)", {"adapt": False}, "ddsmc"),
         ("without ESO", {"eso": False}, "ddsmc"),
         ("without switching term", {"switching": False}, "ddsmc"),
+        ("ESO as printed: first-order on the increment (Eq. 20, eso_order 1)", {"eso_order": 1}, "ddsmc"),
         ("ESO as printed: one-step predictor (no lag)", {"eso_lag_s": 0.0}, "ddsmc"),
         ("ESO as printed: predictor with (Φ̂+δ)u", {"eso_include_delta": True}, "ddsmc"),
         ("Eq. 17 as printed: no bounds, no dead zone, no filter",

@@ -9,15 +9,18 @@ improves; when a full sweep improves nothing the factor shrinks (2 -> √2 -> 2^
 after `budget` evaluations. The objective is
 measured on the tuning scenario's seeds only (the paper suite reports on other seeds):
 
-    J = mean_t error(t) + 2 · mean_{t >= 15 s} error(t) + 0.005 · settle_time_s + 0.5 · peak_gust_error
+    J = mean_t error(t) + 2 · mean_{t >= 15 s} error(t) + 0.02 · settle_time_s + 0.5 · peak_gust_error
                                                    (settle = duration if never; 1e3 if diverged)
 
 so the transient, the steady state, the response time and the rejection of the gust all count
-(0.005 m per second of settling: one second slower costs as much as 2.5 mm more steady error;
-the gust term is what a disturbance-rejection controller is for: without it, the nominal plant,
-whose velocity loop already integrates, gives an observer nothing to earn and the tuning would
-switch it off). `python -m sitl.tuning` reruns the tuning
-that produced the defaults in agent/control/{ddsmc,baseline}.py and prints the table.
+(0.02 m per second of settling: one second slower costs as much as 1 cm more steady error. An
+earlier weight of 0.005 made a second of settling worth less than the 5 mm steady-error floor,
+and the tuner bought gust peak with settling time: DDSMC settled 17 % slower than the baseline.
+Both controllers were retuned with the new weight, docs/controller.md; the gust term is what a
+disturbance-rejection controller is for: without it, the nominal plant, whose velocity loop
+already integrates, gives an observer nothing to earn and the tuning would switch it off).
+`python -m sitl.tuning` reruns the tuning that produced the defaults in
+agent/control/{ddsmc,baseline}.py and prints the table.
 """
 
 from __future__ import annotations
@@ -32,6 +35,8 @@ from typing import Any
 
 import numpy as np
 
+from agent.control.baseline import BASELINE_I_GAINS, BaselineGains
+from agent.control.ddsmc import DDSMCGains
 from agent.scenario import Scenario, load_scenario
 from sitl.batch import simulate
 
@@ -53,6 +58,9 @@ class TuningResult:
     history: list[tuple[dict[str, Any], float]] = field(default_factory=list)
 
 
+SETTLE_WEIGHT = 0.02  # m per second of settling (see the module docstring for why not 0.005)
+
+
 def objective(scenario: Scenario, controller: str, gains: dict[str, Any]) -> float:
     res = simulate(scenario, controller, gains=gains)
     if res.metrics["diverged"]:
@@ -62,7 +70,8 @@ def objective(scenario: Scenario, controller: str, gains: dict[str, Any]) -> flo
     settle = res.metrics["settle_time_s"]
     settle = scenario.duration_s if settle is None else settle
     gust = res.metrics["peak_gust_error_m"] or 0.0
-    return float(mean_curve.mean() + 2.0 * (steady.mean() if steady.size else 0.0) + 0.005 * settle + 0.5 * gust)
+    return float(mean_curve.mean() + 2.0 * (steady.mean() if steady.size else 0.0) + SETTLE_WEIGHT * settle
+                 + 0.5 * gust)
 
 
 def _halton(index: int, base: int) -> float:
@@ -79,18 +88,28 @@ _PRIMES = (2, 3, 5, 7, 11, 13, 17, 19)
 
 def coordinate_search(evaluate: Callable[[dict[str, Any]], float], free: list[FreeGain],
                       fixed: dict[str, Any], budget: int, controller: str,
-                      global_fraction: float = 1.0 / 3.0) -> TuningResult:
+                      global_fraction: float = 1.0 / 3.0, halton_start: int = 1) -> TuningResult:
     """A third of the budget on a Halton sample of the log-box (plus the initial point), the rest on a
     pattern search from the best point, with line steps: a successful direction is followed until it
-    stops paying."""
+    stops paying. If the pattern search converges with budget left, the Halton sequence continues
+    (from `halton_start` past the points already drawn) until a point beats the best, and the
+    pattern search restarts there: a converged search with unspent budget had stopped in a local
+    minimum (measured: the baseline's search stopped after 61 of 96 evaluations at a J 4 % worse
+    than a point it never tried)."""
     history: list[tuple[dict[str, Any], float]] = []
     current = {g.name: g.initial for g in free}
     best = evaluate({**fixed, **current})
     history.append((dict(current), best))
     n_eval = 1
-    for k in range(1, max(0, int(budget * global_fraction))):
-        point = {g.name: float(math.exp(math.log(g.lo) + _halton(k, _PRIMES[i]) * (math.log(g.hi) - math.log(g.lo))))
-                 for i, g in enumerate(free)}
+
+    def halton_point(k: int) -> dict[str, float]:
+        return {g.name: float(math.exp(math.log(g.lo) + _halton(k, _PRIMES[i]) * (math.log(g.hi) - math.log(g.lo))))
+                for i, g in enumerate(free)}
+
+    n_global = max(0, int(budget * global_fraction))
+    next_halton = max(halton_start, n_global)
+    for k in range(halton_start, halton_start + n_global - 1):
+        point = halton_point(k)
         value = evaluate({**fixed, **point})
         n_eval += 1
         history.append((dict(point), value))
@@ -126,7 +145,16 @@ def coordinate_search(evaluate: Callable[[dict[str, Any]], float], free: list[Fr
         if not improved:
             factor = math.sqrt(factor)
             if factor < 1.05:
-                break
+                # Converged: spend what is left on the Halton sequence; restart from a better point.
+                while n_eval < budget:
+                    point = halton_point(next_halton)
+                    next_halton += 1
+                    value = evaluate({**fixed, **point})
+                    n_eval += 1
+                    history.append((dict(point), value))
+                    if value < best:
+                        best, current, factor = value, point, 2.0
+                        break
     return TuningResult(controller, {**fixed, **{k: round(v, 4) for k, v in current.items()}}, best, n_eval, history)
 
 
@@ -134,14 +162,17 @@ def coordinate_search(evaluate: Callable[[dict[str, Any]], float], free: list[Fr
 # from 4 s (0.005) to 0.04 s (0.5) at 50 Hz -- below that the observer is off in all but name, and a
 # log-space search started down there cannot feel the slope (measured: it stalls at the bound).
 SEARCH_SPACES: dict[str, tuple[list[FreeGain], dict[str, Any]]] = {
+    # λ (the paper's learning factor of the velocity-row feed-forward) is searched from 1 over
+    # [0.1, 30]; the switching gain λ_s is not searched any more: two tunings drove it to its floor
+    # and the ablation shows the switching term neutral, so it stays at that floor (0.001).
     "ddsmc": ([FreeGain("k1p", 2.5, 0.5, 30.0), FreeGain("k1q", 1.5, 0.05, 10.0),
                FreeGain("h_p", 0.02, 0.005, 0.5), FreeGain("eta", 0.2, 0.01, 1.0),
-               FreeGain("lambda_sp", 0.05, 1e-3, 1.0), FreeGain("learn_gate_m", 0.5, 0.05, 2.0)], {}),
+               FreeGain("lam", 1.0, 0.1, 30.0), FreeGain("learn_gate_m", 0.5, 0.05, 2.0)], {}),
     "baseline": ([FreeGain("kp", 2.0, 0.5, 30.0), FreeGain("kv", 0.5, 0.05, 10.0)], {}),
     "baseline+I": ([FreeGain("kp", 2.0, 0.5, 30.0), FreeGain("kv", 0.5, 0.05, 10.0),
                     FreeGain("ki", 0.5, 0.01, 30.0)], {}),
 }
-BUDGET = 48
+BUDGET = 96
 
 
 # Stage 1 tunes the gains every law shares in meaning (the proportional rate and the velocity
@@ -161,10 +192,32 @@ def tune(scenario: Scenario, name: str, budget: int = BUDGET) -> TuningResult:
     rest = {g.name: g.initial for g in free if g.name not in CORE_GAINS[name]}
     first = coordinate_search(evaluate, core, {**fixed, **rest}, budget // 2, name)
     start = [FreeGain(g.name, float(first.gains.get(g.name, g.initial)), g.lo, g.hi) for g in free]
-    second = coordinate_search(evaluate, start, fixed, budget - first.evaluations, name, global_fraction=0.0)
+    second = coordinate_search(evaluate, start, fixed, budget - first.evaluations, name, global_fraction=0.0,
+                               halton_start=budget)
     best = second if second.objective <= first.objective else first
-    return TuningResult(name, best.gains, best.objective, first.evaluations + second.evaluations,
-                        first.history + second.history)
+    # The search is local, and a changed objective can leave it in a worse minimum than the gains
+    # in use (measured: the baseline's search under the new settle weight gave J = 0.1234, its
+    # previous defaults 0.1181). So every law's current defaults are one more candidate, scored by
+    # the same objective; the better of the two is the result.
+    defaults = current_defaults(name)
+    value = evaluate({**fixed, **defaults})
+    history = first.history + second.history + [(dict(defaults), value)]
+    n = first.evaluations + second.evaluations + 1
+    if value < best.objective:
+        return TuningResult(name, {**fixed, **defaults}, value, n, history)
+    return TuningResult(name, best.gains, best.objective, n, history)
+
+
+def current_defaults(name: str) -> dict[str, Any]:
+    """The free gains' values in the law's current defaults (what the agent would fly today)."""
+    free, _ = SEARCH_SPACES[name]
+    if name == "ddsmc":
+        base: dict[str, Any] = DDSMCGains().to_dict()
+    else:
+        base = BaselineGains().to_dict()
+        if name == "baseline+I":
+            base.update(BASELINE_I_GAINS)
+    return {g.name: float(base[g.name]) for g in free}
 
 
 def main(argv: list[str]) -> int:

@@ -36,20 +36,21 @@ from agent.control.sliding import IntegralSlidingSurface, SlidingGains
 class DDSMCGains:
     """User-facing gains (scenario `controller.gains`). Units in each comment."""
 
-    # Defaults: tuned once on configs/experiments/tuning.yaml by `python -m sitl.tuning` (bench/tuning.json);
+    # Defaults: tuned on configs/experiments/tuning.yaml by `python -m sitl.tuning` (bench/tuning.json, settle
+    # weight 0.02, 96 evaluations, eso_order 2);
     # the paper's printed values are k1p = 2.5, k1q = 1.5, h = 2e-4.
-    k1p: float = 18.2751         # 1/s, position-row proportional rate (paper k1,p)
-    k1q: float = 8.7137          # per step, velocity-row gain (paper k1,q)
+    k1p: float = 15.3675         # 1/s, position-row proportional rate (paper k1,p)
+    k1q: float = 6.1616          # per step, velocity-row gain (paper k1,q)
     k2p: float = 0.1          # 1/s, position-row fractional-power gain (paper k2,p)
     k2q: float = 0.05         # per step (paper k2,q)
     gamma1: float = 7.0 / 9.0
-    lam: float = 0.0          # paper λ: velocity-row feed-forward of the neighbours' velocity change
+    lam: float = 4.0          # paper λ: velocity-row feed-forward of the neighbours' velocity change
     lam_filter_s: float = 0.2  # s, low-pass on ε inside the λ term (raw Δε is mostly sensor noise)
     delta: float = 1.15       # paper δ, in units of the nominal Jacobian (δ/Φ̂0 as printed)
     delta_in_equivalent: bool = False
     # estimator (Eq. 17)
     estimator: str = "pjm"    # pjm | mfac
-    eta: float = 0.01
+    eta: float = 0.1
     mu: float = 0.1
     reset_threshold: float = 0.05
     adapt: bool = True
@@ -59,7 +60,7 @@ class DDSMCGains:
     adapt_velocity_row: bool = False  # the velocity row's one-step model is not identifiable (docs/controller.md)
     model_input: str = "command"      # command: position row regressed on the setpoint sent; row: on u_p (paper)
     # observer (Eq. 20)
-    h_p: float = 0.16
+    h_p: float = 0.32
     h_q: float = 0.0
     eso: bool = True
     eso_include_delta: bool = False
@@ -67,7 +68,7 @@ class DDSMCGains:
     eso_lag_s: float = 0.3    # s, velocity-loop lag used by the observer's and estimator's data model (0: one-step)
     eso_freeze_saturated: bool = True
     eso_order: int = 2        # 1: Eq. 20 (first-order on the increment); 2: linear ESO on the output (observer.py)
-    learn_gate_m: float | None = 0.25  # m: the ESO learns only while |ξ_p|/l̄ is below this (None: always)
+    learn_gate_m: float | None = 1.0  # m: the ESO learns only while |ξ_p|/l̄ is below this (None: always)
     gate_estimator: bool = True       # the same gate (and saturation freeze) for the PJM estimator
     # switching law (Eq. 24); position-row values are rates (scaled by Ts), velocity-row per step
     switching: bool = True
