@@ -127,6 +127,7 @@ class PointMassPlant:
         self._neg_a_z = -self._a_z
         self._v_xy = np.array([p.max_speed_mps for p in ps])
         self._v_z = np.array([p.max_vertical_speed_mps for p in ps])
+        self._neg_v_z = -self._v_z
         self._drag = np.array([p.drag_per_s for p in ps])[:, None]
         self._qdrag = np.array([p.quadratic_drag_per_m for p in ps])[:, None]
         self._any_qdrag = bool(np.any(self._qdrag > 0))
@@ -154,7 +155,8 @@ class PointMassPlant:
         out = np.empty_like(v)
         out[:, 0] = v[:, 0] * scale
         out[:, 1] = v[:, 1] * scale
-        out[:, 2] = np.clip(v[:, 2], -self._v_z, self._v_z)
+        # min(max(·)) is np.clip element for element, without np.clip's Python-level wrapper.
+        np.minimum(np.maximum(v[:, 2], self._neg_v_z), self._v_z, out=out[:, 2])
         return out
 
     def step(self, velocity_setpoint: FloatArray, wind: FloatArray, substeps: int = 1) -> None:
