@@ -115,8 +115,10 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
         if j == 0:
             # Drawn per seed in chunks: the same stream as one draw per step, far fewer calls.
             rows = min(NOISE_CHUNK, N - k)
-            noise_chunk = np.stack([r.normal(size=(rows, n, 6)) for r in rngs], axis=1)
-            p_noise, q_noise = sp * noise_chunk[..., :3], sv * noise_chunk[..., 3:]
+            # Scaled here, once per chunk (the same products as per step); the unscaled draw is dropped.
+            chunk = np.stack([r.normal(size=(rows, n, 6)) for r in rngs], axis=1)
+            p_noise, q_noise = sp * chunk[..., :3], sv * chunk[..., 3:]
+            del chunk
         if j == rows - 1:
             # Chunk complete (or the last step): the true formation error of every step in it.
             k0 = k - j
