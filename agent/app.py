@@ -202,10 +202,17 @@ class Agent:
         sched = self.sched = TickScheduler(period, self.clock())
         key = state_key(self.cfg.swarm, self.plan.drone_id)
         last_overruns, last_warn = 0, -1e9
+        ratio = self.cfg.telemetry_rate_hz / self.cfg.rate_hz
+        lock = self.cfg.phase_lock and ratio >= 1.0 and abs(ratio - round(ratio)) < 1e-6
+        locked_t: float | None = None
         while not self.stop_event.is_set():
             now = self.clock()
             sched.begin(now)
             self.link.drain_telemetry()
+            p_t = self.core.position_t
+            if lock and p_t is not None and p_t != locked_t:
+                sched.align(p_t)
+                locked_t = p_t
             assert self.bus is not None
             self.bus.drain()
             v = self._vehicle
@@ -218,7 +225,6 @@ class Agent:
                 self.flight_log.log_tick(now, out, self.core, wall, sched.jitter_s[-1] if sched.jitter_s else 0.0)
             if out.setpoint is not None:
                 self.link.set_velocity_now(out.setpoint)
-                p_t = self.core._own.p_t
                 if p_t is not None:
                     self.stats.latency_s.append(self.clock() - p_t)
             for a in out.actions:

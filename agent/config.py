@@ -134,6 +134,10 @@ class AgentConfig(_Strict):
     zenoh: ZenohSpec = ZenohSpec()
     rate_hz: float = Field(50.0, gt=0, le=500)
     telemetry_rate_hz: float = Field(50.0, gt=0, le=500)
+    phase_lock: bool = True
+    """Start each control tick just after a position sample arrives (agent/runtime/loop.py, align):
+    telemetry-to-setpoint latency ~2 ms instead of up to one period. Used only when the telemetry
+    rate is a whole multiple of rate_hz."""
     timeouts: TimeoutsSpec = TimeoutsSpec()
     limits: LimitsConfig | None = None
     takeoff_altitude_m: float | None = Field(None, gt=0, le=500)

@@ -21,6 +21,9 @@ def register(app: typer.Typer) -> None:
         config: str = typer.Option(..., "--config", "-c", help="Drone config (configs/drone-N.yaml)."),
         stats: str | None = typer.Option(None, "--stats", help="Write loop/latency statistics (JSON) at exit."),
         log_level: str = typer.Option("info", "--log-level"),
+        profile: str | None = typer.Option(None, "--profile", envvar="DDSMC_PROFILE",
+                                           help="cProfile the event-loop thread; stats to FILE at exit "
+                                                "(a directory: FILE/agent-<id>.prof). For development."),
     ) -> None:
         """Fly one drone: MAVSDK to its autopilot, Zenoh to its neighbours, formation control."""
         from agent.app import run_agent
@@ -35,7 +38,21 @@ def register(app: typer.Typer) -> None:
         from agent.io.notify import SystemdNotifier
 
         # Under systemd (Type=notify) READY/WATCHDOG/STATUS/STOPPING go to NOTIFY_SOCKET; elsewhere a no-op.
-        raise typer.Exit(asyncio.run(run_agent(plan, notifier=SystemdNotifier(), stats_path=stats)))
+        main = run_agent(plan, notifier=SystemdNotifier(), stats_path=stats)
+        if not profile:
+            raise typer.Exit(asyncio.run(main))
+        import cProfile
+        from pathlib import Path
+
+        out = Path(profile)
+        if out.is_dir():
+            out = out / f"agent-{plan.drone_id}.prof"
+        prof = cProfile.Profile()
+        try:
+            code = prof.runcall(asyncio.run, main)
+        finally:
+            prof.dump_stats(str(out))
+        raise typer.Exit(code)
 
     @app.command("leader")
     def leader_cmd(

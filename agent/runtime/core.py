@@ -162,6 +162,11 @@ class AgentCore:
             self._own.changed_t = t
         self._own.q, self._own.q_t = q, t
 
+    @property
+    def position_t(self) -> float | None:
+        """Arrival time of the newest own-position sample (None before the first)."""
+        return self._own.p_t
+
     def on_battery(self, remaining_pct: float) -> None:
         self.battery_pct = float(remaining_pct)
 

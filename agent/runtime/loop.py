@@ -4,6 +4,13 @@ Deadlines are k·period after the start on a monotonic clock, so timing errors n
 A tick that ends after the next deadline is an overrun: the next tick starts at once, and every
 deadline that has passed entirely is counted as missed and skipped, never run as a burst of
 catch-up ticks (a burst would send several setpoints computed from the same stale inputs).
+
+`align()` phase-locks the deadlines to a periodic input (the vehicle's position stream): without
+it the tick and the telemetry run at the same rate with an arbitrary phase, so every setpoint is
+computed from a sample up to one period old (10 ms on average at 50 Hz: measured p50 14 ms
+telemetry-to-setpoint). Locked, each tick starts `lead_s` after the sample it uses. The lock is a
+first-order phase loop with a bounded step, so the tick rate never moves by more than
+`max_step` of a period per tick and a jittery or missing input only nudges it.
 """
 
 from __future__ import annotations
@@ -63,6 +70,20 @@ class TickScheduler:
             self.missed += skipped
             self._k += skipped
         return self.deadline
+
+    def align(self, sample_t: float, lead_s: float = 0.002, gain: float = 0.2, max_step: float = 0.05) -> float:
+        """Move the deadlines towards `sample_t + lead_s` (mod one period); returns the shift (s).
+
+        Call once per new input sample, with its arrival time on the same clock. Only meaningful for
+        an input at the tick rate (a multiple of it would lock to one sample in k, also fine).
+        """
+        T = self.period_s
+        e = (self.deadline - (sample_t + lead_s)) % T  # how late the deadline is, in [0, T)
+        if e > T / 2:
+            e -= T  # ... or how early, in (-T/2, 0]
+        step = max(-max_step * T, min(max_step * T, -gain * e))
+        self.start_t += step
+        return step
 
     def stats(self) -> dict[str, float]:
         j = list(self.jitter_s)

@@ -38,6 +38,40 @@ def test_overrun_skips_whole_periods_instead_of_bursting():
     assert s.ticks == ticks_in_window
 
 
+def _locked_run(phase_s: float, jitter_s: float = 0.0, ticks: int = 200, seed: int = 1) -> list[float]:
+    """Ticks at 50 Hz against samples at 50 Hz arriving at phase_s (+ jitter); sample -> tick lag."""
+    import random
+
+    rng = random.Random(seed)
+    s = TickScheduler(0.02, 0.0)
+    lags, now = [], 0.0
+    for k in range(ticks):
+        s.begin(now)
+        sample_t = max(x for x in (phase_s + 0.02 * j + rng.uniform(-jitter_s, jitter_s) for j in range(-1, k + 1))
+                       if x <= now) if now >= phase_s else None
+        if sample_t is not None:
+            lags.append(now - sample_t)
+            s.align(sample_t, lead_s=0.002)
+        now = s.end(now + 0.0005)
+    return lags
+
+
+def test_align_locks_the_tick_to_the_sample_phase():
+    for phase in (0.001, 0.007, 0.013, 0.019):
+        lags = _locked_run(phase)
+        assert lags[0] > 0.0
+        assert all(abs(x - 0.002) < 1e-6 for x in lags[-50:]), (phase, lags[-5:])  # 2 ms after its sample
+
+
+def test_align_never_moves_the_rate_by_more_than_its_bound_and_tolerates_jitter():
+    s = TickScheduler(0.02, 0.0)
+    s.begin(0.0)
+    assert abs(s.align(0.0113)) <= 0.05 * 0.02 + 1e-12  # at most 1 ms per tick
+    lags = _locked_run(0.011, jitter_s=0.001, ticks=400)
+    tail = lags[-200:]
+    assert max(tail) < 0.02 and sum(tail) / len(tail) < 0.006  # near the sample, not a period behind
+
+
 def test_stats_and_percentile():
     assert percentile([1, 2, 3, 4], 50) == 2.5
     assert math.isnan(percentile([], 99))
