@@ -221,18 +221,28 @@ def current_defaults(name: str) -> dict[str, Any]:
 
 
 def main(argv: list[str]) -> int:
-    """python -m sitl.tuning [SCENARIO] [NAME ...]: tune the named controllers (all by default)."""
-    path = argv[0] if argv else "configs/experiments/tuning.yaml"
-    names = argv[1:] or ["ddsmc", "baseline", "baseline+I"]
-    scenario = load_scenario(path)
+    """python -m sitl.tuning [SCENARIO] [NAME ...] [--out FILE]: tune the named controllers (all by default).
+
+    Results merge into FILE (default bench/tuning.json), so tuning one controller keeps the others'."""
+    args = list(argv)
     out = Path("bench") / "tuning.json"
+    if "--out" in args:
+        i = args.index("--out")
+        out = Path(args[i + 1])
+        del args[i:i + 2]
+    path = args[0] if args else "configs/experiments/tuning.yaml"
+    names = args[1:] or ["ddsmc", "baseline", "baseline+I"]
+    scenario = load_scenario(path)
     previous = json.loads(out.read_text()).get("results", {}) if out.exists() else {}
     results = dict(previous)
     for name in names:
         r = tune(scenario, name)
         results[name] = {"gains": r.gains, "objective": r.objective, "evaluations": r.evaluations}
         print(f"{name:11s} J={r.objective:.4f} after {r.evaluations} evaluations: {r.gains}", flush=True)
-    out.write_text(json.dumps({"scenario": str(path), "budget": BUDGET, "results": results}, indent=2))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"scenario": str(path), "budget": BUDGET, "results": results,
+                               "objective": f"mean e + 2 steady + {SETTLE_WEIGHT:g} settle + 0.5 gust peak"},
+                              indent=2))
     print(f"wrote {out}")
     return 0
 
