@@ -106,9 +106,10 @@ class TruthRecorder:
         if core.t0 is None:
             return
         t = now - core.t0
-        # Up to and including the tick at duration_s (the one on which the leader says LAND), so
-        # the t = duration row of the table exists.
-        if t > self.scenario.duration_s + 0.5 * self.scenario.dt:
+        # Up to and including the first tick at or after duration_s (the one on which the leader says
+        # LAND), so the t = duration row of the table exists. Not a fixed `duration + dt/2` bound: a
+        # leader tick late by more than half a period (a loaded machine) dropped the row.
+        if self.t and self.t[-1] >= self.scenario.duration_s:
             return
         # Launcher has no batch truth snapshot API (state() is one thread hand-off per vehicle, too
         # slow at 50 Hz x 9); read the plant arrays directly: a copy is atomic enough at this rate.
