@@ -10,8 +10,10 @@ Two kinds of case:
   plant, wind, noise and loop bookkeeping of sitl/ alone, whatever happens in agent/control.
 * `LAW_DIGESTS` fly the real ddsmc / baseline / mfac laws. They also depend on agent/control and
   agent/scenario; when those files change (recorded as `LAW_SOURCES_SHA`), these cases skip
-  rather than fail, and must be regenerated from a known-good sitl/ with
-  `.venv/bin/python tests/sim/test_batch_identical.py`.
+  rather than fail. Regenerate them from a known-good sitl/ (never from the code under test),
+  e.g. the one before the speed-up, next to the current agent/:
+      mkdir -p /tmp/ref && git archive 7f87404 sitl | tar -x -C /tmp/ref && ln -sfn $PWD/agent /tmp/ref/agent
+      PYTHONPATH=/tmp/ref .venv/bin/python tests/sim/test_batch_identical.py
 
 The digests are of float64 bytes, so they hold for this NumPy/OpenBLAS build and CPU family; on a
 different one, regenerate from the pre-change code before comparing.
@@ -153,7 +155,8 @@ def _law_sources_sha() -> str:
 CASES = [(c, r) for c in ("gusty", "changes", "hover") for r in (True, False)]
 LAW_CASES = [(c, k) for c in ("gusty", "changes", "hover") for k in ("ddsmc", "baseline", "mfac")]
 
-# Produced by the pre-speed-up code (commit 7f87404).
+# Produced by sitl/ as of commit 7f87404, before the speed-up (the law digests with the
+# agent/control and agent/scenario sources whose hash is LAW_SOURCES_SHA).
 STUB_DIGESTS: dict[str, str] = {
     "gusty/record=True": "6159ffa25bb23bbb7df8cbf0",
     "gusty/record=False": "d738cfc96a52610e08c6729a",
@@ -162,17 +165,17 @@ STUB_DIGESTS: dict[str, str] = {
     "hover/record=True": "83ad180dcd63bee97394be22",
     "hover/record=False": "c08b76dbde0d823d44d6ab70"
 }
-LAW_SOURCES_SHA = "5271d8425f874254"
+LAW_SOURCES_SHA = "2b717b3d2f7e9110"
 LAW_DIGESTS: dict[str, str] = {
-    "gusty/ddsmc": "ed70ccc179f06fd9becf30c9",
+    "gusty/ddsmc": "546e34b4666af6236a5fb92a",
     "gusty/baseline": "507e34c4fd8562180406d443",
-    "gusty/mfac": "8e83430f8e9d7d2b03844acb",
-    "changes/ddsmc": "de62f827661d4db6700e2a86",
+    "gusty/mfac": "03bf0bd42403b875aa589107",
+    "changes/ddsmc": "5d4fe764c7c0ee2f9bcdbcf0",
     "changes/baseline": "a767e4e523c5ded29d0ade55",
-    "changes/mfac": "2a2fbd6a720d0d485aa82a52",
-    "hover/ddsmc": "e29dbc3c52d9c822e6ddd994",
+    "changes/mfac": "b295c5f7dd9ed3e4cb5836d4",
+    "hover/ddsmc": "ac11bb55e121d59ae47933ec",
     "hover/baseline": "a91a52fcb5fe3fa47812893b",
-    "hover/mfac": "bd562b84985ee81a04e5099c"
+    "hover/mfac": "61d7ee81b63d814eff1b1023"
 }
 
 
