@@ -21,6 +21,7 @@ import contextlib
 import logging
 import os
 import signal
+import sys
 import threading
 import time
 from collections import deque
@@ -334,6 +335,9 @@ def write_stats(agent: Agent, path: str) -> None:
 
 
 async def run_agent(plan: SwarmPlan, notifier: Notifier | None = None, stats_path: str | None = None) -> int:
+    # The flight-log writer and the Zenoh/MAVSDK callbacks share the GIL with the control loop;
+    # a waiting tick gets it back within 1 ms instead of CPython's default 5 ms switch interval.
+    sys.setswitchinterval(0.001)
     agent = Agent(plan, notifier)
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):

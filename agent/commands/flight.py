@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import sys
+import time
 from typing import Annotated
 
 import typer
@@ -47,7 +48,7 @@ def register(app: typer.Typer) -> None:
         out = Path(profile)
         if out.is_dir():
             out = out / f"agent-{plan.drone_id}.prof"
-        prof = cProfile.Profile()
+        prof = cProfile.Profile(time.thread_time)  # CPU, not wall: what the agent costs the board
         try:
             code = prof.runcall(asyncio.run, main)
         finally:

@@ -13,7 +13,9 @@ Replay log format (docs/observability.md has the full table): JSON lines, one re
 a kind `k`. Floats are written with Python's shortest round-trip repr, so a logged float64 reads back
 bit-identical (NaN/Infinity as JSON5 literals, which json.loads reads) — what `ddsmc replay --verify`
 needs. The writer flushes and fsyncs every `flush_interval_s` (0.5 s), so a crash (SIGKILL, power)
-loses at most that much; a torn last line is skipped by the reader. Segments rotate by size; every
+loses at most that much; a torn last line is skipped by the reader. The .rrd is flushed every
+`rrd_flush_interval_s` (1 s): each flush sends one Arrow chunk per entity (~26 per drone), and that
+per-chunk cost, not the rows, is most of the writer's CPU. Segments rotate by size; every
 segment starts with a header carrying the controller's configuration and a snapshot of its state
 taken on the control thread between two steps, so each segment replays on its own.
 
@@ -165,7 +167,7 @@ class FlightLogger:
 
     def __init__(self, root: str | Path, drone_id: int, flight_id: str, *, rrd: bool | None = None,
                  max_segment_bytes: int = 32 * 2**20, max_rrd_bytes: int = 64 * 2**20,
-                 flush_interval_s: float = 0.5, queue_size: int = 8192,
+                 flush_interval_s: float = 0.5, rrd_flush_interval_s: float = 1.0, queue_size: int = 8192,
                  publish: Callable[[bytes], None] | None = None, diag_rate_hz: float = 10.0,
                  neighbours: tuple[int, ...] = (), clock: Callable[[], float] = time.monotonic,
                  wall: Callable[[], float] = time.time) -> None:
@@ -180,6 +182,8 @@ class FlightLogger:
         self.max_segment_bytes = max_segment_bytes
         self.max_rrd_bytes = max_rrd_bytes
         self.flush_interval_s = flush_interval_s
+        self.rrd_flush_interval_s = max(flush_interval_s, rrd_flush_interval_s)
+        self._last_rrd_flush = -math.inf
         self.queue_size = queue_size
         self.publish = publish
         self.diag_period_s = 1.0 / diag_rate_hz if diag_rate_hz > 0 else math.inf
@@ -294,7 +298,7 @@ class FlightLogger:
             try:
                 self._drain()
                 if stopping or time.monotonic() - last_flush >= self.flush_interval_s:
-                    self._flush()
+                    self._flush(final=stopping)
                     last_flush = time.monotonic()
             except Exception:  # the log must never take the agent down; count and carry on
                 self.write_errors += 1
@@ -308,10 +312,14 @@ class FlightLogger:
 
     def _drain(self) -> None:
         q = self._q
+        n = 0
         while q:
-            # Hand the GIL back after every record: a control tick waiting for it then waits for
-            # one record's encoding (~20 µs), not for Python's 5 ms switch interval.
-            time.sleep(0)
+            # Hand the GIL back every few records: a control tick waiting for it then waits for a
+            # few records' encoding (~100 µs), not for Python's switch interval (the agent sets it
+            # to 1 ms, see agent/app.py). One sleep(0) per record cost more than the records.
+            n += 1
+            if n % 4 == 0:
+                time.sleep(0)
             rec = q.popleft()
             if self.dropped != self._dropped_reported:
                 n = self.dropped - self._dropped_reported
@@ -432,8 +440,12 @@ class FlightLogger:
         with contextlib.suppress(OSError):
             os.fsync(self._fh.fileno())
 
-    def _flush(self) -> None:
+    def _flush(self, final: bool = False) -> None:
         self._fsync()
+        now = time.monotonic()
+        if not final and now - self._last_rrd_flush < self.rrd_flush_interval_s:
+            return
+        self._last_rrd_flush = now
         if self._buf is not None and len(self._buf):
             self._buf.flush(between=_yield_gil)
             self._rec.flush()
@@ -445,7 +457,7 @@ class FlightLogger:
     def _finish(self) -> None:
         try:
             self._drain()
-            self._flush()
+            self._flush(final=True)
         finally:
             self._close_segment()
             self._close_rrd()

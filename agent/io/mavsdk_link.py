@@ -36,6 +36,8 @@ log = logging.getLogger("ddsmc.mavsdk")
 
 Vec = np.ndarray
 
+UNUSED_STREAM_HZ = 1.0
+
 
 class LinkError(RuntimeError):
     pass
@@ -100,11 +102,15 @@ class MavsdkLink:
                               on_status: Callable[[str, Any], None]) -> None:
         tel = self.telemetry
         assert tel is not None
-        for setter in (tel.set_rate_position, tel.set_rate_position_velocity_ned):
+        # What the agent reads, at the control rate; and the attitude stream PX4 sends at 50 Hz on
+        # an onboard link, which nothing here reads, down to 1 Hz: every message costs MAVSDK's
+        # receive thread parsing time (and a serial link its bandwidth).
+        for setter, hz in ((tel.set_rate_position, rate_hz), (tel.set_rate_position_velocity_ned, rate_hz),
+                           (tel.set_rate_attitude_quaternion, UNUSED_STREAM_HZ)):
             try:
-                await setter(rate_hz)
+                await setter(hz)
             except Exception as exc:  # a vehicle that refuses keeps its default rate; say so
-                log.warning("telemetry rate request %s(%.0f Hz) failed: %s", setter.__name__, rate_hz, exc)
+                log.warning("telemetry rate request %s(%.0f Hz) failed: %s", setter.__name__, hz, exc)
 
         # Position and velocity (the 50 Hz streams) go through the synchronous plugin's callbacks,
         # which run on MAVSDK's thread and only overwrite a latest-value slot: no event-loop wake-up
