@@ -72,6 +72,10 @@ class SwarmKeys:
     def drone_state(self, drone_id: int) -> str:
         return f"{self.swarm}/drone/{int(drone_id)}/state"
 
+    def drone_diag(self, drone_id: int) -> str:
+        """Controller diagnostics for the ground station (agent/io/flight_log.py, diag_key)."""
+        return f"{self.swarm}/drone/{int(drone_id)}/diag"
+
     @property
     def command(self) -> str:
         return f"{self.swarm}/command"
@@ -125,7 +129,7 @@ def access_control_config(swarm: str, drone_ids: Iterable[int], *,
     """The `access_control` fragment for a swarm, identical on every node.
 
     Ingress (what a node accepts from a peer) is where trust is enforced:
-      * ``drone-<i>`` may put ``<swarm>/drone/<i>/state`` only;
+      * ``drone-<i>`` may put ``<swarm>/drone/<i>/state`` and its diagnostics ``…/<i>/diag`` only;
       * each of `commanders` may put ``<swarm>/command`` and ``<swarm>/leader/state``;
       * every member may declare subscribers/liveliness under ``<swarm>/**`` so routes form.
     Egress (what a node forwards to a peer) is allowed to members only, for puts under ``<swarm>/**``
@@ -159,7 +163,7 @@ def access_control_config(swarm: str, drone_ids: Iterable[int], *,
     ]
     for i in ids:
         rules.append({"id": f"drone-{i}-put-state", "messages": ["put"], "flows": ["ingress"],
-                      "permission": "allow", "key_exprs": [keys.drone_state(i)]})
+                      "permission": "allow", "key_exprs": [keys.drone_state(i), keys.drone_diag(i)]})
         policies.append({"id": f"drone-{i}", "rules": [f"drone-{i}-put-state"], "subjects": [f"subj-{drone_cn(i)}"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}

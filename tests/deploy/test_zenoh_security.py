@@ -103,6 +103,8 @@ def test_ground_accepts_only_authorised_puts(net: Net):
     time.sleep(ROUTE_S)
     _put_all([
         (d1, "sw/drone/1/state", "ok: drone-1 own state"),
+        (d1, "sw/drone/1/diag", "ok: drone-1 own diagnostics"),
+        (d1, "sw/drone/2/diag", "bad: drone-1 forges drone-2 diagnostics"),
         (d1, "sw/drone/2/state", "bad: drone-1 forges drone-2"),
         (d1, "sw/command", "bad: drone-1 commands"),
         (d1, "sw/leader/state", "bad: drone-1 poses as leader"),
@@ -112,7 +114,8 @@ def test_ground_accepts_only_authorised_puts(net: Net):
         (leader, "sw/leader/state", "ok: leader state"),
         (leader, "sw/drone/3/state", "bad: leader forges a drone"),
     ])
-    assert _payloads(got) == {b"ok: drone-1 own state", b"ok: leader command", b"ok: leader state"}
+    assert _payloads(got) == {b"ok: drone-1 own state", b"ok: drone-1 own diagnostics", b"ok: leader command",
+                              b"ok: leader state"}
 
 
 @pytest.mark.timeout(30)
@@ -165,7 +168,7 @@ def test_acl_fragment_shape():
     acl = zs.access_control_config("sw", [2, 1])
     assert acl["enabled"] is True and acl["default_permission"] == "deny"
     rules = {r["id"]: r for r in acl["rules"]}
-    assert rules["drone-1-put-state"]["key_exprs"] == ["sw/drone/1/state"]
+    assert rules["drone-1-put-state"]["key_exprs"] == ["sw/drone/1/state", "sw/drone/1/diag"]
     assert rules["drone-1-put-state"]["flows"] == ["ingress"]
     assert set(rules["commander-put"]["key_exprs"]) == {"sw/command", "sw/leader/state"}
     subjects = {s["id"]: s["cert_common_names"] for s in acl["subjects"]}
@@ -236,7 +239,8 @@ def test_node_cert_names_and_usages(tmp_path):
 
 def test_nested_swarm_name_is_allowed():
     acl = zs.access_control_config("lab/field", [1])
-    assert {"lab/field/drone/1/state"} == {k for r in acl["rules"] for k in r["key_exprs"] if "drone/1" in k}
+    assert {"lab/field/drone/1/state", "lab/field/drone/1/diag"} == {
+        k for r in acl["rules"] for k in r["key_exprs"] if "drone/1" in k}
 
 
 def test_node_security_uses_the_installed_layout(tmp_path):
