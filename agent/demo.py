@@ -179,8 +179,11 @@ class DemoResult:
 
 async def _fly(scn: Scenario, out: Path, seed: int, swarm: str, progress: Any,
                extra_env: dict[str, str] | None = None, stats: bool = False,
-               hook: Any = None, tls: bool = False) -> tuple[TruthRecorder, dict[str, Any], list[int], Launcher]:
+               hook: Any = None, tls: bool = False,
+               agent_overrides: dict[str, Any] | None = None,
+               ) -> tuple[TruthRecorder, dict[str, Any], list[int], Launcher]:
     """Fly once; `hook(core, now, procs)` is called every leader tick (the bench samples CPU there).
+    `agent_overrides`: top-level AgentConfig fields set in every agent's config (bench A/B runs).
 
     With `tls` the swarm talks mutual TLS + ACL with certificates made into OUT/tls (see module doc).
     """
@@ -213,6 +216,8 @@ async def _fly(scn: Scenario, out: Path, seed: int, swarm: str, progress: Any,
         for d in scn.drones:
             cfg = agent_config(scn_path, d.id, swarm, launcher.url_of(d.id), zenoh_base, list(d.neighbours),
                                scn.rate_hz, tls_dir)
+            if agent_overrides:
+                cfg = AgentConfig.model_validate({**cfg.model_dump(), **agent_overrides})
             cpath = out / "configs" / f"drone-{d.id}.yaml"
             cpath.write_text(dump_config(cfg))
             cmd = [sys.executable, "-m", "agent.cli", "agent", "--config", str(cpath)]

@@ -24,6 +24,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import yaml
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
@@ -48,9 +50,13 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--out", default=None)
     ap.add_argument("--no-log", action="store_true", help="Agents without their flight log (DDSMC_LOG_DIR unset).")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=YAML",
+                    help="Agent config field for every agent, e.g. --set phase_lock=false (A/B runs; "
+                         "the result is not merged into bench/results.json).")
     a = ap.parse_args()
     scn = with_duration(resize_scenario(load_scenario(DEFAULT_SCENARIO), a.drones), a.duration)
     out = Path(a.out or tempfile.mkdtemp(prefix="bench-agent-"))
+    overrides = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in a.set)}
     window: dict[str, object] = {}
 
     def hook(core, now, procs) -> None:
@@ -65,7 +71,7 @@ def main() -> int:
 
     rec, summary, codes, launcher = asyncio.run(_fly(scn, out, scn.seeds[0], f"bench{os.getpid()}", None,
                                               extra_env={"DDSMC_LOG_DIR": ""} if a.no_log else None,
-                                              stats=True, hook=hook))
+                                              stats=True, hook=hook, agent_overrides=overrides or None))
     stats = [json.loads((out / f"stats-{i}.json").read_text()) for i in scn.ids
              if (out / f"stats-{i}.json").exists()]
     span = float(window["t1"]) - float(window["t0"]) if "t1" in window else float("nan")
@@ -99,8 +105,11 @@ def main() -> int:
         print(f"  {k:<{width}}  {v:.3f}" if isinstance(v, float) else f"  {k:<{width}}  {v}")
     path = ROOT / "bench/results.json"
     merged = json.loads(path.read_text()) if path.exists() else {}
-    merged["agent_no_log" if a.no_log else "agent"] = res
-    path.write_text(json.dumps(merged, indent=2, default=str) + "\n")
+    if overrides:
+        print(f"  (overrides {overrides}: not written to {path})")
+    else:
+        merged["agent_no_log" if a.no_log else "agent"] = res
+        path.write_text(json.dumps(merged, indent=2, default=str) + "\n")
     return 0 if res["landed"] and not any(codes) else 1
 
 
