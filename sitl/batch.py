@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from agent.control.errors import swarm_errors
+from agent.control.errors import SwarmErrors
 from agent.control.factory import make_law
 from agent.control.law import CommandLimits, LawInputs
 from agent.scenario import Scenario, leader_trajectory
@@ -58,6 +58,8 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
     graph = scenario.graph()
     A, b = graph.adjacency, graph.leader_links
     deg = np.tile(graph.degrees, S)
+    # The graph is fixed for the flight: its degree vector and neighbour lists are computed once.
+    errors_of = SwarmErrors(A, b)
     formation = scenario.formation()
     traj = leader_trajectory(scenario)
     ids = list(scenario.ids)
@@ -125,7 +127,7 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
             errors[:, k0:k + 1] = formation_error(pos_blk[:rows], p0_blk[:rows, None, :], d_blk[:rows, None]).T
         p_meas = p_true + p_noise[j]
         q_meas = plant.velocity.reshape(S, n, 3) + q_noise[j]
-        xi_p, xi_q, eps = swarm_errors(p_meas, q_meas, p0, q0, d, A, b)
+        xi_p, xi_q, eps = errors_of(p_meas, q_meas, p0, q0, d)
         out = law.step(LawInputs(xi_p=xi_p.reshape(m, 3), xi_q=xi_q.reshape(m, 3), eps=eps.reshape(m, 3),
                                  deg=deg, xi_d=xi_d_all))
         if "phi" in out.diagnostics:

@@ -9,6 +9,7 @@ drone and its internals for logs and replay. A drone whose inputs are not all fi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -36,9 +37,13 @@ class CommandLimits:
         """Clamp the horizontal norm and the vertical speed; also report which drones saturated."""
         h = np.hypot(v[:, 0], v[:, 1])
         scale = np.minimum(1.0, self.max_speed_mps / np.maximum(h, 1e-12))
-        out = v * np.stack([scale, scale, np.ones_like(scale)], axis=1)
+        # The same products as v * [scale, scale, 1] without building that (m, 3) array each step:
+        # x, y scaled column by column, and z clamped straight from v (z * 1.0 is z, bit for bit).
+        out = np.empty_like(v)
+        np.multiply(v[:, 0], scale, out=out[:, 0])
+        np.multiply(v[:, 1], scale, out=out[:, 1])
         vz = self.max_vertical_speed_mps
-        out[:, 2] = np.minimum(np.maximum(out[:, 2], -vz), vz)
+        np.minimum(np.maximum(v[:, 2], -vz), vz, out=out[:, 2])
         saturated = (scale < 1.0) | (np.abs(v[:, 2]) > vz)
         return out, saturated
 
@@ -68,7 +73,25 @@ class FormationLaw(Protocol):
 
 def finite_rows(*arrays: FloatArray) -> FloatArray:
     """True for each drone whose every input is finite."""
+    if all_finite(*arrays):
+        return np.ones(arrays[0].shape[0], dtype=bool)
     ok = np.ones(arrays[0].shape[0], dtype=bool)
     for a in arrays:
         ok &= np.isfinite(a.reshape(a.shape[0], -1)).all(axis=1)
     return ok
+
+
+def all_finite(*arrays: FloatArray) -> bool:
+    """True if every element of every array is finite: one reduction per array, no temporaries.
+
+    NaN and ±inf propagate through a sum (inf - inf is NaN), so a finite total proves every term
+    finite. The converse can fail only by overflow (|values| near 1e308): then this says False and
+    callers take their exact per-row path, which errs on the safe side.
+    """
+    total = 0.0
+    for a in arrays:
+        total += float(_add_reduce(a, None))
+    return math.isfinite(total)
+
+
+_add_reduce = np.add.reduce
