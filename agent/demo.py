@@ -15,7 +15,8 @@
    error is computed with sitl.metrics (the same definition as the batch simulator).
 5. After duration_s: LAND; table of error at t = 2/5/10/30/50/70 s: paper / batch / demo.
 
-Exit code 0 only if every drone came up, flew, landed, no agent failed and nothing diverged.
+Exit code 0 only if every drone came up, flew, landed, no agent failed, nothing diverged and the
+mean formation error over t >= 15 s stayed below STEADY_LIMIT_M (0.1 m).
 """
 
 from __future__ import annotations
@@ -51,6 +52,8 @@ log = logging.getLogger("ddsmc.demo")
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SCENARIO = ROOT / "configs/experiments/paper-gust-7.yaml"
+STEADY_LIMIT_M = 0.1
+"""The demo fails if the mean formation error over t >= 15 s is not below this (issue 4's bar)."""
 PAPER_GUST_7 = {"2": 1.842, "5": 0.760, "10": 0.098, "30": 0.089, "50": 0.085, "70": 0.082}
 """The paper's formation-error row for the 7 m/s gust (its table, metres)."""
 
@@ -327,6 +330,10 @@ def run_demo(drones: int = 5, scenario: str | Path | None = None, out: str | Pat
         reasons.append(f"agent exit codes {codes}")
     if metrics.get("diverged"):
         reasons.append("formation diverged")
+    steady = metrics.get("steady_error_m")
+    if steady is not None and not steady < STEADY_LIMIT_M:
+        # "Diverged" is a 50 m test; a formation held 20 m off (e.g. by forged states) is a failure too.
+        reasons.append(f"steady formation error {steady:.3f} m >= {STEADY_LIMIT_M} m")
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     if bm is not None:
