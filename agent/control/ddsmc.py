@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from agent.control.estimator import EstimatorGains, PseudoJacobianEstimator, StandardMFACEstimator
-from agent.control.law import CommandLimits, FloatArray, LawInputs, LawOutput, finite_rows
+from agent.control.law import CommandLimits, FloatArray, LawInputs, LawOutput, all_finite, finite_rows
 from agent.control.observer import ExtendedStateObserver, ObserverGains
 from agent.control.sliding import IntegralSlidingSurface, SlidingGains
 
@@ -120,6 +120,7 @@ class DDSMC:
         self._needs_increments = g.estimator == "mfac"
         self._lam_alpha = 1.0 if g.lam_filter_s <= 0 else dt / (g.lam_filter_s + dt)
         self.delta = np.full(6, g.delta)
+        self.observer_delta_full = np.full((m, 6), g.delta)  # δ at full shape for _step_fast
         self.observer = ExtendedStateObserver(
             ObserverGains(h_p=g.h_p, h_q=g.h_q, include_delta=g.eso_include_delta, limit=g.eso_limit,
                           enabled=g.eso, lag_s=g.eso_lag_s, order=g.eso_order), m, self.delta, dt)
@@ -153,9 +154,188 @@ class DDSMC:
         self._sat_prev = np.zeros((m, 1), dtype=bool)
         self._phi0_deg: FloatArray | None = None
         self._phi0_cache = np.ones((m, 6))
+        self._deg_key: bytes | None = None
+        self._sync_flags()
+
+    def _sync_flags(self) -> None:
+        """Summaries of the history arrays that step()'s fast path branches on (recomputed after
+        every general step, reset and restore, so they never disagree with the arrays)."""
+        hp = self._have_prev
+        # True: every drone has a previous sample; False: none has; None: some have.
+        self._have_all: bool | None = True if hp.all() else (False if not hp.any() else None)
+        self._sat_any = bool(self._sat_prev.any())
+        self._prev_deg_key = np.asarray(self._prev_deg, float).tobytes()
 
     # -- one sample -----------------------------------------------------------------------------
     def step(self, inputs: LawInputs) -> LawOutput:
+        """One sample for m drones.
+
+        The common case (every input finite, l̄ > 0, and every drone with or every drone without a
+        previous sample under the same degrees) runs `_step_fast`; anything else runs
+        `_step_general`, the masked form. Both give the same numbers bit for bit
+        (tests/control/test_law_identical.py, tests/sim/test_batch_identical.py).
+        """
+        deg = inputs.deg
+        key = deg.tobytes()
+        if key != self._deg_key:
+            self._set_degrees(deg, key)
+        if (self._deg_ok and self._have_all is not None and (not self._have_all or key == self._prev_deg_key)
+                and inputs.xi_p.dtype == inputs.xi_q.dtype == inputs.eps.dtype == inputs.xi_d.dtype == np.float64
+                and all_finite(inputs.xi_p, inputs.xi_q, inputs.eps, inputs.xi_d)):
+            return self._step_fast(inputs)
+        return self._step_general(inputs)
+
+    def _set_degrees(self, deg: FloatArray, key: bytes) -> None:
+        """What depends only on l̄, computed when the degree vector changes (as bytes)."""
+        self._deg_key = key
+        self._deg_ok = bool(deg.dtype == np.float64 and deg.shape == (self.m,)
+                            and np.all(np.isfinite(deg) & (deg > 0)))
+        if not self._deg_ok:
+            return
+        g = self.gains
+        self._phi0_fast = self._phi0(deg)
+        # λ / l̄ as a full (m, 3) array: the same quotients as g.lam / deg[:, None], without an
+        # (m, 1) x (m, 3) broadcast in each of the two products that use it.
+        self._lam3 = np.ascontiguousarray(np.broadcast_to(g.lam / deg[:, None], (self.m, 3)))
+        self._gate_thr = None if g.learn_gate_m is None else (g.learn_gate_m * deg) ** 2
+
+    def _step_fast(self, inputs: LawInputs) -> LawOutput:
+        """`_step_general` for all-valid inputs, without its masks.
+
+        Every value is computed by the operations `_step_general` uses, in the same order, with
+        operands commuted at most (IEEE + and * are commutative bit for bit); what changes is
+        where results go (`out=` temporaries, no np.concatenate of halves), constants broadcast to
+        full (m, 6) shape once, np.where with an all-true mask skipped, and a partial mask widened
+        once to (m, 6) for the estimator's and observer's masked copies. Arrays handed out in
+        LawOutput, or kept as the previous sample, are fresh each step.
+        """
+        g, dt, m = self.gains, self.dt, self.m
+        xi_p, xi_q, eps, xi_d, deg = inputs.xi_p, inputs.xi_q, inputs.eps, inputs.xi_d, inputs.deg
+        have = self._have_all
+        phi0, lam3 = self._phi0_fast, self._lam3
+        xi = np.concatenate([xi_p, xi_q], axis=1)
+        old_eps_f = self._eps_f
+        if have:
+            # eps_f + α (ε - eps_f)
+            eps_f = eps - old_eps_f
+            eps_f *= self._lam_alpha
+            eps_f += old_eps_f
+        else:
+            eps_f = eps.copy()
+        # motion = [ξ_p + ξ_d, ξ_q + λ/l̄ eps_f(k-1)]
+        motion = np.empty((m, 6))
+        np.add(xi_p, xi_d, out=motion[:, :3])
+        mq = motion[:, 3:]
+        np.multiply(lam3, old_eps_f, out=mq)
+        np.add(xi_q, mq, out=mq)
+
+        if have:
+            # y(k) = (motion - motion(k-1)) + [Ts ε(k-1), 0], over Φ0
+            y_n = motion - self._prev_motion
+            y_n[:, :3] += dt * self._prev_eps
+            y_n /= phi0
+            gate = None
+            if g.learn_gate_m is not None:
+                gate = np.einsum("ij,ij->i", xi_p, xi_p) < self._gate_thr
+            if g.eso_freeze_saturated and self._sat_any:
+                free = ~self._sat_prev[:, 0]
+                gate = free if gate is None else gate & free
+            eso_mask = None
+            if gate is not None and not gate.all():
+                eso_mask = np.empty((m, 6), dtype=bool)
+                eso_mask[...] = gate[:, None]
+            est_mask = eso_mask if g.gate_estimator else None
+            if self._needs_increments:
+                dxi_n = (xi - self._xi_prev) / phi0
+                du = self._u_prev - self._u_prev2
+            else:
+                dxi_n = du = y_n
+            self.estimator.update_fast(y_n, self._u_prev, dxi_n, du, est_mask)
+            self.observer.update_fast(y_n, self._u_prev, self._phi_prev, eso_mask)
+        phi = self.estimator.phi
+        d_hat = self.observer.d_hat
+
+        surface = self.surface
+        e = -xi
+        reaching = surface.reaching_term_fast(e)
+        s = surface.surface_fast(e)
+        # ΔY^d(k+1) = [Ts ε(k), λ/l̄ (eps_f(k) - eps_f(k-1))]
+        dyd = np.empty((m, 6))
+        np.multiply(eps, dt, out=dyd[:, :3])
+        dq = dyd[:, 3:]
+        np.subtract(eps_f, old_eps_f, out=dq)
+        np.multiply(lam3, dq, out=dq)
+        # u_eq = (ΔY^d + reaching) / denom_eq - d̂ / Φ̂
+        dyd += reaching
+        if g.delta_in_equivalent:
+            den = phi + self.observer_delta_full
+            np.multiply(phi0, den, out=den)
+        else:
+            den = phi0 * phi
+        dyd /= den
+        u_eq = d_hat / phi
+        np.subtract(dyd, u_eq, out=u_eq)
+        if g.switching:
+            u_sw = surface.switching_fast(s)
+            den = phi + self.observer_delta_full
+            np.multiply(phi0, den, out=den)
+            u_sw /= den
+        else:
+            u_sw = np.zeros_like(u_eq)
+        u = u_eq + u_sw
+        v_raw = u[:, :3] + u[:, 3:]
+        command, saturated = self.limits.apply(v_raw)
+        if all_finite(command):
+            ok = None
+        else:
+            # Non-finite output cannot happen with finite inputs and bounded Φ̂, but is never sent.
+            ok = np.isfinite(command).all(axis=1)
+            if ok.all():
+                ok = None
+        sat_c = saturated[:, None]
+        u_model = np.concatenate([command, u[:, 3:]], axis=1) if g.model_input == "command" else u
+        if ok is None:
+            if saturated.any():
+                surface.accumulate(reaching, frozen=sat_c)
+            else:
+                surface.acc += reaching
+            self._prev_motion = motion
+            self._prev_eps = eps.copy()
+            self._eps_f = eps_f
+            self._prev_deg = deg.copy()
+            self._u_prev2 = self._u_prev
+            self._u_prev = u_model
+            self._xi_prev = xi
+            self._phi_prev = phi
+            valid = np.ones(m, dtype=bool)
+            self._sat_prev = sat_c
+            self._have_prev = valid[:, None].copy()
+            self._have_all = True
+            self._sat_any = bool(saturated.any())
+            self._prev_deg_key = self._deg_key
+        else:
+            # As _step_general's masked branch.
+            okc = ok[:, None]
+            command = np.where(okc, command, 0.0)
+            surface.accumulate(np.where(okc, reaching, 0.0), frozen=sat_c)
+            self._prev_motion = np.where(okc, motion, self._prev_motion)
+            self._prev_eps = np.where(okc, eps, self._prev_eps)
+            self._eps_f = np.where(okc, eps_f, self._eps_f)
+            self._prev_deg = np.where(ok, deg, self._prev_deg)
+            self._u_prev2 = np.where(okc, self._u_prev, self._u_prev2)
+            self._u_prev = np.where(okc, u_model, self._u_prev)
+            self._xi_prev = np.where(okc, xi, self._xi_prev)
+            self._phi_prev = np.where(okc, phi, self._phi_prev)
+            valid = ok
+            self._sat_prev = sat_c
+            self._have_prev = okc
+            self._sync_flags()
+        return LawOutput(command=command, valid=valid, saturated=saturated,
+                         diagnostics={"xi": xi, "phi": phi, "d_hat": d_hat, "s": s, "u_sw": u_sw,
+                                      "u_eq": u_eq})
+
+    def _step_general(self, inputs: LawInputs) -> LawOutput:
+        """One sample for any inputs: drones with bad inputs or a changed topology are masked."""
         g, dt = self.gains, self.dt
         ok = finite_rows(inputs.xi_p, inputs.xi_q, inputs.eps, inputs.deg, inputs.xi_d) & (inputs.deg > 0)
         all_ok = bool(ok.all())
@@ -255,6 +435,7 @@ class DDSMC:
         self._sat_prev = sat_c
         # A drone with bad inputs loses its history: its next good sample starts a fresh increment.
         self._have_prev = okc
+        self._sync_flags()
 
         return LawOutput(command=command, valid=ok, saturated=saturated,
                          diagnostics={"xi": xi, "phi": phi, "d_hat": d_hat, "s": s, "u_sw": u_sw,
@@ -284,6 +465,7 @@ class DDSMC:
         self.surface.restore(snap["surface"])
         for k in _HISTORY:
             setattr(self, k, np.array(snap["history"][k]).copy())
+        self._sync_flags()
 
 
 _HISTORY = ("_have_prev", "_prev_motion", "_prev_eps", "_eps_f", "_prev_deg", "_u_prev", "_u_prev2",

@@ -54,6 +54,10 @@ class PseudoJacobianEstimator:
         self._alpha = 1.0 if gains.filter_time_s <= 0 else dt / (gains.filter_time_s + dt)
         self._beta = 1.0 if gains.lag_s <= 0 else dt / (gains.lag_s + dt)
         self._rows = np.array([gains.rows[0]] * 3 + [gains.rows[1]] * 3)
+        # For update_fast: the row selection at full (m, 6) shape (a (6,) operand broadcast down m
+        # rows costs several times a same-shape one) and whether it selects everything.
+        self._rows_full = np.ascontiguousarray(np.broadcast_to(self._rows, (m, 6)))
+        self._all_rows = bool(self._rows.all())
         self.reset()
 
     def reset(self) -> None:
@@ -91,6 +95,68 @@ class PseudoJacobianEstimator:
         self.phi = np.where(mask & self._rows, phi, self.phi)
         return self.phi
 
+    def update_fast(self, y_norm: FloatArray, u_prev: FloatArray, dxi_norm: FloatArray, du_prev: FloatArray,
+                    mask: FloatArray | None) -> FloatArray:
+        """`update` with mask (m, 6) at full width, or None for every drone: the same numbers.
+
+        Each expression of `update` is kept, operand for operand (only commuted, which IEEE
+        addition and multiplication allow bit for bit), but written into a few temporaries
+        with `out=`, and np.where(mask, new, old) becomes a masked copy (or a plain assignment
+        when every drone is selected). Filter states are updated in place: nothing outside this
+        object holds them (snapshot copies). Φ̂ itself is always a fresh array, because the law
+        keeps the previous one and hands it out in its diagnostics.
+        """
+        g = self.gains
+        if not g.adapt:
+            return self.phi
+        if self._beta < 1.0:
+            new = u_prev - self._u_lag
+            new *= self._beta
+            new += self._u_lag
+            if mask is None:
+                self._u_lag = new
+            else:
+                np.copyto(self._u_lag, new, where=mask)
+            u_prev = self._u_lag
+        if self._alpha < 1.0:
+            a = self._alpha
+            ny = y_norm - self._y_f
+            ny *= a
+            ny += self._y_f
+            nu = u_prev - self._u_f
+            nu *= a
+            nu += self._u_f
+            if mask is None:
+                self._y_f, self._u_f = ny, nu
+            else:
+                np.copyto(self._y_f, ny, where=mask)
+                np.copyto(self._u_f, nu, where=mask)
+            y, u = self._y_f, self._u_f
+        else:
+            y, u = y_norm, u_prev
+        # g.eta * (y - self.phi * u) * u / (g.mu + u * u)
+        step = self.phi * u
+        np.subtract(y, step, out=step)
+        step *= g.eta
+        step *= u
+        den = u * u
+        den += g.mu
+        step /= den
+        if g.dead_zone > 0:
+            step = np.where(np.abs(u) > g.dead_zone, step, 0.0)
+        phi = self.phi + step
+        np.copyto(phi, g.initial, where=np.abs(phi) <= g.reset_threshold)
+        if g.bounds is not None:
+            np.maximum(phi, g.bounds[0], out=phi)
+            np.minimum(phi, g.bounds[1], out=phi)
+        if mask is None:
+            if not self._all_rows:
+                np.copyto(phi, self.phi, where=~self._rows_full)
+        else:
+            np.copyto(phi, self.phi, where=~(mask & self._rows_full))
+        self.phi = phi
+        return self.phi
+
     def snapshot(self) -> dict[str, FloatArray]:
         return {"phi": self.phi.copy(), "y_f": self._y_f.copy(), "u_f": self._u_f.copy(),
                 "u_lag": self._u_lag.copy()}
@@ -122,3 +188,8 @@ class StandardMFACEstimator(PseudoJacobianEstimator):
         reset = (np.abs(phi) <= g.reset_threshold) | (np.sign(phi) != np.sign(g.initial))
         self.phi = np.where(mask, np.where(reset, g.initial, phi), self.phi)
         return self.phi
+
+    def update_fast(self, y_norm: FloatArray, u_prev: FloatArray, dxi_norm: FloatArray, du_prev: FloatArray,
+                    mask: FloatArray | None) -> FloatArray:
+        """`update` with a full-width mask or None (every drone); np.where(True, a, b) is a's values."""
+        return self.update(y_norm, u_prev, dxi_norm, du_prev, np.True_ if mask is None else mask)

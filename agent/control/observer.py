@@ -68,6 +68,12 @@ class ExtendedStateObserver:
         self.beta1 = 2.0 * self.H - self.H * self.H
         self.beta2 = self.H * self.H
         self.delta = delta if gains.include_delta else np.zeros(6)
+        # update_fast's constants at full (m, 6) shape (the same values as the (6,) rows above).
+        full = (m, 6)
+        self._delta_full = np.ascontiguousarray(np.broadcast_to(self.delta, full))
+        self._omb1_full = np.ascontiguousarray(np.broadcast_to(1.0 - self.beta1, full))
+        self._beta2_full = np.ascontiguousarray(np.broadcast_to(self.beta2, full))
+        self._h_full = np.ascontiguousarray(np.broadcast_to(self.H, full))
         self.reset()
 
     def reset(self) -> None:
@@ -91,6 +97,53 @@ class ExtendedStateObserver:
         else:
             d_new = np.minimum(np.maximum(self.d_hat + self.H * (y_norm - y_pred), -lim), lim)
         self.d_hat = np.where(mask, d_new, self.d_hat)
+        return self.d_hat
+
+    def update_fast(self, y_norm: FloatArray, u_prev: FloatArray, phi_prev: FloatArray,
+                    mask: FloatArray | None) -> FloatArray:
+        """`update` with mask (m, 6) at full width, or None for every drone: the same numbers.
+
+        The expressions of `update`, operand for operand (commuted only), into `out=` temporaries;
+        states that only this object holds (u_lag, w) are updated in place; d̂ is a fresh array
+        each call, because the law hands it out in its diagnostics.
+        """
+        if not self.gains.enabled:
+            return self.d_hat
+        if self._alpha < 1.0:
+            new = u_prev - self.u_lag
+            new *= self._alpha
+            new += self.u_lag
+            if mask is None:
+                self.u_lag = new
+            else:
+                np.copyto(self.u_lag, new, where=mask)
+            u_prev = self.u_lag
+        # y_pred = (phi_prev + delta) * u_prev + d_hat
+        y_pred = phi_prev + self._delta_full
+        y_pred *= u_prev
+        y_pred += self.d_hat
+        lim = self.gains.limit
+        if self.gains.order == 2:
+            # w = (1 - β1) w + (y - y_pred);  d_new = clip(d̂ + β2 w)
+            w = self._omb1_full * self.w
+            np.subtract(y_norm, y_pred, out=y_pred)
+            w += y_pred
+            d_new = self._beta2_full * w
+            d_new += self.d_hat
+            if mask is None:
+                self.w = w
+            else:
+                np.copyto(self.w, w, where=mask)
+        else:
+            np.subtract(y_norm, y_pred, out=y_pred)
+            y_pred *= self._h_full
+            d_new = y_pred
+            d_new += self.d_hat
+        np.maximum(d_new, -lim, out=d_new)
+        np.minimum(d_new, lim, out=d_new)
+        if mask is not None:
+            np.copyto(d_new, self.d_hat, where=~mask)
+        self.d_hat = d_new
         return self.d_hat
 
     def snapshot(self) -> dict[str, FloatArray]:

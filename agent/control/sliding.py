@@ -59,12 +59,21 @@ class IntegralSlidingSurface:
         self._use_k2 = bool(np.any(self.K2))
         self._use_b1 = bool(np.any(self.B1))
         self._use_b2 = bool(np.any(self.B2))
+        # The *_fast methods' gains at full (m, 6) shape: a (6,) operand broadcast down m rows costs
+        # several times a same-shape one; the values are the same.
+        full = (m, 6)
+        self._k1_full = np.ascontiguousarray(np.broadcast_to(self.K1, full))
+        self._k2_full = np.ascontiguousarray(np.broadcast_to(self.K2, full))
+        self._lambda_s_full = np.ascontiguousarray(np.broadcast_to(self.lambda_s, full))
+        self._b1_full = np.ascontiguousarray(np.broadcast_to(self.B1, full))
+        self._b2_full = np.ascontiguousarray(np.broadcast_to(self.B2, full))
         self.reset()
 
     def reset(self) -> None:
         self.acc = np.zeros((self.m, 6))
         self.e0 = np.zeros((self.m, 6))
         self.active = np.zeros((self.m, 1), dtype=bool)
+        self._all_active = False
 
     def reaching_term(self, e: FloatArray) -> FloatArray:
         """K1 e + K2 sig(e)^γ1: the per-step decrement the equivalent control asks of e."""
@@ -100,6 +109,46 @@ class IntegralSlidingSurface:
             out = out + self.B2 * sig(s, g.gamma2)
         return out
 
+    # -- the same three steps for (m, 6) arrays, with full-shape gains and in-place temporaries ----
+    def reaching_term_fast(self, e: FloatArray) -> FloatArray:
+        """`reaching_term`, bit for bit (K1 e + K2 sig(e)^γ1, products commuted only)."""
+        out = self._k1_full * e
+        if self._use_k2:
+            t = sig(e, self.gains.gamma1)
+            t *= self._k2_full
+            out += t
+        return out
+
+    def surface_fast(self, e: FloatArray) -> FloatArray:
+        """`surface`, bit for bit; once every drone has latched e(k0), the latch is skipped."""
+        if not self._all_active:
+            self.e0 = np.where(self.active, self.e0, e)
+            self.active[:] = True
+            self._all_active = True
+        s = e - self.e0
+        s += self.acc
+        lim = self.gains.s_limit
+        np.maximum(s, -lim, out=s)
+        np.minimum(s, lim, out=s)
+        return s
+
+    def switching_fast(self, s: FloatArray) -> FloatArray:
+        """`switching`, bit for bit."""
+        g = self.gains
+        if not g.switching:
+            return np.zeros_like(s)
+        out = s / g.boundary
+        np.maximum(out, -1.0, out=out)
+        np.minimum(out, 1.0, out=out)
+        out *= self._lambda_s_full
+        if self._use_b1:
+            out += self._b1_full * s
+        if self._use_b2:
+            t = sig(s, g.gamma2)
+            t *= self._b2_full
+            out += t
+        return out
+
     def snapshot(self) -> dict[str, FloatArray]:
         return {"acc": self.acc.copy(), "e0": self.e0.copy(), "active": self.active.copy()}
 
@@ -107,3 +156,4 @@ class IntegralSlidingSurface:
         self.acc = snap["acc"].copy()
         self.e0 = snap["e0"].copy()
         self.active = snap["active"].copy()
+        self._all_active = bool(self.active.all())

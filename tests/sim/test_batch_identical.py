@@ -165,7 +165,7 @@ STUB_DIGESTS: dict[str, str] = {
     "hover/record=True": "83ad180dcd63bee97394be22",
     "hover/record=False": "c08b76dbde0d823d44d6ab70"
 }
-LAW_SOURCES_SHA = "88d8040f71716e2c"
+LAW_SOURCES_SHA = "404037e71567a73d"
 LAW_DIGESTS: dict[str, str] = {
     "gusty/ddsmc": "546e34b4666af6236a5fb92a",
     "gusty/baseline": "507e34c4fd8562180406d443",
