@@ -17,7 +17,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import print_table, update_results
 
 from agent.control.drone import DroneController
-from agent.control.errors import swarm_errors
+from agent.control.errors import SwarmErrors, swarm_errors
 from agent.control.factory import make_law
 from agent.control.graph import FormationGraph
 from agent.control.law import LawInputs
@@ -54,9 +54,12 @@ def vectorised_us_per_drone(kind: str, n: int = 1000, steps: int = 300, with_err
     p, q = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
     p0, q0 = np.zeros(3), np.ones(3)
     pre = swarm_errors(p, q, p0, q0, d, g.adjacency, g.leader_links)
+    # The errors as the batch simulator computes them: SwarmErrors, built once per graph (bit for
+    # bit swarm_errors; a neighbour gather instead of a dense 1000 x 1000 matmul for this graph).
+    errors_of = SwarmErrors(g.adjacency, g.leader_links)
     t0 = time.perf_counter()
     for _ in range(steps):
-        xi_p, xi_q, eps = swarm_errors(p, q, p0, q0, d, g.adjacency, g.leader_links) if with_errors else pre
+        xi_p, xi_q, eps = errors_of(p, q, p0, q0, d) if with_errors else pre
         law.step(LawInputs(xi_p, xi_q, eps, g.degrees, xi_d))
     return (time.perf_counter() - t0) / steps / n * 1e6
 
