@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import logging
 import os
 import signal
@@ -288,6 +289,12 @@ class Agent:
             battery = asyncio.create_task(self._watch_battery(), name="telemetry-battery")
             self.notifier.ready()
             watchdog.start()
+            # Everything alive now (modules, MAVSDK/Zenoh/Rerun objects, config) lives for the whole
+            # flight: move it out of the collector's reach. Otherwise every agent's first full (gen 2)
+            # collection walks all of it, at the same flight time in every agent (same allocation
+            # rate): measured as a simultaneous ~0.5 s stall of all 9 agents ~14 s into formation.
+            gc.collect()
+            gc.freeze()
             await self._control_loop(watchdog)
             return 0 if self.core.sm.phase is not Phase.ABORTED else 1
         finally:

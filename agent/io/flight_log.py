@@ -448,7 +448,9 @@ class FlightLogger:
         self._last_rrd_flush = now
         if self._buf is not None and len(self._buf):
             self._buf.flush(between=_yield_gil)
-            self._rec.flush()
+            # Start the flush, do not wait for it: Rerun's own writer thread gets the data to the file
+            # within milliseconds, and nothing here needs to wait (the JSONL is the crash-safe log).
+            self._rec.flush(timeout_sec=0.0)
             path = self.dir / f"flight-{self._rrd_index:05d}.rrd"
             if path.exists() and path.stat().st_size > self.max_rrd_bytes:
                 self._close_rrd()
