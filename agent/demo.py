@@ -22,6 +22,7 @@ mean formation error over t >= 15 s stayed below STEADY_LIMIT_M (0.1 m).
 from __future__ import annotations
 
 import asyncio
+import gc
 import json
 import logging
 import os
@@ -210,6 +211,11 @@ async def _fly(scn: Scenario, out: Path, seed: int, swarm: str, progress: Any,
                          scn.plant_for(d.id)) for d in scn.drones]
     launcher = Launcher(specs, base_port=mav_base, physics_hz=scn.physics_hz, seed=seed)
     launcher.start()
+    # This process hosts the stub's physics thread and the leader: keep its first full collection
+    # from walking every start-up object (a 0.25 s physics stall seen in the 30 min soak), as the
+    # agent does (agent/app.py).
+    gc.collect()
+    gc.freeze()
     procs: list[subprocess.Popen[bytes]] = []
     rec = TruthRecorder(launcher, scn)
     # One flight id for every agent: the Rerun recording id and the log folder OUT/flights/<id>/.

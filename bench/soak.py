@@ -94,7 +94,9 @@ def main() -> int:
         reasons.append(f"exit codes {codes}")
     res = {"drones": a.drones, "minutes": a.minutes, "wall_s": wall, "formation_samples": len(rec.t),
            "error_last_m": rec.errors[-1] if rec.errors else None, "agents": rows, "passed": not reasons,
-           "reasons": reasons}
+           "reasons": reasons,
+           # Every 5 s: (formation time s, RSS MB) per drone, so a slope can be told from a level-off.
+           "rss_series": {str(i): [(round(t, 1), round(r, 2)) for t, r in mem.get(i, [])] for i in scn.ids}}
     (out / "soak.json").write_text(json.dumps(res, indent=2))
     for r in rows:
         print(r)

@@ -9,6 +9,7 @@ Stops cleanly on SIGINT/SIGTERM (or the control channel's {"cmd": "shutdown"}).
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 import signal
 import sys
@@ -69,6 +70,10 @@ def sitl_command(count: int, base_port: int, scenario: str | None, seed: int, ph
         if launcher.control_port is not None:
             print(f"control: udp://127.0.0.1:{launcher.control_port} (JSON, see docs/sitl.md)", flush=True)
         print(f"physics {physics_hz:g} Hz, wind seed {seed}; Ctrl-C to stop", flush=True)
+        # Start-up objects live as long as the process: keep the collector from walking them all in
+        # one full collection that would stall the physics thread (agent/app.py does the same).
+        gc.collect()
+        gc.freeze()
         launcher.run()
     finally:
         for s, h in previous.items():

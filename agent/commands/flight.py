@@ -80,6 +80,10 @@ def register(app: typer.Typer) -> None:
         if errs:
             print(ConfigError("leader", errs), file=sys.stderr)
             raise typer.Exit(2)
+        import gc
+
+        gc.collect()
+        gc.freeze()  # as the agent: no full collection over start-up objects in the 50 Hz publisher
         summary = asyncio.run(run_leader(scn, swarm, spec, duration_s=duration))
         print(summary)
         raise typer.Exit(0 if summary["landed"] else 1)
