@@ -212,7 +212,9 @@ class ChaosFlight:
         w = scn.wind_params().updated(gusts=())
         self.wind = w
         self.scn = scn
-        self.out = Path(out)
+        # Absolute: the agents' configs name the scenario relative to themselves (a relative out such
+        # as the default out/chaos was resolved twice, and no agent started).
+        self.out = Path(out).resolve()
         self.seed = seed
         self.samples: list[Sample] = []
         self.windows: list[tuple[FaultPlan, float, float, float, float]] = []

@@ -14,8 +14,11 @@ pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 
 
 @pytest.mark.timeout(90)
-def test_fast_fault_programme_passes_every_row(tmp_path):
-    results, summary = ChaosFlight(ci_programme(), drones=3, out=tmp_path).run()
+def test_fast_fault_programme_passes_every_row(tmp_path, monkeypatch):
+    # A relative out, as `ddsmc chaos`'s default out/chaos: it was resolved twice in the agents'
+    # scenario path, and no agent started (the runner now makes it absolute).
+    monkeypatch.chdir(tmp_path)
+    results, summary = ChaosFlight(ci_programme(), drones=3, out="chaos-out").run()
     assert summary["t0"] is not None, summary
     table = "\n".join(f"{r.name}: {'pass' if r.passed else r.reasons} ({r.observed})" for r in results)
     assert [r.name for r in results] == [f.name for f in ci_programme()], table
