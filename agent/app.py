@@ -43,6 +43,7 @@ from agent.io.zenoh_bus import NodeIdentity, ZenohBus
 from agent.io.zenoh_security import drone_cn
 from agent.runtime.core import AgentCore, CoreSettings
 from agent.runtime.loop import TickScheduler, loop_stalled, percentile
+from agent.runtime.neighbours import is_newer
 from agent.runtime.state_machine import Action, ActionKind, VehicleStatus
 from agent.runtime.types import Phase
 
@@ -119,6 +120,11 @@ class LoopWatchdog(threading.Thread):
 
     def stop(self) -> None:
         self._stop.set()
+
+
+def _newer_msg(new: Any, held: Any) -> bool:
+    """The bus slot's ordering: the core's own (sequence, or a restart's jump in time)."""
+    return is_newer(new.seq, new.t, held.seq, held.t)
 
 
 class Agent:
@@ -268,13 +274,14 @@ class Agent:
             self.bus = maybe_wrap(self.bus, [*cfg.zenoh.listen, *cfg.zenoh.connect], loop)
             for j in plan.neighbours:
                 self.bus.subscribe(state_key(cfg.swarm, j), self._on_peer,
-                                   accept=lambda m, j=j: isinstance(m, StateMsg) and m.drone_id == j)
+                                   accept=lambda m, j=j: isinstance(m, StateMsg) and m.drone_id == j, newer=_newer_msg)
             # Every other drone too, for the separation guard only (one subscription per key: the
             # bus keeps one latest-value slot per key, so overlapping subscriptions would race).
             for j in others:
                 self.bus.subscribe(state_key(cfg.swarm, j), self.core.on_proximity,
-                                   accept=lambda m, j=j: isinstance(m, StateMsg) and m.drone_id == j)
-            self.bus.subscribe(leader_key(cfg.swarm), self._on_leader, accept=lambda m: isinstance(m, LeaderMsg))
+                                   accept=lambda m, j=j: isinstance(m, StateMsg) and m.drone_id == j, newer=_newer_msg)
+            self.bus.subscribe(leader_key(cfg.swarm), self._on_leader, accept=lambda m: isinstance(m, LeaderMsg),
+                               newer=_newer_msg)
             if self.flight_log is not None:
                 diag_pub = self.bus.session.declare_publisher(diag_key(cfg.swarm, plan.drone_id),
                                                               congestion_control=zenoh.CongestionControl.DROP)

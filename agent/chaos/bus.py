@@ -128,7 +128,8 @@ class ChaosBus:
         self.inner.publish(key, msg)
 
     def subscribe(self, key_expr: str, handler: Callable[[Any, float], None],
-                  accept: Callable[[Any], bool] | None = None, queue: bool = False) -> None:
+                  accept: Callable[[Any], bool] | None = None, **options: Any) -> None:
+        """As ZenohBus.subscribe; `options` (queue, newer, ...) pass through unchanged."""
         def faulty(msg: Any, recv_t: float) -> None:  # event-loop thread (ZenohBus drains there)
             self._reload()
             s = self.spec
@@ -141,7 +142,7 @@ class ChaosBus:
                 return
             handler(msg, recv_t)
 
-        self.inner.subscribe(key_expr, faulty, accept, queue=queue)
+        self.inner.subscribe(key_expr, faulty, accept, **options)
 
     def close(self) -> None:
         self.inner.close()

@@ -99,6 +99,7 @@ class ZenohBus:
         self._slots: dict[str, tuple[Message, float, Handler]] = {}
         self._queue: collections.deque[tuple[Message, float, Handler]] = collections.deque()
         self.queue_dropped = 0
+        self.stale_dropped = 0
         self._lock = threading.Lock()
         self._drain_scheduled = False
         self.malformed = 0
@@ -115,8 +116,14 @@ class ZenohBus:
 
     # -- incoming --------------------------------------------------------------------------
     def subscribe(self, key_expr: str, handler: Handler, accept: Callable[[Message], bool] | None = None,
-                  queue: bool = False) -> None:
-        """Deliver key_expr's messages to handler on the loop: the latest per key, or (queue=True) all."""
+                  queue: bool = False, newer: Callable[[Message, Message], bool] | None = None) -> None:
+        """Deliver key_expr's messages to handler on the loop: the latest per key, or (queue=True) all.
+
+        `newer(new, held)`: a sample that is not newer than the one already waiting in the slot is
+        dropped instead of replacing it. Without it, a replayed old message arriving after a fresh
+        one in the same tick overwrote it, and a replayer at >= the tick rate could hide a live
+        neighbour (the chaos run's foreign-publisher row). The core still judges every message.
+        """
 
         def on_sample(sample: zenoh.Sample) -> None:  # Zenoh thread: never block here
             recv_t = time.monotonic()
@@ -137,7 +144,12 @@ class ZenohBus:
                         self.queue_dropped += 1
                     self._queue.append((msg, recv_t, handler))
                 else:
-                    self._slots[str(sample.key_expr)] = (msg, recv_t, handler)
+                    key = str(sample.key_expr)
+                    held = self._slots.get(key)
+                    if newer is not None and held is not None and not newer(msg, held[0]):
+                        self.stale_dropped += 1
+                        return
+                    self._slots[key] = (msg, recv_t, handler)
                 if self.polled or self._drain_scheduled:
                     return
                 self._drain_scheduled = True

@@ -43,7 +43,8 @@ PeerSlot = Slot[StateMsg]
 LeaderSlot = Slot[LeaderMsg]
 
 
-def _newer(seq: int, t: float, old_seq: int, old_t: float) -> bool:
+def is_newer(seq: int, t: float, old_seq: int, old_t: float) -> bool:
+    """A later sequence number, or a sender restarted (sequence reset) more than RESTART_GAP_S later."""
     return seq > old_seq or t > old_t + RESTART_GAP_S
 
 
@@ -62,7 +63,7 @@ class NeighbourTable:
             self.rejected += 1
             return False
         old = self._slots.get(msg.drone_id)
-        if old is not None and not _newer(msg.seq, msg.t, old.msg.seq, old.msg.t):
+        if old is not None and not is_newer(msg.seq, msg.t, old.msg.seq, old.msg.t):
             self.rejected += 1
             return False
         self._slots[msg.drone_id] = PeerSlot(msg, recv_t)
@@ -86,7 +87,7 @@ class LeaderWatch:
 
     def update(self, msg: LeaderMsg, recv_t: float) -> bool:
         old = self._slot
-        if old is not None and not _newer(msg.seq, msg.t, old.msg.seq, old.msg.t):
+        if old is not None and not is_newer(msg.seq, msg.t, old.msg.seq, old.msg.t):
             return False
         self._slot = LeaderSlot(msg, recv_t)
         return True

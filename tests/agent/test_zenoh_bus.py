@@ -153,3 +153,27 @@ async def test_downsampled_key_arrives_at_its_rate_inside_zenoh_others_at_full_r
     finally:
         a.close()
         b.close()
+
+
+async def test_a_replay_cannot_displace_a_fresh_sample_waiting_in_the_slot():
+    from agent.runtime.neighbours import is_newer
+
+    loop = asyncio.get_running_loop()
+    p = free_port()
+    got: list[StateMsg] = []
+    a = ZenohBus(ZenohSpec(listen=[f"tcp/127.0.0.1:{p}"]), loop)
+    b = ZenohBus(ZenohSpec(connect=[f"tcp/127.0.0.1:{p}"]), loop, polled=True)
+    try:
+        b.subscribe(state_key("t", 1), lambda m, t: got.append(m),
+                    newer=lambda new, held: is_newer(new.seq, new.t, held.seq, held.t))
+        await asyncio.sleep(0.7)
+        a.publish(state_key("t", 1), st(1, 50))  # the live drone
+        a.publish(state_key("t", 1), StateMsg(1, 1, time.time() - 100.0, (9.0, 9.0, -9.0), (0, 0, 0),
+                                              Phase.FORMATION, 1, True, False))  # a replay right after it
+        await wait_for(lambda: b.received >= 2)
+        b.drain()
+        assert [m.seq for m in got] == [50]
+        assert b.stale_dropped == 1
+    finally:
+        a.close()
+        b.close()

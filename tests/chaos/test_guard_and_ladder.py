@@ -177,7 +177,7 @@ class _Inner:
         self.handlers: list = []
         self.sent: list = []
 
-    def subscribe(self, key, handler, accept=None, queue=False):
+    def subscribe(self, key, handler, accept=None, **options):
         self.handlers.append(handler)
 
     def publish(self, key, msg):
