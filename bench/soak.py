@@ -46,6 +46,8 @@ def main() -> int:
     ap.add_argument("--drones", type=int, default=9)
     ap.add_argument("--minutes", type=float, default=30.0)
     ap.add_argument("--out", default="out/soak")
+    ap.add_argument("--no-log", action="store_true",
+                    help="Agents without flight logs (DDSMC_LOG_DIR unset): tells the logger's memory apart.")
     a = ap.parse_args()
     out = Path(a.out)
     scn = with_duration(resize_scenario(load_scenario(DEFAULT_SCENARIO), a.drones), a.minutes * 60.0)
@@ -63,6 +65,7 @@ def main() -> int:
 
     t0 = time.monotonic()
     rec, summary, codes, _ = asyncio.run(_fly(scn, out, scn.seeds[0], f"soak{int(time.time())}", None,
+                                              extra_env={"DDSMC_LOG_DIR": ""} if a.no_log else None,
                                               stats=True, hook=hook))
     wall = time.monotonic() - t0
     reasons: list[str] = []
