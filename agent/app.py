@@ -122,6 +122,18 @@ class LoopWatchdog(threading.Thread):
         self._stop.set()
 
 
+def freeze_startup_objects() -> None:
+    """Move everything alive now out of the cyclic collector's reach (call once start-up is done).
+
+    Modules, MAVSDK/Zenoh/Rerun objects and the config live for the whole process. Otherwise the
+    first full (gen 2) collection walks all of it, and in a swarm it comes due at the same flight
+    time in every agent (same allocation rate): measured as a simultaneous ~0.5 s stall of all 9
+    agents ~14 s into formation. Used by the agent, the leader and the demo's stub process.
+    """
+    gc.collect()
+    gc.freeze()
+
+
 def _newer_msg(new: Any, held: Any) -> bool:
     """The bus slot's ordering: the core's own (sequence, or a restart's jump in time)."""
     return is_newer(new.seq, new.t, held.seq, held.t)
@@ -237,7 +249,6 @@ class Agent:
                     self.stats.latency_s.append(self.clock() - p_t)
             for a in out.actions:
                 self._start_action(a)
-            assert self.bus is not None
             self.bus.publish(key, out.state)
             for tr in out.transitions:
                 self.notifier.status(f"{tr.target.name}: {tr.reason}")
@@ -296,12 +307,7 @@ class Agent:
             battery = asyncio.create_task(self._watch_battery(), name="telemetry-battery")
             self.notifier.ready()
             watchdog.start()
-            # Everything alive now (modules, MAVSDK/Zenoh/Rerun objects, config) lives for the whole
-            # flight: move it out of the collector's reach. Otherwise every agent's first full (gen 2)
-            # collection walks all of it, at the same flight time in every agent (same allocation
-            # rate): measured as a simultaneous ~0.5 s stall of all 9 agents ~14 s into formation.
-            gc.collect()
-            gc.freeze()
+            freeze_startup_objects()
             await self._control_loop(watchdog)
             return 0 if self.core.sm.phase is not Phase.ABORTED else 1
         finally:

@@ -22,7 +22,6 @@ mean formation error over t >= 15 s stayed below STEADY_LIMIT_M (0.1 m).
 from __future__ import annotations
 
 import asyncio
-import gc
 import json
 import logging
 import os
@@ -37,6 +36,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from agent.app import freeze_startup_objects
 from agent.config import AgentConfig, FormationSpec, MavlinkSpec, OriginSpec, TimeoutsSpec, ZenohSpec, dump_config
 from agent.io import zenoh_security as zs
 from agent.io.flight_log import new_flight_id
@@ -211,11 +211,9 @@ async def _fly(scn: Scenario, out: Path, seed: int, swarm: str, progress: Any,
                          scn.plant_for(d.id)) for d in scn.drones]
     launcher = Launcher(specs, base_port=mav_base, physics_hz=scn.physics_hz, seed=seed)
     launcher.start()
-    # This process hosts the stub's physics thread and the leader: keep its first full collection
-    # from walking every start-up object (a 0.25 s physics stall seen in the 30 min soak), as the
-    # agent does (agent/app.py).
-    gc.collect()
-    gc.freeze()
+    # This process hosts the stub's physics thread and the leader (a 0.25 s physics stall was seen
+    # in the 30 min soak without this).
+    freeze_startup_objects()
     procs: list[subprocess.Popen[bytes]] = []
     rec = TruthRecorder(launcher, scn)
     # One flight id for every agent: the Rerun recording id and the log folder OUT/flights/<id>/.

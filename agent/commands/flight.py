@@ -80,10 +80,9 @@ def register(app: typer.Typer) -> None:
         if errs:
             print(ConfigError("leader", errs), file=sys.stderr)
             raise typer.Exit(2)
-        import gc
+        from agent.app import freeze_startup_objects
 
-        gc.collect()
-        gc.freeze()  # as the agent: no full collection over start-up objects in the 50 Hz publisher
+        freeze_startup_objects()  # as the agent: the 50 Hz publisher must not stall in a full GC
         summary = asyncio.run(run_leader(scn, swarm, spec, duration_s=duration))
         print(summary)
         raise typer.Exit(0 if summary["landed"] else 1)
