@@ -220,19 +220,9 @@ async def _fly(scn: Scenario, out: Path, seed: int, swarm: str, progress: Any,
     flight_id = os.environ.get("DDSMC_FLIGHT_ID") or new_flight_id(swarm)
     log_env = {"DDSMC_LOG_DIR": str(out.resolve()), "DDSMC_FLIGHT_ID": flight_id}
     try:
-        for d in scn.drones:
-            cfg = agent_config(scn_path, d.id, swarm, launcher.url_of(d.id), zenoh_base, list(d.neighbours),
-                               scn.rate_hz, tls_dir)
-            if agent_overrides:
-                cfg = AgentConfig.model_validate({**cfg.model_dump(), **agent_overrides})
-            cpath = out / "configs" / f"drone-{d.id}.yaml"
-            cpath.write_text(dump_config(cfg))
-            cmd = [sys.executable, "-m", "agent.cli", "agent", "--config", str(cpath)]
-            if stats:
-                cmd += ["--stats", str(out / f"stats-{d.id}.json")]
-            logf = open(out / "logs" / f"agent-{d.id}.log", "wb")  # noqa: SIM115 - lives as long as the process
-            procs.append(subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, cwd=str(ROOT),
-                                          env={**os.environ, **log_env, **(extra_env or {})}))
+        procs += start_agents(scn, out, scn_path, swarm, {d.id: launcher.url_of(d.id) for d in scn.drones},
+                              zenoh_base, {**log_env, **(extra_env or {})}, tls_dir=tls_dir, stats=stats,
+                              agent_overrides=agent_overrides)
         wind_on = [False]
 
         def on_tick(core: LeaderCore, now: float) -> None:
@@ -256,6 +246,27 @@ async def _fly(scn: Scenario, out: Path, seed: int, swarm: str, progress: Any,
     finally:
         _stop_agents(procs)
         launcher.stop()
+
+
+def start_agents(scn: Scenario, out: Path, scn_path: Path, swarm: str, mav_urls: dict[int, str], zenoh_base: int,
+                 env: dict[str, str], tls_dir: Path | None = None, stats: bool = False,
+                 agent_overrides: dict[str, Any] | None = None) -> list[subprocess.Popen[bytes]]:
+    """One `ddsmc agent` process per drone, config in OUT/configs/drone-<id>.yaml, output in
+    OUT/logs/agent-<id>.log (the SITL stub's URLs here; real PX4's in tests/sitl/test_px4_formation.py)."""
+    procs: list[subprocess.Popen[bytes]] = []
+    for d in scn.drones:
+        cfg = agent_config(scn_path, d.id, swarm, mav_urls[d.id], zenoh_base, list(d.neighbours), scn.rate_hz, tls_dir)
+        if agent_overrides:
+            cfg = AgentConfig.model_validate({**cfg.model_dump(), **agent_overrides})
+        cpath = out / "configs" / f"drone-{d.id}.yaml"
+        cpath.write_text(dump_config(cfg))
+        cmd = [sys.executable, "-m", "agent.cli", "agent", "--config", str(cpath)]
+        if stats:
+            cmd += ["--stats", str(out / f"stats-{d.id}.json")]
+        logf = open(out / "logs" / f"agent-{d.id}.log", "wb")  # noqa: SIM115 - lives as long as the process
+        procs.append(subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, cwd=str(ROOT),
+                                      env={**os.environ, **env}))
+    return procs
 
 
 def _stop_agents(procs: list[subprocess.Popen[bytes]], timeout_s: float = 15.0) -> list[int]:

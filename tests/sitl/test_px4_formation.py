@@ -26,7 +26,6 @@ import asyncio
 import json
 import os
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -35,8 +34,8 @@ import pytest
 import yaml
 from px4_runner import px4_available, px4_instances
 
-from agent.config import ZenohSpec, dump_config
-from agent.demo import _stop_agents, agent_config, with_duration
+from agent.config import ZenohSpec
+from agent.demo import _stop_agents, start_agents, with_duration
 from agent.io.flight_log import read_records
 from agent.leader import LeaderCore, run_leader
 from agent.scenario import load_scenario
@@ -126,7 +125,7 @@ def test_three_agents_fly_formation_on_real_px4(tmp_path: Path) -> None:
     scn_path.write_text(yaml.safe_dump(scn.model_dump(mode="json", exclude_none=True), sort_keys=False))
     swarm = f"px4t{os.getpid()}"
     zenoh_base = free_port_block(max(scn.ids) + 1)
-    env = {**os.environ, "DDSMC_LOG_DIR": str(out), "DDSMC_FLIGHT_ID": f"{swarm}-flight"}
+    env = {"DDSMC_LOG_DIR": str(out), "DDSMC_FLIGHT_ID": f"{swarm}-flight"}
     procs: list[subprocess.Popen[bytes]] = []
     try:
         insts = px4_instances(tmp_path / "px4", homes)
@@ -135,13 +134,9 @@ def test_three_agents_fly_formation_on_real_px4(tmp_path: Path) -> None:
     with insts as px4s:
         rec = ErrorRecorder(scn.ids)
         try:
-            for d, px in zip(scn.drones, px4s, strict=True):
-                cfg = agent_config(scn_path, d.id, swarm, px.url, zenoh_base, list(d.neighbours), scn.rate_hz)
-                cpath = out / "configs" / f"drone-{d.id}.yaml"
-                cpath.write_text(dump_config(cfg))
-                logf = open(out / "logs" / f"agent-{d.id}.log", "wb")  # noqa: SIM115 - lives as long as the process
-                procs.append(subprocess.Popen([sys.executable, "-m", "agent.cli", "agent", "--config", str(cpath)],
-                                              stdout=logf, stderr=subprocess.STDOUT, cwd=str(REPO), env=env))
+            procs += start_agents(scn, out, scn_path, swarm, {d.id: px.url for d, px in zip(scn.drones, px4s,
+                                                                                           strict=True)},
+                                  zenoh_base, env)
             summary = asyncio.run(run_leader(scn, swarm, ZenohSpec(listen=[f"tcp/127.0.0.1:{zenoh_base}"]),
                                              on_tick=rec.sample, up_timeout_s=90.0, land_timeout_s=60.0))
         finally:
