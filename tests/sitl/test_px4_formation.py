@@ -11,8 +11,8 @@ global position through the agent) against the leader's trajectory at that messa
 SIH has no wind, so this is a calm-air check of the whole chain, not a disturbance test.
 
 The gains are the ones tuned on the plant `ddsmc identify` fitted to PX4 (configs/experiments/
-px4-sih-field-3.yaml); with that plant the batch simulator predicts 0.03 m. Measured here: 0.22, 0.31 and 0.40 m
-(three runs), and the test records why in out/px4-formation.json: on this 2-core machine running
+px4-sih-field-3.yaml); with that plant the batch simulator predicts 0.03 m. Measured here: 0.22-0.53 m
+(four runs), and the test records why in out/px4-formation.json: on this 2-core machine running
 3 PX4 + 3 agents, PX4's reported position and velocity disagree. Over 3 s windows the position
 moves ×0.6-1.35 of what the velocity integrates to, rotated by up to ±25° (the stub: within 1 %,
 0.01 m). Length ratios below 1 are what a simulator running slower than the wall clock gives (SIH
@@ -160,6 +160,6 @@ def test_three_agents_fly_formation_on_real_px4(tmp_path: Path) -> None:
     assert np.isfinite(steady), report
     # Converged from the 2-3 m start and holds the formation; the remaining error is PX4's estimate
     # inconsistency on this machine (recorded in the report), not the controller diverging.
-    # Bounds with margin over the 0.22-0.40 m seen (from 2.5-2.7 m at t = 0): this test must not
+    # Bounds with margin over the 0.22-0.53 m seen (from 2.5-2.7 m at t = 0): this test must not
     # flake on a loaded CI machine, and a diverging or oscillating swarm still fails it.
     assert steady < 0.8 and steady < 0.3 * initial, report
