@@ -15,7 +15,9 @@ bit-identical (NaN/Infinity as JSON5 literals, which json.loads reads) — what 
 needs. The writer flushes and fsyncs every `flush_interval_s` (0.5 s), so a crash (SIGKILL, power)
 loses at most that much; a torn last line is skipped by the reader. The .rrd is flushed every
 `rrd_flush_interval_s` (1 s): each flush sends one Arrow chunk per entity (~26 per drone), and that
-per-chunk cost, not the rows, is most of the writer's CPU. Segments rotate by size; every
+per-chunk cost, not the rows, is most of the writer's CPU. The .rrd has no footer: rerun keeps the
+footer's chunk index in memory until close, which grew an agent by 0.5 MB/min (observability/rrd.py,
+`file_sink`). Segments rotate by size; every
 segment starts with a header carrying the controller's configuration and a snapshot of its state
 taken on the control thread between two steps, so each segment replays on its own.
 

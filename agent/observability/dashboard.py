@@ -126,7 +126,7 @@ def open_stream(opts: DashboardOptions) -> tuple[Any, str | None]:
     import rerun as rr
 
     from agent.observability.blueprint import dashboard_blueprint
-    from agent.observability.rrd import new_stream
+    from agent.observability.rrd import file_sink, new_stream
 
     rec = new_stream(opts.flight_id)
     sinks: list[Any] = []
@@ -140,7 +140,7 @@ def open_stream(opts: DashboardOptions) -> tuple[Any, str | None]:
     if opts.connect_grpc:
         sinks.append(rr.GrpcSink(opts.connect_grpc))
     if opts.save:
-        sinks.append(rr.FileSink(opts.save))
+        sinks.append(file_sink(opts.save))  # no footer: a ground station runs for hours
     if not sinks:
         raise ValueError("no sink: give --spawn, --connect-grpc URL, --web or --save FILE.rrd")
     rec.set_sinks(*sinks)

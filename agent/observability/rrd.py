@@ -59,13 +59,26 @@ def drone_color(drone_id: int) -> tuple[int, int, int]:
     return _PALETTE[(drone_id - 1) % len(_PALETTE)]
 
 
+def file_sink(path: str | Path, footer: bool = False) -> Any:
+    """A FileSink for a long-running writer: without the footer by default.
+
+    The footer (rerun-sdk 0.41) is an index of every chunk written, which the sink keeps in memory
+    until the file is closed: ~285 B per chunk, measured, i.e. +0.5 MB/min for one drone's onboard
+    log (26 chunks a second) and the cause of the 30 min soak's memory growth (docs/reliability.md).
+    A footer-less file reads by scanning, exactly like the file of a writer that was killed (which
+    never gets a footer either); short-lived writers (replay) may keep it for faster opening."""
+    import rerun as rr
+
+    return rr.FileSink(str(path), write_footer=footer)
+
+
 def new_stream(recording_id: str, path: str | Path | None = None) -> Any:
-    """A RecordingStream for one flight (recording_id = flight id), optionally into a file."""
+    """A RecordingStream for one flight (recording_id = flight id), optionally into a file (no footer)."""
     import rerun as rr
 
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
     if path is not None:
-        rec.set_sinks(rr.FileSink(str(path)))
+        rec.set_sinks(file_sink(path))
     return rec
 
 

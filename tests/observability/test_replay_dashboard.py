@@ -96,7 +96,15 @@ def test_replay_report_writes_table_and_plots(cli, flight, tmp_path):
     assert "| test-flight |" in (tmp_path / "rep" / "report.md").read_text()
 
 
+def _cpu_vulkan() -> bool:
+    """Mesa's lavapipe ICD (Debian mesa-vulkan-drivers; .ci/run installs it)."""
+    from pathlib import Path
+
+    return any(Path(d).glob("lvp_icd*.json") for d in ("/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d"))
+
+
 @pytest.mark.slow
+@pytest.mark.skipif(not _cpu_vulkan(), reason="no CPU Vulkan driver (apt install mesa-vulkan-drivers)")
 def test_replay_screenshot_renders_the_dashboard(cli, flight, tmp_path):
     import matplotlib.image as mpimg
 
