@@ -165,9 +165,12 @@ SEARCH_SPACES: dict[str, tuple[list[FreeGain], dict[str, Any]]] = {
     # λ (the paper's learning factor of the velocity-row feed-forward) is searched from 1 over
     # [0.1, 30]; the switching gain λ_s is not searched any more: two tunings drove it to its floor
     # and the ablation shows the switching term neutral, so it stays at that floor (0.001).
+    # k2p, k2q (the paper's finite-time gains on sig(e)^γ1, until then fixed at 0.1 / 0.05) are
+    # searched since the A16 retune (docs/controller.md); that search kept the defaults.
     "ddsmc": ([FreeGain("k1p", 2.5, 0.5, 30.0), FreeGain("k1q", 1.5, 0.05, 10.0),
                FreeGain("h_p", 0.02, 0.005, 0.5), FreeGain("eta", 0.2, 0.01, 1.0),
-               FreeGain("lam", 1.0, 0.1, 30.0), FreeGain("learn_gate_m", 0.5, 0.05, 2.0)], {}),
+               FreeGain("lam", 1.0, 0.1, 30.0), FreeGain("learn_gate_m", 0.5, 0.05, 2.0),
+               FreeGain("k2p", 0.1, 0.01, 10.0), FreeGain("k2q", 0.05, 0.005, 2.0)], {}),
     "baseline": ([FreeGain("kp", 2.0, 0.5, 30.0), FreeGain("kv", 0.5, 0.05, 10.0)], {}),
     "baseline+I": ([FreeGain("kp", 2.0, 0.5, 30.0), FreeGain("kv", 0.5, 0.05, 10.0),
                     FreeGain("ki", 0.5, 0.01, 30.0)], {}),

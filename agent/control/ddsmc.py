@@ -37,7 +37,7 @@ class DDSMCGains:
     """User-facing gains (scenario `controller.gains`). Units in each comment."""
 
     # Defaults: tuned on configs/experiments/tuning.yaml by `python -m sitl.tuning` (bench/tuning.json, settle
-    # weight 0.02, 96 evaluations, eso_order 2);
+    # weight 0.02, 96 evaluations, eso_order 2; retuned with eso_lag_ungated: the defaults candidate won);
     # the paper's printed values are k1p = 2.5, k1q = 1.5, h = 2e-4.
     k1p: float = 15.3675         # 1/s, position-row proportional rate (paper k1,p)
     k1q: float = 6.1616          # per step, velocity-row gain (paper k1,q)
@@ -70,6 +70,10 @@ class DDSMCGains:
     eso_order: int = 2        # 1: Eq. 20 (first-order on the increment); 2: linear ESO on the output (observer.py)
     learn_gate_m: float | None = 1.0  # m: the ESO learns only while |ξ_p|/l̄ is below this (None: always)
     gate_estimator: bool = True       # the same gate (and saturation freeze) for the PJM estimator
+    # The observer's lagged-input model state (u_lag) advances on every sample with history, also
+    # where the gate or the saturation freeze stops d̂ from learning (False: it freezes with d̂,
+    # and re-enters the gate stale; docs/controller.md A16).
+    eso_lag_ungated: bool = True
     # switching law (Eq. 24); position-row values are rates (scaled by Ts), velocity-row per step
     switching: bool = True
     lambda_sp: float = 0.001
@@ -251,7 +255,7 @@ class DDSMC:
             else:
                 dxi_n = du = y_n
             self.estimator.update_fast(y_n, self._u_prev, dxi_n, du, est_mask)
-            self.observer.update_fast(y_n, self._u_prev, self._phi_prev, eso_mask)
+            self.observer.update_fast(y_n, self._u_prev, self._phi_prev, eso_mask, g.eso_lag_ungated)
         phi = self.estimator.phi
         d_hat = self.observer.d_hat
 
@@ -386,7 +390,8 @@ class DDSMC:
             else:
                 dxi_n = du = y_n
             self.estimator.update(y_n, self._u_prev, dxi_n, du, est_mask)
-            self.observer.update(y_n, self._u_prev, self._phi_prev, eso_mask)
+            self.observer.update(y_n, self._u_prev, self._phi_prev, eso_mask,
+                                 lag_mask=hist_c if g.eso_lag_ungated else None)
         phi = self.estimator.phi
         d_hat = self.observer.d_hat
 

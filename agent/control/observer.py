@@ -12,6 +12,13 @@ docs/controller.md) predicts with Φ̂ u, and the observer then acts as integral
 model mismatch, which is what rejects a steady wind that the inner loop does not.
 `limit` bounds |d̂| (anti-windup while the command saturates or the drone sits on the ground).
 
+`lag_mask` (beyond the paper; DDSMC's `eso_lag_ungated`): u_lag is a model of the drone's
+velocity response, not a learned quantity, so it can advance on samples where the dead zone
+(learning gate, saturation freeze) stops d̂ and w from learning. Frozen with them (the default),
+u_lag is stale when the drone re-enters the gate — at the start of a flight still 0 while the
+drone approaches at metres per second — and the first innovations read that whole velocity as a
+disturbance (d̂ of 2-4 m/s in the last metre of the approach, measured in docs/controller.md).
+
 `lag_s` (beyond the paper): the prediction uses the input passed through a first-order lag of
 that time constant, u_lag, instead of u(k-1). The drone's velocity loop follows a setpoint
 only after τ + latency (about 13 samples at 50 Hz); read through the one-step model, that lag
@@ -81,12 +88,16 @@ class ExtendedStateObserver:
         self.u_lag = np.zeros((self.m, 6))
         self.w = np.zeros((self.m, 6))
 
-    def update(self, y_norm: FloatArray, u_prev: FloatArray, phi_prev: FloatArray, mask: FloatArray) -> FloatArray:
-        """Correct d̂ with the innovation of the one-step prediction made at k-1 (where mask is true)."""
+    def update(self, y_norm: FloatArray, u_prev: FloatArray, phi_prev: FloatArray, mask: FloatArray,
+               lag_mask: FloatArray | None = None) -> FloatArray:
+        """Correct d̂ with the innovation of the one-step prediction made at k-1 (where mask is true).
+
+        `lag_mask` (default: `mask`) selects the drones whose lagged-input state advances."""
         if not self.gains.enabled:
             return self.d_hat
         if self._alpha < 1.0:
-            self.u_lag = np.where(mask, self.u_lag + self._alpha * (u_prev - self.u_lag), self.u_lag)
+            lm = mask if lag_mask is None else lag_mask
+            self.u_lag = np.where(lm, self.u_lag + self._alpha * (u_prev - self.u_lag), self.u_lag)
             u_prev = self.u_lag
         y_pred = (phi_prev + self.delta) * u_prev + self.d_hat
         lim = self.gains.limit
@@ -100,8 +111,11 @@ class ExtendedStateObserver:
         return self.d_hat
 
     def update_fast(self, y_norm: FloatArray, u_prev: FloatArray, phi_prev: FloatArray,
-                    mask: FloatArray | None) -> FloatArray:
+                    mask: FloatArray | None, lag_all: bool = False) -> FloatArray:
         """`update` with mask (m, 6) at full width, or None for every drone: the same numbers.
+
+        `lag_all`: u_lag advances for every drone whatever `mask` says (`update`'s `lag_mask`
+        with every drone selected).
 
         The expressions of `update`, operand for operand (commuted only), into `out=` temporaries;
         states that only this object holds (u_lag, w) are updated in place; d̂ is a fresh array
@@ -113,7 +127,7 @@ class ExtendedStateObserver:
             new = u_prev - self.u_lag
             new *= self._alpha
             new += self.u_lag
-            if mask is None:
+            if mask is None or lag_all:
                 self.u_lag = new
             else:
                 np.copyto(self.u_lag, new, where=mask)

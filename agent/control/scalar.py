@@ -77,6 +77,7 @@ class ScalarDDSMC:
         self._gate_m = g.learn_gate_m
         self._freeze_sat = g.eso_freeze_saturated
         self._gate_est = g.gate_estimator
+        self._lag_ungated = g.eso_lag_ungated
         self._adapt = g.adapt
         self._eso = g.eso
         self._eso_limit = g.eso_limit
@@ -158,6 +159,10 @@ class ScalarDDSMC:
                 self._estimate(y_n, xi, f0, deg)
             if eso_mask and self._eso:
                 self._observe(y_n)
+            elif self._lag_ungated and self._eso and self._alpha_o < 1.0:
+                # Gated: d̂ and w hold, the lagged-input model state still advances (eso_lag_ungated).
+                a, ul, u = self._alpha_o, self._u_lag_o, self._u_prev
+                self._u_lag_o = [ul[c] + a * (u[c] - ul[c]) for c in range(6)]
         phi, d_hat = self.phi, self.d_hat
         f0q = deg
 

@@ -111,3 +111,16 @@ def test_topology_change_resets_history_not_estimates() -> None:
     out = c.step((np.array([0, -1.5, 0]), np.zeros(3)), {1: (np.zeros(3), np.zeros(3))}, None, offs)
     assert out.valid
     assert list(c.law.snapshot()["phi"]) == phi  # no increment spans the change
+
+
+@pytest.mark.parametrize("ungated", [False, True])
+def test_eso_lag_runs_outside_the_learning_gate(ungated: bool) -> None:
+    """A drone 2 m out (gate 0.5 m): d̂ must not learn; with eso_lag_ungated its lagged-input model
+    still follows the command sent, u_lag = α·v(k-1), α = 0.02 / (0.18 + 0.02) = 0.1 (else 0)."""
+    g = DDSMCGains(learn_gate_m=0.5, eso_lag_s=0.18, eso_lag_ungated=ungated)
+    law = DDSMC(g, 1, DT, CommandLimits(100, 100))
+    first = law.step(inputs([2.0, 0, 0], [0, 0, 0], [0, 0, 0])).command
+    law.step(inputs([1.9, 0, 0], [0, 0, 0], [0, 0, 0]))
+    assert not law.observer.d_hat.any()
+    expect = 0.1 * first[0] if ungated else np.zeros(3)
+    assert np.allclose(law.observer.u_lag[0, :3], expect)

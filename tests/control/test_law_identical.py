@@ -39,6 +39,11 @@ VARIANTS = [
     {"k1p": 2.5, "k1q": 1.5, "h_p": 2e-4, "eta": 0.5},
 ]
 BASE = [{}, {"ki": 0.01}, {"accel_filter_s": 0.0}, {"ki": 0.5, "i_limit": 0.1}]
+# The digests were made with the DDSMC defaults of their time; each variant is applied on top of
+# them spelled out, so adopting new defaults (eso_lag_ungated, docs/controller.md A16) does not
+# move a pinned law.
+PINNED_DDSMC: dict[str, Any] = {"k1p": 15.3675, "k1q": 6.1616, "k2p": 0.1, "k2q": 0.05, "h_p": 0.32, "eta": 0.1,
+                                "lam": 4.0, "learn_gate_m": 1.0, "eso_lag_ungated": False}
 
 
 def h_update(h: Any, x: Any) -> None:
@@ -125,7 +130,7 @@ def _main(res: dict[str, str]) -> None:
     for i, v in enumerate(VARIANTS):
         for m in (1, 7):
             for mode in ("good", "bad"):
-                law = DDSMC(DDSMCGains.from_mapping(v), m, 0.02, lim)
+                law = DDSMC(DDSMCGains.from_mapping({**PINNED_DDSMC, **v}), m, 0.02, lim)
                 res[f"ddsmc{i} m={m} {mode}"] = run_law(law, i * 10 + m, mode)
     for i, v in enumerate(BASE):
         for mode in ("good", "bad"):

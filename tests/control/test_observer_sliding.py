@@ -91,3 +91,30 @@ def test_switching_boundary_layer_and_freeze() -> None:
     surf.accumulate(np.ones((1, 6)), frozen=np.array([[True]]))
     assert np.allclose(surf.acc, 0.0)
     assert np.allclose(IntegralSlidingSurface(SlidingGains(), 1).switching(np.ones((1, 6))), 0.0)
+
+
+def test_eso_lag_state_advances_while_learning_is_gated() -> None:
+    """lag_mask (DDSMC's eso_lag_ungated): gated samples advance u_lag, not d̂ or w. By hand:
+    α = Ts / (lag + Ts) = 0.02 / 0.2 = 0.1; u = 1 -> u_lag 0.1, 0.19 over two gated samples, 0.271 on
+    the third (learning) one; ν = 0.5 - 0.271 = 0.229, h = 0.5: β1 = 0.75, β2 = 0.25 -> w = 0.229,
+    d̂ = 0.25 · 0.229. Frozen with the mask (the default), u_lag is 0.1 on the third sample: ν = 0.4."""
+    u, phi, y = np.ones((1, 6)), np.ones((1, 6)), np.full((1, 6), 0.5)
+    off = np.zeros((1, 1), dtype=bool)
+    gains = ObserverGains(h_p=0.5, h_q=0.5, lag_s=0.18, order=2)
+    ungated = ExtendedStateObserver(gains, 1, np.zeros(6), 0.02)
+    frozen = ExtendedStateObserver(gains, 1, np.zeros(6), 0.02)
+    for expect in (0.1, 0.19):
+        ungated.update(y, u, phi, off, lag_mask=ALL)
+        frozen.update(y, u, phi, off)
+        assert np.allclose(ungated.u_lag, expect) and np.allclose(frozen.u_lag, 0.0)
+        assert not ungated.d_hat.any() and not ungated.w.any()
+    ungated.update(y, u, phi, ALL, lag_mask=ALL)
+    frozen.update(y, u, phi, ALL)
+    assert np.allclose(ungated.u_lag, 0.271) and np.allclose(ungated.w, 0.229)
+    assert np.allclose(ungated.d_hat, 0.25 * 0.229)
+    assert np.allclose(frozen.u_lag, 0.1) and np.allclose(frozen.d_hat, 0.25 * 0.4)
+    # update_fast with lag_all: the same numbers as update with lag_mask = every drone
+    fast = ExtendedStateObserver(gains, 1, np.zeros(6), 0.02)
+    for mask in (off, off, ALL):
+        fast.update_fast(y, u, phi, np.broadcast_to(mask, (1, 6)).copy(), lag_all=True)
+    assert np.array_equal(fast.u_lag, ungated.u_lag) and np.array_equal(fast.d_hat, ungated.d_hat)

@@ -21,6 +21,8 @@ VARIANTS = [
     {"estimator": "mfac"},
     {"eso_order": 2}, {"eso_order": 2, "h_q": 0.1, "eso_lag_s": 0.0},
     {"k1p": 2.5, "k1q": 1.5, "h_p": 2e-4, "eta": 0.5},
+    {"eso_lag_ungated": True}, {"eso_lag_ungated": True, "learn_gate_m": 0.2},
+    {"eso_lag_ungated": not DDSMCGains().eso_lag_ungated},
 ]
 DT = 0.02
 LIM = CommandLimits(max_speed_mps=5.0, max_vertical_speed_mps=2.0)
