@@ -43,7 +43,7 @@ from agent.io.zenoh_bus import NodeIdentity, ZenohBus
 from agent.io.zenoh_security import drone_cn
 from agent.runtime.core import AgentCore, CoreSettings
 from agent.runtime.loop import TickScheduler, loop_stalled, percentile
-from agent.runtime.neighbours import is_newer
+from agent.runtime.neighbours import is_newer, transit_time
 from agent.runtime.state_machine import Action, ActionKind, VehicleStatus
 from agent.runtime.types import Phase
 
@@ -167,13 +167,18 @@ class Agent:
     def _on_status(self, key: str, value: Any) -> None:
         self._vehicle[key] = value
 
+    def _recv_wall(self, recv_t: float) -> float:
+        return time.time() - (self.clock() - recv_t)
+
     def _on_peer(self, msg: StateMsg, recv_t: float) -> None:
-        if self.core.on_peer(msg, recv_t):
-            self.stats.zenoh_oneway_s.append(time.time() - (self.clock() - recv_t) - msg.t)
+        wall = self._recv_wall(recv_t)
+        if self.core.on_peer(msg, recv_t, transit_time(wall, msg.t, self.cfg.transit_compensation_max_s)):
+            self.stats.zenoh_oneway_s.append(wall - msg.t)
 
     def _on_leader(self, msg: LeaderMsg, recv_t: float) -> None:
-        if self.core.on_leader(msg, recv_t):
-            self.stats.zenoh_oneway_s.append(time.time() - (self.clock() - recv_t) - msg.t)
+        wall = self._recv_wall(recv_t)
+        if self.core.on_leader(msg, recv_t, transit_time(wall, msg.t, self.cfg.transit_compensation_max_s)):
+            self.stats.zenoh_oneway_s.append(wall - msg.t)
 
     def _on_command(self, msg: CommandMsg, recv_t: float) -> None:
         self.core.on_command(msg, recv_t)

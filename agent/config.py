@@ -138,6 +138,11 @@ class AgentConfig(_Strict):
     """Start each control tick just after a position sample arrives (agent/runtime/loop.py, align):
     telemetry-to-setpoint latency ~2 ms instead of up to one period. Used only when the telemetry
     rate is a whole multiple of rate_hz."""
+    transit_compensation_max_s: float = Field(0.03, ge=0, le=0.5)
+    """Neighbour and leader states are carried forward from their sender's wall-clock stamp, not
+    only from their receipt, when the two wall clocks agree that the transit took 0..this long
+    (a consensus follower otherwise lags by transit x speed per hop); outside it (clocks not
+    synchronised, a clock jump) by the receive age alone. 0 = receive age only."""
     timeouts: TimeoutsSpec = TimeoutsSpec()
     limits: LimitsConfig | None = None
     takeoff_altitude_m: float | None = Field(None, gt=0, le=500)

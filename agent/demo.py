@@ -99,6 +99,9 @@ class TruthRecorder:
     scenario: Scenario
     t: list[float] = field(default_factory=list)
     errors: list[float] = field(default_factory=list)
+    deviations: list[np.ndarray] = field(default_factory=list)
+    """per sample, (n, 3): p_i - p0 - d_i of every follower (truth.npz `deviation`)"""
+    leader_velocity: list[np.ndarray] = field(default_factory=list)
     ids: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
@@ -118,9 +121,13 @@ class TruthRecorder:
         # Launcher has no batch truth snapshot API (state() is one thread hand-off per vehicle, too
         # slow at 50 Hz x 9); read the plant arrays directly: a copy is atomic enough at this rate.
         p = self.launcher.plant.position[self._rows].copy() + self.launcher.offsets[self._rows]
-        p0, _ = core.traj.state(t)
+        p0, q0 = core.traj.state(t)
+        d = self.formation.offsets(t)
         self.t.append(t)
-        self.errors.append(float(formation_error(p, p0, self.formation.offsets(t))))
+        self.errors.append(float(formation_error(p, p0, d)))  # the one definition (sitl/metrics.py)
+        dev = p - p0 - d
+        self.deviations.append(dev)
+        self.leader_velocity.append(np.asarray(q0, float))
 
     def current(self) -> float | None:
         return self.errors[-1] if self.errors else None
@@ -353,7 +360,11 @@ def run_demo(drones: int = 5, scenario: str | Path | None = None, out: str | Pat
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     if bm is not None:
         (out / "batch-metrics.json").write_text(json.dumps(bm, indent=2))
-    np.savez(out / "truth.npz", t=np.array(rec.t), error=np.array(rec.errors))
+    # Per-drone deviations and the leader's velocity too: an along-track bias (a drone that lags
+    # its slot by latency x speed) and noise look alike in the scalar error, not in these.
+    np.savez(out / "truth.npz", t=np.array(rec.t), error=np.array(rec.errors), ids=np.array(rec.ids),
+             deviation=np.array(rec.deviations).reshape(-1, len(rec.ids), 3),
+             leader_velocity=np.array(rec.leader_velocity).reshape(-1, 3))
     print_table(console, scn, metrics, bm)
     for flight in sorted((out / "flights").glob("*")) if (out / "flights").is_dir() else []:
         console.print(f"flight logs: {flight}\n  replay:  ddsmc replay {flight} --verify\n"

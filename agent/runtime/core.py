@@ -183,12 +183,14 @@ class AgentCore:
     def on_vehicle(self, status: VehicleStatus) -> None:
         self.vehicle = status
 
-    def on_peer(self, msg: StateMsg, recv_t: float) -> bool:
+    def on_peer(self, msg: StateMsg, recv_t: float, transit_s: float = 0.0) -> bool:
+        """A neighbour's state received at monotonic recv_t, `transit_s` after its sender stamped it
+        (agent/runtime/neighbours.py, transit_time; 0 = unknown)."""
         self.on_proximity(msg, recv_t)
-        return self.neighbours.update(msg, recv_t)
+        return self.neighbours.update(msg, recv_t, transit_s)
 
-    def on_leader(self, msg: LeaderMsg, recv_t: float) -> bool:
-        return self.leader.update(msg, recv_t)
+    def on_leader(self, msg: LeaderMsg, recv_t: float, transit_s: float = 0.0) -> bool:
+        return self.leader.update(msg, recv_t, transit_s)
 
     def on_command(self, msg: CommandMsg, recv_t: float) -> bool:
         if self._cmd_seq is not None and msg.seq <= self._cmd_seq and msg.kind is not CommandKind.FORMATION:

@@ -29,18 +29,36 @@ class Slot(Generic[M]):
 
     msg: M
     recv_t: float
+    transit_s: float = 0.0
+    """Time from the sender's stamp to recv_t, where the clocks allow it to be known (else 0):
+    see `transit_time`."""
 
     def age(self, now: float) -> float:
+        """Since receipt (receiver's clock only): what staleness is judged on."""
         return now - self.recv_t
 
     def extrapolated(self, now: float) -> tuple[np.ndarray, np.ndarray]:
-        """(p, q) carried forward by the age of the sample, so a 20 ms old position does not lag."""
+        """(p, q) carried forward from the sender's stamp to `now` (transit + time since receipt).
+
+        Receipt alone is not enough: a consensus law tracks each neighbour where it *was*, so an
+        uncompensated transit of L seconds makes every hop lag its neighbour by L x speed (5-drone
+        demo at 1 m/s: 2 mm behind the leader at 1 hop, 8.5 mm at 2, 15 mm at 3)."""
         q = np.array(self.msg.velocity)
-        return np.array(self.msg.position) + q * max(0.0, self.age(now)), q
+        return np.array(self.msg.position) + q * (max(0.0, self.age(now)) + self.transit_s), q
 
 
 PeerSlot = Slot[StateMsg]
 LeaderSlot = Slot[LeaderMsg]
+
+
+def transit_time(recv_wall: float, sent_wall: float, max_s: float) -> float:
+    """The sender-stamp-to-receipt time, or 0 where it is implausible.
+
+    Both stamps are wall clocks (the only clocks drones share; NTP/GPS-disciplined in the field,
+    one clock on one machine). A value outside [0, max_s] means the clocks disagree (no sync, a
+    jump): the sample is then carried forward by its receive age only, never by a clock offset."""
+    dt = recv_wall - sent_wall
+    return dt if 0.0 <= dt <= max_s else 0.0
 
 
 def is_newer(seq: int, t: float, old_seq: int, old_t: float) -> bool:
@@ -57,7 +75,7 @@ class NeighbourTable:
         self._slots: dict[int, PeerSlot] = {}
         self.rejected = 0
 
-    def update(self, msg: StateMsg, recv_t: float) -> bool:
+    def update(self, msg: StateMsg, recv_t: float, transit_s: float = 0.0) -> bool:
         """Store msg if it is from a watched neighbour and newer than what we have."""
         if msg.drone_id not in self.watched:
             self.rejected += 1
@@ -66,7 +84,7 @@ class NeighbourTable:
         if old is not None and not is_newer(msg.seq, msg.t, old.msg.seq, old.msg.t):
             self.rejected += 1
             return False
-        self._slots[msg.drone_id] = PeerSlot(msg, recv_t)
+        self._slots[msg.drone_id] = PeerSlot(msg, recv_t, transit_s)
         return True
 
     def slot(self, drone_id: int) -> PeerSlot | None:
@@ -85,11 +103,11 @@ class LeaderWatch:
         self.timeout_s = timeout_s
         self._slot: LeaderSlot | None = None
 
-    def update(self, msg: LeaderMsg, recv_t: float) -> bool:
+    def update(self, msg: LeaderMsg, recv_t: float, transit_s: float = 0.0) -> bool:
         old = self._slot
         if old is not None and not is_newer(msg.seq, msg.t, old.msg.seq, old.msg.t):
             return False
-        self._slot = LeaderSlot(msg, recv_t)
+        self._slot = LeaderSlot(msg, recv_t, transit_s)
         return True
 
     def fresh(self, now: float) -> LeaderSlot | None:

@@ -6,7 +6,7 @@ import math
 
 from agent.runtime.failsafe import Verdict, assess_inputs, escalate
 from agent.runtime.loop import TickScheduler, loop_stalled, percentile
-from agent.runtime.neighbours import LeaderWatch, NeighbourTable, hops_to_leader
+from agent.runtime.neighbours import LeaderWatch, NeighbourTable, hops_to_leader, transit_time
 from agent.runtime.types import NO_PATH, LeaderMsg, Phase, StateMsg
 
 
@@ -99,6 +99,27 @@ def test_neighbour_table_watches_only_its_row_and_keeps_the_newest():
     assert tab.stale(0.8) == {2, 3}
     p, _ = tab.slot(2).extrapolated(0.3)
     assert math.isclose(p[0], 0.1)
+
+
+def test_transit_time_is_trusted_only_inside_its_bound():
+    assert math.isclose(transit_time(100.004, 100.0, 0.03), 0.004)
+    assert transit_time(100.0, 100.0, 0.03) == 0.0
+    assert transit_time(99.9, 100.0, 0.03) == 0.0      # sender's clock ahead: no sync
+    assert transit_time(101.0, 100.0, 0.03) == 0.0     # a second "in transit": a clock jump, not a delay
+    assert transit_time(100.004, 100.0, 0.0) == 0.0    # compensation off
+
+
+def test_extrapolation_covers_the_transit_but_staleness_does_not():
+    tab = NeighbourTable([2], timeout_s=0.5)
+    tab.update(state(2, 1), 1.0, transit_s=0.01)       # velocity (1, 0, 0), received at 1.0
+    sl = tab.slot(2)
+    p, _ = sl.extrapolated(1.02)
+    assert math.isclose(p[0], 0.03)                    # 10 ms in transit + 20 ms since receipt
+    assert math.isclose(sl.age(1.02), 0.02)            # staleness: the receiver's clock only
+    w = LeaderWatch(0.5)
+    w.update(LeaderMsg(1, 0.0, 0.0, (0, 0, -10), (2, 0, 0)), 1.0, transit_s=0.005)
+    lp, _ = w.fresh(1.0).extrapolated(1.0)
+    assert math.isclose(lp[0], 0.01)
 
 
 def test_leader_watch_timeout():
