@@ -165,17 +165,17 @@ STUB_DIGESTS: dict[str, str] = {
     "hover/record=True": "83ad180dcd63bee97394be22",
     "hover/record=False": "c08b76dbde0d823d44d6ab70"
 }
-LAW_SOURCES_SHA = "404037e71567a73d"
+LAW_SOURCES_SHA = "9e86253722844fa9"
 LAW_DIGESTS: dict[str, str] = {
-    "gusty/ddsmc": "546e34b4666af6236a5fb92a",
+    "gusty/ddsmc": "b085ea823ee537cfdbd8b0ac",
     "gusty/baseline": "507e34c4fd8562180406d443",
-    "gusty/mfac": "03bf0bd42403b875aa589107",
-    "changes/ddsmc": "5d4fe764c7c0ee2f9bcdbcf0",
+    "gusty/mfac": "413fea51ca327dc02d339708",
+    "changes/ddsmc": "4f3e99c8c695badc6e8d62fa",
     "changes/baseline": "a767e4e523c5ded29d0ade55",
-    "changes/mfac": "b295c5f7dd9ed3e4cb5836d4",
-    "hover/ddsmc": "ac11bb55e121d59ae47933ec",
+    "changes/mfac": "fa25968a5f9739fe8f49bc4e",
+    "hover/ddsmc": "96f51f2267eb1237fcd5bca7",
     "hover/baseline": "a91a52fcb5fe3fa47812893b",
-    "hover/mfac": "61d7ee81b63d814eff1b1023"
+    "hover/mfac": "8618d0ac2cacb26a37e43539"
 }
 
 
