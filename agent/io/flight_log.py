@@ -258,7 +258,9 @@ class FlightLogger:
             if ls is not None:
                 m = ls.msg
                 leader = (m.seq, m.t, m.trajectory_t, m.position, m.velocity, now - ls.recv_t)
-        sp = None if out.setpoint is None else tuple(float(x) for x in out.setpoint)
+        sp = out.setpoint
+        if sp is not None:
+            sp = sp.tolist() if isinstance(sp, np.ndarray) else [float(x) for x in sp]
         a = out.assessment
         self.put(("tick", now, w, out.phase.name, st.seq, st.position, st.velocity, st.hops_to_leader,
                   st.controller_ok, st.saturated, sp, nb_age, leader, jitter_s, a.verdict.name, a.reason))
@@ -363,9 +365,9 @@ class FlightLogger:
 
     def _step_record(self, rec: tuple[Any, ...]) -> dict[str, Any]:
         _, n, t, w, own, nbs, leader, offsets, out, valid, sat, diag_keys = rec
-        r: dict[str, Any] = {"k": "step", "n": n, "t": t, "w": w, "own": own.tolist(),
-                             "nb": {str(j): v.tolist() for j, v in nbs.items()},
-                             "leader": None if leader is None else leader.tolist()}
+        r: dict[str, Any] = {"k": "step", "n": n, "t": t, "w": w, "own": _pq(own),
+                             "nb": {str(j): _pq(v) for j, v in nbs.items()},
+                             "leader": None if leader is None else _pq(leader)}
         if offsets is not self._last_off or self._last_off_written is None:
             off = {str(i): np.asarray(d, float).tolist() for i, d in offsets.items()}
             if off != self._last_off_written:
@@ -539,6 +541,11 @@ class FlightLogger:
             self.write_errors += 1
 
 
+def _pq(state: tuple[Any, Any]) -> list[float]:
+    """(p, q) as the 6 floats of a step record (the values exactly: float64 -> Python float)."""
+    return np.concatenate([np.asarray(state[0], float), np.asarray(state[1], float)]).tolist()
+
+
 def _yield_gil() -> None:
     time.sleep(0)
 
@@ -562,6 +569,8 @@ class RecordingController:
         self._n = 0
         self._now: float | None = None
         self._wall: float | None = None
+        self._keys: tuple[str, ...] | None = None
+        self._n_diag = -1
         logger._ctrl = self
         logger.put(("controller", logger.clock(), logger.wall(), controller_info(inner), inner.snapshot()))
 
@@ -601,13 +610,18 @@ class RecordingController:
         cmd = self.inner.step(own, neighbours, leader, offsets)
         self._n += 1
         d = cmd.diagnostics
-        keys = tuple(k for k in ("phi", "d_hat", "s", "u_sw", "u_eq") if k in d)
-        # One concatenate copies every output: the law may reuse its arrays on the next step.
+        keys = self._keys
+        if keys is None or len(d) != self._n_diag:  # a law's diagnostics keys are fixed: look once
+            keys = self._keys = tuple(k for k in ("phi", "d_hat", "s", "u_sw", "u_eq") if k in d)
+            self._n_diag = len(d)
+        # One concatenate copies every output: the law may reuse its arrays on the next step. The
+        # inputs go by reference, uncopied: the runtime builds new arrays and a new neighbour dict
+        # every tick and never writes into what it passed (AgentCore.own_state, Slot.extrapolated),
+        # so the writer thread flattens them later, off the control thread. A caller that reuses
+        # its input buffers must copy them first (replay --verify would show it: the logged inputs
+        # would no longer reproduce the logged commands).
         out = np.concatenate([cmd.velocity, cmd.xi, *(d[k] for k in keys)])
-        own_v = np.concatenate([np.asarray(own[0], float), np.asarray(own[1], float)])
-        nb = {j: np.concatenate([np.asarray(p, float), np.asarray(q, float)]) for j, (p, q) in neighbours.items()}
-        ld = None if leader is None else np.concatenate([np.asarray(leader[0], float), np.asarray(leader[1], float)])
-        lg.put(("step", self._n, now, wall, own_v, nb, ld, offsets, out, cmd.valid, cmd.saturated, keys))
+        lg.put(("step", self._n, now, wall, own, neighbours, leader, offsets, out, cmd.valid, cmd.saturated, keys))
         return cmd
 
 
