@@ -216,7 +216,10 @@ async def _fly(scn: Scenario, out: Path, seed: int, swarm: str, progress: Any,
     leader_start = scn.leader_start_m()
     specs = [VehicleSpec(d.id, (float(leader_start[0] + d.start_m[0]), float(leader_start[1] + d.start_m[1]), 0.0),
                          scn.plant_for(d.id)) for d in scn.drones]
-    launcher = Launcher(specs, base_port=mav_base, physics_hz=scn.physics_hz, seed=seed)
+    # The scenario's sensor noise on what the vehicles report, as the batch simulator draws it:
+    # without it the stack flew noise-free against a batch with 1 cm / 2 cm/s of noise.
+    launcher = Launcher(specs, base_port=mav_base, physics_hz=scn.physics_hz, seed=seed,
+                        sensor_noise=(scn.sensors.position_noise_m, scn.sensors.velocity_noise_mps))
     launcher.start()
     # This process hosts the stub's physics thread and the leader (a 0.25 s physics stall was seen
     # in the 30 min soak without this).

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import queue
 import selectors
 import socket
@@ -89,7 +90,10 @@ class Launcher:
                  physics_hz: float = 200.0, wind: WindParams | None = None, seed: int = 0,
                  host: str = "127.0.0.1", control_port: int | None = None,
                  swarm_origin: tuple[float, float, float] = DEFAULT_SWARM_ORIGIN,
-                 record: bool = False) -> None:
+                 record: bool = False, sensor_noise: tuple[float, float] = (0.0, 0.0)) -> None:
+        """`sensor_noise`: (position m, velocity m/s), the 1-sigma white noise per axis and sample
+        on what the vehicles report (the scenario's `sensors`, as the batch simulator draws it);
+        the plant's true state, which metrics are computed from, stays noise-free."""
         if physics_hz < 50:
             raise ValueError("physics_hz must be >= 50")
         ids = [s.sysid for s in specs]
@@ -104,6 +108,11 @@ class Launcher:
         self.physics_hz = physics_hz
         self.frame = SwarmFrame(swarm_origin)
         self.seed = seed
+        if min(sensor_noise) < 0 or not all(math.isfinite(x) for x in sensor_noise):
+            raise ValueError(f"sensor_noise must be finite and >= 0, got {sensor_noise}")
+        self.sensor_noise = (float(sensor_noise[0]), float(sensor_noise[1]))
+        # Its own stream: the noise does not shift the wind's draws (or the other way round).
+        self._noise_rng = np.random.default_rng([0x5E5, 0x5E7, seed])
         self.wind_params = wind or CALM
         self.wind = WindField(self.wind_params, seed)
         self._wind_every = max(1, round(physics_hz / self.WIND_HZ))
@@ -305,7 +314,14 @@ class Launcher:
 
     def _publish(self, t: float) -> None:
         plant = self.plant
-        pos_l, vel_l, acc_l = plant.position.tolist(), plant.velocity.tolist(), plant.acceleration_command.tolist()
+        pos, vel = plant.position, plant.velocity
+        sp, sv = self.sensor_noise
+        if sp > 0.0 or sv > 0.0:
+            # One draw per published sample, shared by every message of that sample (GPS, local
+            # position): as the batch simulator's measurement p + n_p, q + n_q.
+            n = self._noise_rng.normal(size=(len(self.links), 6))
+            pos, vel = pos + sp * n[:, :3], vel + sv * n[:, 3:]
+        pos_l, vel_l, acc_l = pos.tolist(), vel.tolist(), plant.acceleration_command.tolist()
         dt_batt = t - self._last_publish
         self._last_publish = t
         for i, link in enumerate(self.links):

@@ -235,3 +235,23 @@ def test_return_to_launch_climbs_flies_home_lands_and_disarms(sim: Launcher) -> 
     assert highest == pytest.approx(-8.0, abs=0.3)  # climbed to RTL_RETURN_ALT first
     assert not core.armed and core.landed
     assert np.hypot(*sim.plant.position[0, :2]) < 1.0  # landed at home
+
+
+def test_sensor_noise_is_on_the_reports_not_on_the_truth() -> None:
+    sim = Launcher(line_specs(2), base_port=9, seed=5, sensor_noise=(0.01, 0.02))
+    try:
+        dp, dv = [], []
+        for _ in range(500):
+            sim.advance(sim.dt)
+            for i, view in enumerate(sim._views):
+                dp.append(np.subtract(view.pos, sim.plant.position[i]))
+                dv.append(np.subtract(view.vel, sim.plant.velocity[i]))
+        dp_a, dv_a = np.array(dp), np.array(dv)
+        assert np.allclose(dp_a.std(axis=0), 0.01, rtol=0.1) and np.allclose(dv_a.std(axis=0), 0.02, rtol=0.1)
+        assert np.all(np.abs(dp_a.mean(axis=0)) < 0.002)
+        assert not np.allclose(dp_a[0::2], dp_a[1::2])  # each vehicle its own draw
+        assert not sim.plant.position.any()  # idle on the ground: the truth stays exactly 0
+    finally:
+        sim.close()
+    with pytest.raises(ValueError, match="sensor_noise"):
+        Launcher(line_specs(1), base_port=9, sensor_noise=(-0.1, 0.0))
