@@ -374,10 +374,9 @@ class FlightLogger:
                 r["off"] = off
                 self._last_off_written = off
             self._last_off = offsets
-        flat = out.tolist()
-        r["v"], r["xi"] = flat[0:3], flat[3:9]
+        r["v"], r["xi"] = out[0], out[1]
         r["valid"], r["sat"] = valid, sat
-        r["diag"] = {k: flat[9 + 6 * i: 15 + 6 * i] for i, k in enumerate(diag_keys)}
+        r["diag"] = {k: out[2 + i] for i, k in enumerate(diag_keys)}
         self._last_step = r
         return r
 
@@ -614,13 +613,17 @@ class RecordingController:
         if keys is None or len(d) != self._n_diag:  # a law's diagnostics keys are fixed: look once
             keys = self._keys = tuple(k for k in ("phi", "d_hat", "s", "u_sw", "u_eq") if k in d)
             self._n_diag = len(d)
-        # One concatenate copies every output: the law may reuse its arrays on the next step. The
-        # inputs go by reference, uncopied: the runtime builds new arrays and a new neighbour dict
-        # every tick and never writes into what it passed (AgentCore.own_state, Slot.extrapolated),
-        # so the writer thread flattens them later, off the control thread. A caller that reuses
+        # The outputs are copied (the vectorised laws reuse their arrays on the next step) as Python
+        # floats: the per-drone path hands out lists of floats, which np.concatenate would convert
+        # one by one (~15 µs for 7 of them, against ~4 µs for these list copies). The inputs go by
+        # reference, uncopied: the runtime builds new arrays and a new neighbour dict every tick and
+        # never writes into what it passed (AgentCore.own_state, Slot.extrapolated), so the writer
+        # thread flattens them later, off the control thread. A caller that reuses
         # its input buffers must copy them first (replay --verify would show it: the logged inputs
         # would no longer reproduce the logged commands).
-        out = np.concatenate([cmd.velocity, cmd.xi, *(d[k] for k in keys)])
+        diag = [d[k] for k in keys]
+        diag = [v.tolist() for v in diag] if diag and isinstance(diag[0], np.ndarray) else [list(v) for v in diag]
+        out = [np.asarray(cmd.velocity, float).tolist(), np.asarray(cmd.xi, float).tolist(), *diag]
         lg.put(("step", self._n, now, wall, own, neighbours, leader, offsets, out, cmd.valid, cmd.saturated, keys))
         return cmd
 
