@@ -138,11 +138,14 @@ class AgentConfig(_Strict):
     """Start each control tick just after a position sample arrives (agent/runtime/loop.py, align):
     telemetry-to-setpoint latency ~2 ms instead of up to one period. Used only when the telemetry
     rate is a whole multiple of rate_hz."""
-    transit_compensation_max_s: float = Field(0.03, ge=0, le=0.5)
+    transit_compensation_max_s: float = Field(0.1, ge=0, le=0.5)
     """Neighbour and leader states are carried forward from their sender's wall-clock stamp, not
     only from their receipt, when the two wall clocks agree that the transit took 0..this long
     (a consensus follower otherwise lags by transit x speed per hop); outside it (clocks not
-    synchronised, a clock jump) by the receive age alone. 0 = receive age only."""
+    synchronised, a clock jump) by the receive age alone. 0 = receive age only. 0.1 s: the stamp
+    is taken at the start of the sender's tick, so a loaded host's transit reaches tens of ms, and
+    a tighter bound flips a neighbour between compensated and not (a jump of transit x speed);
+    the price is that clocks more than 0.1 s apart must be caught by their sync, not here."""
     timeouts: TimeoutsSpec = TimeoutsSpec()
     limits: LimitsConfig | None = None
     takeoff_altitude_m: float | None = Field(None, gt=0, le=500)
