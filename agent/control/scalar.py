@@ -159,10 +159,8 @@ class ScalarDDSMC:
                 self._estimate(y_n, xi, f0, deg)
             if eso_mask and self._eso:
                 self._observe(y_n)
-            elif self._lag_ungated and self._eso and self._alpha_o < 1.0:
-                # Gated: d̂ and w hold, the lagged-input model state still advances (eso_lag_ungated).
-                a, ul, u = self._alpha_o, self._u_lag_o, self._u_prev
-                self._u_lag_o = [ul[c] + a * (u[c] - ul[c]) for c in range(6)]
+            elif self._lag_ungated and self._eso:
+                self._advance_lag()  # gated: d̂ and w hold, the lagged-input model still advances (A16)
         phi, d_hat = self.phi, self.d_hat
         f0q = deg
 
@@ -276,12 +274,17 @@ class ScalarDDSMC:
             out[c] = p
         self.phi = out
 
-    def _observe(self, y: Vec) -> None:
-        """Eq. 20 (order 1) or the output-level ESO (order 2); the caller checked the mask."""
+    def _advance_lag(self) -> Vec:
+        """One step of the observer's first-order input lag; the input the prediction uses."""
         u = self._u_prev
         if self._alpha_o < 1.0:
             a, ul = self._alpha_o, self._u_lag_o
             u = self._u_lag_o = [ul[c] + a * (u[c] - ul[c]) for c in range(6)]
+        return u
+
+    def _observe(self, y: Vec) -> None:
+        """Eq. 20 (order 1) or the output-level ESO (order 2); the caller checked the mask."""
+        u = self._advance_lag()
         lim, d, pp, do = self._eso_limit, self.d_hat, self._phi_prev, self._delta_o
         nu = [y[c] - ((pp[c] + do) * u[c] + d[c]) for c in range(6)]
         if self._eso2:

@@ -258,9 +258,7 @@ class FlightLogger:
             if ls is not None:
                 m = ls.msg
                 leader = (m.seq, m.t, m.trajectory_t, m.position, m.velocity, now - ls.recv_t)
-        sp = out.setpoint
-        if sp is not None:
-            sp = sp.tolist() if isinstance(sp, np.ndarray) else [float(x) for x in sp]
+        sp = None if out.setpoint is None else _float_list(out.setpoint)
         a = out.assessment
         self.put(("tick", now, w, out.phase.name, st.seq, st.position, st.velocity, st.hops_to_leader,
                   st.controller_ok, st.saturated, sp, nb_age, leader, jitter_s, a.verdict.name, a.reason))
@@ -540,9 +538,14 @@ class FlightLogger:
             self.write_errors += 1
 
 
+def _float_list(v: Any) -> list[float]:
+    """A copy of a vector as a list (ndarray.tolist gives Python floats; a list is copied as is)."""
+    return v.tolist() if isinstance(v, np.ndarray) else list(v)
+
+
 def _pq(state: tuple[Any, Any]) -> list[float]:
-    """(p, q) as the 6 floats of a step record (the values exactly: float64 -> Python float)."""
-    return np.concatenate([np.asarray(state[0], float), np.asarray(state[1], float)]).tolist()
+    """(p, q) as the 6 floats of a step record."""
+    return [*_float_list(state[0]), *_float_list(state[1])]
 
 
 def _yield_gil() -> None:
@@ -613,17 +616,13 @@ class RecordingController:
         if keys is None or len(d) != self._n_diag:  # a law's diagnostics keys are fixed: look once
             keys = self._keys = tuple(k for k in ("phi", "d_hat", "s", "u_sw", "u_eq") if k in d)
             self._n_diag = len(d)
-        # The outputs are copied (the vectorised laws reuse their arrays on the next step) as Python
-        # floats: the per-drone path hands out lists of floats, which np.concatenate would convert
-        # one by one (~15 µs for 7 of them, against ~4 µs for these list copies). The inputs go by
-        # reference, uncopied: the runtime builds new arrays and a new neighbour dict every tick and
-        # never writes into what it passed (AgentCore.own_state, Slot.extrapolated), so the writer
-        # thread flattens them later, off the control thread. A caller that reuses
-        # its input buffers must copy them first (replay --verify would show it: the logged inputs
-        # would no longer reproduce the logged commands).
-        diag = [d[k] for k in keys]
-        diag = [v.tolist() for v in diag] if diag and isinstance(diag[0], np.ndarray) else [list(v) for v in diag]
-        out = [np.asarray(cmd.velocity, float).tolist(), np.asarray(cmd.xi, float).tolist(), *diag]
+        # Outputs are copied (the vectorised laws reuse their arrays on the next step), as lists:
+        # the per-drone path hands out lists, which np.concatenate would convert one by one (~15 µs
+        # for 7, against ~4 µs for these copies). Inputs go by reference, uncopied: the runtime
+        # builds new arrays and a new neighbour dict every tick and never writes into what it passed
+        # (AgentCore.own_state, Slot.extrapolated); the writer thread flattens them. A caller that
+        # reuses its input buffers must copy them first (replay --verify would show it).
+        out = [_float_list(cmd.velocity), _float_list(cmd.xi), *(_float_list(d[k]) for k in keys)]
         lg.put(("step", self._n, now, wall, own, neighbours, leader, offsets, out, cmd.valid, cmd.saturated, keys))
         return cmd
 
