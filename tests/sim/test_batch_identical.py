@@ -165,7 +165,7 @@ STUB_DIGESTS: dict[str, str] = {
     "hover/record=True": "83ad180dcd63bee97394be22",
     "hover/record=False": "c08b76dbde0d823d44d6ab70"
 }
-LAW_SOURCES_SHA = "9e86253722844fa9"
+LAW_SOURCES_SHA = "4f565cbbb77df110"
 LAW_DIGESTS: dict[str, str] = {
     "gusty/ddsmc": "b085ea823ee537cfdbd8b0ac",
     "gusty/baseline": "507e34c4fd8562180406d443",
