@@ -42,12 +42,15 @@ from agent.io.messages import CommandMsg, LeaderMsg, StateMsg, command_key, lead
 from agent.io.zenoh_bus import NodeIdentity, ZenohBus
 from agent.io.zenoh_security import drone_cn
 from agent.runtime.core import AgentCore, CoreSettings
-from agent.runtime.loop import TickScheduler, loop_stalled, percentile
+from agent.runtime.loop import TickScheduler, lock_reference, loop_stalled, percentile
 from agent.runtime.neighbours import is_newer, transit_time
 from agent.runtime.state_machine import Action, ActionKind, VehicleStatus
 from agent.runtime.types import Phase
 
 log = logging.getLogger("ddsmc.agent")
+
+LOCK_LEAD_S = 0.002
+"""The phase-locked tick's deadline is this long after its sample's expected arrival."""
 
 STATS_WINDOW = 30_000
 """Latency samples kept for the exit summary (10 min of 50 Hz ticks)."""
@@ -235,9 +238,10 @@ class Agent:
             sched.begin(now)
             self.link.drain_telemetry()
             p_t = self.core.position_t
-            if lock and p_t is not None and p_t != locked_t:
-                sched.align(p_t)
-                locked_t = p_t
+            ref_t = lock_reference(p_t, self.core.velocity_t, period)
+            if lock and ref_t is not None and ref_t != locked_t:
+                sched.align(ref_t, lead_s=LOCK_LEAD_S)
+                locked_t = ref_t
             assert self.bus is not None
             self.bus.drain()
             v = self._vehicle
@@ -246,15 +250,16 @@ class Agent:
             if self.flight_log is not None:
                 self.core.controller.set_time(now, wall)  # type: ignore[attr-defined]
             out = self.core.tick(now, wall)
-            if self.flight_log is not None:
-                self.flight_log.log_tick(now, out, self.core, wall, sched.jitter_s[-1] if sched.jitter_s else 0.0)
             if out.setpoint is not None:
                 self.link.set_velocity_now(out.setpoint)
                 if p_t is not None:
                     self.stats.latency_s.append(self.clock() - p_t)
+            self.bus.publish(key, out.state)
+            # After the setpoint and the state message: the log is on neither's path.
+            if self.flight_log is not None:
+                self.flight_log.log_tick(now, out, self.core, wall, sched.jitter_s[-1] if sched.jitter_s else 0.0)
             for a in out.actions:
                 self._start_action(a)
-            self.bus.publish(key, out.state)
             for tr in out.transitions:
                 self.notifier.status(f"{tr.target.name}: {tr.reason}")
             watchdog.last_tick = now
@@ -328,9 +333,9 @@ class Agent:
             await self.link.close()
             if self.sched is not None:
                 s = self.stats.summary(self.sched)
-                log.info("drone %d: loop %d ticks, %d missed, jitter p99 %.2f ms, latency p99 %.2f ms, "
+                log.info("drone %d: loop %d ticks, %d missed, jitter p99 %.2f ms, latency p50 %.2f p99 %.2f ms, "
                          "zenoh p99 %.2f ms", plan.drone_id, s["ticks"], s["missed"], s["jitter_p99_ms"],
-                         s["latency_p99_ms"], s["zenoh_p99_ms"])
+                         s["latency_p50_ms"], s["latency_p99_ms"], s["zenoh_p99_ms"])
 
     async def _shutdown(self) -> None:
         """Never leave MAVSDK streaming a formation velocity: zero it, then hold or land."""

@@ -514,6 +514,23 @@ CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
 
 G = 9.80665
 
+GRID_EPS_S = 1e-9
+"""Tolerance of the stream schedule's sim-time comparisons (grid points are float multiples)."""
+
+
+def _next_on_grid(t: float, interval_s: float) -> float:
+    """The first multiple of `interval_s` at or after sim time t.
+
+    Every stream is sent on its own rate's grid anchored at t = 0, not from the moment its rate was
+    requested: then streams of one rate go out in the same physics step (PX4 fills GLOBAL_POSITION_INT
+    and LOCAL_POSITION_NED from the same estimator output). Anchored at the request instead, MAVSDK's
+    two back-to-back rate requests landed in different steps on about half the vehicles, and an
+    agent's velocity then lagged its position by one physics step (5 ms) at every sample, i.e. by
+    15 ms at its tick (measured with the agent's MAVSDK adapter).
+    """
+    return math.ceil(t / interval_s - GRID_EPS_S / interval_s) * interval_s
+
+
 # SET_POSITION_TARGET type_mask bits
 _IGNORE_POS = 0b111
 _IGNORE_VEL = 0b111 << 3
@@ -617,8 +634,8 @@ class VehicleLink:
             self._interval.pop(msg_id, None)
             self._due.pop(msg_id, None)
         else:
-            self._interval[msg_id] = 1.0 / hz
-            self._due[msg_id] = t
+            iv = self._interval[msg_id] = 1.0 / hz
+            self._due[msg_id] = _next_on_grid(t, iv)
         self._next_any = min(self._due.values(), default=math.inf)
 
     def stream_rate_hz(self, msg_id: int) -> float:
@@ -633,15 +650,15 @@ class VehicleLink:
             for sev, text in self.core.events:
                 self.mav.statustext_send(sev, text.encode()[:50])
             self.core.events.clear()
-        if t < self._next_any:
+        if t < self._next_any - GRID_EPS_S:
             return
         due = self._due
         for mid, when in due.items():
-            if t >= when:
+            if t >= when - GRID_EPS_S:
                 iv = self._interval[mid]
                 nxt = when + iv
-                # After a stall (or a rate change) re-anchor instead of bursting to catch up.
-                due[mid] = nxt if nxt > t else t + iv
+                # After a stall re-anchor (on the grid) instead of bursting to catch up.
+                due[mid] = nxt if nxt > t + GRID_EPS_S else _next_on_grid(t + iv, iv)
                 self._send_stream(mid)
         self._next_any = min(due.values(), default=math.inf)
 

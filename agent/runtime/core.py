@@ -167,6 +167,11 @@ class AgentCore:
         """Arrival time of the newest own-position sample (None before the first)."""
         return self._own.p_t
 
+    @property
+    def velocity_t(self) -> float | None:
+        """Arrival time of the newest own-velocity sample (None before the first)."""
+        return self._own.q_t
+
     def on_battery(self, remaining_pct: float) -> None:
         self.battery_pct = float(remaining_pct)
 

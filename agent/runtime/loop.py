@@ -92,6 +92,20 @@ class TickScheduler:
                 "jitter_max_ms": (max(j) * 1e3) if j else math.nan}
 
 
+def lock_reference(position_t: float | None, velocity_t: float | None, period_s: float) -> float | None:
+    """The arrival the tick phase-locks to: that of whichever own-state stream comes later in a period.
+
+    Position and velocity arrive as two messages (GLOBAL_POSITION_INT, LOCAL_POSITION_NED). When the
+    autopilot sends them in one burst either will do; when its streams are out of phase (PX4
+    schedules each stream on its own), locking to the earlier one would make every tick run on the
+    previous period's velocity, up to a period old. `(velocity_t - position_t) mod period` is the
+    phase by which velocity follows position, whichever period each latest sample is from.
+    """
+    if position_t is None or velocity_t is None:
+        return position_t
+    return velocity_t if (velocity_t - position_t) % period_s < period_s / 2 else position_t
+
+
 def loop_stalled(last_tick_t: float | None, now: float, stall_s: float) -> bool:
     """The watchdog's test: no tick for stall_s (a tick that never happened is not a stall yet)."""
     return last_tick_t is not None and now - last_tick_t > stall_s

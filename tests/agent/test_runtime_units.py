@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 from agent.runtime.failsafe import Verdict, assess_inputs, escalate
-from agent.runtime.loop import TickScheduler, loop_stalled, percentile
+from agent.runtime.loop import TickScheduler, lock_reference, loop_stalled, percentile
 from agent.runtime.neighbours import LeaderWatch, NeighbourTable, hops_to_leader, transit_time
 from agent.runtime.types import NO_PATH, LeaderMsg, Phase, StateMsg
 
@@ -70,6 +70,24 @@ def test_align_never_moves_the_rate_by_more_than_its_bound_and_tolerates_jitter(
     lags = _locked_run(0.011, jitter_s=0.001, ticks=400)
     tail = lags[-200:]
     assert max(tail) < 0.02 and sum(tail) / len(tail) < 0.006  # near the sample, not a period behind
+
+
+def test_lock_reference_is_the_stream_that_comes_later_in_the_period():
+    T = 0.02
+    assert lock_reference(None, None, T) is None
+    assert lock_reference(1.000, None, T) == 1.000
+    assert lock_reference(1.000, 1.0002, T) == 1.0002   # same burst: the second of the two
+    assert lock_reference(1.000, 0.985, T) == 0.985     # velocity 5 ms after position, last period's
+    assert lock_reference(1.005, 1.000, T) == 1.005     # position 5 ms after velocity
+    # Locked to it, the tick starts lead_s after the later sample, so both are at most lead_s old.
+    s = TickScheduler(T, 0.0)
+    now = 0.0
+    for k in range(300):
+        s.begin(now)
+        p_t, q_t = (k - 1) * T + 0.003, (k - 1) * T + 0.008   # velocity 5 ms behind position
+        s.align(lock_reference(p_t, q_t, T), lead_s=0.002)
+        now = s.end(now + 0.0005)
+    assert abs((now - 0.008) % T - 0.002) < 1e-6
 
 
 def test_stats_and_percentile():

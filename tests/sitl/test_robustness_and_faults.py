@@ -22,7 +22,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl_helpers import count_for, first, latest, mavsdk_vehicle, takeoff, wait_healthy
 
 from sitl.faults import ControlClient
-from sitl.launcher import Launcher
+from sitl.launcher import Launcher, VehicleSpec
 from sitl.wind import WindParams
 
 REPO = Path(__file__).resolve().parents[2]
@@ -247,3 +247,43 @@ def test_sigterm_stops_cleanly() -> None:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_streams_of_one_rate_go_out_in_the_same_physics_step() -> None:
+    """Rates requested at different instants still share one grid (anchored at t = 0): an agent's
+    position and velocity samples are then from the same instant, as PX4's (one estimator output).
+    Anchored at the request, MAVSDK's two back-to-back requests split them by a physics step."""
+    launcher = Launcher([VehicleSpec(1, (0.0, 0.0, 0.0))], base_port=free_port_block(1), physics_hz=200.0)
+    try:
+        gcs = RawGcs(launcher)
+        gcs.sock.settimeout(0.0)
+        link = launcher.links[0]
+        gpi, lpn = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+        steps: dict[str, list[int]] = {"GLOBAL_POSITION_INT": [], "LOCAL_POSITION_NED": []}
+
+        def request(mid: int) -> None:
+            msg = gcs.mav.command_long_encode(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mid, 20_000, 0, 0, 0, 0, 0)
+            link.on_datagram(msg.pack(gcs.mav))
+
+        def collect(step: int) -> None:
+            while True:
+                try:
+                    data = gcs.sock.recv(65536)
+                except (BlockingIOError, TimeoutError):
+                    return
+                for m in gcs.rx.parse_buffer(data) or []:
+                    if m.get_type() in steps:
+                        steps[m.get_type()].append(step)
+
+        launcher.advance(0.0137)          # off every grid point
+        request(gpi)
+        launcher.advance(0.005)           # the second request one physics step later
+        request(lpn)
+        for k in range(40):
+            launcher.advance(launcher.dt)
+            collect(k)
+        assert len(steps["GLOBAL_POSITION_INT"]) >= 9
+        assert steps["GLOBAL_POSITION_INT"][-8:] == steps["LOCAL_POSITION_NED"][-8:]
+        assert np.all(np.diff(steps["GLOBAL_POSITION_INT"][-8:]) == 4)  # 50 Hz: every 4th 200 Hz step
+    finally:
+        launcher.close()
