@@ -112,15 +112,20 @@ class TruthRecorder:
     def sample(self, core: LeaderCore, now: float) -> None:
         if core.t0 is None:
             return
-        t = now - core.t0
+        # The state and the reference at the same instant: the instant the vehicles' state is of
+        # (Launcher.truth_snapshot), not the moment this tick happens to read it.
+        snap = self.launcher.truth_snapshot(self._rows)
+        if snap is None:
+            return
+        at, p = snap
+        t = at - core.t0
+        if t < 0.0 or (self.t and t <= self.t[-1]):
+            return  # before t = 0, or the same physics step as the last sample (a stalled stub)
         # Up to and including the first tick at or after duration_s (the one on which the leader says
         # LAND), so the t = duration row of the table exists. Not a fixed `duration + dt/2` bound: a
         # leader tick late by more than half a period (a loaded machine) dropped the row.
         if self.t and self.t[-1] >= self.scenario.duration_s:
             return
-        # Launcher has no batch truth snapshot API (state() is one thread hand-off per vehicle, too
-        # slow at 50 Hz x 9); read the plant arrays directly: a copy is atomic enough at this rate.
-        p = self.launcher.plant.position[self._rows].copy() + self.launcher.offsets[self._rows]
         p0, q0 = core.traj.state(t)
         d = self.formation.offsets(t)
         self.t.append(t)

@@ -154,6 +154,10 @@ class Launcher:
         self._loop_thread_id: int | None = None
         self._closed = False
         self._views = [PlantView() for _ in specs]
+        self._seq = 0
+        self._seq_steps = 0
+        self._anchor: float | None = None
+        """Monotonic time of sim time 0 while the real-time loop runs (moved on a re-anchor)."""
 
     # -- addressing --------------------------------------------------------------------------
     def port_of(self, sysid: int) -> int:
@@ -213,6 +217,8 @@ class Launcher:
         dt = self.dt
         step = self.stats.steps  # continue after advance(), if any
         t0 = time.monotonic() - step * dt
+        self._anchor = t0
+        self._seq_steps = step
         self._publish(step * dt)
         try:
             while not self._stop.is_set():
@@ -222,14 +228,18 @@ class Launcher:
                     # Stalled (debugger, overloaded host): re-anchor rather than burst.
                     skipped = target - step - 1
                     t0 += skipped * dt
+                    self._anchor = t0
                     self.stats.lag_s += skipped * dt
                     self.stats.overruns += 1
                     log.warning("physics loop stalled %.3f s; sim time now lags wall time", skipped * dt)
                     target = step + 1
                 stepped = step < target
                 while step < target:
+                    self._seq += 1  # odd: a step is being written (see truth_snapshot)
                     self._physics_step(step)
                     step += 1
+                    self._seq_steps = step
+                    self._seq += 1
                 if stepped:
                     self.stats.steps = step
                     self._publish(step * dt)
@@ -402,6 +412,28 @@ class Launcher:
     @property
     def sim_time(self) -> float:
         return self.stats.steps * self.dt
+
+    def truth_snapshot(self, rows: Sequence[int]) -> tuple[float, FloatArray] | None:
+        """(monotonic time the state is of, true swarm-frame positions of the vehicles at `rows`).
+
+        Any thread, no hand-off: reads the plant between two physics steps (a sequence counter,
+        retried if a step ran meanwhile). The time is that of the physics step the state belongs
+        to (anchor + steps x dt), not the time of the read: the loop steps every dt, so a read
+        lands up to a step (and on a busy host more) after the state it sees, and a reference
+        evaluated at the read time was compared with a state that much older (at 1 m/s, a 0-5 mm
+        sawtooth plus the host's jitter in every demo's formation error). None when the loop is
+        not running in real time (advance()) or the plant kept changing.
+        """
+        for _ in range(20):
+            s0 = self._seq
+            anchor = self._anchor
+            if s0 % 2 == 0 and anchor is not None:
+                p = self.plant.position[list(rows)] + self.offsets[list(rows)]
+                steps = self._seq_steps
+                if self._seq == s0:
+                    return anchor + steps * self.dt, p
+            time.sleep(0)
+        return None
 
     def state(self, sysid: int) -> dict[str, Any]:
         """A snapshot of one vehicle (local NED, swarm NED, mode, ...)."""

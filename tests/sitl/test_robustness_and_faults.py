@@ -287,3 +287,41 @@ def test_streams_of_one_rate_go_out_in_the_same_physics_step() -> None:
         assert np.all(np.diff(steps["GLOBAL_POSITION_INT"][-8:]) == 4)  # 50 Hz: every 4th 200 Hz step
     finally:
         launcher.close()
+
+
+def test_truth_snapshot_is_the_state_of_the_step_it_is_stamped_with() -> None:
+    """The demo's formation error compares each true state with the leader at the instant the state
+    is of. A snapshot is stamped anchor + steps x dt and must hold exactly that step's positions,
+    also while the loop thread keeps stepping (taken here from another thread during a climb)."""
+    launcher = Launcher([VehicleSpec(1, (0.0, 0.0, 0.0))], base_port=free_port_block(1), physics_hz=200.0,
+                        record=True)
+    assert launcher.truth_snapshot([0]) is None  # not running in real time: no time to stamp with
+    launcher.start()
+    try:
+        core = launcher.cores[0]
+
+        def cmd(c: int, *p: float) -> int:
+            p7 = (*p, *([math.nan] * (7 - len(p))))
+            return core.command(launcher.sim_time, c, p7, tuple(launcher.plant.position[0].tolist()))
+
+        assert launcher._call(lambda: cmd(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)) == mavlink.MAV_RESULT_ACCEPTED
+        assert launcher._call(lambda: cmd(mavlink.MAV_CMD_NAV_TAKEOFF)) == mavlink.MAV_RESULT_ACCEPTED
+        time.sleep(0.5)
+        snaps = []
+        t_end = time.monotonic() + 1.0
+        while time.monotonic() < t_end:
+            s = launcher.truth_snapshot([0])
+            assert s is not None
+            snaps.append((s[0], s[1][0].copy(), time.monotonic()))
+            time.sleep(0.0007)
+    finally:
+        launcher.stop()
+    by_step = {step + 1: pos[0].copy() for step, _, pos, _ in launcher.trace}  # state after step = at steps
+    zs = []
+    for at, p, read_t in snaps:
+        steps = (at - launcher._anchor) / launcher.dt
+        assert abs(steps - round(steps)) < 1e-6          # on the step grid
+        assert at <= read_t + 1e-9                        # a state is never stamped later than its read
+        np.testing.assert_array_equal(p, by_step[round(steps)] + launcher.offsets[0])
+        zs.append(p[2])
+    assert zs[-1] < zs[0] - 0.05  # it was climbing: the snapshots saw different states
