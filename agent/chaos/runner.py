@@ -361,16 +361,21 @@ class ChaosFlight:
     def _sample(self, fl: Flight, core: LeaderCore, cores: list[Any], rows: list[int], t: float,
                 now: float) -> None:
         la = fl.launcher
-        p = la.plant.position[rows].copy() + la.offsets[rows]
+        # The reference at the instant the true state is of (Launcher.truth_snapshot, as the demo).
+        snap = la.truth_snapshot(rows) if core.t0 is not None else None
+        if snap is not None:
+            t_ref, p = snap[0] - core.t0, snap[1]
+        else:
+            t_ref, p = t, la.plant.position[rows].copy() + la.offsets[rows]
         sim_t = la.sim_time
         sp_v, sp_age = [], []
         for c in cores:
             sp = c.offboard_sp
             sp_v.append(None if sp is None or sp.velocity is None else tuple(sp.velocity))
             sp_age.append(np.inf if sp is None else sim_t - sp.t)
-        p0, _ = core.traj.state(t)
+        p0, _ = core.traj.state(t_ref)
         self.samples.append(Sample(t, time.time(), p, [c.mode for c in cores], sp_v, sp_age, np.asarray(p0),
-                                   core.formation.offsets(t), dict(core.phases)))
+                                   core.formation.offsets(t_ref), dict(core.phases)))
 
     # -- judging ------------------------------------------------------------------------------
     def judge(self, summary: dict[str, Any]) -> list[FaultResult]:
