@@ -46,6 +46,10 @@ import numpy as np
 
 log = logging.getLogger("ddsmc.flightlog")
 
+# One encoder for every record: json.dumps with non-default separators builds a new JSONEncoder per
+# call (~20 µs of the writer thread's ~60 µs per step record); the output is the same.
+_to_json = json.JSONEncoder(separators=(",", ":")).encode
+
 FORMAT = "ddsmc-flightlog"
 FORMAT_VERSION = 1
 REPLAY_GLOB = "replay-*.jsonl"
@@ -401,7 +405,7 @@ class FlightLogger:
 
     # -- files ----------------------------------------------------------------------------------
     def _write(self, r: dict[str, Any]) -> None:
-        line = json.dumps(r, separators=(",", ":"))
+        line = _to_json(r)
         self._fh.write(line + "\n")
         self.written += 1
         self._seg_bytes += len(line) + 1  # text-mode tell() is slow; ASCII JSON: chars == bytes
@@ -424,7 +428,7 @@ class FlightLogger:
         if self._ctrl_info is not None:
             header["controller"] = self._ctrl_info
             header["snapshot"] = encode_value(snapshot)
-        line = json.dumps(header, separators=(",", ":"))
+        line = _to_json(header)
         self._fh.write(line + "\n")
         self._seg_bytes = len(line) + 1
         self._last_off_written = None  # every segment carries its own offsets

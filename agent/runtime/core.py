@@ -152,13 +152,13 @@ class AgentCore:
     def on_position(self, p: np.ndarray, t: float) -> None:
         """Own position in the swarm frame (from GPS), received at monotonic time t."""
         p = np.asarray(p, float)
-        if self._own.changed_t is None or not np.array_equal(p, self._own.p):
+        if self._own.changed_t is None or not _same3(p, self._own.p):
             self._own.changed_t = t
         self._own.p, self._own.p_t = p, t
 
     def on_velocity(self, q: np.ndarray, t: float) -> None:
         q = np.asarray(q, float)
-        if self._own.changed_t is None or not np.array_equal(q, self._own.q):
+        if self._own.changed_t is None or not _same3(q, self._own.q):
             self._own.changed_t = t
         self._own.q, self._own.q_t = q, t
 
@@ -285,7 +285,7 @@ class AgentCore:
                 neighbours = {i: sl.extrapolated(now) for i, sl in fresh.items()}
                 leader = lead.extrapolated(now) if (lead is not None and self.s.sees_leader) else None
                 command = self.controller.step((p, q), neighbours, leader, self.offsets)
-                self._controller_ok = command.valid and bool(np.all(np.isfinite(command.velocity)))
+                self._controller_ok = command.valid and _finite3(command.velocity)
                 self._saturated = command.saturated
                 setpoint = command.velocity if self._controller_ok else np.zeros(3)
                 guarded = guard_setpoint(setpoint, p, self._proximity_states(now), self.s.guard)
@@ -293,13 +293,13 @@ class AgentCore:
                 self.guard_active_ticks += guarded.separation_active
             else:
                 setpoint = np.zeros(3)
-        if setpoint is not None and float(np.linalg.norm(setpoint)) > 0.05:
+        if setpoint is not None and math.hypot(*setpoint.tolist()) > 0.05:
             self._moving_since = now if self._moving_since is None else self._moving_since
         else:
             self._moving_since = None
         self._update_level(now, stale, verdict)
         self._seq += 1
-        if np.all(np.isfinite(p)):
+        if _finite3(p):
             self._last_finite_p = p.copy()
         elif self._last_finite_p is not None:
             # Own position lost (NaN, GPS gone): the vehicle holds where it last knew it was, and
@@ -355,6 +355,24 @@ class AgentCore:
 def _tuple3(v: np.ndarray) -> tuple[float, float, float]:
     # The wire format rejects non-finite values: a drone without a position reports zeros, and
     # its phase/hops tell the swarm not to trust it.
-    if not np.all(np.isfinite(v)):
+    if not _finite3(v):
         return (0.0, 0.0, 0.0)
     return (float(v[0]), float(v[1]), float(v[2]))
+
+
+# Checks on 3-vectors in plain floats: np.all/np.array_equal cost ~5-10 µs a call in numpy's
+# dispatch, several times per tick (the tick's profile, docs/architecture.md "Stack vs batch").
+def _finite3(v: np.ndarray) -> bool:
+    if v.shape != (3,):
+        return bool(np.all(np.isfinite(v)))
+    x, y, z = v.tolist()
+    return math.isfinite(x) and math.isfinite(y) and math.isfinite(z)
+
+
+def _same3(a: np.ndarray, b: np.ndarray) -> bool:
+    """np.array_equal for two 3-vectors: equal element by element (NaN is never equal)."""
+    if a.shape != (3,) or b.shape != (3,):
+        return bool(np.array_equal(a, b))
+    x, y, z = a.tolist()
+    u, v, w = b.tolist()
+    return x == u and y == v and z == w

@@ -74,42 +74,44 @@ class GuardResult:
     """Distance to the closest other drone considered (inf if none)."""
 
 
-def _barrier(v: np.ndarray, n: np.ndarray, floor: float) -> tuple[np.ndarray, bool]:
-    """Smallest change to v along n so that v·n >= floor."""
-    c = float(v @ n)
-    if c >= floor:
-        return v, False
-    return v + (floor - c) * n, True
-
-
 def separation(v: np.ndarray, p: np.ndarray, others: Iterable[tuple[np.ndarray, np.ndarray]],
                s: GuardSettings) -> tuple[np.ndarray, bool, float]:
-    """Apply the separation barrier against every (p_j, v_j); returns (v, changed, closest)."""
-    v = v.copy()
+    """Apply the separation barrier against every (p_j, v_j); returns (v, changed, closest).
+
+    Plain floats inside (the vectors are 3 long and this runs every tick against every drone heard:
+    numpy's per-call overhead was ~40 µs of the tick). For each one, the smallest change to v along
+    n that gives v·n >= floor.
+    """
+    vx, vy, vz = (float(c) for c in v)
+    px, py, pz = (float(c) for c in p)
     changed = False
     closest = math.inf
-    near = []
+    near: list[tuple[float, float, float, float]] = []
     for pj, vj in others:
-        r = p - pj
-        d = float(np.linalg.norm(r))
+        rx, ry, rz = px - float(pj[0]), py - float(pj[1]), pz - float(pj[2])
+        d = math.sqrt(rx * rx + ry * ry + rz * rz)
         if not math.isfinite(d) or d > s.activate_m:
             continue
         closest = min(closest, d)
         # Coincident positions (d ~ 0): any direction is as good as another; pick north, deterministic.
-        n = r / d if d > 1e-6 else np.array([1.0, 0.0, 0.0])
-        floor = float(vj @ n) - s.gain * (d - s.min_separation_m - s.margin_m)
-        near.append((n, floor))
+        nx, ny, nz = (rx / d, ry / d, rz / d) if d > 1e-6 else (1.0, 0.0, 0.0)
+        floor = (float(vj[0]) * nx + float(vj[1]) * ny + float(vj[2]) * nz) - s.gain * (
+            d - s.min_separation_m - s.margin_m)
+        near.append((nx, ny, nz, floor))
     # Sequential projections onto each half-space, repeated: with a few drones around this settles
     # in a couple of passes; what remains after 3 passes is a compromise between conflicting pushes.
     for _ in range(3):
         moved = False
-        for n, floor in near:
-            v, ch = _barrier(v, n, floor)
-            moved |= ch
+        for nx, ny, nz, floor in near:
+            c = vx * nx + vy * ny + vz * nz
+            if c < floor:
+                k = floor - c
+                vx, vy, vz = vx + k * nx, vy + k * ny, vz + k * nz
+                moved = True
         changed |= moved
         if not moved:
             break
-    return v, changed, closest
+    return np.array([vx, vy, vz]), changed, closest
 
 
 def geofence(v: np.ndarray, p: np.ndarray, fence: Geofence, gain: float) -> tuple[np.ndarray, bool]:
@@ -143,7 +145,7 @@ def guard_setpoint(v: np.ndarray, p: np.ndarray, others: Iterable[tuple[np.ndarr
     """The setpoint actually sent: separation, then geofence, then limits. Zero if inputs are not finite."""
     v = np.asarray(v, float)
     p = np.asarray(p, float)
-    if not (np.all(np.isfinite(v)) and np.all(np.isfinite(p))):
+    if not all(math.isfinite(c) for c in (*v.tolist(), *p.tolist())):
         return GuardResult(np.zeros(3), False, False, True, math.inf)
     sep_on = fence_on = False
     closest = math.inf

@@ -43,8 +43,10 @@ class Slot(Generic[M]):
         Receipt alone is not enough: a consensus law tracks each neighbour where it *was*, so an
         uncompensated transit of L seconds makes every hop lag its neighbour by L x speed (5-drone
         demo at 1 m/s: 2 mm behind the leader at 1 hop, 8.5 mm at 2, 15 mm at 3)."""
-        q = np.array(self.msg.velocity)
-        return np.array(self.msg.position) + q * (max(0.0, self.age(now)) + self.transit_s), q
+        # In plain floats (called for every neighbour every tick); the same p + q * dt per axis.
+        dt = max(0.0, now - self.recv_t) + self.transit_s
+        (px, py, pz), (qx, qy, qz) = self.msg.position, self.msg.velocity
+        return np.array([px + qx * dt, py + qy * dt, pz + qz * dt]), np.array([qx, qy, qz], dtype=float)
 
 
 PeerSlot = Slot[StateMsg]
