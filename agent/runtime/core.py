@@ -20,7 +20,7 @@ from agent.control.drone import DroneCommand, DroneController
 from agent.control.law import CommandLimits
 from agent.runtime.failsafe import Assessment, Level, Verdict, assess_inputs, battery_verdict, escalate
 from agent.runtime.guard import GuardResult, GuardSettings, guard_setpoint
-from agent.runtime.neighbours import LeaderWatch, NeighbourTable, PeerSlot, hops_to_leader, is_newer
+from agent.runtime.neighbours import LeaderWatch, NeighbourTable, PeerSlot, Slot, hops_to_leader, is_newer
 from agent.runtime.state_machine import Action, ActionKind, FlightStateMachine, Transition, VehicleStatus
 from agent.runtime.types import AIRBORNE, NO_PATH, CommandKind, CommandMsg, LeaderMsg, Phase, StateMsg
 
@@ -182,7 +182,7 @@ class AgentCore:
         old = self.proximity.get(msg.drone_id)
         if old is not None and not is_newer(msg.seq, msg.t, old.msg.seq, old.msg.t):
             return False
-        self.proximity[msg.drone_id] = PeerSlot(msg, recv_t)
+        self.proximity[msg.drone_id] = Slot(msg, recv_t)
         return True
 
     def on_vehicle(self, status: VehicleStatus) -> None:

@@ -51,6 +51,8 @@ class Slot(Generic[M]):
 
 PeerSlot = Slot[StateMsg]
 LeaderSlot = Slot[LeaderMsg]
+# For annotations only: calling a subscripted generic goes through typing's alias machinery (~7 µs a
+# call, three calls per neighbour message); slots are built as plain `Slot(...)`.
 
 
 def transit_time(recv_wall: float, sent_wall: float, max_s: float) -> float:
@@ -86,7 +88,7 @@ class NeighbourTable:
         if old is not None and not is_newer(msg.seq, msg.t, old.msg.seq, old.msg.t):
             self.rejected += 1
             return False
-        self._slots[msg.drone_id] = PeerSlot(msg, recv_t, transit_s)
+        self._slots[msg.drone_id] = Slot(msg, recv_t, transit_s)
         return True
 
     def slot(self, drone_id: int) -> PeerSlot | None:
@@ -109,7 +111,7 @@ class LeaderWatch:
         old = self._slot
         if old is not None and not is_newer(msg.seq, msg.t, old.msg.seq, old.msg.t):
             return False
-        self._slot = LeaderSlot(msg, recv_t, transit_s)
+        self._slot = Slot(msg, recv_t, transit_s)
         return True
 
     def fresh(self, now: float) -> LeaderSlot | None:
