@@ -86,6 +86,10 @@ class AgentStats:
     latency_s: deque[float] = field(default_factory=lambda: deque(maxlen=STATS_WINDOW))
     """Own-position receipt -> setpoint handed to MAVSDK, per FORMATION tick."""
     zenoh_oneway_s: deque[float] = field(default_factory=lambda: deque(maxlen=STATS_WINDOW))
+    sample_age_s: deque[float] = field(default_factory=lambda: deque(maxlen=STATS_WINDOW))
+    """Age at the FORMATION tick of the older of the own position/velocity samples it used. Above
+    half a period the tick ran on the previous period's sample (it arrived after the tick began)."""
+    period_s: float = 0.02
     """Sender wall time -> receive time of neighbour/leader states (same-host clocks)."""
     watchdog_trips: int = 0
 
@@ -93,6 +97,11 @@ class AgentStats:
         s: dict[str, Any] = dict(sched.stats())
         s["latency_p50_ms"] = percentile(self.latency_s, 50) * 1e3
         s["latency_p99_ms"] = percentile(self.latency_s, 99) * 1e3
+        s["sample_age_p50_ms"] = percentile(self.sample_age_s, 50) * 1e3
+        s["sample_age_p99_ms"] = percentile(self.sample_age_s, 99) * 1e3
+        ages = list(self.sample_age_s)
+        s["previous_sample_pct"] = (100.0 * sum(a > 0.5 * self.period_s for a in ages) / len(ages)
+                                    if ages else float("nan"))
         s["zenoh_p50_ms"] = percentile(self.zenoh_oneway_s, 50) * 1e3
         s["zenoh_p99_ms"] = percentile(self.zenoh_oneway_s, 99) * 1e3
         s["watchdog_trips"] = self.watchdog_trips
@@ -228,6 +237,7 @@ class Agent:
     async def _control_loop(self, watchdog: LoopWatchdog) -> None:
         period = 1.0 / self.cfg.rate_hz
         sched = self.sched = TickScheduler(period, self.clock())
+        self.stats.period_s = period
         key = state_key(self.cfg.swarm, self.plan.drone_id)
         last_overruns, last_warn = 0, -1e9
         ratio = self.cfg.telemetry_rate_hz / self.cfg.rate_hz
@@ -254,6 +264,8 @@ class Agent:
                 self.link.set_velocity_now(out.setpoint)
                 if p_t is not None:
                     self.stats.latency_s.append(self.clock() - p_t)
+                    q_t = self.core.velocity_t
+                    self.stats.sample_age_s.append(now - (p_t if q_t is None else min(p_t, q_t)))
             self.bus.publish(key, out.state)
             # After the setpoint and the state message: the log is on neither's path.
             if self.flight_log is not None:
@@ -334,8 +346,10 @@ class Agent:
             if self.sched is not None:
                 s = self.stats.summary(self.sched)
                 log.info("drone %d: loop %d ticks, %d missed, jitter p99 %.2f ms, latency p50 %.2f p99 %.2f ms, "
-                         "zenoh p99 %.2f ms", plan.drone_id, s["ticks"], s["missed"], s["jitter_p99_ms"],
-                         s["latency_p50_ms"], s["latency_p99_ms"], s["zenoh_p99_ms"])
+                         "zenoh p99 %.2f ms, own sample age p50 %.2f p99 %.2f ms (%.1f %% of ticks on the previous "
+                         "period's)", plan.drone_id, s["ticks"], s["missed"], s["jitter_p99_ms"],
+                         s["latency_p50_ms"], s["latency_p99_ms"], s["zenoh_p99_ms"], s["sample_age_p50_ms"],
+                         s["sample_age_p99_ms"], s["previous_sample_pct"])
 
     async def _shutdown(self) -> None:
         """Never leave MAVSDK streaming a formation velocity: zero it, then hold or land."""

@@ -6,6 +6,8 @@ Measures, during formation flight only:
                       sample's age at the tick, up to one telemetry period, as telemetry and the
                       loop are not phase-locked
   Zenoh one-way p99   sender wall clock -> receiver (same host clock) (ms)
+  own sample age      age of the older own position/velocity sample at the tick, p99, and the share of
+                      ticks that ran on the previous period's sample (it arrived after the tick began)
   CPU per agent       utime + stime over the formation window / window length (% of one core)
   missed deadlines    summed over agents (whole flight)
 Prints a table and merges the figures into bench/results.json under the key "agent".
@@ -88,6 +90,8 @@ def main() -> int:
         "telemetry_to_setpoint_p99_ms": worst("latency_p99_ms"),
         "telemetry_to_setpoint_p50_ms": worst("latency_p50_ms"),
         "zenoh_oneway_p99_ms": worst("zenoh_p99_ms"), "zenoh_oneway_p50_ms": worst("zenoh_p50_ms"),
+        "own_sample_age_p99_ms": worst("sample_age_p99_ms"),
+        "ticks_on_previous_sample_pct": worst("previous_sample_pct"),
         "cpu_per_agent_pct_mean": sum(cpu) / len(cpu) if cpu else float("nan"),
         "cpu_per_agent_pct_max": max(cpu) if cpu else float("nan"),
         "cpu_sitl_plus_leader_pct": own,

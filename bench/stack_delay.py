@@ -10,7 +10,9 @@ The batch simulator's formation error grows with that delay (docs/architecture.m
     .venv/bin/python bench/stack_delay.py [--duration 30]
 
 Prints per drone the delay's percentiles and its split into 0 / 1 / 2+ physics steps, and the
-period of the stub's position samples on the wall clock (how regularly its physics thread ran).
+period of the stub's position samples on the wall clock (how regularly its physics thread ran),
+and per drone the error of the inputs its controller used (own position and velocity, neighbours'
+positions) against the truth at the tick's instant: the sensor noise alone is 10 mm / 20 mm/s.
 A diagnostic: instruments the launcher by wrapping two of its methods in this process only;
 nothing is written to results.json.
 """
@@ -39,6 +41,7 @@ from agent.scenario import load_scenario  # noqa: E402
 
 PUBLISHED: list[tuple[float, float]] = []                       # (monotonic, sim time of the state)
 STEPPED: list[tuple[int, float, list[Any]]] = []                 # (step, monotonic, setpoint held per vehicle)
+TRUTH: list[tuple[float, Any, Any]] = []                         # (instant of the state, positions, velocities)
 
 
 def _instrument() -> None:
@@ -53,8 +56,37 @@ def _instrument() -> None:
         held = [None if c.offboard_sp is None else c.offboard_sp.velocity for c in self.cores]
         STEPPED.append((step, time.monotonic(), held))
         physics(self, step)
+        if self._anchor is not None:
+            TRUTH.append((self._anchor + (step + 1) * self.dt, self.plant.position + self.offsets,
+                          self.plant.velocity.copy()))
 
     cls._publish, cls._physics_step = _publish, _physics_step  # type: ignore[method-assign]
+
+
+def _input_errors(out: Path, drone_id: int, rows: dict[int, int]) -> tuple[Any, Any, Any]:
+    """What the controller was given minus the truth at the tick's instant: own position, own
+    velocity, neighbours' positions (arrays of (n, 3), from the flight log's step records)."""
+    t_true = np.array([x[0] for x in TRUTH])
+    pos, vel = np.stack([x[1] for x in TRUTH]), np.stack([x[2] for x in TRUTH])
+
+    def truth_at(t: float, drone: int) -> tuple[Any, Any]:
+        k = int(np.clip(np.searchsorted(t_true, t) - 1, 0, len(t_true) - 2))
+        a = (t - t_true[k]) / (t_true[k + 1] - t_true[k])
+        r = rows[drone]
+        return pos[k, r] * (1 - a) + pos[k + 1, r] * a, vel[k, r] * (1 - a) + vel[k + 1, r] * a
+
+    own_p, own_q, nb_p = [], [], []
+    for f in sorted(out.glob(f"flights/*/drone-{drone_id}/replay-*.jsonl")):
+        for line in f.read_text().splitlines():
+            r = json.loads(line)
+            if r.get("k") != "step":
+                continue
+            p, q = truth_at(r["t"], drone_id)
+            own_p.append(np.array(r["own"][:3]) - p)
+            own_q.append(np.array(r["own"][3:]) - q)
+            for j, pq in r["nb"].items():
+                nb_p.append(np.array(pq[:3]) - truth_at(r["t"], int(j))[0])
+    return np.array(own_p[100:]), np.array(own_q[100:]), np.array(nb_p[100:]).reshape(-1, 3)
 
 
 def _setpoints(out: Path, drone_id: int) -> list[tuple[float, list[float]]]:
@@ -103,6 +135,14 @@ def main() -> int:
         print(f"  drone {d}: n {len(x)}  delay p50 {np.percentile(x, 50):.1f} p90 {np.percentile(x, 90):.1f} "
               f"mean {x.mean():.1f} ms;  0 steps {np.mean(x < dt * 500):.2f}, 1 step "
               f"{np.mean((x >= dt * 500) & (x < dt * 1500)):.2f}, 2+ steps {np.mean(x >= dt * 1500):.2f}")
+    print("  inputs the controllers used minus SITL truth at the tick (mean / std per axis, mm or mm/s):")
+    rows = {d: launcher._index[d] for d in scn.ids}
+    for d in scn.ids:
+        ep, eq, en = _input_errors(out, d, rows)
+        nb = (f"neighbour p {np.round(en.mean(0) * 1e3, 1)} / {np.round(en.std(0) * 1e3, 1)}" if len(en)
+              else "no neighbours")
+        print(f"  drone {d}: own p {np.round(ep.mean(0) * 1e3, 1)} / {np.round(ep.std(0) * 1e3, 1)}, "
+              f"own q std {np.round(eq.std(0) * 1e3, 1)}, {nb}")
     period = np.diff(pub_t) * 1e3
     print(f"  stub sample period p50 {np.percentile(period, 50):.1f} p99 {np.percentile(period, 99):.1f} ms, "
           f"agent exit codes {codes}, logs {out}")
