@@ -49,9 +49,6 @@ from agent.runtime.types import Phase
 
 log = logging.getLogger("ddsmc.agent")
 
-LOCK_LEAD_S = 0.002
-"""The phase-locked tick's deadline is this long after its sample's expected arrival."""
-
 STATS_WINDOW = 30_000
 """Latency samples kept for the exit summary (10 min of 50 Hz ticks)."""
 
@@ -90,6 +87,8 @@ class AgentStats:
     """Age at the FORMATION tick of the older of the own position/velocity samples it used. Above
     half a period the tick ran on the previous period's sample (it arrived after the tick began)."""
     period_s: float = 0.02
+    sample_waits: int = 0
+    """Ticks that waited (late_sample_wait_s) for a late own-state sample."""
     """Sender wall time -> receive time of neighbour/leader states (same-host clocks)."""
     watchdog_trips: int = 0
 
@@ -100,6 +99,7 @@ class AgentStats:
         s["sample_age_p50_ms"] = percentile(self.sample_age_s, 50) * 1e3
         s["sample_age_p99_ms"] = percentile(self.sample_age_s, 99) * 1e3
         ages = list(self.sample_age_s)
+        s["sample_waits"] = self.sample_waits
         s["previous_sample_pct"] = (100.0 * sum(a > 0.5 * self.period_s for a in ages) / len(ages)
                                     if ages else float("nan"))
         s["zenoh_p50_ms"] = percentile(self.zenoh_oneway_s, 50) * 1e3
@@ -234,6 +234,11 @@ class Agent:
                 await asyncio.wait_for(asyncio.shield(self._action_task), timeout_s)
 
     # -- the control loop ----------------------------------------------------------------------
+    def _on_previous_sample(self, now: float, period: float) -> bool:
+        """The newest own position or velocity sample is from the previous period (or older)."""
+        p_t, q_t = self.core.position_t, self.core.velocity_t
+        return p_t is not None and q_t is not None and now - min(p_t, q_t) > 0.5 * period
+
     async def _control_loop(self, watchdog: LoopWatchdog) -> None:
         period = 1.0 / self.cfg.rate_hz
         sched = self.sched = TickScheduler(period, self.clock())
@@ -243,14 +248,22 @@ class Agent:
         ratio = self.cfg.telemetry_rate_hz / self.cfg.rate_hz
         lock = self.cfg.phase_lock and ratio >= 1.0 and abs(ratio - round(ratio)) < 1e-6
         locked_t: float | None = None
+        wait_s = self.cfg.late_sample_wait_s
         while not self.stop_event.is_set():
             now = self.clock()
             sched.begin(now)
             self.link.drain_telemetry()
+            if lock and wait_s > 0 and self._on_previous_sample(now, period):
+                until = now + wait_s
+                while self.clock() < until and self._on_previous_sample(self.clock(), period):
+                    await asyncio.sleep(0.0005)
+                    self.link.drain_telemetry()
+                self.stats.sample_waits += 1
+                now = self.clock()
             p_t = self.core.position_t
             ref_t = lock_reference(p_t, self.core.velocity_t, period)
             if lock and ref_t is not None and ref_t != locked_t:
-                sched.align(ref_t, lead_s=LOCK_LEAD_S)
+                sched.align(ref_t, lead_s=self.cfg.phase_lock_lead_s)
                 locked_t = ref_t
             assert self.bus is not None
             self.bus.drain()

@@ -138,6 +138,16 @@ class AgentConfig(_Strict):
     """Start each control tick just after a position sample arrives (agent/runtime/loop.py, align):
     telemetry-to-setpoint latency ~2 ms instead of up to one period. Used only when the telemetry
     rate is a whole multiple of rate_hz."""
+    phase_lock_lead_s: float = Field(0.002, gt=0, le=0.01)
+    """How long after its sample's expected arrival a phase-locked tick starts: shorter is less
+    latency, but a sample later than this is missed and the tick runs on the previous period's
+    (the stats' `previous_sample_pct`)."""
+    late_sample_wait_s: float = Field(0.004, ge=0, le=0.01)
+    """A phase-locked tick whose own-state sample has not arrived yet waits up to this long for it
+    (polled every 0.5 ms) instead of running on the previous period's; 0 = never wait. Bounded, so
+    the sampling stays near-periodic and a dead stream costs a tick at most this much until the
+    stale-state failsafe acts. 5-drone bench, A/B twice: ticks on the previous sample 10.9 / 3.9 %
+    -> 1.4 / 1.7 %, CPU and missed deadlines unchanged (docs/architecture.md, "Stack vs batch")."""
     transit_compensation_max_s: float = Field(0.1, ge=0, le=0.5)
     """Neighbour and leader states are carried forward from their sender's wall-clock stamp, not
     only from their receipt, when the two wall clocks agree that the transit took 0..this long
