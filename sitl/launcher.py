@@ -113,6 +113,7 @@ class Launcher:
         self.sensor_noise = (float(sensor_noise[0]), float(sensor_noise[1]))
         # Its own stream: the noise does not shift the wind's draws (or the other way round).
         self._noise_rng = np.random.default_rng([0x5E5, 0x5E7, seed])
+        self._order_rng = np.random.default_rng([0x5E5, 0x0D, seed])  # service order, its own stream
         self.wind_params = wind or CALM
         self.wind = WindField(self.wind_params, seed)
         self._wind_every = max(1, round(physics_hz / self.WIND_HZ))
@@ -334,7 +335,14 @@ class Launcher:
         pos_l, vel_l, acc_l = pos.tolist(), vel.tolist(), plant.acceleration_command.tolist()
         dt_batt = t - self._last_publish
         self._last_publish = t
-        for i, link in enumerate(self.links):
+        # Vehicles served from a random start each step: in a fixed order the last vehicle's
+        # telemetry always left last, and its agent (then the deepest in the paper graph) always
+        # had the longest sample-to-setpoint delay (bench/stack_delay.py: 4.9 ms mean for drone 1,
+        # 7.5 ms for drone 5). Real vehicles have an autopilot each; none is always served last.
+        n_links = len(self.links)
+        start = int(self._order_rng.integers(n_links)) if n_links > 1 else 0
+        for i in (*range(start, n_links), *range(start)):
+            link = self.links[i]
             view = PlantView((pos_l[i][0], pos_l[i][1], pos_l[i][2]), (vel_l[i][0], vel_l[i][1], vel_l[i][2]),
                              (acc_l[i][0], acc_l[i][1], acc_l[i][2]))
             self._views[i] = view
