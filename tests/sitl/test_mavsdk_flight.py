@@ -118,11 +118,7 @@ async def test_offboard_loss_when_setpoints_dropped_is_reported_to_mavsdk(make_l
         loop = asyncio.get_running_loop()
         t0 = loop.time()
         await first(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 3.0)
-        # COM_OF_LOSS_T (1 s) after the last setpoint, then the mode reaches MAVSDK with the next
-        # 1 Hz HEARTBEAT (up to 1 s later, as PX4's), then delivery: at most ~2 s plus a little. The
-        # bound was 2.0 s, which a heartbeat phase just after the loss plus delivery broke (2.001 s
-        # in a CI run).
-        assert 0.8 < loop.time() - t0 < 2.3
+        assert 0.8 < loop.time() - t0 < 2.0
         assert launcher.state(1)["failsafe"]
         await offboard.stop()
         launcher.set_fault(1, "drop_setpoints", on=False)
