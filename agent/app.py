@@ -236,8 +236,8 @@ class Agent:
     # -- the control loop ----------------------------------------------------------------------
     def _on_previous_sample(self, now: float, period: float) -> bool:
         """The newest own position or velocity sample is from the previous period (or older)."""
-        p_t, q_t = self.core.position_t, self.core.velocity_t
-        return p_t is not None and q_t is not None and now - min(p_t, q_t) > 0.5 * period
+        age = self.core.own_age(now)
+        return age is not None and age > 0.5 * period
 
     async def _control_loop(self, watchdog: LoopWatchdog) -> None:
         period = 1.0 / self.cfg.rate_hz
@@ -277,8 +277,9 @@ class Agent:
                 self.link.set_velocity_now(out.setpoint)
                 if p_t is not None:
                     self.stats.latency_s.append(self.clock() - p_t)
-                    q_t = self.core.velocity_t
-                    self.stats.sample_age_s.append(now - (p_t if q_t is None else min(p_t, q_t)))
+                    age = self.core.own_age(now)
+                    if age is not None:
+                        self.stats.sample_age_s.append(age)
             self.bus.publish(key, out.state)
             # After the setpoint and the state message: the log is on neither's path.
             if self.flight_log is not None:

@@ -222,10 +222,15 @@ class AgentCore:
     def own_state(self, now: float) -> tuple[np.ndarray, np.ndarray, float | None]:
         """(p, q, age): position carried forward to `now` by its age; age of the older stream."""
         o = self._own
-        if o.p_t is None or o.q_t is None:
+        age = self.own_age(now)
+        if age is None:
             return o.p, o.q, None
-        age = now - min(o.p_t, o.q_t)
-        return o.p + o.q * max(0.0, now - o.p_t), o.q, age
+        return o.p + o.q * max(0.0, now - o.p_t), o.q, age  # type: ignore[operator]
+
+    def own_age(self, now: float) -> float | None:
+        """Age of the older of the own position and velocity samples (None before both exist)."""
+        o = self._own
+        return None if o.p_t is None or o.q_t is None else now - min(o.p_t, o.q_t)
 
     def altitude(self) -> float | None:
         z = float(self._own.p[2])
