@@ -159,7 +159,8 @@ class AgentConfig(_Strict):
     timeouts: TimeoutsSpec = TimeoutsSpec()
     limits: LimitsConfig | None = None
     takeoff_altitude_m: float | None = Field(None, gt=0, le=500)
-    """Formation altitude above the swarm origin; default: the scenario leader's altitude (else 10)."""
+    """Altitude above the swarm origin to take off to and hover at before formation flight; default:
+    the scenario leader's altitude (else 10) less this drone's start_m z (NED, down), its starting slot."""
     auto_takeoff: bool = False
     """Arm and climb as soon as healthy (else wait for a TAKEOFF or START command)."""
     on_shutdown: Literal["hold", "land"] = "hold"
@@ -286,7 +287,15 @@ def resolve(cfg: AgentConfig, base_dir: Path, source: str = "<config>") -> Swarm
         limits = CommandLimits()
     alt = cfg.takeoff_altitude_m
     if alt is None:
-        alt = scenario.leader.trajectory.altitude_m if scenario is not None else 10.0
+        # The drone's own starting slot: the leader's altitude less its start_m "down" component, so
+        # formation flight starts from the scenario's geometry (the batch simulator's t = 0). The
+        # paper suite staggers the starts by +-0.6 m; flown all at one altitude, the converging
+        # drones passed closer and the separation guard bent the first seconds.
+        lead_alt = scenario.leader.trajectory.altitude_m if scenario is not None else 10.0
+        alt = lead_alt - float(me.start_m[2])
+        if not alt > 0:
+            raise ConfigError(source, [("takeoff_altitude_m", f"default {alt:.2f} m (leader altitude less start_m z) "
+                                        "is not above the origin: set it")])
     return SwarmPlan(config=cfg, drone_id=cfg.drone_id, ids=ids, graph=graph,
                      offsets={d.id: np.array(d.offset_m, float) for d in drones},
                      neighbours=tuple(me.neighbours), sees_leader=me.sees_leader,

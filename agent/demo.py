@@ -37,10 +37,22 @@ import numpy as np
 import yaml
 
 from agent.app import freeze_startup_objects
-from agent.config import AgentConfig, FormationSpec, MavlinkSpec, OriginSpec, TimeoutsSpec, ZenohSpec, dump_config
+from agent.config import (
+    AgentConfig,
+    FormationSpec,
+    MavlinkSpec,
+    OriginSpec,
+    SafetySpec,
+    TimeoutsSpec,
+    ZenohSpec,
+    dump_config,
+)
+from agent.control.law import CommandLimits
 from agent.io import zenoh_security as zs
 from agent.io.flight_log import new_flight_id
 from agent.leader import LeaderCore, run_leader
+from agent.runtime.core import guard_settings
+from agent.runtime.guard import GuardSettings
 from agent.runtime.types import Phase
 from agent.scenario import Scenario, load_scenario, parse_scenario
 from sitl.geo import DEFAULT_SWARM_ORIGIN
@@ -312,6 +324,11 @@ def _metrics(scn: Scenario, rec: TruthRecorder, seed: int) -> dict[str, Any]:
     return m
 
 
+def demo_guard(scn: Scenario) -> GuardSettings:
+    """The separation guard and limits every demo agent flies with (its config's `safety` defaults)."""
+    return guard_settings(SafetySpec(), CommandLimits(scn.limits.max_speed_mps, scn.limits.max_vertical_speed_mps))
+
+
 def run_demo(drones: int = 5, scenario: str | Path | None = None, out: str | Path = "out/demo",
              duration_s: float | None = None, batch: bool = True, live: bool = True, tls: bool = False,
              hook: Any = None) -> DemoResult:
@@ -350,7 +367,9 @@ def run_demo(drones: int = 5, scenario: str | Path | None = None, out: str | Pat
     if batch:
         from sitl.batch import simulate
 
-        bm = simulate(scn).metrics
+        # Like with like: the batch flies the agents' own last filter too (the separation guard
+        # bends the converging swarm's first seconds; without it the batch settled 1.5 s sooner).
+        bm = simulate(scn, guard=demo_guard(scn)).metrics
     reasons = []
     if summary.get("t0") is None:
         reasons.append("the swarm never came up")

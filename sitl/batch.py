@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 from agent.control.errors import SwarmErrors
 from agent.control.factory import make_law
 from agent.control.law import CommandLimits, LawInputs
+from agent.runtime.guard import GuardSettings, guard_setpoint
 from agent.scenario import Scenario, leader_trajectory
 from sitl.metrics import flight_metrics, formation_error
 from sitl.plant import PointMassPlant
@@ -45,7 +46,15 @@ class BatchResult:
 
 def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str, Any] | None = None,
              seeds: list[int] | None = None, record: bool = False,
-             progress: Callable[[float], None] | None = None) -> BatchResult:
+             progress: Callable[[float], None] | None = None,
+             guard: GuardSettings | None = None) -> BatchResult:
+    """Fly `scenario` for every seed at once; the formation error of each seed, and its metrics.
+
+    `guard`: pass each drone's command through the agents' last filter (agent/runtime/guard.py:
+    separation barrier against the other drones' measured states of the same tick, geofence,
+    limits) before the plant, as the full stack does. None (the default, and the experiment CLI's):
+    the paper's controller alone. The demo compares its stack with the guarded batch, like with like.
+    """
     kind = controller or scenario.controller.type
     gains = scenario.controller.gains if gains is None else gains
     seeds = list(scenario.seeds if seeds is None else seeds)
@@ -140,7 +149,9 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
         if k == N - 1:
             break
         w = wind.velocity(p_true, t).reshape(m, 3)
-        plant.step(out.command, w, substeps=sub)
+        sent = out.command if guard is None else guarded_commands(out.command, p_meas.reshape(m, 3),
+                                                                   q_meas.reshape(m, 3), S, n, guard)
+        plant.step(sent, w, substeps=sub)
 
     gust_times = [g.t_s for g in scenario.wind.all_gusts()]
     metrics = flight_metrics(t_arr, errors, seeds, scenario.event_times(),
@@ -154,3 +165,19 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
         res.positions, res.leader, res.offsets = pos_r, lead_r, off_r
         res.phi, res.d_hat, res.commands = phi_r, dh_r, cmd_r
     return res
+
+
+def guarded_commands(command: FloatArray, p_meas: FloatArray, q_meas: FloatArray, S: int, n: int,
+                     guard: GuardSettings) -> FloatArray:
+    """Each drone's command through `guard_setpoint`, against the other drones of its own seed.
+
+    The agent guards against what it hears of the others: their reported (noisy) states, up to a
+    period old; here the same tick's measured states, the closest the batch has."""
+    sent = np.empty_like(command)
+    pm, qm = p_meas.tolist(), q_meas.tolist()
+    for s in range(S):
+        base = s * n
+        for i in range(n):
+            others = [(pm[base + j], qm[base + j]) for j in range(n) if j != i]
+            sent[base + i] = guard_setpoint(command[base + i], p_meas[base + i], others, guard).velocity
+    return sent

@@ -13,6 +13,7 @@ import logging
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -69,15 +70,16 @@ class CoreSettings:
                    neighbour_timeout_s=t.neighbour_s, own_timeout_s=t.own_state_s, leader_timeout_s=t.leader_s,
                    healthy_timeout_s=t.healthy_s, hold_before_land_s=t.hold_before_land_s,
                    recover_s=t.recover_s, auto_takeoff=cfg.auto_takeoff,
-                   guard=_guard_settings(cfg, plan.limits),  # type: ignore[attr-defined]
+                   guard=guard_settings(getattr(cfg, "safety", None), plan.limits),  # type: ignore[attr-defined]
                    proximity_timeout_s=t.neighbour_s,
                    land_battery_pct=float(getattr(getattr(cfg, "safety", None), "land_battery_pct", 0.0)))
 
 
-def _guard_settings(cfg: object, limits: CommandLimits) -> GuardSettings:
+def guard_settings(sf: Any, limits: CommandLimits) -> GuardSettings:
+    """The guard a config's `safety` section gives under `limits` (None: GuardSettings' defaults);
+    the demo hands the same settings to the batch simulator it compares with."""
     from agent.runtime.guard import Geofence
 
-    sf = getattr(cfg, "safety", None)
     base = GuardSettings(max_speed_mps=limits.max_speed_mps, max_vertical_speed_mps=limits.max_vertical_speed_mps)
     if sf is None:
         return base
@@ -236,6 +238,10 @@ class AgentCore:
         z = float(self._own.p[2])
         return -z if math.isfinite(z) else None
 
+    def climb_rate(self) -> float | None:
+        vz = float(self._own.q[2])
+        return -vz if math.isfinite(vz) else None
+
     # -- the tick -------------------------------------------------------------------------------
     def tick(self, now: float, wall_t: float | None = None) -> TickOutput:
         p, q, age = self.own_state(now)
@@ -276,7 +282,7 @@ class AgentCore:
         if low is not None and self.sm.phase in (Phase.FORMATION, Phase.FAILSAFE_HOLD):
             verdict = low
         vehicle = VehicleStatus(self.vehicle.connected, self.vehicle.healthy, self.vehicle.armed,
-                                self.vehicle.in_air, self.altitude())
+                                self.vehicle.in_air, self.altitude(), self.climb_rate())
         actions = self.sm.step(now, vehicle, self.mode, verdict)
         setpoint = None
         command = None

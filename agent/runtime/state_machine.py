@@ -22,6 +22,13 @@ from agent.runtime.failsafe import Assessment, Verdict
 from agent.runtime.types import AIRBORNE, CommandKind, Phase
 
 ALTITUDE_TOLERANCE_M = 0.3
+HOVER_CLIMB_RATE_MPS = 0.15
+"""HOVER means holding: within the altitude tolerance *and* no longer climbing faster than this. At
+0.3 m below the target the takeoff still climbed at 0.4-0.5 m/s, so formation flight (START comes
+as soon as every drone hovers) began from a different geometry than the batch simulator's; 0.15
+is ~7 sigma of the simulated 2 cm/s velocity noise, and PX4's takeoff slows below it on arrival."""
+HOVER_SETTLE_TIMEOUT_S = 3.0
+"""Within the altitude tolerance this long, HOVER even if the climb rate never settles."""
 RETRY_S = 1.0
 MAX_ATTEMPTS = 5
 
@@ -50,6 +57,8 @@ class VehicleStatus:
     in_air: bool = False
     altitude_m: float | None = None
     """Height above the swarm origin (-z of the swarm-frame position)."""
+    climb_rate_mps: float | None = None
+    """Vertical speed, up positive (-vz); None: unknown (not checked)."""
 
 
 @dataclass(frozen=True)
@@ -88,6 +97,8 @@ class FlightStateMachine:
     _attempts: int = 0
     _retry_at: float = 0.0
     _good_since: float | None = None
+    _near_since: float | None = None
+    """When the takeoff came within ALTITUDE_TOLERANCE_M of its altitude (None: not there)."""
 
     # -- bookkeeping ------------------------------------------------------------------------
     def _go(self, now: float, target: Phase, reason: str) -> None:
@@ -99,6 +110,7 @@ class FlightStateMachine:
         self._done = False
         self._attempts = 0
         self._retry_at = now
+        self._near_since = None
         if target is Phase.FORMATION:
             self.entered_formation += 1
 
@@ -185,11 +197,21 @@ class FlightStateMachine:
             if wants_air and vehicle.healthy:
                 self._go(now, Phase.ARMING, "auto_takeoff" if mode is None else f"swarm command {mode.name}")
         elif ph is Phase.TAKEOFF:
+            alt = vehicle.altitude_m
+            if alt is None or not abs(alt - self.takeoff_altitude_m) < ALTITUDE_TOLERANCE_M:
+                self._near_since = None  # left the band (an overshoot): the settle clock restarts
             if mode is CommandKind.LAND:
                 self._go(now, Phase.LANDING, "swarm command LAND during takeoff")
-            elif (self._done and vehicle.in_air and vehicle.altitude_m is not None
-                  and abs(vehicle.altitude_m - self.takeoff_altitude_m) < ALTITUDE_TOLERANCE_M):
-                self._go(now, Phase.HOVER, f"reached {vehicle.altitude_m:.2f} m")
+            elif self._done and vehicle.in_air and vehicle.altitude_m is not None and (
+                    abs(vehicle.altitude_m - self.takeoff_altitude_m) < ALTITUDE_TOLERANCE_M):
+                self._near_since = now if self._near_since is None else self._near_since
+                climb = vehicle.climb_rate_mps
+                if climb is None or abs(climb) < HOVER_CLIMB_RATE_MPS:
+                    self._go(now, Phase.HOVER, f"reached {vehicle.altitude_m:.2f} m")
+                elif now - self._near_since >= HOVER_SETTLE_TIMEOUT_S:
+                    # A vehicle that bobs (gusty air, a soft altitude loop) must not stay in TAKEOFF.
+                    self._go(now, Phase.HOVER, f"reached {vehicle.altitude_m:.2f} m, still climbing at "
+                             f"{climb:+.2f} m/s after {HOVER_SETTLE_TIMEOUT_S:.0f} s")
             elif self._attempts and not vehicle.armed and vehicle.connected and now - self.entered_t > 5.0:
                 self._go(now, Phase.READY, "vehicle disarmed before takeoff")
         elif ph in (Phase.HOVER, Phase.HOLD):

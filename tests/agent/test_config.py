@@ -83,3 +83,18 @@ def test_missing_scenario_file_named():
 
 def test_serial_url_accepted():
     parse_config({**INLINE, "mavlink": {"url": "serial:///dev/ttyACM0:57600"}})
+
+
+def test_default_takeoff_altitude_is_the_drones_starting_slot():
+    """Leader altitude less start_m z (NED down): formation flight starts from the scenario's
+    geometry, the batch simulator's t = 0 (the paper suite staggers its starts by +-0.6 m)."""
+    data = {**INLINE, "formation": {"drones": [
+        {"id": 1, "offset_m": [0, 0, 0], "start_m": [0, 0, 0.6], "sees_leader": True},
+        {"id": 2, "offset_m": [0, 2, 0], "start_m": [1, 2, -0.5], "neighbours": [1]}]}}
+    assert parse_config(data).takeoff_altitude_m == pytest.approx(10.5)
+    assert parse_config({**data, "drone_id": 1}).takeoff_altitude_m == pytest.approx(9.4)
+    assert parse_config({**data, "takeoff_altitude_m": 7.0}).takeoff_altitude_m == 7.0
+    deep = {**data, "formation": {"drones": [
+        {"id": 1, "offset_m": [0, 0, 0], "start_m": [0, 0, 12.0], "sees_leader": True},
+        {"id": 2, "offset_m": [0, 2, 0], "neighbours": [1]}]}, "drone_id": 1}
+    assert "takeoff_altitude_m" in errors_of(deep)

@@ -1,12 +1,15 @@
-"""Pure runtime pieces alone: tick scheduling, neighbour slots, hop counts, failsafe ladder."""
+"""Pure runtime pieces alone: tick scheduling, neighbour slots, hop counts, failsafe ladder, takeoff."""
 
 from __future__ import annotations
 
 import math
 
-from agent.runtime.failsafe import Verdict, assess_inputs, escalate
+import pytest
+
+from agent.runtime.failsafe import OK, Verdict, assess_inputs, escalate
 from agent.runtime.loop import TickScheduler, lock_reference, loop_stalled, percentile
 from agent.runtime.neighbours import LeaderWatch, NeighbourTable, hops_to_leader, transit_time
+from agent.runtime.state_machine import HOVER_SETTLE_TIMEOUT_S, ActionKind, FlightStateMachine, VehicleStatus
 from agent.runtime.types import NO_PATH, LeaderMsg, Phase, StateMsg
 
 
@@ -167,3 +170,42 @@ def test_failsafe_ladder_order_and_escalation():
     assert "controller" in assess_inputs(**{**good, "controller_valid": False}).reason
     assert escalate(a, 0.0, 5.0, 10.0).verdict is Verdict.HOLD
     assert escalate(a, 0.0, 10.0, 10.0).verdict is Verdict.LAND
+
+
+def _taking_off() -> FlightStateMachine:
+    sm = FlightStateMachine(takeoff_altitude_m=10.0)
+    sm.phase = Phase.TAKEOFF
+    sm.action_done(0.0, ActionKind.TAKEOFF, True)
+    return sm
+
+
+def test_hover_waits_until_the_climb_has_stopped():
+    """Within the altitude band but still climbing at takeoff speed is not hovering: START would
+    begin formation flight from another geometry than the scenario's."""
+    sm = _taking_off()
+    sm.step(1.0, VehicleStatus(True, True, True, True, 9.75, 0.45), None, OK)
+    assert sm.phase is Phase.TAKEOFF
+    sm.step(1.5, VehicleStatus(True, True, True, True, 9.97, 0.05), None, OK)
+    assert sm.phase is Phase.HOVER
+
+
+def test_hover_is_reached_by_a_vehicle_that_never_stops_bobbing():
+    sm = _taking_off()
+    for k in range(40):
+        t = 0.1 * k
+        sm.step(t, VehicleStatus(True, True, True, True, 10.1, 0.3 if k % 2 else -0.3), None, OK)
+        if sm.phase is Phase.HOVER:
+            break
+    assert sm.phase is Phase.HOVER
+    assert t == pytest.approx(HOVER_SETTLE_TIMEOUT_S)
+    assert "still climbing" in sm.transitions[-1].reason
+
+
+def test_leaving_the_altitude_band_restarts_the_settle_clock():
+    sm = _taking_off()
+    sm.step(0.0, VehicleStatus(True, True, True, True, 9.8, 0.4), None, OK)
+    sm.step(2.0, VehicleStatus(True, True, True, True, 10.5, 0.4), None, OK)   # overshoot, out of band
+    sm.step(3.5, VehicleStatus(True, True, True, True, 10.2, -0.4), None, OK)  # back in: the clock starts here
+    assert sm.phase is Phase.TAKEOFF
+    sm.step(3.5 + HOVER_SETTLE_TIMEOUT_S, VehicleStatus(True, True, True, True, 10.2, -0.4), None, OK)
+    assert sm.phase is Phase.HOVER

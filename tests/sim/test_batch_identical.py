@@ -15,8 +15,15 @@ Two kinds of case:
       mkdir -p /tmp/ref && git archive 7f87404 sitl | tar -x -C /tmp/ref && ln -sfn $PWD/agent /tmp/ref/agent
       PYTHONPATH=/tmp/ref .venv/bin/python tests/sim/test_batch_identical.py
 
-The digests are of float64 bytes, so they hold for this NumPy/OpenBLAS build and CPU family; on a
-different one, regenerate from the pre-change code before comparing.
+The digests are of float64 bytes, so they depend on the host's CPU family as well as the code:
+NumPy picks its transcendental kernels (exp, sin, ...) by the instruction set it finds. Each digest
+table is therefore a list of reference sets, one per kind of host seen, each produced there by the
+reference code, and a case passes when it reproduces its digest in one of them. Measured: the
+2026-12-17 host (AMD EPYC, NumPy dispatch X86_V3, no AVX-512) gives set B for the reference sitl/
+at 7f87404 *and* for the current one, and neither NumPy 2.2-2.4, OPENBLAS_CORETYPE nor capping
+NumPy's dispatch (NPY_DISABLE_CPU_FEATURES) reproduces set A there, so A is a host property (most
+likely AVX-512 kernels), not a code difference. On a new kind of host: regenerate with the procedure
+above, check the reference and the current code agree there, and append the set.
 """
 
 from __future__ import annotations
@@ -156,40 +163,81 @@ CASES = [(c, r) for c in ("gusty", "changes", "hover") for r in (True, False)]
 LAW_CASES = [(c, k) for c in ("gusty", "changes", "hover") for k in ("ddsmc", "baseline", "mfac")]
 
 # Produced by sitl/ as of commit 7f87404, before the speed-up (the law digests with the
-# agent/control and agent/scenario sources whose hash is LAW_SOURCES_SHA).
-STUB_DIGESTS: dict[str, str] = {
-    "gusty/record=True": "6159ffa25bb23bbb7df8cbf0",
-    "gusty/record=False": "d738cfc96a52610e08c6729a",
-    "changes/record=True": "fcf03a34441dc69599193148",
-    "changes/record=False": "fee240b67941db1dc399bbcc",
-    "hover/record=True": "83ad180dcd63bee97394be22",
-    "hover/record=False": "c08b76dbde0d823d44d6ab70"
-}
+# agent/control and agent/scenario sources whose hash is LAW_SOURCES_SHA), one set per host kind.
+STUB_DIGESTS: list[dict[str, str]] = [
+    {  # A: the hosts of 2026-12-14..16 (CI passed on them)
+        "gusty/record=True": "6159ffa25bb23bbb7df8cbf0",
+        "gusty/record=False": "d738cfc96a52610e08c6729a",
+        "changes/record=True": "fcf03a34441dc69599193148",
+        "changes/record=False": "fee240b67941db1dc399bbcc",
+        "hover/record=True": "83ad180dcd63bee97394be22",
+        "hover/record=False": "c08b76dbde0d823d44d6ab70",
+    },
+    {  # B: 2026-12-17, AMD EPYC, NumPy 2.4.6 dispatch X86_V3 (AVX2, no AVX-512)
+        "gusty/record=True": "6ea6f215fdbd8f329c467e13",
+        "gusty/record=False": "d738cfc96a52610e08c6729a",
+        "changes/record=True": "43393b85acbb2e01101cfd69",
+        "changes/record=False": "13688d18f69883cc151f7ca6",
+        "hover/record=True": "f38d967e6052c52f959efbd5",
+        "hover/record=False": "c08b76dbde0d823d44d6ab70",
+    },
+]
 LAW_SOURCES_SHA = "4f565cbbb77df110"
-LAW_DIGESTS: dict[str, str] = {
-    "gusty/ddsmc": "b085ea823ee537cfdbd8b0ac",
-    "gusty/baseline": "507e34c4fd8562180406d443",
-    "gusty/mfac": "413fea51ca327dc02d339708",
-    "changes/ddsmc": "4f3e99c8c695badc6e8d62fa",
-    "changes/baseline": "a767e4e523c5ded29d0ade55",
-    "changes/mfac": "fa25968a5f9739fe8f49bc4e",
-    "hover/ddsmc": "96f51f2267eb1237fcd5bca7",
-    "hover/baseline": "a91a52fcb5fe3fa47812893b",
-    "hover/mfac": "8618d0ac2cacb26a37e43539"
-}
+LAW_DIGESTS: list[dict[str, str]] = [
+    {  # A
+        "gusty/ddsmc": "b085ea823ee537cfdbd8b0ac",
+        "gusty/baseline": "507e34c4fd8562180406d443",
+        "gusty/mfac": "413fea51ca327dc02d339708",
+        "changes/ddsmc": "4f3e99c8c695badc6e8d62fa",
+        "changes/baseline": "a767e4e523c5ded29d0ade55",
+        "changes/mfac": "fa25968a5f9739fe8f49bc4e",
+        "hover/ddsmc": "96f51f2267eb1237fcd5bca7",
+        "hover/baseline": "a91a52fcb5fe3fa47812893b",
+        "hover/mfac": "8618d0ac2cacb26a37e43539",
+    },
+    {  # B
+        "gusty/ddsmc": "36fa2092c029f4ddcab7fa23",
+        "gusty/baseline": "1914d852c70598a68a627b4f",
+        "gusty/mfac": "1da4e76bf460a26784d9fed2",
+        "changes/ddsmc": "401eedfae3322e05de7f0a3c",
+        "changes/baseline": "105f8dbe60c775c567d711df",
+        "changes/mfac": "54515a31b467549708556cf7",
+        "hover/ddsmc": "abadbef7ac5428585955a3cd",
+        "hover/baseline": "3bf442af745c66be2eff4f63",
+        "hover/mfac": "7572e154dace6f9a81d82252",
+    },
+]
+
+
+def _known(digest: str, key: str, sets: list[dict[str, str]]) -> bool:
+    return any(s.get(key) == digest for s in sets)
+
+
+def _host() -> str:
+    """What a new reference set is labelled with: NumPy's version and the SIMD features it uses."""
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as feats  # private, so guarded
+        simd = " ".join(k for k, on in feats.items() if on and k.startswith(("AVX", "FMA", "X86")))
+    except ImportError:
+        simd = "unknown SIMD"
+    return f"NumPy {np.__version__}, {simd}"
 
 
 @pytest.mark.parametrize(("case", "record"), CASES)
 def test_stub_law_flight_is_bit_identical(case: str, record: bool, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(sitl.batch, "make_law", _stub_make_law)
-    assert _run(case, "stub", record) == STUB_DIGESTS[f"{case}/record={record}"]
+    key = f"{case}/record={record}"
+    got = _run(case, "stub", record)
+    assert _known(got, key, STUB_DIGESTS), f"{key}: {got} is in no reference set ({_host()})"
 
 
 @pytest.mark.parametrize(("case", "kind"), LAW_CASES)
 def test_real_law_flight_is_bit_identical(case: str, kind: str) -> None:
     if _law_sources_sha() != LAW_SOURCES_SHA:
         pytest.skip("agent/control or agent/scenario changed since the digests were recorded; regenerate them")
-    assert _run(case, kind, record=True) == LAW_DIGESTS[f"{case}/{kind}"]
+    key = f"{case}/{kind}"
+    got = _run(case, kind, record=True)
+    assert _known(got, key, LAW_DIGESTS), f"{key}: {got} is in no reference set ({_host()})"
 
 
 def _generate() -> None:
@@ -200,9 +248,10 @@ def _generate() -> None:
     finally:
         sitl.batch.make_law = real_make_law
     law = {f"{c}/{k}": _run(c, k, True) for c, k in LAW_CASES}
-    print("STUB_DIGESTS: dict[str, str] = " + json.dumps(stub, indent=4))
+    print(f"# a new reference set for this host ({_host()}): append each to its list")
+    print("STUB_DIGESTS += " + json.dumps(stub, indent=4))
     print(f'LAW_SOURCES_SHA = "{_law_sources_sha()}"')
-    print("LAW_DIGESTS: dict[str, str] = " + json.dumps(law, indent=4))
+    print("LAW_DIGESTS += " + json.dumps(law, indent=4))
 
 
 if __name__ == "__main__":

@@ -82,3 +82,30 @@ def test_experiment_cli_writes_metrics_and_plots(tmp_path: Path) -> None:
     bad.write_text("name: x\nduration_s: 5\ndrones: []\n")
     result = CliRunner().invoke(app, ["experiment", str(bad), "--out", str(out)])
     assert result.exit_code == 2 and "drones" in result.output
+
+
+def test_the_guarded_batch_keeps_the_agents_separation_where_the_formation_would_break_it() -> None:
+    """`simulate(guard=...)` flies each command through the agents' own last filter: a formation
+    whose slots are 0.6 m apart is parked at min + margin instead of flown to, as the stack does."""
+    from agent.runtime.guard import GuardSettings
+
+    data = dict(SMALL, duration_s=15)
+    data["drones"] = [dict(d) for d in SMALL["drones"]]
+    data["drones"][2]["offset_m"] = [-0.6, -4, 0]  # 0.6 m from drone 2's slot
+    sc = parse_scenario(data)
+    bare = simulate(sc, "ddsmc", seeds=[11], record=True)
+    guard = GuardSettings(min_separation_m=1.0, margin_m=0.5, max_speed_mps=sc.limits.max_speed_mps,
+                          max_vertical_speed_mps=sc.limits.max_vertical_speed_mps)
+    kept = simulate(sc, "ddsmc", seeds=[11], record=True, guard=guard)
+
+    def gap(r) -> np.ndarray:  # distance between drones 2 and 3 over the last 5 s
+        return np.linalg.norm(r.positions[-250:, 1] - r.positions[-250:, 2], axis=1)
+
+    assert gap(bare).max() < 0.8
+    assert gap(kept).min() > 1.0
+    # A barrier that never binds (nobody within activate_m) changes nothing, to the last bit: the
+    # limits it applies after it are the law's own.
+    from dataclasses import replace
+
+    idle = simulate(sc, "ddsmc", seeds=[11], guard=replace(guard, activate_m=1e-3))
+    assert np.array_equal(idle.errors, bare.errors)
