@@ -452,7 +452,8 @@ class Launcher:
             pos = self.plant.position[i].tolist()
             return {
                 "sysid": sysid, "t": self.sim_time, "mode": core.mode.name, "armed": core.armed,
-                "landed_state": core.landed_state.name, "failsafe": core.failsafe,
+                "landed_state": core.landed_state.name, "failsafe": core.failsafe, "failsafe_t": core.failsafe_t,
+                "setpoint_t": None if core.offboard_sp is None else core.offboard_sp.t,
                 "local_ned": pos, "velocity_ned": self.plant.velocity[i].tolist(),
                 "swarm_ned": (np.array(pos) + self.offsets[i]).tolist(),
                 "home": [self.homes[i].lat_deg, self.homes[i].lon_deg, self.homes[i].alt_m],

@@ -156,6 +156,8 @@ class VehicleCore:
         self.mode = FlightMode.HOLD
         self.landed = True
         self.failsafe = False
+        self.failsafe_t: float | None = None
+        """Sim time the last offboard-loss failsafe fired (what MAVSDK learns a HEARTBEAT later)."""
         self.position_valid = True
         """False when the estimator has no position (fault hook): arming is then refused."""
         self.target: Vec3 | None = None
@@ -374,7 +376,7 @@ class VehicleCore:
                 self._disarm("Disarmed by auto preflight disarming", pos)
 
         if self.mode is FlightMode.OFFBOARD and not self.offboard_signal_ok(t):
-            self._offboard_lost(pos)
+            self._offboard_lost(t, pos)
 
         if self.mode is FlightMode.TAKEOFF and self.target is not None \
                 and abs(pos[2] - self.target[2]) < self.ACCEPTANCE_RADIUS_M and self.armed:
@@ -382,7 +384,7 @@ class VehicleCore:
 
     OBL_ACTIONS: ClassVar[dict[int, FlightMode]] = {3: FlightMode.RTL, 4: FlightMode.LAND, 5: FlightMode.HOLD}
 
-    def _offboard_lost(self, pos: Vec3) -> None:
+    def _offboard_lost(self, t: float, pos: Vec3) -> None:
         """COM_OF_LOSS_T elapsed without setpoints: PX4's offboard-loss failsafe (COM_OBL_RC_ACT).
 
         3 Return, 4 Land, 5 Hold as PX4. 0..2 (Position/Altitude/Manual, the default 0) need RC;
@@ -395,6 +397,7 @@ class VehicleCore:
             return
         self._enter(action, pos)
         self.failsafe = True
+        self.failsafe_t = t
         self._say(mavlink.MAV_SEVERITY_CRITICAL, f"Failsafe activated: offboard signal lost, {action.name}")
 
     def control(self, t: float, pos: Vec3, vel: Vec3) -> Vec3 | None:

@@ -9,7 +9,11 @@ the caller across later steps, and graphs with 0-3 neighbours per drone and non-
 `REFERENCE` was produced by the code *before* the speed-up (commit 96445f9's agent/control) by
 running `digests()` below; never regenerate it from the code under test. The `errors-op*` entries
 are the pre-change swarm_errors digests, which SwarmErrors must reproduce. Digests are of float64
-bytes, so they hold for this NumPy/OpenBLAS build and CPU family (as test_batch_identical's).
+bytes, so they depend on the host's CPU family (NumPy's kernels are picked by instruction set; see
+tests/sim/test_batch_identical.py): `REFERENCE_SETS` holds one set per kind of host seen, each made
+there by the reference code, and the run must reproduce one of them whole. On a new kind of host,
+run `digests()` with 96445f9's agent/control there (PINNED_DDSMC without eso_lag_ungated, which it
+predates), check the current code gives the same, and add the set.
 """
 
 from __future__ import annotations
@@ -375,9 +379,63 @@ REFERENCE: dict[str, str] = {
     "trajectory": "190997556f699dc7"
 }
 
+# Host B (2026-12-17: AMD EPYC, NumPy 2.4.6 dispatch X86_V3, no AVX-512): the entries where the
+# reference code (96445f9's agent/control, eso_lag_ungated absent) gives other bits there than on
+# the hosts REFERENCE came from; the current code reproduces them exactly on that host.
+HOST_B_CHANGES: dict[str, str] = {
+    "ddsmc0 m=7 bad": "649464a649bc552f",
+    "ddsmc0 m=7 good": "fee9052aa1731a34",
+    "ddsmc1 m=1 good": "5226b6671dca150e",
+    "ddsmc1 m=7 bad": "26909e6ce23a7738",
+    "ddsmc1 m=7 good": "93b25b5681ff2d0d",
+    "ddsmc10 m=1 good": "d860dc0aa3e7e52c",
+    "ddsmc11 m=1 bad": "f30dfa7432b9a6fd",
+    "ddsmc11 m=1 good": "5c898edf37b8d856",
+    "ddsmc11 m=7 bad": "8e939fcd7be7d0fa",
+    "ddsmc11 m=7 good": "641c22207197e75e",
+    "ddsmc12 m=7 bad": "fc46c2a35f0a0c2d",
+    "ddsmc12 m=7 good": "dfb44e964ee9acbf",
+    "ddsmc13 m=7 bad": "347342154f640bb6",
+    "ddsmc13 m=7 good": "ec4c37ab58210f6c",
+    "ddsmc14 m=7 bad": "7e74efa0aed1961d",
+    "ddsmc14 m=7 good": "e4891c2328675287",
+    "ddsmc16 m=1 bad": "85c6870a39b5cb7a",
+    "ddsmc16 m=1 good": "6ce9a338e41ef976",
+    "ddsmc17 m=7 bad": "57cd3f03d9699097",
+    "ddsmc17 m=7 good": "fde9952bcd9acb61",
+    "ddsmc18 m=7 bad": "679142ff8c3c4b4e",
+    "ddsmc18 m=7 good": "d83f93242a9a8419",
+    "ddsmc19 m=7 bad": "c5f79691c50c8fdc",
+    "ddsmc19 m=7 good": "2c58e82adf200129",
+    "ddsmc2 m=7 bad": "071a675e5ba44f6f",
+    "ddsmc2 m=7 good": "0cd9dedc272f2b00",
+    "ddsmc20 m=7 bad": "a48216733f15387d",
+    "ddsmc20 m=7 good": "bc09adc73de9c328",
+    "ddsmc21 m=1 good": "22d4a8a5e655d18b",
+    "ddsmc21 m=7 bad": "49677fffba29c3d2",
+    "ddsmc21 m=7 good": "de675a9c0cb3b9b7",
+    "ddsmc3 m=1 bad": "8c2da5796fe61ad7",
+    "ddsmc3 m=1 good": "48ebdde1d6bdf860",
+    "ddsmc3 m=7 bad": "ce4f91dfaa88868b",
+    "ddsmc3 m=7 good": "7b12f190391e3556",
+    "ddsmc4 m=7 bad": "a41824ff3662602f",
+    "ddsmc4 m=7 good": "875be5a9f43cc0ae",
+    "ddsmc5 m=7 bad": "3a0e1b2cf49ccc6d",
+    "ddsmc5 m=7 good": "4a1735c58e7ba83a",
+    "ddsmc6 m=1 bad": "767bddeb35f67942",
+    "ddsmc6 m=1 good": "002ccc4170418ac1",
+    "ddsmc7 m=7 bad": "f89550bc8f47fdb2",
+    "ddsmc7 m=7 good": "d500670b05838cbc",
+    "ddsmc8 m=1 good": "79e3bd1524e8ed39",
+    "ddsmc8 m=7 bad": "49628f327c2db6c2",
+    "ddsmc8 m=7 good": "d240221e28385b44"
+}
+REFERENCE_SETS: list[dict[str, str]] = [REFERENCE, {**REFERENCE, **HOST_B_CHANGES}]
+
 
 def test_laws_errors_and_trajectory_are_bit_identical_to_the_reference() -> None:
     got = digests()
     assert set(got) == set(REFERENCE)
-    bad = sorted(k for k in REFERENCE if got[k] != REFERENCE[k])
+    # Every digest from one host's set: all of them are computed on the same host.
+    bad = min((sorted(k for k in ref if got[k] != ref[k]) for ref in REFERENCE_SETS), key=len)
     assert not bad, f"changed bits in {bad}"

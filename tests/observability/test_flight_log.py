@@ -144,8 +144,12 @@ def test_rotation_segments_each_replay_on_their_own(tmp_path):
     assert any(next(read_records(s))["t"] < first_step_t for s in segs[1:])
     full = verify_drone(load_drone(tmp_path / "rot" / "drone-2"))
     assert full.ok and full.verified == full.steps
-    # Rotation for disk space: the oldest segments gone, the rest still verifies from its snapshot.
-    for s in segs[:2]:
+    # Rotation for disk space: the oldest segments gone, up to the first with steps in it (the
+    # takeoff and hover before formation flight fill the first ones), and the rest still verifies
+    # from its snapshot.
+    first = next(i for i, s in enumerate(segs) if any(r["k"] == "step" for r in read_records(s)))
+    assert first + 1 < len(segs)
+    for s in segs[:first + 1]:
         s.unlink()
     part = verify_drone(load_drone(tmp_path / "rot" / "drone-2"))
     assert part.ok and part.restored >= 1 and 0 < part.verified < full.verified

@@ -100,7 +100,10 @@ def _cpu_vulkan() -> bool:
     """Mesa's lavapipe ICD (Debian mesa-vulkan-drivers; .ci/run installs it)."""
     from pathlib import Path
 
-    return any(Path(d).glob("lvp_icd*.json") for d in ("/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d"))
+    # any() of each glob's first hit: a glob generator itself is always truthy, which made this
+    # check pass (and the test fail, not skip) on a host without the driver.
+    return any(next(Path(d).glob("lvp_icd*.json"), None) is not None
+               for d in ("/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d"))
 
 
 @pytest.mark.slow

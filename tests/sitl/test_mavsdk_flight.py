@@ -116,10 +116,19 @@ async def test_offboard_loss_when_setpoints_dropped_is_reported_to_mavsdk(make_l
         await offboard.start()
         launcher.set_fault(1, "drop_setpoints")
         loop = asyncio.get_running_loop()
-        t0 = loop.time()
+        t0, sim0 = loop.time(), launcher.state(1)["t"]
         await first(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 3.0)
-        assert 0.8 < loop.time() - t0 < 2.0
-        assert launcher.state(1)["failsafe"]
+        seen = loop.time() - t0
+        st = launcher.state(1)
+        assert st["failsafe"]
+        # Two delays, each bounded by its own cause (their sum is not: 2.001 s broke a 2.0 s bound).
+        # The failsafe: COM_OF_LOSS_T after the last setpoint, checked every physics step.
+        loss = st["failsafe_t"] - st["setpoint_t"]
+        assert 1.0 < loss <= 1.0 + 1.0 / launcher.physics_hz + 1e-9
+        # Its report: MAVSDK reads the mode from HEARTBEAT, sent at 1 Hz as PX4 sends it, so within
+        # one period of the switch, plus delivery (sim time runs at wall-clock rate here).
+        report = seen - (st["failsafe_t"] - sim0)
+        assert -0.05 < report < 1.0 + 0.15
         await offboard.stop()
         launcher.set_fault(1, "drop_setpoints", on=False)
         await land_and_disarm(action, tel)
