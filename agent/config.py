@@ -111,8 +111,12 @@ class SafetySpec(_Strict):
     guard: bool = True
     """Separation guard + geofence on every formation setpoint (agent/runtime/guard.py)."""
     min_separation_m: float = Field(1.0, ge=0)
-    """The paper's V has neighbours 2.33 m apart: min + margin stays below that, so the guard never
-    bends a healthy formation and only acts when something goes wrong."""
+    """The paper's V has neighbours 2.33 m apart: min + margin stays below that, so the guard does
+    not hold a healthy formation off its slots. It does act while the swarm converges (the drones
+    cross within a few metres at up to 8 m/s) and, in formation, on single-tick command spikes
+    towards a neighbour (2-6 ticks/s per follower in the 5-drone demo; steady error with / without
+    the guard 0.0067 / 0.0065 m, one run each: within run-to-run spread). docs/architecture.md,
+    "Stack vs batch", has what it costs the first seconds together with the loop delay."""
     separation_margin_m: float = Field(0.5, ge=0)
     guard_gain_per_s: float = Field(1.5, gt=0)
     geofence: GeofenceSpec | None = None
