@@ -7,7 +7,7 @@ integrated it. The stub integrates each step with the setpoint it holds when the
 within one physics step of its sample, one step (5 ms at 200 Hz) when it is late for it, and so on.
 The batch simulator's formation error grows with that delay (docs/architecture.md, "Stack vs batch").
 
-    .venv/bin/python bench/stack_delay.py [--duration 30]
+    .venv/bin/python bench/stack_delay.py [--duration 30] [--set KEY=YAML ...]
 
 Prints per drone the delay's percentiles and its split into 0 / 1 / 2+ physics steps, and the
 period of the stub's position samples on the wall clock (how regularly its physics thread ran),
@@ -31,12 +31,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import sitl.launcher as launcher_mod  # noqa: E402
-from agent.demo import DEFAULT_SCENARIO, _fly, with_duration  # noqa: E402
+from agent.demo import DEFAULT_SCENARIO, _fly, _metrics, with_duration  # noqa: E402
 from agent.scenario import load_scenario  # noqa: E402
 
 PUBLISHED: list[tuple[float, float]] = []                       # (monotonic, sim time of the state)
@@ -102,11 +103,20 @@ def _setpoints(out: Path, drone_id: int) -> list[tuple[float, list[float]]]:
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration", type=float, default=30.0)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=YAML",
+                    help="Agent config field for every agent (A/B runs), e.g. --set phase_lock_lead_s=0.0005")
     a = ap.parse_args()
+    overrides = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in a.set)}
     _instrument()
     scn = with_duration(load_scenario(DEFAULT_SCENARIO), a.duration)
     out = Path(tempfile.mkdtemp(prefix="stack-delay-"))
-    _, _, codes, launcher = asyncio.run(_fly(scn, out, scn.seeds[0], f"delay{os.getpid()}", None))
+    rec, _, codes, launcher = asyncio.run(_fly(scn, out, scn.seeds[0], f"delay{os.getpid()}", None,
+                                               agent_overrides=overrides or None))
+    m = _metrics(scn, rec, scn.seeds[0])
+    nan = float("nan")
+    print(f"formation error (SITL truth){' with ' + str(overrides) if overrides else ''}: steady "
+          f"{m.get('steady_error_m') or nan:.5f} m, gust peak {m.get('peak_gust_error_m') or nan:.4f} m, "
+          f"settle {m.get('settle_time_s') or nan:.2f} s")
     dt = launcher.dt
     # _publish runs every physics step; the position samples the agents asked for are the steps on
     # the 1/rate grid (every stream is sent on its rate's grid from t = 0, sitl/vehicle.py).
