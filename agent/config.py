@@ -142,10 +142,13 @@ class AgentConfig(_Strict):
     """Start each control tick just after a position sample arrives (agent/runtime/loop.py, align):
     telemetry-to-setpoint latency ~2 ms instead of up to one period. Used only when the telemetry
     rate is a whole multiple of rate_hz."""
-    phase_lock_lead_s: float = Field(0.002, gt=0, le=0.01)
+    phase_lock_lead_s: float = Field(0.0005, gt=0, le=0.01)
     """How long after its sample's expected arrival a phase-locked tick starts: shorter is less
-    latency, but a sample later than this is missed and the tick runs on the previous period's
-    (the stats' `previous_sample_pct`)."""
+    latency; a sample later than this is waited for (late_sample_wait_s). 0.5 ms, not the earlier
+    2 ms: 5-drone demo A/B twice, setpoints back within their sample's physics step 46 / 40 % ->
+    93 / 65 %, telemetry->setpoint p50 3.7-3.9 -> 2.1-2.5 ms and p99 6.1-7.5 -> 4.4-6.0 ms, steady
+    error -3 % (within spread); 9 drones, one pair: p50 4.5 -> 3.2 ms, p99 and CPU unchanged,
+    previous-sample ticks 0.27 -> 0.63 % (docs/architecture.md, "Stack vs batch")."""
     late_sample_wait_s: float = Field(0.004, ge=0, le=0.01)
     """A phase-locked tick whose own-state sample has not arrived yet waits up to this long for it
     (polled every 0.5 ms) instead of running on the previous period's; 0 = never wait. Bounded, so
