@@ -405,7 +405,9 @@ def print_table(console: Any, scn: Scenario, metrics: dict[str, Any], batch: dic
     from rich.table import Table
 
     paper = PAPER_GUST_7 if scn.name.startswith("paper-gust-7") and len(scn.drones) == 5 else None
-    tab = Table(title=f"formation error (m), {scn.name}")
+    tab = Table(title=f"formation error (m), {scn.name}",
+                caption="batch sim: the scenario's seeds (the stack flies the first), each command "
+                        "through the agents' separation guard as in the stack" if batch else None)
     tab.add_column("t (s)", justify="right")
     if paper:
         tab.add_column("paper (7 m/s)", justify="right")
