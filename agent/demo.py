@@ -42,12 +42,11 @@ from agent.config import (
     FormationSpec,
     MavlinkSpec,
     OriginSpec,
-    SafetySpec,
     TimeoutsSpec,
     ZenohSpec,
     dump_config,
+    load_config,
 )
-from agent.control.law import CommandLimits
 from agent.io import zenoh_security as zs
 from agent.io.flight_log import new_flight_id
 from agent.leader import LeaderCore, run_leader
@@ -324,9 +323,11 @@ def _metrics(scn: Scenario, rec: TruthRecorder, seed: int) -> dict[str, Any]:
     return m
 
 
-def demo_guard(scn: Scenario) -> GuardSettings:
-    """The separation guard and limits every demo agent flies with (its config's `safety` defaults)."""
-    return guard_settings(SafetySpec(), CommandLimits(scn.limits.max_speed_mps, scn.limits.max_vertical_speed_mps))
+def agent_guard(config_path: Path) -> GuardSettings:
+    """The separation guard and limits an agent flies with, read from the config it was given
+    (resolved as the agent resolves it: its `safety` section under its plan's limits)."""
+    plan = load_config(config_path)
+    return guard_settings(plan.config.safety, plan.limits)
 
 
 def run_demo(drones: int = 5, scenario: str | Path | None = None, out: str | Path = "out/demo",
@@ -369,7 +370,7 @@ def run_demo(drones: int = 5, scenario: str | Path | None = None, out: str | Pat
 
         # Like with like: the batch flies the agents' own last filter too (the separation guard
         # bends the converging swarm's first seconds; without it the batch settled 1.5 s sooner).
-        bm = simulate(scn, guard=demo_guard(scn)).metrics
+        bm = simulate(scn, guard=agent_guard(out / "configs" / f"drone-{scn.ids[0]}.yaml")).metrics
     reasons = []
     if summary.get("t0") is None:
         reasons.append("the swarm never came up")

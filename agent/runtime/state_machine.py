@@ -198,19 +198,18 @@ class FlightStateMachine:
                 self._go(now, Phase.ARMING, "auto_takeoff" if mode is None else f"swarm command {mode.name}")
         elif ph is Phase.TAKEOFF:
             alt = vehicle.altitude_m
-            if alt is None or not abs(alt - self.takeoff_altitude_m) < ALTITUDE_TOLERANCE_M:
-                self._near_since = None  # left the band (an overshoot): the settle clock restarts
+            in_band = alt is not None and abs(alt - self.takeoff_altitude_m) < ALTITUDE_TOLERANCE_M
+            # Out of the band (not there yet, or an overshoot) the settle clock restarts.
+            self._near_since = (now if self._near_since is None else self._near_since) if in_band else None
             if mode is CommandKind.LAND:
                 self._go(now, Phase.LANDING, "swarm command LAND during takeoff")
-            elif self._done and vehicle.in_air and vehicle.altitude_m is not None and (
-                    abs(vehicle.altitude_m - self.takeoff_altitude_m) < ALTITUDE_TOLERANCE_M):
-                self._near_since = now if self._near_since is None else self._near_since
+            elif self._done and vehicle.in_air and in_band:
                 climb = vehicle.climb_rate_mps
                 if climb is None or abs(climb) < HOVER_CLIMB_RATE_MPS:
-                    self._go(now, Phase.HOVER, f"reached {vehicle.altitude_m:.2f} m")
-                elif now - self._near_since >= HOVER_SETTLE_TIMEOUT_S:
+                    self._go(now, Phase.HOVER, f"reached {alt:.2f} m")
+                elif now - self._near_since >= HOVER_SETTLE_TIMEOUT_S:  # type: ignore[operator]
                     # A vehicle that bobs (gusty air, a soft altitude loop) must not stay in TAKEOFF.
-                    self._go(now, Phase.HOVER, f"reached {vehicle.altitude_m:.2f} m, still climbing at "
+                    self._go(now, Phase.HOVER, f"reached {alt:.2f} m, still climbing at "
                              f"{climb:+.2f} m/s after {HOVER_SETTLE_TIMEOUT_S:.0f} s")
             elif self._attempts and not vehicle.armed and vehicle.connected and now - self.entered_t > 5.0:
                 self._go(now, Phase.READY, "vehicle disarmed before takeoff")
