@@ -207,10 +207,11 @@ class DemoResult:
 async def _fly(scn: Scenario, out: Path, seed: int, swarm: str, progress: Any,
                extra_env: dict[str, str] | None = None, stats: bool = False,
                hook: Any = None, tls: bool = False,
-               agent_overrides: dict[str, Any] | None = None,
+               agent_overrides: dict[str, Any] | None = None, stream_phases: str = "random",
                ) -> tuple[TruthRecorder, dict[str, Any], list[int], Launcher]:
     """Fly once; `hook(core, now, procs)` is called every leader tick (the bench samples CPU there).
     `agent_overrides`: top-level AgentConfig fields set in every agent's config (bench A/B runs).
+    `stream_phases`: the stub vehicles' telemetry phases (sitl/launcher.py, stream_phase_offsets).
 
     With `tls` the swarm talks mutual TLS + ACL with certificates made into OUT/tls (see module doc).
     """
@@ -235,7 +236,8 @@ async def _fly(scn: Scenario, out: Path, seed: int, swarm: str, progress: Any,
     # The scenario's sensor noise on what the vehicles report, as the batch simulator draws it:
     # without it the stack flew noise-free against a batch with 1 cm / 2 cm/s of noise.
     launcher = Launcher(specs, base_port=mav_base, physics_hz=scn.physics_hz, seed=seed,
-                        sensor_noise=(scn.sensors.position_noise_m, scn.sensors.velocity_noise_mps))
+                        sensor_noise=(scn.sensors.position_noise_m, scn.sensors.velocity_noise_mps),
+                        stream_phases=stream_phases)
     launcher.start()
     # This process hosts the stub's physics thread and the leader (a 0.25 s physics stall was seen
     # in the 30 min soak without this).

@@ -7,12 +7,12 @@ integrated it. The stub integrates each step with the setpoint it holds when the
 within one physics step of its sample, one step (5 ms at 200 Hz) when it is late for it, and so on.
 The batch simulator's formation error grows with that delay (docs/architecture.md, "Stack vs batch").
 
-    .venv/bin/python bench/stack_delay.py [--duration 30] [--set KEY=YAML ...]
+    .venv/bin/python bench/stack_delay.py [--duration 30] [--set KEY=YAML ...] [--stream-phases aligned]
 
 Prints per drone the delay's percentiles and its split into 0 / 1 / 2+ physics steps, and the
 period of the stub's position samples on the wall clock (how regularly its physics thread ran),
 and per drone the error of the inputs its controller used (own position and velocity, neighbours'
-positions) against the truth at the tick's instant: the sensor noise alone is 10 mm / 20 mm/s.
+positions and velocities) against the truth at the tick's instant: the sensor noise alone is 10 mm / 20 mm/s.
 A diagnostic: instruments the launcher by wrapping two of its methods in this process only;
 nothing is written to results.json.
 """
@@ -39,6 +39,7 @@ sys.path.insert(0, str(ROOT))
 import sitl.launcher as launcher_mod  # noqa: E402
 from agent.demo import DEFAULT_SCENARIO, _fly, _metrics, with_duration  # noqa: E402
 from agent.scenario import load_scenario  # noqa: E402
+from sitl.launcher import STREAM_PHASE_MODES  # noqa: E402
 
 PUBLISHED: list[tuple[float, float]] = []                       # (monotonic, sim time of the state)
 STEPPED: list[tuple[int, float, list[Any]]] = []                 # (step, monotonic, setpoint held per vehicle)
@@ -64,9 +65,10 @@ def _instrument() -> None:
     cls._publish, cls._physics_step = _publish, _physics_step  # type: ignore[method-assign]
 
 
-def _input_errors(out: Path, drone_id: int, rows: dict[int, int]) -> tuple[Any, Any, Any]:
+def _input_errors(out: Path, drone_id: int, rows: dict[int, int]) -> tuple[Any, Any, Any, Any]:
     """What the controller was given minus the truth at the tick's instant: own position, own
-    velocity, neighbours' positions (arrays of (n, 3), from the flight log's step records)."""
+    velocity, neighbours' positions and velocities (arrays of (n, 3), from the flight log's step
+    records)."""
     t_true = np.array([x[0] for x in TRUTH])
     pos, vel = np.stack([x[1] for x in TRUTH]), np.stack([x[2] for x in TRUTH])
 
@@ -76,7 +78,7 @@ def _input_errors(out: Path, drone_id: int, rows: dict[int, int]) -> tuple[Any, 
         r = rows[drone]
         return pos[k, r] * (1 - a) + pos[k + 1, r] * a, vel[k, r] * (1 - a) + vel[k + 1, r] * a
 
-    own_p, own_q, nb_p = [], [], []
+    own_p, own_q, nb_p, nb_q = [], [], [], []
     for f in sorted(out.glob(f"flights/*/drone-{drone_id}/replay-*.jsonl")):
         for line in f.read_text().splitlines():
             r = json.loads(line)
@@ -86,8 +88,11 @@ def _input_errors(out: Path, drone_id: int, rows: dict[int, int]) -> tuple[Any, 
             own_p.append(np.array(r["own"][:3]) - p)
             own_q.append(np.array(r["own"][3:]) - q)
             for j, pq in r["nb"].items():
-                nb_p.append(np.array(pq[:3]) - truth_at(r["t"], int(j))[0])
-    return np.array(own_p[100:]), np.array(own_q[100:]), np.array(nb_p[100:]).reshape(-1, 3)
+                tp, tq = truth_at(r["t"], int(j))
+                nb_p.append(np.array(pq[:3]) - tp)
+                nb_q.append(np.array(pq[3:]) - tq)
+    return (np.array(own_p[100:]), np.array(own_q[100:]), np.array(nb_p[100:]).reshape(-1, 3),
+            np.array(nb_q[100:]).reshape(-1, 3))
 
 
 def _setpoints(out: Path, drone_id: int) -> list[tuple[float, list[float]]]:
@@ -105,26 +110,36 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=YAML",
                     help="Agent config field for every agent (A/B runs), e.g. --set phase_lock_lead_s=0.0005")
+    ap.add_argument("--stream-phases", choices=STREAM_PHASE_MODES, default="random",
+                    help="the stub vehicles' telemetry phases (sitl/launcher.py stream_phase_offsets)")
     a = ap.parse_args()
     overrides = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in a.set)}
     _instrument()
     scn = with_duration(load_scenario(DEFAULT_SCENARIO), a.duration)
     out = Path(tempfile.mkdtemp(prefix="stack-delay-"))
     rec, _, codes, launcher = asyncio.run(_fly(scn, out, scn.seeds[0], f"delay{os.getpid()}", None,
-                                               agent_overrides=overrides or None))
+                                               agent_overrides=overrides or None,
+                                               stream_phases=a.stream_phases))
     m = _metrics(scn, rec, scn.seeds[0])
     nan = float("nan")
     print(f"formation error (SITL truth){' with ' + str(overrides) if overrides else ''}: steady "
           f"{m.get('steady_error_m') or nan:.5f} m, gust peak {m.get('peak_gust_error_m') or nan:.4f} m, "
           f"settle {m.get('settle_time_s') or nan:.2f} s")
     dt = launcher.dt
-    # _publish runs every physics step; the position samples the agents asked for are the steps on
-    # the 1/rate grid (every stream is sent on its rate's grid from t = 0, sitl/vehicle.py).
+    # _publish runs every physics step; the position samples an agent asked for are the steps on
+    # its vehicle's grid phase + k / rate (sitl/vehicle.py, sitl/launcher.py stream_phase_offsets).
     period_s = 1.0 / scn.rate_hz
-    samples = [(w, t) for w, t in PUBLISHED if abs(t / period_s - round(t / period_s)) < 1e-6]
-    pub_t = [w for w, _ in samples]
+
+    def on_grid(t: float, phase: float) -> bool:
+        x = (t - phase) / period_s
+        return abs(x - round(x)) < 1e-6
+
     print(f"stack_delay: {len(scn.ids)} drones, {a.duration:.0f} s of formation, physics step {dt * 1e3:.1f} ms")
-    for vi, d in enumerate(scn.ids):
+    rows = {d: launcher._index[d] for d in scn.ids}
+    for d in scn.ids:
+        phase = launcher.stream_phases[rows[d]]
+        samples = [(w, t) for w, t in PUBLISHED if on_grid(t, phase)]
+        pub_t = [w for w, _ in samples]
         delays, si = [], 0
         for t_tick, sp in _setpoints(out, d)[100:]:     # past the formation entry
             j = bisect.bisect_right(pub_t, t_tick) - 1
@@ -134,7 +149,7 @@ def main() -> int:
             while si < len(STEPPED) and STEPPED[si][1] < t_tick:
                 si += 1
             for step, _w, held in STEPPED[si:si + 20]:
-                v = held[vi]
+                v = held[rows[d]]
                 if v is not None and np.array_equal(np.float32(v), sp32):
                     delays.append(step * dt - samples[j][1])
                     break
@@ -146,13 +161,13 @@ def main() -> int:
               f"mean {x.mean():.1f} ms;  0 steps {np.mean(x < dt * 500):.2f}, 1 step "
               f"{np.mean((x >= dt * 500) & (x < dt * 1500)):.2f}, 2+ steps {np.mean(x >= dt * 1500):.2f}")
     print("  inputs the controllers used minus SITL truth at the tick (mean / std per axis, mm or mm/s):")
-    rows = {d: launcher._index[d] for d in scn.ids}
     for d in scn.ids:
-        ep, eq, en = _input_errors(out, d, rows)
-        nb = (f"neighbour p {np.round(en.mean(0) * 1e3, 1)} / {np.round(en.std(0) * 1e3, 1)}" if len(en)
-              else "no neighbours")
+        ep, eq, en, enq = _input_errors(out, d, rows)
+        nb = (f"neighbour p {np.round(en.mean(0) * 1e3, 1)} / {np.round(en.std(0) * 1e3, 1)}, "
+              f"neighbour q std {np.round(enq.std(0) * 1e3, 1)}" if len(en) else "no neighbours")
         print(f"  drone {d}: own p {np.round(ep.mean(0) * 1e3, 1)} / {np.round(ep.std(0) * 1e3, 1)}, "
               f"own q std {np.round(eq.std(0) * 1e3, 1)}, {nb}")
+    pub_t = [w for w, t in PUBLISHED if on_grid(t, launcher.stream_phases[0])]
     period = np.diff(pub_t) * 1e3
     print(f"  stub sample period p50 {np.percentile(period, 50):.1f} p99 {np.percentile(period, 99):.1f} ms, "
           f"agent exit codes {codes}, logs {out}")

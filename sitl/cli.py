@@ -17,7 +17,7 @@ from types import FrameType
 
 import numpy as np
 
-from sitl.launcher import DEFAULT_BASE_PORT, Launcher, VehicleSpec, line_specs
+from sitl.launcher import DEFAULT_BASE_PORT, STREAM_PHASE_MODES, Launcher, VehicleSpec, line_specs
 from sitl.wind import WindParams
 
 log = logging.getLogger("sitl.cli")
@@ -43,7 +43,7 @@ def scenario_specs(path: str) -> tuple[list[VehicleSpec], WindParams]:
 
 
 def sitl_command(count: int, base_port: int, scenario: str | None, seed: int, physics_hz: float,
-                 control_port: int | None) -> int:
+                 control_port: int | None, stream_phases: str = "random") -> int:
     """Run until SIGINT/SIGTERM. Returns the process exit code."""
     if not logging.getLogger().handlers:
         logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
@@ -53,7 +53,7 @@ def sitl_command(count: int, base_port: int, scenario: str | None, seed: int, ph
         else:
             specs, wind = line_specs(count), None
         launcher = Launcher(specs, base_port=base_port, physics_hz=physics_hz, wind=wind, seed=seed,
-                            control_port=control_port)
+                            control_port=control_port, stream_phases=stream_phases)
     except (OSError, ValueError, RuntimeError) as e:
         print(f"sitl: {e}", file=sys.stderr)
         return 2
@@ -69,7 +69,9 @@ def sitl_command(count: int, base_port: int, scenario: str | None, seed: int, ph
                   f"{spec.home_ned[1]:.1f} {spec.home_ned[2]:.1f})", flush=True)
         if launcher.control_port is not None:
             print(f"control: udp://127.0.0.1:{launcher.control_port} (JSON, see docs/sitl.md)", flush=True)
-        print(f"physics {physics_hz:g} Hz, wind seed {seed}; Ctrl-C to stop", flush=True)
+        phases = " ".join(f"{round(p * 1e6) % 20_000 / 1e3:g}" for p in launcher.stream_phases)
+        print(f"physics {physics_hz:g} Hz, wind seed {seed}, telemetry phases mod 20 ms: {phases} ms; "
+              "Ctrl-C to stop", flush=True)
         # Start-up objects live as long as the process: keep the collector from walking them all in
         # one full collection that would stall the physics thread (agent/app.py does the same).
         gc.collect()
@@ -92,7 +94,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--physics-hz", type=float, default=200.0)
     ap.add_argument("--control-port", type=int, default=None)
+    ap.add_argument("--stream-phases", choices=STREAM_PHASE_MODES, default="random",
+                    help="random: each vehicle's telemetry on its own phase, as independent autopilots "
+                         "(default); aligned: every vehicle samples in the same physics step")
     ap.add_argument("--log-level", default="INFO")
     a = ap.parse_args(argv)
     logging.basicConfig(level=a.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    return sitl_command(a.count, a.base_port, a.scenario, a.seed, a.physics_hz, a.control_port)
+    return sitl_command(a.count, a.base_port, a.scenario, a.seed, a.physics_hz, a.control_port,
+                        a.stream_phases)

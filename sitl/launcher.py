@@ -46,6 +46,35 @@ log = logging.getLogger("sitl.launcher")
 FloatArray = NDArray[np.float64]
 T = TypeVar("T")
 
+STREAM_PHASE_MODES = ("random", "aligned")
+
+
+def stream_phase_offsets(mode: str | Sequence[float], n: int, dt: float, seed: int) -> list[float]:
+    """Each vehicle's telemetry phase: its streams go out at phase + k / rate (sitl/vehicle.py).
+
+    Real autopilots each run on their own clock from their own boot, so their sample instants are
+    unrelated; one physics thread stepping every stub vehicle would otherwise send every sample in
+    the same step. That is the worst case for a swarm: every agent wakes in the same millisecond
+    (on 2 cores they queue, and more setpoints miss the next physics step), and each hears its
+    neighbours' state of the previous period, just after its own tick (docs/architecture.md, "Stack
+    vs batch"). "random" draws a whole number of physics steps in [0, 1 s) per vehicle from the
+    seed (its own stream: the wind and noise draws do not move); "aligned" is 0 for all.
+    An explicit sequence is rounded to whole physics steps (a sample leaves after a step)."""
+    if isinstance(mode, str):
+        if mode == "aligned":
+            return [0.0] * n
+        if mode == "random":
+            steps_per_s = max(1, round(1.0 / dt))
+            rng = np.random.default_rng([0x5E5, 0xF5, seed])
+            return [int(k) * dt for k in rng.integers(steps_per_s, size=n)]
+        raise ValueError(f"stream_phases must be one of {STREAM_PHASE_MODES} or one offset per vehicle, got {mode!r}")
+    phases = [float(x) for x in mode]
+    if len(phases) != n:
+        raise ValueError(f"stream_phases: {len(phases)} offsets for {n} vehicles")
+    if not all(math.isfinite(x) and x >= 0 for x in phases):
+        raise ValueError(f"stream_phases must be finite and >= 0, got {phases}")
+    return [round(x / dt) * dt for x in phases]
+
 DEFAULT_BASE_PORT = 14540
 DEFAULT_SPACING_M = 3.0
 CALM = WindParams(mean_mps=0.0, max_mps=0.0)
@@ -90,10 +119,16 @@ class Launcher:
                  physics_hz: float = 200.0, wind: WindParams | None = None, seed: int = 0,
                  host: str = "127.0.0.1", control_port: int | None = None,
                  swarm_origin: tuple[float, float, float] = DEFAULT_SWARM_ORIGIN,
-                 record: bool = False, sensor_noise: tuple[float, float] = (0.0, 0.0)) -> None:
+                 record: bool = False, sensor_noise: tuple[float, float] = (0.0, 0.0),
+                 stream_phases: str | Sequence[float] = "random") -> None:
         """`sensor_noise`: (position m, velocity m/s), the 1-sigma white noise per axis and sample
         on what the vehicles report (the scenario's `sensors`, as the batch simulator draws it);
-        the plant's true state, which metrics are computed from, stays noise-free."""
+        the plant's true state, which metrics are computed from, stays noise-free.
+
+        `stream_phases`: where each vehicle's telemetry grid starts (`stream_phase_offsets`).
+        "random" (the default): each vehicle on its own phase, drawn from `seed`, as independent
+        autopilots are; "aligned": every vehicle samples in the same physics step; or one offset
+        in seconds per vehicle."""
         if physics_hz < 50:
             raise ValueError("physics_hz must be >= 50")
         ids = [s.sysid for s in specs]
@@ -136,6 +171,9 @@ class Launcher:
             self.homes.append(home)
             self._socks.append(sock)
         self._index = {s.sysid: i for i, s in enumerate(specs)}
+        self.stream_phases = stream_phase_offsets(stream_phases, len(self.links), self.dt, seed)
+        for link, phase in zip(self.links, self.stream_phases, strict=True):
+            link.set_stream_phase(phase, 0.0)
         self.control_port = control_port
         self._control: socket.socket | None = None
         if control_port is not None:

@@ -521,8 +521,8 @@ GRID_EPS_S = 1e-9
 """Tolerance of the stream schedule's sim-time comparisons (grid points are float multiples)."""
 
 
-def _next_on_grid(t: float, interval_s: float) -> float:
-    """The first multiple of `interval_s` at or after sim time t.
+def _next_on_grid(t: float, interval_s: float, phase_s: float = 0.0) -> float:
+    """The first point of the grid `phase_s + k * interval_s` at or after sim time t.
 
     Every stream is sent on its own rate's grid anchored at t = 0, not from the moment its rate was
     requested: then streams of one rate go out in the same physics step (PX4 fills GLOBAL_POSITION_INT
@@ -531,7 +531,7 @@ def _next_on_grid(t: float, interval_s: float) -> float:
     agent's velocity then lagged its position by one physics step (5 ms) at every sample, i.e. by
     15 ms at its tick (measured with the agent's MAVSDK adapter).
     """
-    return math.ceil(t / interval_s - GRID_EPS_S / interval_s) * interval_s
+    return phase_s + math.ceil((t - phase_s) / interval_s - GRID_EPS_S / interval_s) * interval_s
 
 
 # SET_POSITION_TARGET type_mask bits
@@ -607,6 +607,7 @@ class VehicleLink:
         self.on_setpoint = on_setpoint
         self._interval: dict[int, float] = {}
         self._due: dict[int, float] = {}
+        self.stream_phase_s = 0.0
         for mid, hz in DEFAULT_STREAM_HZ.items():
             self._set_rate(mid, hz, 0.0)
         self._next_any = 0.0
@@ -638,7 +639,14 @@ class VehicleLink:
             self._due.pop(msg_id, None)
         else:
             iv = self._interval[msg_id] = 1.0 / hz
-            self._due[msg_id] = _next_on_grid(t, iv)
+            self._due[msg_id] = _next_on_grid(t, iv, self.stream_phase_s)
+        self._next_any = min(self._due.values(), default=math.inf)
+
+    def set_stream_phase(self, phase_s: float, t: float) -> None:
+        """Put every stream on the grid `phase_s + k / rate` (see _next_on_grid) from sim time t."""
+        self.stream_phase_s = float(phase_s)
+        for mid, iv in self._interval.items():
+            self._due[mid] = _next_on_grid(t, iv, self.stream_phase_s)
         self._next_any = min(self._due.values(), default=math.inf)
 
     def stream_rate_hz(self, msg_id: int) -> float:
@@ -661,7 +669,7 @@ class VehicleLink:
                 iv = self._interval[mid]
                 nxt = when + iv
                 # After a stall re-anchor (on the grid) instead of bursting to catch up.
-                due[mid] = nxt if nxt > t + GRID_EPS_S else _next_on_grid(t + iv, iv)
+                due[mid] = nxt if nxt > t + GRID_EPS_S else _next_on_grid(t + iv, iv, self.stream_phase_s)
                 self._send_stream(mid)
         self._next_any = min(due.values(), default=math.inf)
 

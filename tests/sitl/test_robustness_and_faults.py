@@ -22,7 +22,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl_helpers import count_for, first, latest, mavsdk_vehicle, takeoff, wait_healthy
 
 from sitl.faults import ControlClient
-from sitl.launcher import Launcher, VehicleSpec
+from sitl.launcher import Launcher, VehicleSpec, stream_phase_offsets
 from sitl.wind import WindParams
 
 REPO = Path(__file__).resolve().parents[2]
@@ -250,7 +250,7 @@ def test_sigterm_stops_cleanly() -> None:
 
 
 def test_streams_of_one_rate_go_out_in_the_same_physics_step() -> None:
-    """Rates requested at different instants still share one grid (anchored at t = 0): an agent's
+    """Rates requested at different instants still share one grid (anchored at the vehicle's phase): an agent's
     position and velocity samples are then from the same instant, as PX4's (one estimator output).
     Anchored at the request, MAVSDK's two back-to-back requests split them by a physics step."""
     launcher = Launcher([VehicleSpec(1, (0.0, 0.0, 0.0))], base_port=free_port_block(1), physics_hz=200.0)
@@ -287,6 +287,53 @@ def test_streams_of_one_rate_go_out_in_the_same_physics_step() -> None:
         assert np.all(np.diff(steps["GLOBAL_POSITION_INT"][-8:]) == 4)  # 50 Hz: every 4th 200 Hz step
     finally:
         launcher.close()
+
+
+def test_stream_phase_offsets_are_per_vehicle_whole_steps_and_deterministic() -> None:
+    dt = 0.005
+    assert stream_phase_offsets("aligned", 3, dt, 7) == [0.0, 0.0, 0.0]
+    a = stream_phase_offsets("random", 8, dt, 7)
+    assert a == stream_phase_offsets("random", 8, dt, 7)           # a seed gives one draw
+    assert a != stream_phase_offsets("random", 8, dt, 8)
+    assert all(0.0 <= x < 1.0 and abs(x / dt - round(x / dt)) < 1e-9 for x in a)
+    assert len({round(x / dt) % 4 for x in a}) > 1                  # not all in one 50 Hz slot
+    assert stream_phase_offsets([0.0, 0.0121], 2, dt, 0) == [0.0, 0.010]
+    for bad in ("staggered", [0.0], [0.0, -0.005], [0.0, math.nan]):
+        with pytest.raises(ValueError, match="stream_phases"):
+            stream_phase_offsets(bad, 2, dt, 0)
+
+
+def test_each_vehicle_samples_on_its_own_phase() -> None:
+    """Two vehicles, telemetry phases 0 and 10 ms: each sends its 50 Hz position in every 4th
+    physics step, two steps apart, as two autopilots with unrelated clocks do; "aligned" puts
+    both in the same step (one physics thread steps every stub vehicle)."""
+    for phases, gap in (([0.0, 0.010], 2), ("aligned", 0)):
+        base = free_port_block(2)
+        launcher = Launcher([VehicleSpec(1, (0.0, 0.0, 0.0)), VehicleSpec(2, (0.0, 3.0, 0.0))], base_port=base,
+                            physics_hz=200.0, stream_phases=phases)
+        try:
+            gcss = [RawGcs(launcher, sysid) for sysid in (1, 2)]
+            steps: list[list[int]] = [[], []]
+            for g, link in zip(gcss, launcher.links, strict=True):
+                g.sock.settimeout(0.0)
+                msg = g.mav.command_long_encode(link.sysid, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                                mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 20_000, 0, 0, 0, 0, 0)
+                link.on_datagram(msg.pack(g.mav))
+            for k in range(40):
+                launcher.advance(launcher.dt)
+                for g, got in zip(gcss, steps, strict=True):
+                    while True:
+                        try:
+                            data = g.sock.recv(65536)
+                        except (BlockingIOError, TimeoutError):
+                            break
+                        got += [k for m in g.rx.parse_buffer(data) or [] if m.get_type() == "GLOBAL_POSITION_INT"]
+            assert all(len(got) >= 9 and np.all(np.diff(got[-8:]) == 4) for got in steps), steps
+            assert (steps[1][-1] - steps[0][-1]) % 4 == gap, (phases, steps)
+        finally:
+            launcher.close()
+            for g in gcss:
+                g.sock.close()
 
 
 def test_truth_snapshot_is_the_state_of_the_step_it_is_stamped_with() -> None:
