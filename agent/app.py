@@ -53,6 +53,31 @@ STATS_WINDOW = 30_000
 """Latency samples kept for the exit summary (10 min of 50 Hz ticks)."""
 
 
+
+LATE_SAMPLE_POLL_S = 0.0005
+"""How often a tick waiting for its late own-state sample looks again (late_sample_wait_s)."""
+
+
+async def sleep_until(deadline: float, clock: Callable[[], float], margin_s: float) -> None:
+    """Return at `deadline` (on `clock`), not up to a millisecond after it.
+
+    asyncio's selector waits in whole milliseconds, rounded up (selectors.EpollSelector), so
+    `asyncio.sleep(x)` wakes 0-1 ms late even on an idle host. The wait is awaited in the loop
+    up to `margin_s` before the deadline (other tasks run meanwhile) and the rest slept in this
+    thread: nanosleep, GIL released, no CPU spent; the loop has nothing due in that stretch but
+    the tick (Zenoh and telemetry are polled by the tick; MAVSDK's threads run on). margin_s = 0:
+    asyncio alone."""
+    remaining = deadline - clock()
+    # Always yield once: a loop that overruns every tick must still let tasks and callbacks run.
+    await asyncio.sleep(remaining - margin_s if remaining > margin_s else 0)
+    remaining = deadline - clock()
+    if remaining > 0:
+        if margin_s > 0:
+            time.sleep(remaining)
+        else:
+            await asyncio.sleep(remaining)
+
+
 class Notifier(Protocol):
     def ready(self) -> None: ...
     def watchdog(self) -> None: ...
@@ -249,6 +274,7 @@ class Agent:
         lock = self.cfg.phase_lock and ratio >= 1.0 and abs(ratio - round(ratio)) < 1e-6
         locked_t: float | None = None
         wait_s = self.cfg.late_sample_wait_s
+        margin = self.cfg.wake_margin_s
         while not self.stop_event.is_set():
             now = self.clock()
             sched.begin(now)
@@ -256,7 +282,7 @@ class Agent:
             if lock and wait_s > 0 and self._on_previous_sample(now, period):
                 until = now + wait_s
                 while self.clock() < until and self._on_previous_sample(self.clock(), period):
-                    await asyncio.sleep(0.0005)
+                    await sleep_until(min(until, self.clock() + LATE_SAMPLE_POLL_S), self.clock, margin)
                     self.link.drain_telemetry()
                 self.stats.sample_waits += 1
                 now = self.clock()
@@ -301,7 +327,7 @@ class Agent:
                 last_overruns = sched.overruns
             else:
                 self.notifier.watchdog()
-            await asyncio.sleep(max(0.0, nxt - self.clock()))
+            await sleep_until(nxt, self.clock, margin)
 
     async def run(self) -> int:
         """Fly until stopped; returns the process exit code."""

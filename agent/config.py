@@ -155,6 +155,11 @@ class AgentConfig(_Strict):
     the sampling stays near-periodic and a dead stream costs a tick at most this much until the
     stale-state failsafe acts. 5-drone bench, A/B twice: ticks on the previous sample 10.9 / 3.9 %
     -> 1.4 / 1.7 %, CPU and missed deadlines unchanged (docs/architecture.md, "Stack vs batch")."""
+    wake_margin_s: float = Field(0.0015, ge=0, le=0.005)
+    """The tick's last stretch of waiting is slept in the thread (`time.sleep`, GIL released)
+    instead of in the event loop: asyncio waits in whole milliseconds rounded up (selectors'
+    epoll), so a tick woke 0-1 ms after its deadline before any scheduling delay. 0 = asyncio only
+    (agent/app.py, sleep_until)."""
     transit_compensation_max_s: float = Field(0.1, ge=0, le=0.5)
     """Neighbour and leader states are carried forward from their sender's wall-clock stamp, not
     only from their receipt, when the two wall clocks agree that the transit took 0..this long

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agent.app import AgentStats, LoopWatchdog
+from agent.app import AgentStats, LoopWatchdog, sleep_until
 from agent.demo import resize_scenario
 from agent.leader import LeaderCore
 from agent.runtime.types import CommandKind, Phase, StateMsg
@@ -103,3 +103,38 @@ def test_watchdog_zeroes_once_per_stall_and_rearms():
         assert link.zeroed == 2
     finally:
         wd.stop()
+
+
+@pytest.mark.parametrize("margin", [0.0, 0.0015])
+def test_sleep_until_never_returns_early_and_lets_the_loop_run(margin: float) -> None:
+    """The tick's wait: at or after its deadline (never before: a tick must not run ahead of the
+    sample it is locked to), the event loop's other work served during the wait, and one yield
+    even when the deadline has already passed (a loop that overruns must not starve the rest)."""
+    import asyncio
+
+    async def main() -> tuple[list[float], int, bool]:
+        ran = 0
+
+        async def other() -> None:
+            nonlocal ran
+            while True:
+                ran += 1
+                await asyncio.sleep(0.001)
+
+        task = asyncio.create_task(other())
+        late = []
+        for k in range(20):
+            deadline = time.monotonic() + 0.004 + 0.0003 * k
+            await sleep_until(deadline, time.monotonic, margin)
+            late.append(time.monotonic() - deadline)
+        before = ran
+        flag = asyncio.Event()
+        asyncio.get_running_loop().call_soon(flag.set)
+        await sleep_until(time.monotonic() - 1.0, time.monotonic, margin)   # long past
+        task.cancel()
+        return late, before, flag.is_set()
+
+    late, ran, yielded = asyncio.run(main())
+    assert min(late) >= 0.0
+    assert ran >= 20          # the other task ran while the ticks waited
+    assert yielded
