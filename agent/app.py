@@ -282,7 +282,10 @@ class Agent:
             if lock and wait_s > 0 and self._on_previous_sample(now, period):
                 until = now + wait_s
                 while self.clock() < until and self._on_previous_sample(self.clock(), period):
-                    await sleep_until(min(until, self.clock() + LATE_SAMPLE_POLL_S), self.clock, margin)
+                    # asyncio's sleep here, not sleep_until: at asyncio's 1 ms granularity a
+                    # wait polls 4 times, not 8, and a host that runs late (every tick waiting)
+                    # must not spend more CPU polling for that (9-drone bench, 2026-12-18).
+                    await asyncio.sleep(LATE_SAMPLE_POLL_S)
                     self.link.drain_telemetry()
                 self.stats.sample_waits += 1
                 now = self.clock()

@@ -34,6 +34,7 @@ sys.path.insert(0, str(ROOT))
 from agent.demo import DEFAULT_SCENARIO, _fly, resize_scenario, with_duration  # noqa: E402
 from agent.runtime.types import CommandKind  # noqa: E402
 from agent.scenario import load_scenario  # noqa: E402
+from sitl.launcher import STREAM_PHASE_MODES  # noqa: E402
 
 TICKS = os.sysconf("SC_CLK_TCK")
 
@@ -52,6 +53,9 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--out", default=None)
     ap.add_argument("--no-log", action="store_true", help="Agents without their flight log (DDSMC_LOG_DIR unset).")
+    ap.add_argument("--stream-phases", choices=STREAM_PHASE_MODES, default="random",
+                    help="the stub vehicles' telemetry phases (sitl/launcher.py stream_phase_offsets); "
+                         "not the default: the result is not merged into bench/results.json")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=YAML",
                     help="Agent config field for every agent, e.g. --set phase_lock=false (A/B runs; "
                          "the result is not merged into bench/results.json).")
@@ -73,7 +77,8 @@ def main() -> int:
 
     rec, summary, codes, launcher = asyncio.run(_fly(scn, out, scn.seeds[0], f"bench{os.getpid()}", None,
                                               extra_env={"DDSMC_LOG_DIR": ""} if a.no_log else None,
-                                              stats=True, hook=hook, agent_overrides=overrides or None))
+                                              stats=True, hook=hook, agent_overrides=overrides or None,
+                                              stream_phases=a.stream_phases))
     stats = [json.loads((out / f"stats-{i}.json").read_text()) for i in scn.ids
              if (out / f"stats-{i}.json").exists()]
     span = float(window["t1"]) - float(window["t0"]) if "t1" in window else float("nan")
@@ -109,8 +114,8 @@ def main() -> int:
         print(f"  {k:<{width}}  {v:.3f}" if isinstance(v, float) else f"  {k:<{width}}  {v}")
     path = ROOT / "bench/results.json"
     merged = json.loads(path.read_text()) if path.exists() else {}
-    if overrides:
-        print(f"  (overrides {overrides}: not written to {path})")
+    if overrides or a.stream_phases != "random":
+        print(f"  (overrides {overrides}, stream phases {a.stream_phases}: not written to {path})")
     else:
         merged["agent_no_log" if a.no_log else "agent"] = res
         path.write_text(json.dumps(merged, indent=2, default=str) + "\n")
