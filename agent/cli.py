@@ -31,12 +31,15 @@ def sitl_cmd(
     seed: int = typer.Option(1, "--seed", help="Wind and noise seed."),
     physics_hz: float = typer.Option(200.0, "--physics-hz", help="Physics rate (>= 200 Hz)."),
     control_port: int | None = typer.Option(None, "--control-port", help="UDP port for the fault control channel."),
+    stream_phases: str = typer.Option("random", "--stream-phases",
+                                      help="random: each vehicle's telemetry on its own phase, as independent "
+                                           "autopilots; aligned: all in the same physics step."),
 ) -> None:
     """Run N PX4-like MAVLink SITL vehicles in one process (Ctrl-C to stop)."""
     from sitl.cli import sitl_command
 
     raise typer.Exit(sitl_command(count=count, base_port=base_port, scenario=scenario, seed=seed,
-                                  physics_hz=physics_hz, control_port=control_port))
+                                  physics_hz=physics_hz, control_port=control_port, stream_phases=stream_phases))
 
 
 def main() -> None:

@@ -303,6 +303,13 @@ def test_stream_phase_offsets_are_per_vehicle_whole_steps_and_deterministic() ->
             stream_phase_offsets(bad, 2, dt, 0)
 
 
+def test_sitl_command_refuses_an_unknown_stream_phases_mode(capsys: pytest.CaptureFixture[str]) -> None:
+    from sitl.cli import sitl_command
+
+    assert sitl_command(1, free_port_block(1), None, 1, 200.0, None, stream_phases="staggered") == 2
+    assert "--stream-phases must be one of random, aligned" in capsys.readouterr().err
+
+
 def test_each_vehicle_samples_on_its_own_phase() -> None:
     """Two vehicles, telemetry phases 0 and 10 ms: each sends its 50 Hz position in every 4th
     physics step, two steps apart, as two autopilots with unrelated clocks do; "aligned" puts
