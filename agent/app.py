@@ -53,7 +53,6 @@ STATS_WINDOW = 30_000
 """Latency samples kept for the exit summary (10 min of 50 Hz ticks)."""
 
 
-
 LATE_SAMPLE_POLL_S = 0.0005
 """How often a tick waiting for its late own-state sample looks again (late_sample_wait_s)."""
 

@@ -151,10 +151,11 @@ class AgentConfig(_Strict):
     previous-sample ticks 0.27 -> 0.63 % (docs/architecture.md, "Stack vs batch")."""
     late_sample_wait_s: float = Field(0.004, ge=0, le=0.01)
     """A phase-locked tick whose own-state sample has not arrived yet waits up to this long for it
-    (polled every 0.5 ms) instead of running on the previous period's; 0 = never wait. Bounded, so
-    the sampling stays near-periodic and a dead stream costs a tick at most this much until the
-    stale-state failsafe acts. 5-drone bench, A/B twice: ticks on the previous sample 10.9 / 3.9 %
-    -> 1.4 / 1.7 %, CPU and missed deadlines unchanged (docs/architecture.md, "Stack vs batch")."""
+    (polled every 0.5 ms, which asyncio's 1 ms wait granularity makes ~1 ms) instead of running on
+    the previous period's; 0 = never wait. Bounded, so the sampling stays near-periodic and a dead
+    stream costs a tick at most this much until the stale-state failsafe acts. 5-drone bench, A/B
+    twice: ticks on the previous sample 10.9 / 3.9 % -> 1.4 / 1.7 %, CPU and missed deadlines
+    unchanged (docs/architecture.md, "Stack vs batch")."""
     wake_margin_s: float = Field(0.0015, ge=0, le=0.005)
     """The tick's last stretch of waiting is slept in the thread (`time.sleep`, GIL released)
     instead of in the event loop: asyncio waits in whole milliseconds rounded up (selectors'

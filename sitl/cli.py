@@ -47,9 +47,6 @@ def sitl_command(count: int, base_port: int, scenario: str | None, seed: int, ph
     """Run until SIGINT/SIGTERM. Returns the process exit code."""
     if not logging.getLogger().handlers:
         logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    if stream_phases not in STREAM_PHASE_MODES:
-        print(f"sitl: --stream-phases must be one of {', '.join(STREAM_PHASE_MODES)}", file=sys.stderr)
-        return 2
     try:
         if scenario is not None:
             specs, wind = scenario_specs(scenario)

@@ -67,13 +67,15 @@ def stream_phase_offsets(mode: str | Sequence[float], n: int, dt: float, seed: i
             steps_per_s = max(1, round(1.0 / dt))
             rng = np.random.default_rng([0x5E5, 0xF5, seed])
             return [int(k) * dt for k in rng.integers(steps_per_s, size=n)]
-        raise ValueError(f"stream_phases must be one of {STREAM_PHASE_MODES} or one offset per vehicle, got {mode!r}")
+        raise ValueError(f"stream_phases must be one of {', '.join(STREAM_PHASE_MODES)}, or one offset per "
+                         f"vehicle; got {mode!r}")
     phases = [float(x) for x in mode]
     if len(phases) != n:
         raise ValueError(f"stream_phases: {len(phases)} offsets for {n} vehicles")
     if not all(math.isfinite(x) and x >= 0 for x in phases):
         raise ValueError(f"stream_phases must be finite and >= 0, got {phases}")
     return [round(x / dt) * dt for x in phases]
+
 
 DEFAULT_BASE_PORT = 14540
 DEFAULT_SPACING_M = 3.0
@@ -140,6 +142,8 @@ class Launcher:
         self.base_port = base_port
         self.host = host
         self.dt = 1.0 / physics_hz
+        # Validated before any socket is bound: a bad value must not leave ports open.
+        self.stream_phases = stream_phase_offsets(stream_phases, len(specs), self.dt, seed)
         self.physics_hz = physics_hz
         self.frame = SwarmFrame(swarm_origin)
         self.seed = seed
@@ -171,7 +175,6 @@ class Launcher:
             self.homes.append(home)
             self._socks.append(sock)
         self._index = {s.sysid: i for i, s in enumerate(specs)}
-        self.stream_phases = stream_phase_offsets(stream_phases, len(self.links), self.dt, seed)
         for link, phase in zip(self.links, self.stream_phases, strict=True):
             link.set_stream_phase(phase, 0.0)
         self.control_port = control_port

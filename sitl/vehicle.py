@@ -524,7 +524,8 @@ GRID_EPS_S = 1e-9
 def _next_on_grid(t: float, interval_s: float, phase_s: float = 0.0) -> float:
     """The first point of the grid `phase_s + k * interval_s` at or after sim time t.
 
-    Every stream is sent on its own rate's grid anchored at t = 0, not from the moment its rate was
+    Every stream is sent on its own rate's grid anchored at the vehicle's phase (the same for all its
+    streams; sitl/launcher.py stream_phase_offsets), not from the moment its rate was
     requested: then streams of one rate go out in the same physics step (PX4 fills GLOBAL_POSITION_INT
     and LOCAL_POSITION_NED from the same estimator output). Anchored at the request instead, MAVSDK's
     two back-to-back rate requests landed in different steps on about half the vehicles, and an

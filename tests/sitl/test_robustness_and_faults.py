@@ -307,7 +307,7 @@ def test_sitl_command_refuses_an_unknown_stream_phases_mode(capsys: pytest.Captu
     from sitl.cli import sitl_command
 
     assert sitl_command(1, free_port_block(1), None, 1, 200.0, None, stream_phases="staggered") == 2
-    assert "--stream-phases must be one of random, aligned" in capsys.readouterr().err
+    assert "stream_phases must be one of random, aligned" in capsys.readouterr().err
 
 
 def test_each_vehicle_samples_on_its_own_phase() -> None:
