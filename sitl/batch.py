@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agent.control.errors import SwarmErrors
-from agent.control.factory import make_law
+from agent.control.factory import LawFactory, make_law
 from agent.control.law import CommandLimits, LawInputs
 from agent.runtime.guard import GuardSettings, guard_setpoint
 from agent.scenario import Scenario, leader_trajectory
@@ -47,13 +47,14 @@ class BatchResult:
 def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str, Any] | None = None,
              seeds: list[int] | None = None, record: bool = False,
              progress: Callable[[float], None] | None = None,
-             guard: GuardSettings | None = None) -> BatchResult:
+             guard: GuardSettings | None = None, law_factory: LawFactory | None = None) -> BatchResult:
     """Fly `scenario` for every seed at once; the formation error of each seed, and its metrics.
 
     `guard`: pass each drone's command through the agents' last filter (agent/runtime/guard.py:
     separation barrier against the other drones' measured states of the same tick, geofence,
     limits) before the plant, as the full stack does. None (the default, and the experiment CLI's):
     the paper's controller alone. The demo compares its stack with the guarded batch, like with like.
+    `law_factory`: what builds the law instead of make_law (a research variant, sitl/ablation.py).
     """
     kind = controller or scenario.controller.type
     gains = scenario.controller.gains if gains is None else gains
@@ -79,7 +80,7 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
                            position=np.tile(start, (S, 1)))
     wind = WindBatch([WindField(scenario.wind_params(), s) for s in seeds])
     limits = CommandLimits(scenario.limits.max_speed_mps, scenario.limits.max_vertical_speed_mps)
-    law = make_law(kind, gains, m, dt, limits)
+    law = (law_factory or make_law)(kind, gains, m, dt, limits)
     rngs = [np.random.default_rng([0x5E5, s]) for s in seeds]
     sp, sv = scenario.sensors.position_noise_m, scenario.sensors.velocity_noise_mps
 

@@ -16,7 +16,9 @@ from typing import Any
 import numpy as np
 
 from agent.control.baseline import BASELINE_I_GAINS
+from agent.control.factory import LawFactory
 from agent.scenario import Scenario, load_scenario
+from sitl.ablation import REPORT_ABLATIONS
 from sitl.batch import BatchResult, simulate
 from sitl.report import PAPER_TABLE, error_row, fmt, markdown_table, plot_error, plot_estimates, plot_trajectories
 
@@ -51,16 +53,17 @@ def write_plots(res: BatchResult, out: Path) -> None:
 
 
 def _simulate_with_progress(sc: Scenario, controller: str | None, gains: dict[str, Any] | None, console: Any,
-                            label: str, seeds: list[int] | None = None) -> BatchResult:
+                            label: str, seeds: list[int] | None = None,
+                            law_factory: LawFactory | None = None) -> BatchResult:
     if console is None:
-        return simulate(sc, controller, gains=gains, seeds=seeds, record=True)
+        return simulate(sc, controller, gains=gains, seeds=seeds, record=True, law_factory=law_factory)
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeElapsedColumn(), console=console, transient=True) as bar:
         task = bar.add_task(label, total=sc.duration_s)
         return simulate(sc, controller, gains=gains, seeds=seeds, record=True,
-                        progress=lambda t: bar.update(task, completed=t))
+                        progress=lambda t: bar.update(task, completed=t), law_factory=law_factory)
 
 
 @dataclass
@@ -98,11 +101,13 @@ def run_paper_suite(suite: Path, out: Path, console: Any = None, quick: bool = F
     seeds_override: list[int] | None = [3, 4] if quick else None
 
     def run(name: str, controller: str = "ddsmc", gains: dict[str, Any] | None = None,
-            modify: Callable[[Scenario], Scenario] | None = None, save: str | None = None) -> BatchResult:
+            modify: Callable[[Scenario], Scenario] | None = None, save: str | None = None,
+            law_factory: LawFactory | None = None) -> BatchResult:
         sc = load_scenario(suite / f"{name}.yaml")
         if modify is not None:
             sc = modify(sc)
-        res = _simulate_with_progress(sc, controller, gains, console, f"{name} [{controller}]", seeds_override)
+        res = _simulate_with_progress(sc, controller, gains, console, f"{name} [{controller}]", seeds_override,
+                                      law_factory)
         if save:
             d = out / save
             d.mkdir(parents=True, exist_ok=True)
@@ -192,26 +197,12 @@ def run_paper_suite(suite: Path, out: Path, console: Any = None, quick: bool = F
            "and speed limits allow from a 2–3 m initial error; where both controllers settle near that "
            "limit no controller can be 40 % faster, and the table shows the measured ratio as it is.", ""]
 
-    # 5. Ablation.
-    ablations: list[tuple[str, dict[str, Any], str]] = [
-        ("DDSMC (all parts)", {}, "ddsmc"),
-        ("without PJM adaptation (Φ̂ frozen)", {"adapt": False}, "ddsmc"),
-        ("without ESO", {"eso": False}, "ddsmc"),
-        ("without switching term", {"switching": False}, "ddsmc"),
-        ("ESO as printed: first-order on the increment (Eq. 20, eso_order 1)", {"eso_order": 1}, "ddsmc"),
-        ("ESO as printed: one-step predictor (no lag)", {"eso_lag_s": 0.0}, "ddsmc"),
-        ("ESO as printed: predictor with (Φ̂+δ)u", {"eso_include_delta": True}, "ddsmc"),
-        ("Eq. 17 as printed: no bounds, no dead zone, no filter",
-         {"phi_bounds": None, "dead_zone": 0.0, "filter_time_s": 0.0}, "ddsmc"),
-        ("(Φ̂+δ)⁻¹ in the equivalent control, as printed", {"delta_in_equivalent": True}, "ddsmc"),
-        ("standard MFAC estimator", {}, "mfac"),
-        ("baseline (consensus PD)", {}, "baseline"),
-    ]
+    # 5. Ablation: the list in sitl/ablation.py (each part removed, the paper's literal forms).
     abl_rows = []
-    for label, gains, kind in ablations:
-        row: list[Any] = [label]
+    for abl in REPORT_ABLATIONS:
+        row: list[Any] = [abl.label]
         for name in ("paper-gust-7", "uncertainty-heterogeneous"):
-            r = run(name, kind, gains or None)
+            r = run(name, abl.kind, law_factory=abl.factory())
             row += [r.metrics["steady_error_m"], r.metrics["settle_time_s"], r.metrics["diverged"]]
         abl_rows.append(row)
     md += ["## 5. Ablation (each part removed, and the paper's literal forms)", "",

@@ -2,9 +2,10 @@
 
 `DroneController` turns own state, the neighbours currently heard (fresh ones only: the runtime
 drops stale ones), the leader (if heard) and the formation offsets into one velocity setpoint.
-DDSMC and its MFAC variant run on `ScalarDDSMC` (agent/control/scalar.py: the same law in plain
-floats, ~10x cheaper for one drone); the baseline runs the vectorised law with m = 1. Tests prove
-both paths give the simulator's commands (tests/control/test_ddsmc.py, test_scalar.py).
+DDSMC runs on `ScalarDDSMC` (agent/control/scalar.py: the law's per-drone reference in plain
+floats, ~10x cheaper for one drone); the comparison laws (baseline, mfac) run their vectorised law
+with m = 1. Tests prove both paths give the simulator's commands (tests/control/test_ddsmc.py,
+test_scalar.py).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import numpy as np
 from agent.control.ddsmc import DDSMCGains
 from agent.control.errors import NeighbourView, drone_errors
 from agent.control.factory import make_law
-from agent.control.law import CommandLimits, FloatArray, LawInputs
+from agent.control.law import CommandLimits, FloatArray, FormationLaw, LawInputs
 from agent.control.scalar import ScalarDDSMC
 
 
@@ -42,14 +43,12 @@ class DroneController:
         self.kind = kind
         self.dt = dt
         self.scalar: ScalarDDSMC | None = None
-        if kind in ("ddsmc", "mfac"):
-            g = dict(gains or {})
-            if kind == "mfac":
-                g.setdefault("estimator", "mfac")
-            self.scalar = ScalarDDSMC(DDSMCGains.from_mapping(g), dt, limits)
-            self.law = self.scalar  # the lifecycle (reset, reset_history, snapshot, restore) is the same
+        self.vector: FormationLaw | None = None
+        self.law: ScalarDDSMC | FormationLaw  # the lifecycle (reset, reset_history, snapshot, restore)
+        if kind == "ddsmc":
+            self.law = self.scalar = ScalarDDSMC(DDSMCGains.from_mapping(dict(gains or {})), dt, limits)
         else:
-            self.law = make_law(kind, dict(gains or {}), 1, dt, limits)
+            self.law = self.vector = make_law(kind, dict(gains or {}), 1, dt, limits)
         self._last_sources: frozenset[int | str] = frozenset()
 
     def reset(self) -> None:
@@ -59,7 +58,7 @@ class DroneController:
     def step(self, own: tuple[FloatArray, FloatArray], neighbours: Mapping[int, tuple[FloatArray, FloatArray]],
              leader: tuple[FloatArray, FloatArray] | None, offsets: Mapping[int, FloatArray]) -> DroneCommand:
         """One control sample. `neighbours` maps id -> (p, q) of the neighbours heard this tick."""
-        if self.scalar is not None:
+        if self.vector is None:
             return self._step_scalar(own, neighbours, leader, offsets)
         p, q = (np.asarray(x, float) for x in own)
         d_i = np.asarray(offsets[self.drone_id], float)
@@ -68,12 +67,12 @@ class DroneController:
         lead = None if leader is None else (np.asarray(leader[0], float), np.asarray(leader[1], float))
         xi_p, xi_q, eps, deg = drone_errors(p, q, d_i, views, lead)
         xi_d = deg * d_i - sum((v.offset for v in views), np.zeros(3))
-        sources = frozenset([*neighbours.keys(), *(["leader"] if leader is not None else [])])
-        if sources != self._last_sources and hasattr(self.law, "reset_history"):
+        sources = _sources(neighbours, leader)
+        if sources != self._last_sources:
             # Topology changed (a neighbour dropped or came back): ξ jumps, so no increment spans it.
-            self.law.reset_history()
+            self.vector.reset_history()
         self._last_sources = sources
-        out = self.law.step(LawInputs(xi_p=xi_p[None], xi_q=xi_q[None], eps=eps[None],
+        out = self.vector.step(LawInputs(xi_p=xi_p[None], xi_q=xi_q[None], eps=eps[None],
                                       deg=np.array([deg if deg > 0 else np.nan]), xi_d=xi_d[None]))
         diag = {k: v[0] for k, v in out.diagnostics.items()}
         return DroneCommand(velocity=out.command[0], valid=bool(out.valid[0]), saturated=bool(out.saturated[0]),
@@ -119,7 +118,7 @@ class DroneController:
         eps = [e0, e1, e2]
         xi_q = [deg * qx - e0, deg * qy - e1, deg * qz - e2]
         xi_d = [deg * di0 - sd0, deg * di1 - sd1, deg * di2 - sd2]
-        sources = frozenset([*neighbours.keys(), *(["leader"] if leader is not None else [])])
+        sources = _sources(neighbours, leader)
         if sources != self._last_sources:
             self.scalar.reset_history()
         self._last_sources = sources
@@ -133,6 +132,14 @@ class DroneController:
     def restore(self, snap: dict[str, Any]) -> None:
         self.law.restore(snap["law"])
         self._last_sources = frozenset(int(s) if s.isdigit() else s for s in snap["sources"])
+
+
+def _sources(neighbours: Mapping[int, object], leader: object | None) -> frozenset[int | str]:
+    """Who this drone hears: its neighbours' ids and "leader"."""
+    heard: list[int | str] = [*neighbours.keys()]
+    if leader is not None:
+        heard.append("leader")
+    return frozenset(heard)
 
 
 def _floats(v: FloatArray | list[float] | tuple[float, ...]) -> list[float]:

@@ -87,7 +87,8 @@ class FormationGraph:
     @property
     def degrees(self) -> FloatArray:
         """l̄_i = l_ii + b_i: how many sources (neighbours and leader) drone i listens to."""
-        return self.adjacency.sum(axis=1) + self.leader_links
+        deg: FloatArray = self.adjacency.sum(axis=1) + self.leader_links
+        return deg
 
     def neighbours_of(self, drone_id: int) -> tuple[int, ...]:
         row = self.adjacency[self.index(drone_id)]

@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 
 
 @dataclass(frozen=True)
@@ -33,7 +34,7 @@ class CommandLimits:
     max_speed_mps: float = 8.0
     max_vertical_speed_mps: float = 3.0
 
-    def apply(self, v: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def apply(self, v: FloatArray) -> tuple[FloatArray, BoolArray]:
         """Clamp the horizontal norm and the vertical speed; also report which drones saturated."""
         h = np.hypot(v[:, 0], v[:, 1])
         scale = np.minimum(1.0, self.max_speed_mps / np.maximum(h, 1e-12))
@@ -51,8 +52,8 @@ class CommandLimits:
 @dataclass
 class LawOutput:
     command: FloatArray
-    valid: FloatArray
-    saturated: FloatArray
+    valid: BoolArray
+    saturated: BoolArray
     diagnostics: dict[str, FloatArray] = field(default_factory=dict)
 
 
@@ -64,6 +65,8 @@ class FormationLaw(Protocol):
 
     def reset(self) -> None: ...
 
+    def reset_history(self) -> None: ...
+
     def step(self, inputs: LawInputs) -> LawOutput: ...
 
     def snapshot(self) -> dict[str, object]: ...
@@ -71,7 +74,7 @@ class FormationLaw(Protocol):
     def restore(self, snap: dict[str, object]) -> None: ...
 
 
-def finite_rows(*arrays: FloatArray) -> FloatArray:
+def finite_rows(*arrays: FloatArray) -> BoolArray:
     """True for each drone whose every input is finite."""
     if all_finite(*arrays):
         return np.ones(arrays[0].shape[0], dtype=bool)

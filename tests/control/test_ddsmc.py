@@ -17,7 +17,7 @@ def inputs(xi_p, xi_q, eps, deg=1.0, xi_d=None) -> LawInputs:
 
 
 def test_first_step_equivalent_control_by_hand() -> None:
-    g = DDSMCGains(k1p=5.0, k1q=1.5, k2p=0.0, k2q=0.0, lam=0.0, switching=False)
+    g = DDSMCGains(k1p=5.0, k1q=1.5, k2p=0.0, k2q=0.0, lam=0.0, lambda_sp=0.0)
     law = DDSMC(g, 1, DT, CommandLimits(100, 100))
     out = law.step(inputs([1.0, 0, 0], [-0.5, 0, 0], [0.8, 0, 0], deg=2.0))
     # u_p = (Ts ε + K1p e_p) / (Ts l̄) = ε/l̄ + k1p e_p / l̄ with e_p = -ξ_p;  u_q = K1q e_q / l̄
@@ -73,6 +73,10 @@ def test_snapshot_restore_replays_bit_exactly() -> None:
 def test_unknown_gain_names_are_rejected() -> None:
     with pytest.raises(ValueError, match="unknown DDSMC gains"):
         DDSMCGains.from_mapping({"k1": 2.0})
+    # a retired mode switch loads at the value the law flies (old configs and flight logs), not otherwise
+    assert DDSMCGains.from_mapping({"eso_order": 2, "model_input": "command"}) == DDSMCGains()
+    with pytest.raises(ValueError, match="research variant"):
+        DDSMCGains.from_mapping({"eso_order": 1})
     with pytest.raises(ValueError, match="unknown controller type"):
         make_law("pid", None, 1, DT)
 
@@ -113,14 +117,12 @@ def test_topology_change_resets_history_not_estimates() -> None:
     assert list(c.law.snapshot()["phi"]) == phi  # no increment spans the change
 
 
-@pytest.mark.parametrize("ungated", [False, True])
-def test_eso_lag_runs_outside_the_learning_gate(ungated: bool) -> None:
-    """A drone 2 m out (gate 0.5 m): d̂ must not learn; with eso_lag_ungated its lagged-input model
-    still follows the command sent, u_lag = α·v(k-1), α = 0.02 / (0.18 + 0.02) = 0.1 (else 0)."""
-    g = DDSMCGains(learn_gate_m=0.5, eso_lag_s=0.18, eso_lag_ungated=ungated)
+def test_eso_lag_runs_outside_the_learning_gate() -> None:
+    """A drone 2 m out (gate 0.5 m): d̂ must not learn, but the observer's lagged-input model still
+    follows the command sent (A16), u_lag = α·v(k-1), α = 0.02 / (0.18 + 0.02) = 0.1."""
+    g = DDSMCGains(learn_gate_m=0.5, eso_lag_s=0.18)
     law = DDSMC(g, 1, DT, CommandLimits(100, 100))
     first = law.step(inputs([2.0, 0, 0], [0, 0, 0], [0, 0, 0])).command
     law.step(inputs([1.9, 0, 0], [0, 0, 0], [0, 0, 0]))
     assert not law.observer.d_hat.any()
-    expect = 0.1 * first[0] if ungated else np.zeros(3)
-    assert np.allclose(law.observer.u_lag[0, :3], expect)
+    assert np.allclose(law.observer.u_lag[0, :3], 0.1 * first[0])  # type: ignore[attr-defined]

@@ -1,53 +1,48 @@
 """The vectorised laws, swarm_errors / SwarmErrors and the leader trajectory, pinned bit for bit.
 
-Speed work on agent/control must not move a bit of any command, diagnostic or state, for any gain
-option, and on the edge cases the batch flights of tests/sim/test_batch_identical.py never reach:
-non-finite inputs on some drones (NaN, ±inf, l̄ = 0 or NaN), topology changes on some drones,
-saturation, overflow, signed zeros, reset_history and snapshot/restore mid-run, outputs kept by
-the caller across later steps, and graphs with 0-3 neighbours per drone and non-unit weights.
+Work on agent/control that is meant to preserve behaviour (speed-ups, restructuring) must not move
+a bit of any command, validity flag or logged diagnostic, for any gain variant of the flying law
+(tests/control/law_variants.py, the list test_scalar.py also runs), and on the edge cases batch
+flights never reach: non-finite inputs on some drones (NaN, ±inf, l̄ = 0 or NaN), topology changes
+on some drones, saturation, overflow, signed zeros, reset_history, a snapshot restored into a fresh
+law mid-run, and outputs kept by the caller across later steps. The default law (variant 0) is
+pinned as it flies.
 
-`REFERENCE` was produced by the code *before* the speed-up (commit 96445f9's agent/control) by
-running `digests()` below; never regenerate it from the code under test. The `errors-op*` entries
-are the pre-change swarm_errors digests, which SwarmErrors must reproduce. Digests are of float64
-bytes, so they depend on the host's CPU family (NumPy's kernels are picked by instruction set; see
-tests/sim/test_batch_identical.py): `REFERENCE_SETS` holds one set per kind of host seen, each made
-there by the reference code, and the run must reproduce one of them whole. On a new kind of host,
-run `digests()` with 96445f9's agent/control there (PINNED_DDSMC without eso_lag_ungated, which it
-predates), check the current code gives the same, and add the set.
+A change that is *meant* to change the law's numbers fails this test: regenerate `LAW_REFERENCE`
+with `python tests/control/test_law_identical.py` and say in the commit what changed and why.
+Never regenerate it to make a behaviour-preserving change pass.
+
+Digests are of float64 bytes, so they depend on the host's CPU family (NumPy picks its pow/exp
+kernels by instruction set; see tests/sim/test_batch_identical.py): each table is a list of
+reference sets, one per host kind seen, and the run must reproduce one set whole. On a new kind of
+host: run this file as a script with the code that produced the set (its commit is named below),
+check the current code gives the same, and append the set.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
+import sys
 from typing import Any
 
 import numpy as np
 
-from agent.control.baseline import BaselineGains, ConsensusPD
-from agent.control.ddsmc import DDSMC, DDSMCGains
-from agent.control.errors import swarm_errors
+from agent.control.errors import SwarmErrors, swarm_errors
+from agent.control.factory import make_law
 from agent.control.law import CommandLimits, LawInputs
 from agent.control.trajectory import LeaderTrajectory
 
-VARIANTS = [
-    {},
-    {"adapt": False}, {"eso": False}, {"switching": False},
-    {"eso_lag_s": 0.0}, {"eso_include_delta": True}, {"delta_in_equivalent": True},
-    {"phi_bounds": None, "dead_zone": 0.0, "filter_time_s": 0.0},
-    {"learn_gate_m": None}, {"gate_estimator": False}, {"eso_freeze_saturated": False},
-    {"adapt_velocity_row": True, "h_q": 0.05}, {"model_input": "row"},
-    {"lam": 12.0, "lam_filter_s": 0.0}, {"lam": 5.0},
-    {"k2p": 0.0, "k2q": 0.0}, {"b1p": 0.5, "b2p": 0.3, "b1q": 0.1, "b2q": 0.2, "lambda_sq": 0.2},
-    {"estimator": "mfac"}, {"estimator": "mfac", "adapt": False},
-    {"eso_order": 1}, {"eso_order": 2, "h_q": 0.1, "eso_lag_s": 0.0},
-    {"k1p": 2.5, "k1q": 1.5, "h_p": 2e-4, "eta": 0.5},
-]
-BASE = [{}, {"ki": 0.01}, {"accel_filter_s": 0.0}, {"ki": 0.5, "i_limit": 0.1}]
-# The digests were made with the DDSMC defaults of their time; each variant is applied on top of
-# them spelled out, so adopting new defaults (eso_lag_ungated, docs/controller.md A16) does not
-# move a pinned law.
-PINNED_DDSMC: dict[str, Any] = {"k1p": 15.3675, "k1q": 6.1616, "k2p": 0.1, "k2q": 0.05, "h_p": 0.32, "eta": 0.1,
-                                "lam": 4.0, "learn_gate_m": 1.0, "eso_lag_ungated": False}
+try:
+    from tests.control.law_variants import BASELINE_VARIANTS, DDSMC_VARIANTS, MFAC_VARIANTS
+except ImportError:  # run as a script from the repository root
+    sys.path.insert(0, ".")
+    from tests.control.law_variants import BASELINE_VARIANTS, DDSMC_VARIANTS, MFAC_VARIANTS
+
+LAWS: list[tuple[str, list[dict[str, Any]]]] = [("ddsmc", DDSMC_VARIANTS), ("baseline", BASELINE_VARIANTS),
+                                                ("mfac", MFAC_VARIANTS)]
+LOGGED = ("xi", "phi", "d_hat", "s", "u_sw", "u_eq")
+"""The diagnostics the flight log records (agent/io/flight_log.py) and replay verifies."""
 
 
 def h_update(h: Any, x: Any) -> None:
@@ -99,47 +94,50 @@ def inputs(rng: np.random.Generator, m: int, k: int, mode: str) -> LawInputs:
     return LawInputs(xp, xq, eps, deg, xd)
 
 
-def run_law(law: Any, seed: int, mode: str, steps: int = 120) -> str:
+def run_law(kind: str, gains: dict[str, Any], m: int, seed: int, mode: str, steps: int = 160) -> str:
+    """Outputs of `steps` samples; at 90 reset_history, at 120 the state moves into a fresh law."""
+    lim = CommandLimits(5.0, 2.0)
+    law = make_law(kind, gains, m, 0.02, lim)
     h = hashlib.sha256()
     rng = np.random.default_rng(seed)
     held = []
     for k in range(steps):
         if k == 90:
             law.reset_history()
-        if k == 130:
-            snap = law.snapshot()
-            h_update(h, snap)
-            law.restore(snap)
-        inp = inputs(rng, law.m, k, mode)
-        out = law.step(inp)
+        if k == 120:
+            fresh = make_law(kind, gains, m, 0.02, lim)
+            fresh.restore(law.snapshot())
+            law = fresh
+        out = law.step(inputs(rng, m, k, mode))
         held.append(out)
-        h_update(h, [out.command, out.valid, out.saturated, out.diagnostics])
+        h_update(h, [out.command, out.valid, out.saturated, {k: v for k, v in out.diagnostics.items() if k in LOGGED}])
     # outputs kept by a caller must not change afterwards
     for out in held[-5:]:
-        h_update(h, [out.command, out.valid, out.saturated, out.diagnostics])
-    h_update(h, law.snapshot())
+        h_update(h, [out.command, out.valid, out.saturated, {k: v for k, v in out.diagnostics.items() if k in LOGGED}])
     return h.hexdigest()[:16]
 
 
-def digests() -> dict[str, str]:
-    """One digest per law variant x size x mode, per random graph, and for the trajectories."""
+def law_digests() -> dict[str, str]:
+    """One digest per law x variant x size x input mode."""
     res = {}
     with np.errstate(all="ignore"):
-        _main(res)
+        for kind, variants in LAWS:
+            for i, v in enumerate(variants):
+                for m in (1, 7):
+                    for mode in ("good", "bad"):
+                        res[f"{kind}{i} m={m} {mode}"] = run_law(kind, v, m, 1000 * len(kind) + 10 * i + m, mode)
     return res
 
 
-def _main(res: dict[str, str]) -> None:
-    lim = CommandLimits(5.0, 2.0)
-    for i, v in enumerate(VARIANTS):
-        for m in (1, 7):
-            for mode in ("good", "bad"):
-                law = DDSMC(DDSMCGains.from_mapping({**PINNED_DDSMC, **v}), m, 0.02, lim)
-                res[f"ddsmc{i} m={m} {mode}"] = run_law(law, i * 10 + m, mode)
-    for i, v in enumerate(BASE):
-        for mode in ("good", "bad"):
-            law = ConsensusPD(BaselineGains.from_mapping(v), 7, 0.02, lim)
-            res[f"base{i} {mode}"] = run_law(law, 100 + i, mode)
+def errors_digests() -> dict[str, str]:
+    """swarm_errors and SwarmErrors over random graphs and edge cases, and the leader trajectories."""
+    res: dict[str, str] = {}
+    with np.errstate(all="ignore"):
+        _errors(res)
+    return res
+
+
+def _errors(res: dict[str, str]) -> None:
     # swarm_errors over graphs and edge cases
     rng = np.random.default_rng(9)
     for gi in range(40):
@@ -154,11 +152,7 @@ def _main(res: dict[str, str]) -> None:
         b = (rng.random(n) < 0.5).astype(float)
         h = hashlib.sha256()
         h2 = hashlib.sha256()
-        try:
-            from agent.control.errors import SwarmErrors
-            op = SwarmErrors(A, b)
-        except ImportError:
-            op = None
+        op = SwarmErrors(A, b)
         for shape in [(), (4,), (2, 3)]:
             for case in range(6):
                 p = rng.normal(size=(*shape, n, 3))
@@ -182,7 +176,7 @@ def _main(res: dict[str, str]) -> None:
                 out = swarm_errors(p, q, p0, q0, d, A, b)
                 h_update(h, out)
                 h_update(h, [np.signbit(o) for o in out])
-                out2 = op(p, q, p0, q0, d) if op is not None else out
+                out2 = op(p, q, p0, q0, d)
                 h_update(h2, out2)
                 h_update(h2, [np.signbit(o) for o in out2])
                 # inputs must be untouched
@@ -198,104 +192,7 @@ def _main(res: dict[str, str]) -> None:
     res["trajectory"] = h.hexdigest()[:16]
 
 
-
-REFERENCE: dict[str, str] = {
-    "ddsmc0 m=1 good": "e4aa0db17dc10b3f",
-    "ddsmc0 m=1 bad": "993b128ac0c01943",
-    "ddsmc0 m=7 good": "9ebd9a47052d613f",
-    "ddsmc0 m=7 bad": "d761633fc367bf36",
-    "ddsmc1 m=1 good": "8aa5cb8058b6c7d1",
-    "ddsmc1 m=1 bad": "e562fd11242b0f5a",
-    "ddsmc1 m=7 good": "f4e85fd318b57ddc",
-    "ddsmc1 m=7 bad": "ca20e4b6934f9e53",
-    "ddsmc2 m=1 good": "b77e159ac82d24ba",
-    "ddsmc2 m=1 bad": "1e62b1470a81d294",
-    "ddsmc2 m=7 good": "280a3c8308ed3362",
-    "ddsmc2 m=7 bad": "846df30f4bda671e",
-    "ddsmc3 m=1 good": "33687ed66ed7250d",
-    "ddsmc3 m=1 bad": "6b2dc5f6e3797a44",
-    "ddsmc3 m=7 good": "edef2dded0baf0c5",
-    "ddsmc3 m=7 bad": "c0f0c57472ed40fe",
-    "ddsmc4 m=1 good": "ae9b4df0354e1f54",
-    "ddsmc4 m=1 bad": "57d96ec3b7808f66",
-    "ddsmc4 m=7 good": "d9aa0303745df4dd",
-    "ddsmc4 m=7 bad": "bf319701f1a4d0ef",
-    "ddsmc5 m=1 good": "549a7f46459532b8",
-    "ddsmc5 m=1 bad": "96f049df3c9273c0",
-    "ddsmc5 m=7 good": "e70b98a9f39fd845",
-    "ddsmc5 m=7 bad": "5eccf49346fbbcdc",
-    "ddsmc6 m=1 good": "b0af95718b50fd81",
-    "ddsmc6 m=1 bad": "7e108e37b872574b",
-    "ddsmc6 m=7 good": "b39d362ec236bfc9",
-    "ddsmc6 m=7 bad": "7167c0cf41a33b46",
-    "ddsmc7 m=1 good": "8b6c1f22776451ca",
-    "ddsmc7 m=1 bad": "dff55e779f2b8935",
-    "ddsmc7 m=7 good": "5eed7e53bc796afa",
-    "ddsmc7 m=7 bad": "337ffefe664086d3",
-    "ddsmc8 m=1 good": "2cff20c1af777db7",
-    "ddsmc8 m=1 bad": "ce0146ac1960af7c",
-    "ddsmc8 m=7 good": "b3242387ba44cc04",
-    "ddsmc8 m=7 bad": "55441f1aefa9657f",
-    "ddsmc9 m=1 good": "0a15a70ba9b9c628",
-    "ddsmc9 m=1 bad": "a1175c1e634e4481",
-    "ddsmc9 m=7 good": "e2b65b9d48428748",
-    "ddsmc9 m=7 bad": "e2604bfb16bdc3ee",
-    "ddsmc10 m=1 good": "376b597d1aa27e07",
-    "ddsmc10 m=1 bad": "6213b67a60121b74",
-    "ddsmc10 m=7 good": "0a09886ffe2fad84",
-    "ddsmc10 m=7 bad": "2dac003bcf48beb9",
-    "ddsmc11 m=1 good": "6fa90324f8a2da68",
-    "ddsmc11 m=1 bad": "d22a153baed93de0",
-    "ddsmc11 m=7 good": "7af822b21414a3bb",
-    "ddsmc11 m=7 bad": "9ae4a75baa14cb61",
-    "ddsmc12 m=1 good": "d48feb37642ebf09",
-    "ddsmc12 m=1 bad": "a4f7387fa9936734",
-    "ddsmc12 m=7 good": "de1b54aa5005c844",
-    "ddsmc12 m=7 bad": "8e287f72f6a0cc0c",
-    "ddsmc13 m=1 good": "9599836890dbb7b1",
-    "ddsmc13 m=1 bad": "2617196366da809f",
-    "ddsmc13 m=7 good": "c20c05881b3b7967",
-    "ddsmc13 m=7 bad": "b9c4827e664686a5",
-    "ddsmc14 m=1 good": "42eb0594cb042282",
-    "ddsmc14 m=1 bad": "26f2ea1f674211a9",
-    "ddsmc14 m=7 good": "eeb41bdee9a3d518",
-    "ddsmc14 m=7 bad": "eacd27899debe141",
-    "ddsmc15 m=1 good": "e0b671f07a35cc3c",
-    "ddsmc15 m=1 bad": "d9b9045871c7125a",
-    "ddsmc15 m=7 good": "7c5296755ccc2fce",
-    "ddsmc15 m=7 bad": "060da217fa564380",
-    "ddsmc16 m=1 good": "9abc2ce410a277f2",
-    "ddsmc16 m=1 bad": "e11c4c466840b994",
-    "ddsmc16 m=7 good": "74dea2092713befe",
-    "ddsmc16 m=7 bad": "928c6ec7fd69f651",
-    "ddsmc17 m=1 good": "f81dca6172af4b76",
-    "ddsmc17 m=1 bad": "c7c7d5b76bb4b78c",
-    "ddsmc17 m=7 good": "3cbb366c13c8ab26",
-    "ddsmc17 m=7 bad": "50152575a2d43de5",
-    "ddsmc18 m=1 good": "dbbb7c24bd79e944",
-    "ddsmc18 m=1 bad": "c8aebcd2e7b63346",
-    "ddsmc18 m=7 good": "0ef0ed7d0f5c5929",
-    "ddsmc18 m=7 bad": "51ddc0024863ed08",
-    "ddsmc19 m=1 good": "a06d5386bc2dd799",
-    "ddsmc19 m=1 bad": "0b9061c87977f732",
-    "ddsmc19 m=7 good": "0bc9688e2c75e587",
-    "ddsmc19 m=7 bad": "ffa40a47afb858ca",
-    "ddsmc20 m=1 good": "7e72393e95cc6ede",
-    "ddsmc20 m=1 bad": "c38f2cef5be14305",
-    "ddsmc20 m=7 good": "6d6cb0c46df9c275",
-    "ddsmc20 m=7 bad": "bec3b0a0b4e2aaa4",
-    "ddsmc21 m=1 good": "92bceb72117c1236",
-    "ddsmc21 m=1 bad": "54628cddd0b3faec",
-    "ddsmc21 m=7 good": "83311f805573824f",
-    "ddsmc21 m=7 bad": "d3d11a366c0fb225",
-    "base0 good": "1dc5185dbd1ae290",
-    "base0 bad": "8ae442a9d15157ae",
-    "base1 good": "4caad52a9223d53a",
-    "base1 bad": "4ffb63fb887eaae9",
-    "base2 good": "a06ce5ffcc28c32a",
-    "base2 bad": "8552f94d3bb5e61f",
-    "base3 good": "63f0033c483401bb",
-    "base3 bad": "3ad3bc9e8915c49a",
+ERRORS_REFERENCE: dict[str, str] = {
     "errors0 n=4": "c3de007370f6274b",
     "errors-op0 n=4": "00b82eb8a1f3689c",
     "errors1 n=7": "cec1965e3eaec94b",
@@ -379,63 +276,119 @@ REFERENCE: dict[str, str] = {
     "trajectory": "190997556f699dc7"
 }
 
-# Host B (2026-12-17: AMD EPYC, NumPy 2.4.6 dispatch X86_V3, no AVX-512): the entries where the
-# reference code (96445f9's agent/control, eso_lag_ungated absent) gives other bits there than on
-# the hosts REFERENCE came from; the current code reproduces them exactly on that host.
-HOST_B_CHANGES: dict[str, str] = {
-    "ddsmc0 m=7 bad": "649464a649bc552f",
-    "ddsmc0 m=7 good": "fee9052aa1731a34",
-    "ddsmc1 m=1 good": "5226b6671dca150e",
-    "ddsmc1 m=7 bad": "26909e6ce23a7738",
-    "ddsmc1 m=7 good": "93b25b5681ff2d0d",
-    "ddsmc10 m=1 good": "d860dc0aa3e7e52c",
-    "ddsmc11 m=1 bad": "f30dfa7432b9a6fd",
-    "ddsmc11 m=1 good": "5c898edf37b8d856",
-    "ddsmc11 m=7 bad": "8e939fcd7be7d0fa",
-    "ddsmc11 m=7 good": "641c22207197e75e",
-    "ddsmc12 m=7 bad": "fc46c2a35f0a0c2d",
-    "ddsmc12 m=7 good": "dfb44e964ee9acbf",
-    "ddsmc13 m=7 bad": "347342154f640bb6",
-    "ddsmc13 m=7 good": "ec4c37ab58210f6c",
-    "ddsmc14 m=7 bad": "7e74efa0aed1961d",
-    "ddsmc14 m=7 good": "e4891c2328675287",
-    "ddsmc16 m=1 bad": "85c6870a39b5cb7a",
-    "ddsmc16 m=1 good": "6ce9a338e41ef976",
-    "ddsmc17 m=7 bad": "57cd3f03d9699097",
-    "ddsmc17 m=7 good": "fde9952bcd9acb61",
-    "ddsmc18 m=7 bad": "679142ff8c3c4b4e",
-    "ddsmc18 m=7 good": "d83f93242a9a8419",
-    "ddsmc19 m=7 bad": "c5f79691c50c8fdc",
-    "ddsmc19 m=7 good": "2c58e82adf200129",
-    "ddsmc2 m=7 bad": "071a675e5ba44f6f",
-    "ddsmc2 m=7 good": "0cd9dedc272f2b00",
-    "ddsmc20 m=7 bad": "a48216733f15387d",
-    "ddsmc20 m=7 good": "bc09adc73de9c328",
-    "ddsmc21 m=1 good": "22d4a8a5e655d18b",
-    "ddsmc21 m=7 bad": "49677fffba29c3d2",
-    "ddsmc21 m=7 good": "de675a9c0cb3b9b7",
-    "ddsmc3 m=1 bad": "8c2da5796fe61ad7",
-    "ddsmc3 m=1 good": "48ebdde1d6bdf860",
-    "ddsmc3 m=7 bad": "ce4f91dfaa88868b",
-    "ddsmc3 m=7 good": "7b12f190391e3556",
-    "ddsmc4 m=7 bad": "a41824ff3662602f",
-    "ddsmc4 m=7 good": "875be5a9f43cc0ae",
-    "ddsmc5 m=7 bad": "3a0e1b2cf49ccc6d",
-    "ddsmc5 m=7 good": "4a1735c58e7ba83a",
-    "ddsmc6 m=1 bad": "767bddeb35f67942",
-    "ddsmc6 m=1 good": "002ccc4170418ac1",
-    "ddsmc7 m=7 bad": "f89550bc8f47fdb2",
-    "ddsmc7 m=7 good": "d500670b05838cbc",
-    "ddsmc8 m=1 good": "79e3bd1524e8ed39",
-    "ddsmc8 m=7 bad": "49628f327c2db6c2",
-    "ddsmc8 m=7 good": "d240221e28385b44"
-}
-REFERENCE_SETS: list[dict[str, str]] = [REFERENCE, {**REFERENCE, **HOST_B_CHANGES}]
+"""Produced by the code before SwarmErrors (commit 96445f9's agent/control): every host kind seen."""
+
+LAW_REFERENCE: list[dict[str, str]] = [
+    {  # host B (AMD EPYC, NumPy 2.4 dispatch X86_V3, no AVX-512): made by 41b2c87's agent/control
+        # (variant 3 there spelled with switching: False, which λ_sp = 0 now means: u_sw = +0.0, not ±0.0)
+        "ddsmc0 m=1 good": "a1fd618d419a0c7d",
+        "ddsmc0 m=1 bad": "b2d64d7c3ee40c11",
+        "ddsmc0 m=7 good": "5d9a9a49300718ad",
+        "ddsmc0 m=7 bad": "d2eb53c8e1357b2d",
+        "ddsmc1 m=1 good": "370a1be5ef2cacb3",
+        "ddsmc1 m=1 bad": "d1d096310b635a8e",
+        "ddsmc1 m=7 good": "c457e6c14a635362",
+        "ddsmc1 m=7 bad": "7bc8622759a13010",
+        "ddsmc2 m=1 good": "e1ea9bc72836705d",
+        "ddsmc2 m=1 bad": "5ef24827928dbf75",
+        "ddsmc2 m=7 good": "ce7bdc988df2df2a",
+        "ddsmc2 m=7 bad": "0fb0b011ce35b45b",
+        "ddsmc3 m=1 good": "9898a2154e205a88",
+        "ddsmc3 m=1 bad": "8c801295e2b13b8d",
+        "ddsmc3 m=7 good": "9a32f1f936b4de22",
+        "ddsmc3 m=7 bad": "99945b6f43bf3369",
+        "ddsmc4 m=1 good": "470c10cfed747f32",
+        "ddsmc4 m=1 bad": "3fd301413a6d7d23",
+        "ddsmc4 m=7 good": "a4eabc52f3dd257e",
+        "ddsmc4 m=7 bad": "73c9bbb21686b190",
+        "ddsmc5 m=1 good": "c1574044ad2cbb08",
+        "ddsmc5 m=1 bad": "d845f43a91d849ce",
+        "ddsmc5 m=7 good": "ef1912d4f1d6ff0d",
+        "ddsmc5 m=7 bad": "17927fde338cd123",
+        "ddsmc6 m=1 good": "3f59a79f428a119b",
+        "ddsmc6 m=1 bad": "06fb02b68a4acd8e",
+        "ddsmc6 m=7 good": "afb470a9efbbc97c",
+        "ddsmc6 m=7 bad": "a5a49fa5d0012254",
+        "ddsmc7 m=1 good": "5b36f62120dea106",
+        "ddsmc7 m=1 bad": "bb5314b9c2e5fd0a",
+        "ddsmc7 m=7 good": "df320e7a3c036929",
+        "ddsmc7 m=7 bad": "eabc3d883390255c",
+        "ddsmc8 m=1 good": "d58f431286c54bd3",
+        "ddsmc8 m=1 bad": "0775911afa1d6fee",
+        "ddsmc8 m=7 good": "7f989566e89b11fb",
+        "ddsmc8 m=7 bad": "6d06630df2e2b791",
+        "ddsmc9 m=1 good": "83a63393a7648565",
+        "ddsmc9 m=1 bad": "4e15d6409a3cd16e",
+        "ddsmc9 m=7 good": "062f65525e3dc2b7",
+        "ddsmc9 m=7 bad": "738b3f9e82898b39",
+        "ddsmc10 m=1 good": "6fb40930eb68c2a4",
+        "ddsmc10 m=1 bad": "9a22664035f4556d",
+        "ddsmc10 m=7 good": "a30862dbaacf2f81",
+        "ddsmc10 m=7 bad": "dc002465ab1131f3",
+        "ddsmc11 m=1 good": "2b943b96d9476574",
+        "ddsmc11 m=1 bad": "9e7c3a6d4fd42749",
+        "ddsmc11 m=7 good": "4807b0b2fed741a1",
+        "ddsmc11 m=7 bad": "f8a0bc6f33bc7f70",
+        "ddsmc12 m=1 good": "2ca1bd264e523c2f",
+        "ddsmc12 m=1 bad": "4e41e43c886b025e",
+        "ddsmc12 m=7 good": "d47d820993148ab2",
+        "ddsmc12 m=7 bad": "68d4d7d94b47c5a6",
+        "ddsmc13 m=1 good": "a9b8507d2e93b5e6",
+        "ddsmc13 m=1 bad": "6b66e114201f12a7",
+        "ddsmc13 m=7 good": "1878fbf2b25db17c",
+        "ddsmc13 m=7 bad": "d1cd5d244ae937f9",
+        "ddsmc14 m=1 good": "859e411e3a6e537f",
+        "ddsmc14 m=1 bad": "3527c7a11e0b4753",
+        "ddsmc14 m=7 good": "7d708c74ee900c99",
+        "ddsmc14 m=7 bad": "5982d263c4b71e52",
+        "ddsmc15 m=1 good": "8b7a4ed1dc5b77e7",
+        "ddsmc15 m=1 bad": "9685cd450d20e5e4",
+        "ddsmc15 m=7 good": "47175ce03a66369d",
+        "ddsmc15 m=7 bad": "af79d2243204178f",
+        "baseline0 m=1 good": "61c3f605abad23f4",
+        "baseline0 m=1 bad": "d2adcb159ae7d6c4",
+        "baseline0 m=7 good": "63fbfd7c1e6358d9",
+        "baseline0 m=7 bad": "6f45d151af752d23",
+        "baseline1 m=1 good": "e122523ce10424f9",
+        "baseline1 m=1 bad": "856c512af232af76",
+        "baseline1 m=7 good": "82de340c266323a5",
+        "baseline1 m=7 bad": "b8b1ace64b5b5cd9",
+        "baseline2 m=1 good": "1297563f6bdbbead",
+        "baseline2 m=1 bad": "fd8731a700122cbc",
+        "baseline2 m=7 good": "b622066dda7124b2",
+        "baseline2 m=7 bad": "994450dedf36e744",
+        "baseline3 m=1 good": "b526b724d4d4d793",
+        "baseline3 m=1 bad": "26764028845c6a2d",
+        "baseline3 m=7 good": "e4fec3cd07c7660e",
+        "baseline3 m=7 bad": "986f67725fdbd224",
+        "mfac0 m=1 good": "67fb471917b58de1",
+        "mfac0 m=1 bad": "a55f6fc4217a84de",
+        "mfac0 m=7 good": "dc5aa379bf8c8d2b",
+        "mfac0 m=7 bad": "e96daf4362ab5df3",
+        "mfac1 m=1 good": "fb5b5833dbdc5e9c",
+        "mfac1 m=1 bad": "914671e79e1cd5a5",
+        "mfac1 m=7 good": "26fd0509697b6515",
+        "mfac1 m=7 bad": "6fc01be54df2c9cd",
+    },
+]
+"""One set per host kind, produced by the code named in each comment."""
 
 
-def test_laws_errors_and_trajectory_are_bit_identical_to_the_reference() -> None:
-    got = digests()
-    assert set(got) == set(REFERENCE)
-    # Every digest from one host's set: all of them are computed on the same host.
-    bad = min((sorted(k for k in ref if got[k] != ref[k]) for ref in REFERENCE_SETS), key=len)
+def test_errors_and_trajectory_are_bit_identical_to_the_reference() -> None:
+    got = errors_digests()
+    assert set(got) == set(ERRORS_REFERENCE)
+    bad = sorted(k for k in ERRORS_REFERENCE if got[k] != ERRORS_REFERENCE[k])
     assert not bad, f"changed bits in {bad}"
+
+
+def test_laws_are_bit_identical_to_the_reference() -> None:
+    got = law_digests()
+    for ref in LAW_REFERENCE:
+        assert set(got) == set(ref), "the variant lists changed: regenerate (see the module docstring)"
+    # Every digest from one host's set: all of them are computed on the same host.
+    bad = min((sorted(k for k in ref if got[k] != ref[k]) for ref in LAW_REFERENCE), key=len)
+    assert not bad, f"changed bits in {bad}"
+
+
+if __name__ == "__main__":
+    print(json.dumps(law_digests(), indent=4))

@@ -4,66 +4,40 @@ import pytest
 from agent.control.observer import ExtendedStateObserver, ObserverGains
 from agent.control.sliding import IntegralSlidingSurface, SlidingGains, sig
 
-ALL = np.ones((1, 1), dtype=bool)
-
-
-def test_eso_eq20_by_hand() -> None:
-    obs = ExtendedStateObserver(ObserverGains(h_p=0.5, h_q=0.25), 1, np.full(6, 1.15), 0.02)
-    y = np.full((1, 6), 2.0)
-    u = np.ones((1, 6))
-    phi = np.ones((1, 6))
-    d = obs.update(y, u, phi, ALL)
-    # innovation = y - Φ̂u - d̂ = 1 -> d̂ = H·1
-    assert np.allclose(d, [[0.5] * 3 + [0.25] * 3])
-
-
-def test_eso_as_printed_includes_delta() -> None:
-    obs = ExtendedStateObserver(ObserverGains(h_p=1.0, h_q=1.0, include_delta=True), 1, np.full(6, 1.15), 0.02)
-    d = obs.update(np.full((1, 6), 1.0), np.ones((1, 6)), np.ones((1, 6)), ALL)
-    # with (Φ̂ + δ)u the observer learns -δ·u: it cancels the δ the paper added
-    assert np.allclose(d, -1.15)
+ALL = np.ones((1, 6), dtype=bool)
 
 
 def test_eso_limit_and_mask() -> None:
-    obs = ExtendedStateObserver(ObserverGains(h_p=1.0, h_q=1.0, limit=0.3), 2, np.zeros(6), 0.02)
-    d = obs.update(np.full((2, 6), 5.0), np.zeros((2, 6)), np.ones((2, 6)), np.array([[True], [False]]))
+    obs = ExtendedStateObserver(ObserverGains(h_p=1.0, h_q=1.0, limit=0.3), 2, 0.02)
+    learn = np.array([[True] * 6, [False] * 6])
+    d = obs.update(np.full((2, 6), 5.0), np.zeros((2, 6)), np.ones((2, 6)), learn, None)
     assert np.allclose(d[0], 0.3) and np.allclose(d[1], 0.0)
 
 
+def test_a_row_with_zero_gain_does_not_observe() -> None:
+    obs = ExtendedStateObserver(ObserverGains(h_p=0.5, h_q=0.0), 1, 0.02)
+    for _ in range(3):
+        d = obs.update(np.full((1, 6), 2.0), np.ones((1, 6)), np.ones((1, 6)), None, None)
+    assert np.all(d[0, :3] > 0) and not d[0, 3:].any() and not obs.w[0, 3:].any()
+    off = ExtendedStateObserver(ObserverGains(h_p=0.0, h_q=0.0, lag_s=0.1), 1, 0.02)
+    off.update(np.full((1, 6), 2.0), np.ones((1, 6)), np.ones((1, 6)), None, None)
+    assert not off.d_hat.any() and not off.u_lag.any() and not off.w.any()
+
+
 def test_eso_rejects_a_constant_disturbance() -> None:
-    obs = ExtendedStateObserver(ObserverGains(h_p=0.2, h_q=0.2), 1, np.zeros(6), 0.02)
+    obs = ExtendedStateObserver(ObserverGains(h_p=0.2, h_q=0.2), 1, 0.02)
     for _ in range(200):
-        obs.update(np.full((1, 6), 0.7) + 1.0, np.ones((1, 6)), np.ones((1, 6)), ALL)
+        obs.update(np.full((1, 6), 0.7) + 1.0, np.ones((1, 6)), np.ones((1, 6)), ALL, ALL)
     assert np.allclose(obs.d_hat, 0.7, atol=1e-6)
 
 
 def test_eso_order2_by_hand() -> None:
     # h = 0.5: β1 = 2h - h² = 0.75, β2 = h² = 0.25. Innovation 1 on the first step:
     # w = 0.25·0 + 1 = 1, d̂ = 0.25; second step innovation 1 - 0.25 = 0.75: w = 0.25 + 0.75 = 1, d̂ = 0.5.
-    obs = ExtendedStateObserver(ObserverGains(h_p=0.5, h_q=0.5, order=2), 1, np.zeros(6), 0.02)
+    obs = ExtendedStateObserver(ObserverGains(h_p=0.5, h_q=0.5), 1, 0.02)
     y, u, phi = np.full((1, 6), 2.0), np.ones((1, 6)), np.ones((1, 6))
-    assert np.allclose(obs.update(y, u, phi, ALL), 0.25)
-    assert np.allclose(obs.update(y, u, phi, ALL), 0.5)
-
-
-def test_eso_order2_rejects_a_constant_disturbance_and_filters_noise() -> None:
-    rng = np.random.default_rng(0)
-    noise = rng.normal(size=(400, 1, 6)) * 0.5
-    out = {}
-    for order in (1, 2):
-        obs = ExtendedStateObserver(ObserverGains(h_p=0.2, h_q=0.2, order=order), 1, np.zeros(6), 0.02)
-        trace = []
-        for k in range(400):
-            # A position-difference measurement: white position noise differenced (the real case).
-            obs.update(1.7 + noise[k] - (noise[k - 1] if k else 0.0), np.ones((1, 6)), np.ones((1, 6)), ALL)
-            trace.append(obs.d_hat.copy())
-        out[order] = np.array(trace)[200:]
-    for order in (1, 2):
-        assert np.allclose(out[order].mean(), 0.7, atol=0.02)
-    # The second-order observer passes far less of the differenced noise into d̂.
-    assert out[2].std() < 0.5 * out[1].std()
-    with pytest.raises(ValueError):
-        ExtendedStateObserver(ObserverGains(order=3), 1, np.zeros(6), 0.02)
+    assert np.allclose(obs.update(y, u, phi, ALL, ALL), 0.25)
+    assert np.allclose(obs.update(y, u, phi, ALL, ALL), 0.5)
 
 
 def test_sig() -> None:
@@ -94,27 +68,22 @@ def test_switching_boundary_layer_and_freeze() -> None:
 
 
 def test_eso_lag_state_advances_while_learning_is_gated() -> None:
-    """lag_mask (DDSMC's eso_lag_ungated): gated samples advance u_lag, not d̂ or w. By hand:
+    """`advance` (A16): gated samples advance u_lag, not d̂ or w. By hand:
     α = Ts / (lag + Ts) = 0.02 / 0.2 = 0.1; u = 1 -> u_lag 0.1, 0.19 over two gated samples, 0.271 on
     the third (learning) one; ν = 0.5 - 0.271 = 0.229, h = 0.5: β1 = 0.75, β2 = 0.25 -> w = 0.229,
-    d̂ = 0.25 · 0.229. Frozen with the mask (the default), u_lag is 0.1 on the third sample: ν = 0.4."""
+    d̂ = 0.25 · 0.229. Frozen with the learning mask (before A16), u_lag is 0.1 on the third sample: ν = 0.4."""
     u, phi, y = np.ones((1, 6)), np.ones((1, 6)), np.full((1, 6), 0.5)
-    off = np.zeros((1, 1), dtype=bool)
-    gains = ObserverGains(h_p=0.5, h_q=0.5, lag_s=0.18, order=2)
-    ungated = ExtendedStateObserver(gains, 1, np.zeros(6), 0.02)
-    frozen = ExtendedStateObserver(gains, 1, np.zeros(6), 0.02)
+    off = np.zeros((1, 6), dtype=bool)
+    gains = ObserverGains(h_p=0.5, h_q=0.5, lag_s=0.18)
+    ungated = ExtendedStateObserver(gains, 1, 0.02)
+    frozen = ExtendedStateObserver(gains, 1, 0.02)
     for expect in (0.1, 0.19):
-        ungated.update(y, u, phi, off, lag_mask=ALL)
-        frozen.update(y, u, phi, off)
+        ungated.update(y, u, phi, off, None)
+        frozen.update(y, u, phi, off, off)
         assert np.allclose(ungated.u_lag, expect) and np.allclose(frozen.u_lag, 0.0)
         assert not ungated.d_hat.any() and not ungated.w.any()
-    ungated.update(y, u, phi, ALL, lag_mask=ALL)
-    frozen.update(y, u, phi, ALL)
+    ungated.update(y, u, phi, None, None)
+    frozen.update(y, u, phi, None, None)
     assert np.allclose(ungated.u_lag, 0.271) and np.allclose(ungated.w, 0.229)
     assert np.allclose(ungated.d_hat, 0.25 * 0.229)
     assert np.allclose(frozen.u_lag, 0.1) and np.allclose(frozen.d_hat, 0.25 * 0.4)
-    # update_fast with lag_all: the same numbers as update with lag_mask = every drone
-    fast = ExtendedStateObserver(gains, 1, np.zeros(6), 0.02)
-    for mask in (off, off, ALL):
-        fast.update_fast(y, u, phi, np.broadcast_to(mask, (1, 6)).copy(), lag_all=True)
-    assert np.array_equal(fast.u_lag, ungated.u_lag) and np.array_equal(fast.d_hat, ungated.d_hat)

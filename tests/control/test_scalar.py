@@ -1,4 +1,4 @@
-"""The scalar per-drone law equals the vectorised law, for every option the law has."""
+"""The per-drone reference law equals the vectorised law, for every variant in law_variants.py."""
 
 import numpy as np
 import pytest
@@ -8,22 +8,8 @@ from hypothesis import strategies as st
 from agent.control.ddsmc import DDSMC, DDSMCGains
 from agent.control.law import CommandLimits, LawInputs
 from agent.control.scalar import ScalarDDSMC
+from tests.control.law_variants import DDSMC_VARIANTS, variant_id
 
-VARIANTS = [
-    {},
-    {"adapt": False}, {"eso": False}, {"switching": False},
-    {"eso_lag_s": 0.0}, {"eso_include_delta": True}, {"delta_in_equivalent": True},
-    {"phi_bounds": None, "dead_zone": 0.0, "filter_time_s": 0.0},
-    {"learn_gate_m": None}, {"gate_estimator": False}, {"eso_freeze_saturated": False},
-    {"adapt_velocity_row": True, "h_q": 0.05}, {"model_input": "row"},
-    {"lam": 12.0, "lam_filter_s": 0.0}, {"lam": 5.0},
-    {"k2p": 0.0, "k2q": 0.0}, {"b1p": 0.5, "b2p": 0.3, "b1q": 0.1, "b2q": 0.2, "lambda_sq": 0.2},
-    {"estimator": "mfac"},
-    {"eso_order": 2}, {"eso_order": 2, "h_q": 0.1, "eso_lag_s": 0.0},
-    {"k1p": 2.5, "k1q": 1.5, "h_p": 2e-4, "eta": 0.5},
-    {"eso_lag_ungated": True}, {"eso_lag_ungated": True, "learn_gate_m": 0.2},
-    {"eso_lag_ungated": not DDSMCGains().eso_lag_ungated},
-]
 DT = 0.02
 LIM = CommandLimits(max_speed_mps=5.0, max_vertical_speed_mps=2.0)
 
@@ -61,14 +47,14 @@ def trajectory(rng: np.random.Generator, n: int, nan_at: int | None = None) -> l
     return seq
 
 
-@pytest.mark.parametrize("variant", VARIANTS, ids=lambda v: ",".join(f"{k}={v[k]}" for k in v) or "defaults")
+@pytest.mark.parametrize("variant", DDSMC_VARIANTS, ids=variant_id)
 def test_scalar_equals_vectorised(variant: dict) -> None:
     rng = np.random.default_rng(5)
     run_both(DDSMCGains.from_mapping(variant), trajectory(rng, 200, nan_at=120))
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.sampled_from(VARIANTS), st.integers(0, 2**31 - 1),
+@given(st.sampled_from(DDSMC_VARIANTS), st.integers(0, 2**31 - 1),
        st.lists(st.floats(-50, 50, allow_nan=False), min_size=15, max_size=15))
 def test_scalar_equals_vectorised_on_arbitrary_inputs(variant: dict, seed: int, raw: list[float]) -> None:
     rng = np.random.default_rng(seed)

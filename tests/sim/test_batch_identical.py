@@ -8,10 +8,12 @@ returns; the reference digests below were produced by the code before the speed-
 Two kinds of case:
 * `STUB_DIGESTS` fly a fixed, local consensus law (monkeypatched in for make_law), so they pin the
   plant, wind, noise and loop bookkeeping of sitl/ alone, whatever happens in agent/control.
-* `LAW_DIGESTS` fly the real ddsmc / baseline / mfac laws. They also depend on agent/control and
-  agent/scenario; when those files change (recorded as `LAW_SOURCES_SHA`), these cases skip
-  rather than fail. Regenerate them from a known-good sitl/ (never from the code under test),
-  e.g. the one before the speed-up, next to the current agent/:
+* `LAW_DIGESTS` fly the real ddsmc / baseline / mfac laws with their default gains, so they also
+  pin agent/control and agent/scenario: a change there that moves the laws' numbers fails here.
+  A change meant to move them (a new default, a re-specified law) regenerates these digests in
+  the same commit and says why; a behaviour-preserving change must pass unchanged. Regenerate
+  from a known-good sitl/ (never from the code under test), e.g. the one before the speed-up,
+  next to the current agent/:
       mkdir -p /tmp/ref && git archive 7f87404 sitl | tar -x -C /tmp/ref && ln -sfn $PWD/agent /tmp/ref/agent
       PYTHONPATH=/tmp/ref .venv/bin/python tests/sim/test_batch_identical.py
 
@@ -30,7 +32,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -40,8 +41,6 @@ import sitl.batch
 from agent.control.law import CommandLimits, LawInputs, LawOutput
 from agent.scenario import Scenario, parse_scenario
 from sitl.batch import BatchResult, simulate
-
-ROOT = Path(__file__).resolve().parents[2]
 
 _DRONES = [
     {"id": 1, "offset_m": [0.0, -2.0, 0.0], "start_m": [2.2, -4.4, 0.6], "sees_leader": True},
@@ -150,20 +149,11 @@ def _run(case: str, kind: str, record: bool) -> str:
     return _digest(simulate(sc, kind, record=record))
 
 
-def _law_sources_sha() -> str:
-    """What the real-law digests also depend on, outside sitl/."""
-    h = hashlib.sha256()
-    for p in [*sorted((ROOT / "agent/control").glob("*.py")), ROOT / "agent/scenario.py"]:
-        h.update(p.name.encode())
-        h.update(p.read_bytes())
-    return h.hexdigest()[:16]
-
-
 CASES = [(c, r) for c in ("gusty", "changes", "hover") for r in (True, False)]
 LAW_CASES = [(c, k) for c in ("gusty", "changes", "hover") for k in ("ddsmc", "baseline", "mfac")]
 
-# Produced by sitl/ as of commit 7f87404, before the speed-up (the law digests with the
-# agent/control and agent/scenario sources whose hash is LAW_SOURCES_SHA), one set per host kind.
+# Produced by sitl/ as of commit 7f87404, before the speed-up, one set per host kind (the law
+# digests with the agent/control and agent/scenario of the commit that last changed them).
 STUB_DIGESTS: list[dict[str, str]] = [
     {  # A: the hosts of 2026-12-14..16 (CI passed on them)
         "gusty/record=True": "6159ffa25bb23bbb7df8cbf0",
@@ -182,7 +172,6 @@ STUB_DIGESTS: list[dict[str, str]] = [
         "hover/record=False": "c08b76dbde0d823d44d6ab70",
     },
 ]
-LAW_SOURCES_SHA = "4f565cbbb77df110"
 LAW_DIGESTS: list[dict[str, str]] = [
     {  # A
         "gusty/ddsmc": "b085ea823ee537cfdbd8b0ac",
@@ -233,8 +222,6 @@ def test_stub_law_flight_is_bit_identical(case: str, record: bool, monkeypatch: 
 
 @pytest.mark.parametrize(("case", "kind"), LAW_CASES)
 def test_real_law_flight_is_bit_identical(case: str, kind: str) -> None:
-    if _law_sources_sha() != LAW_SOURCES_SHA:
-        pytest.skip("agent/control or agent/scenario changed since the digests were recorded; regenerate them")
     key = f"{case}/{kind}"
     got = _run(case, kind, record=True)
     assert _known(got, key, LAW_DIGESTS), f"{key}: {got} is in no reference set ({_host()})"
@@ -250,7 +237,6 @@ def _generate() -> None:
     law = {f"{c}/{k}": _run(c, k, True) for c, k in LAW_CASES}
     print(f"# a new reference set for this host ({_host()}): append each to its list")
     print("STUB_DIGESTS += " + json.dumps(stub, indent=4))
-    print(f'LAW_SOURCES_SHA = "{_law_sources_sha()}"')
     print("LAW_DIGESTS += " + json.dumps(law, indent=4))
 
 

@@ -47,7 +47,7 @@ def test_the_eso_rejects_a_drag_offset_the_inner_loop_does_not() -> None:
     data = dict(SMALL, duration_s=30, plant={"velocity_integral_gain": 0.0, "drag_per_s": 0.9})
     sc = parse_scenario(data)
     with_eso = simulate(sc, "ddsmc").metrics["steady_error_m"]
-    without = simulate(sc, "ddsmc", gains={"eso": False}).metrics["steady_error_m"]
+    without = simulate(sc, "ddsmc", gains={"h_p": 0.0}).metrics["steady_error_m"]
     assert with_eso < 0.6 * without
 
 

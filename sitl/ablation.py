@@ -1,0 +1,160 @@
+"""Research variants of the DDSMC law: the paper's literal forms and the ablations behind its readings.
+
+The flying law (agent/control/ddsmc.py, scalar.py) has one form; each reading docs/controller.md
+decided (A5-A16) is measured against the alternative it rejected, and those alternatives live here,
+not among the law's gains, so none of them ships as a flight option. They reach into the law only
+through its public seams: the `estimator` and `observer` arguments and the `learning_masks`,
+`model_input` and `equivalent_denominator` methods.
+
+`REPORT_ABLATIONS` is the list the paper suite's ablation table flies (sitl/experiment.py, §5), and
+`Ablation.factory()` the law builder `sitl.batch.simulate(law_factory=...)` takes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from agent.control.ddsmc import DDSMC, DDSMCGains
+from agent.control.estimator import PseudoJacobianEstimator
+from agent.control.factory import LawFactory, make_law
+from agent.control.law import BoolArray, CommandLimits, FloatArray, FormationLaw
+from agent.control.observer import ExtendedStateObserver, ObserverGains
+
+INF = float("inf")
+
+
+class PrintedObserver(ExtendedStateObserver):
+    """Eq. 20 as printed, in either or both of its literal forms:
+
+    * `order = 1`: d̂(k) = d̂(k-1) + H (y(k) - ŷ(k)), a first-order filter of the innovation
+      (the flying observer is the second-order ESO, A15);
+    * `delta = True`: the predictor ŷ = (Φ̂ + δ) u + d̂ (the flying one predicts with Φ̂ u, A6).
+    """
+
+    def __init__(self, gains: ObserverGains, m: int, dt: float, order: int, delta: float) -> None:
+        if order not in (1, 2):
+            raise ValueError("observer order must be 1 or 2")
+        super().__init__(gains, m, dt)
+        self.order = order
+        self._delta_full = np.full((m, 6), delta)
+
+    def update(self, y_norm: FloatArray, u_prev: FloatArray, phi_prev: FloatArray, learn: BoolArray | None,
+               advance: BoolArray | None) -> FloatArray:
+        if not self.enabled:
+            return self.d_hat
+        u = self.lagged_input(u_prev, advance)
+        y_pred = (phi_prev + self._delta_full) * u + self.d_hat
+        lim = self.gains.limit
+        if self.order == 2:
+            w = self._omb1_full * self.w + (y_norm - y_pred)
+            d_new = np.minimum(np.maximum(self.d_hat + self._beta2_full * w, -lim), lim)
+            self.w = w if learn is None else np.where(learn, w, self.w)
+        else:
+            d_new = np.minimum(np.maximum(self.d_hat + self.H * (y_norm - y_pred), -lim), lim)
+        self.d_hat = d_new if learn is None else np.where(learn, d_new, self.d_hat)
+        return self.d_hat
+
+
+@dataclass(frozen=True)
+class Form:
+    """What a variant changes in the law's structure (every field's default is the flying law)."""
+
+    observer_order: int = 2
+    """1: Eq. 20 as printed, first order on the increment (A15)."""
+    observer_delta: bool = False
+    """The ESO predicts with (Φ̂ + δ) u, as printed (A6)."""
+    lag_follows_learning: bool = False
+    """The observer's lagged-input state freezes with d̂ outside the gate (before A16)."""
+    delta_in_equivalent: bool = False
+    """(Φ̂ + δ)^-1 in the equivalent control, as printed (A5)."""
+    model_input_row: bool = False
+    """The position row's data-model input is u_p, as printed, not the setpoint sent (A11)."""
+    adapt_velocity_row: bool = False
+    """Eq. 17 on the velocity row too (A10)."""
+    gate_estimator: bool = True
+    """False: Φ̂ learns outside the learning gate and through saturation (only the ESO is gated)."""
+    freeze_saturated: bool = True
+    """False: no freeze after a saturated command."""
+
+
+class AblatedDDSMC(DDSMC):
+    """The vectorised law with a `Form`: its components and seams replaced where the form says."""
+
+    def __init__(self, gains: DDSMCGains, m: int, dt: float, limits: CommandLimits | None, form: Form) -> None:
+        self.form = form
+        estimator = None
+        if form.adapt_velocity_row:
+            estimator = PseudoJacobianEstimator(replace(gains.estimator_gains(), rows=(True, True)), m, dt)
+        observer = None
+        if form.observer_order != 2 or form.observer_delta:
+            observer = PrintedObserver(gains.observer_gains(), m, dt, form.observer_order,
+                                       gains.delta if form.observer_delta else 0.0)
+        super().__init__(gains, m, dt, limits, estimator=estimator, observer=observer)
+
+    def learning_masks(self, hist: BoolArray | None, gate: BoolArray | None, saturated_prev: BoolArray | None
+                       ) -> tuple[BoolArray | None, BoolArray | None, BoolArray | None]:
+        f = self.form
+        learn = hist
+        extras = (gate, None if (saturated_prev is None or not f.freeze_saturated) else ~saturated_prev)
+        for extra in extras:
+            if extra is not None:
+                learn = extra if learn is None else learn & extra
+        return (learn if f.gate_estimator else hist), learn, (learn if f.lag_follows_learning else hist)
+
+    def model_input(self, command: FloatArray, u: FloatArray) -> FloatArray:
+        return u if self.form.model_input_row else super().model_input(command, u)
+
+    def equivalent_denominator(self, phi0: FloatArray, phi: FloatArray) -> FloatArray:
+        if self.form.delta_in_equivalent:
+            den: FloatArray = phi0 * (phi + self.gains.delta)
+            return den
+        return super().equivalent_denominator(phi0, phi)
+
+
+@dataclass(frozen=True)
+class Ablation:
+    """One row of the ablation table: a law (`kind`), gain overrides and a structural form."""
+
+    label: str
+    kind: str = "ddsmc"
+    gains: Mapping[str, Any] = field(default_factory=dict)
+    form: Form | None = None
+
+    def factory(self) -> LawFactory:
+        """A builder with make_law's signature: the scenario's gains, then this row's on top."""
+
+        def build(kind: str, gains: dict[str, Any] | None, m: int, dt: float,
+                  limits: CommandLimits | None = None) -> FormationLaw:
+            merged = {**(gains or {}), **self.gains}
+            if self.form is None:
+                return make_law(self.kind, merged, m, dt, limits)
+            if self.kind != "ddsmc":
+                raise ValueError(f"{self.label}: a form applies to the ddsmc law, not {self.kind}")
+            return AblatedDDSMC(DDSMCGains.from_mapping(merged), m, dt, limits, self.form)
+
+        return build
+
+
+REPORT_ABLATIONS: list[Ablation] = [
+    Ablation("DDSMC (all parts)"),
+    Ablation("without PJM adaptation (Φ̂ frozen, η = 0)", gains={"eta": 0.0}),
+    Ablation("without ESO (h = 0)", gains={"h_p": 0.0, "h_q": 0.0}),
+    Ablation("without switching term (λ_s = 0)", gains={"lambda_sp": 0.0, "lambda_sq": 0.0}),
+    Ablation("ESO as printed: first-order on the increment (Eq. 20, A15)", form=Form(observer_order=1)),
+    Ablation("ESO as printed: one-step predictor (no lag, A7)", gains={"eso_lag_s": 0.0}),
+    Ablation("ESO as printed: predictor with (Φ̂+δ)u (A6)", form=Form(observer_delta=True)),
+    Ablation("ESO lag state frozen with d̂ outside the gate (before A16)", form=Form(lag_follows_learning=True)),
+    Ablation("Eq. 17 as printed: no bounds, no dead zone, no filter (A9)",
+             gains={"phi_bounds": (-INF, INF), "dead_zone": 0.0, "filter_time_s": 0.0}),
+    Ablation("Eq. 17 on the velocity row too (A10)", form=Form(adapt_velocity_row=True)),
+    Ablation("data-model input u_p as printed (A11)", form=Form(model_input_row=True)),
+    Ablation("Φ̂ learns outside the gate and through saturation", form=Form(gate_estimator=False)),
+    Ablation("no freeze after a saturated command", form=Form(freeze_saturated=False)),
+    Ablation("(Φ̂+δ)⁻¹ in the equivalent control, as printed (A5)", form=Form(delta_in_equivalent=True)),
+    Ablation("standard MFAC estimator", kind="mfac"),
+    Ablation("baseline (consensus PD)", kind="baseline"),
+]
