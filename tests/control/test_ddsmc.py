@@ -1,3 +1,5 @@
+import itertools
+
 import numpy as np
 import pytest
 
@@ -28,11 +30,57 @@ def test_first_step_equivalent_control_by_hand() -> None:
     assert out.valid[0]
 
 
-def test_printed_gains_read_per_step_diverge() -> None:
-    """e(k+1) = (1 - K1) e(k): K1 = 2.5 per step (the paper as printed) cannot contract."""
-    k1 = 2.5
-    assert abs(1 - k1) > 1
-    assert abs(1 - k1 * DT) < 1  # read as a rate it does
+# Only the position row's proportional term: Φ̂ frozen at Φ0, no observer, finite-time, switching
+# or velocity-row terms, unlimited speed.
+POSITION_ROW_ONLY = dict(k1q=0.0, k2p=0.0, k2q=0.0, eta=0.0, h_p=0.0, lam=0.0, lambda_sp=0.0)
+
+
+def _fly_exact_data_model(k1p: float, steps: int) -> list[float]:
+    """One drone that sees only a resting leader, on a plant where the paper's data model is exact:
+    p(k+1) = p(k) + Ts·v(k), so y_p = Ts·l̄·u and Φ_p = Ts·l̄. Returns |e_p| per step."""
+    law = DDSMC(DDSMCGains(k1p=k1p, **POSITION_ROW_ONLY), 1, DT, CommandLimits(1e9, 1e9))
+    p, errors = 1.0, []
+    for _ in range(steps):
+        errors.append(abs(p))
+        v = law.step(inputs([p, 0, 0], [0, 0, 0], [0, 0, 0])).command[0, 0]
+        p += DT * v
+    return errors
+
+
+def test_position_row_error_dynamics_are_one_minus_k1_per_step() -> None:
+    """Under the equivalent control the position error obeys e(k+1) = (1 - K1p) e(k), K1p = k1p·Ts."""
+    k1p = 10.0
+    e = _fly_exact_data_model(k1p, 30)
+    ratios = [b / a for a, b in itertools.pairwise(e)]
+    assert np.allclose(ratios, 1.0 - k1p * DT, rtol=1e-9)
+
+
+def test_printed_gains_read_per_step_diverge_and_as_rates_converge() -> None:
+    """A2: the paper's k1,p = 2.5 read as a per-step K1 makes |1 - K1| = 1.5: the error grows 1.5x per
+    step. Read as a rate (K1p = 2.5·Ts = 0.05 per step), as the law does, it contracts 0.95x."""
+    per_step = _fly_exact_data_model(2.5 / DT, 20)   # k1p such that K1p = 2.5 per step
+    as_rate = _fly_exact_data_model(2.5, 20)
+    assert per_step[-1] > 1000 * per_step[0]
+    assert as_rate[-1] == pytest.approx(0.95 ** 19 * as_rate[0], rel=1e-9)
+
+
+def test_linearised_law_is_a_consensus_pd_with_feed_forward() -> None:
+    """What the law is: with Φ̂ at Φ0, d̂ = 0, no finite-time or switching term, the command is
+    v = ε/l̄ + (λ/l̄²)Δε_f - (k1p ξ_p + k1q ξ_q)/l̄, a consensus PD with the neighbours' velocity fed
+    forward (ε_f the λ term's low-pass of ε, restarted at ε on the first sample)."""
+    g = DDSMCGains(k2p=0.0, k2q=0.0, eta=0.0, h_p=0.0, lambda_sp=0.0)
+    law = DDSMC(g, 4, DT, CommandLimits(1e9, 1e9))
+    rng = np.random.default_rng(8)
+    deg = np.array([1.0, 2.0, 2.0, 3.0])
+    alpha = DT / (g.lam_filter_s + DT)
+    eps_f = np.zeros((4, 3))
+    for k in range(30):
+        xp, xq, eps = (rng.normal(size=(4, 3)) for _ in range(3))
+        out = law.step(LawInputs(xp, xq, eps, deg, np.zeros((4, 3))))
+        new_f = eps if k == 0 else eps_f + alpha * (eps - eps_f)
+        expect = (eps + g.lam / deg[:, None] * (new_f - eps_f) - g.k1p * xp - g.k1q * xq) / deg[:, None]
+        assert np.allclose(out.command, expect, rtol=1e-9, atol=1e-12), k
+        eps_f = new_f
 
 
 def test_nan_input_gives_zero_command_and_keeps_state() -> None:

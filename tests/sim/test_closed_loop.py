@@ -30,9 +30,20 @@ def test_small_swarm_converges(kind: str) -> None:
     assert m["steady_error_m"] < 0.05
 
 
-def test_mfac_variant_flies_without_crashing() -> None:
-    res = simulate(parse_scenario(SMALL), "mfac")
-    assert np.all(np.isfinite(res.errors))
+def test_standard_mfac_reads_the_formations_motion_as_a_smaller_gain() -> None:
+    """The comparison the paper makes: the standard estimator regresses the raw formation-error
+    increment, which lacks the neighbours' displacement the paper's data model adds to the output,
+    so on a moving formation it sees a drone that moves less than commanded. Its Φ̂ falls well
+    below the nominal (DDSMC's stays near it) and its steady error is larger; it still converges."""
+    sc = parse_scenario(SMALL)
+    res = {k: simulate(sc, k, record=True) for k in ("ddsmc", "mfac")}
+    late = res["mfac"].t > 10.0
+    phi = {k: np.nanmean(r.phi[late][:, :, :3], axis=(0, 2)) for k, r in res.items()}  # per drone
+    assert np.all(phi["mfac"] < 0.7), phi["mfac"]
+    assert np.all(np.abs(phi["ddsmc"] - 1.0) < 0.2), phi["ddsmc"]
+    m = {k: r.metrics for k, r in res.items()}
+    assert not m["mfac"]["diverged"] and m["mfac"]["settle_time_s"] is not None
+    assert m["mfac"]["steady_error_m"] > 2.0 * m["ddsmc"]["steady_error_m"]
 
 
 def test_seeds_are_independent_of_the_batch() -> None:
