@@ -58,6 +58,7 @@ from sitl.geo import DEFAULT_SWARM_ORIGIN
 from sitl.launcher import Launcher, VehicleSpec
 from sitl.metrics import ERROR_TIMES_S, flight_metrics, formation_error
 from sitl.ports import free_port_block
+from sitl.truth import LatestTruth
 from sitl.wind import Gust
 
 log = logging.getLogger("ddsmc.demo")
@@ -117,18 +118,19 @@ class TruthRecorder:
 
     def __post_init__(self) -> None:
         self.ids = self.scenario.ids
-        self._rows = [self.launcher._index[i] for i in self.ids]
+        self.latest = LatestTruth()
+        self.launcher.add_observer(self.latest)
         self.formation = self.scenario.formation()
 
     def sample(self, core: LeaderCore, now: float) -> None:
         if core.t0 is None:
             return
         # The state and the reference at the same instant: the instant the vehicles' state is of
-        # (Launcher.truth_snapshot), not the moment this tick happens to read it.
-        snap = self.launcher.truth_snapshot(self._rows)
-        if snap is None:
+        # (the truth frame's stamp), not the moment this tick happens to read it.
+        frame = self.latest.frame
+        if frame is None or frame.t is None:
             return
-        at, p = snap
+        at, p = frame.t, frame.position[frame.rows(self.ids)]
         t = at - core.t0
         if t < 0.0 or (self.t and t <= self.t[-1]):
             return  # before t = 0, or the same physics step as the last sample (a stalled stub)

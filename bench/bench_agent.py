@@ -34,7 +34,7 @@ sys.path.insert(0, str(ROOT))
 from agent.demo import DEFAULT_SCENARIO, _fly, resize_scenario, with_duration  # noqa: E402
 from agent.runtime.types import CommandKind  # noqa: E402
 from agent.scenario import load_scenario  # noqa: E402
-from sitl.launcher import STREAM_PHASE_MODES  # noqa: E402
+from sitl.link.streams import STREAM_PHASE_MODES  # noqa: E402
 
 TICKS = os.sysconf("SC_CLK_TCK")
 
@@ -54,7 +54,7 @@ def main() -> int:
     ap.add_argument("--out", default=None)
     ap.add_argument("--no-log", action="store_true", help="Agents without their flight log (DDSMC_LOG_DIR unset).")
     ap.add_argument("--stream-phases", choices=STREAM_PHASE_MODES, default="random",
-                    help="the stub vehicles' telemetry phases (sitl/launcher.py stream_phase_offsets); "
+                    help="the stub vehicles' telemetry phases (sitl/link/streams.py stream_phase_offsets); "
                          "not the default: the result is not merged into bench/results.json")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=YAML",
                     help="Agent config field for every agent, e.g. --set phase_lock=false (A/B runs; "

@@ -39,7 +39,7 @@ sys.path.insert(0, str(ROOT))
 import sitl.launcher as launcher_mod  # noqa: E402
 from agent.demo import DEFAULT_SCENARIO, _fly, _metrics, with_duration  # noqa: E402
 from agent.scenario import load_scenario  # noqa: E402
-from sitl.launcher import STREAM_PHASE_MODES  # noqa: E402
+from sitl.link.streams import STREAM_PHASE_MODES  # noqa: E402
 
 PUBLISHED: list[tuple[float, float]] = []                       # (monotonic, sim time of the state)
 STEPPED: list[tuple[int, float, list[Any]]] = []                 # (step, monotonic, setpoint held per vehicle)
@@ -50,9 +50,9 @@ def _instrument() -> None:
     cls = launcher_mod.Launcher
     publish, physics = cls._publish, cls._physics_step
 
-    def _publish(self: Any, t: float) -> None:
-        PUBLISHED.append((time.monotonic(), t))
-        publish(self, t)
+    def _publish(self: Any, step: int) -> None:
+        PUBLISHED.append((time.monotonic(), step * self.dt))
+        publish(self, step)
 
     def _physics_step(self: Any, step: int) -> None:
         held = [None if c.offboard_sp is None else c.offboard_sp.velocity for c in self.cores]
@@ -111,7 +111,7 @@ def main() -> int:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=YAML",
                     help="Agent config field for every agent (A/B runs), e.g. --set phase_lock_lead_s=0.0005")
     ap.add_argument("--stream-phases", choices=STREAM_PHASE_MODES, default="random",
-                    help="the stub vehicles' telemetry phases (sitl/launcher.py stream_phase_offsets)")
+                    help="the stub vehicles' telemetry phases (sitl/link/streams.py stream_phase_offsets)")
     a = ap.parse_args()
     overrides = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in a.set)}
     _instrument()
@@ -127,7 +127,7 @@ def main() -> int:
           f"settle {m.get('settle_time_s') or nan:.2f} s")
     dt = launcher.dt
     # _publish runs every physics step; the position samples an agent asked for are the steps on
-    # its vehicle's grid phase + k / rate (sitl/vehicle.py, sitl/launcher.py stream_phase_offsets).
+    # its vehicle's grid phase + k / rate (sitl/link/streams.py).
     period_s = 1.0 / scn.rate_hz
 
     def on_grid(t: float, phase: float) -> bool:

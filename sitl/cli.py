@@ -17,7 +17,8 @@ from types import FrameType
 
 import numpy as np
 
-from sitl.launcher import DEFAULT_BASE_PORT, STREAM_PHASE_MODES, Launcher, VehicleSpec, line_specs
+from sitl.launcher import DEFAULT_BASE_PORT, Launcher, VehicleSpec, line_specs
+from sitl.link.streams import STREAM_PHASE_MODES
 from sitl.wind import WindParams
 
 log = logging.getLogger("sitl.cli")

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import socket
+from dataclasses import dataclass
 from typing import Any
 
 FAULTS: dict[str, str] = {
@@ -31,7 +32,20 @@ FAULTS: dict[str, str] = {
 """Fault name -> what it does. `kill` (power loss: silent, motors off) is separate: irreversible."""
 
 FAULT_ATTR: dict[str, str] = {name: ("severed" if name == "sever" else name) for name in FAULTS}
-"""Fault name -> attribute of sitl.vehicle.TelemetryFaults."""
+"""Fault name -> attribute of TelemetryFaults."""
+
+
+@dataclass
+class TelemetryFaults:
+    """The fault flags of one vehicle's link, named as in FAULTS (`sever` sets `severed`)."""
+
+    freeze_telemetry: bool = False
+    drop_telemetry: bool = False
+    drop_commands: bool = False
+    drop_setpoints: bool = False
+    nan_position: bool = False
+    severed: bool = False
+    killed: bool = False
 
 
 class ControlClient:

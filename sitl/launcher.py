@@ -14,12 +14,14 @@ of steps, and so the trajectory for a given setpoint sequence, stays determinist
 
 Thread safety: `start()` runs the loop in a background thread. Every public method that
 touches vehicle state hands a closure to the loop thread and waits for it, so tests (and the
-control socket) can inject faults while the vehicles fly.
+control socket, sitl/control.py) can inject faults while the vehicles fly.
+
+Truth: `add_observer(fn)` hands fn a TruthFrame (sitl/truth.py) after every physics advance, on the
+loop thread: the vehicles' true states, modes and setpoints, stamped with the instant they are of.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import queue
@@ -35,47 +37,20 @@ from typing import Any, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
+from sitl.control import ControlServer
 from sitl.faults import FAULT_ATTR, FAULTS
 from sitl.geo import DEFAULT_SWARM_ORIGIN, Geodetic, SwarmFrame
+from sitl.link import PlantView, VehicleLink
+from sitl.link.streams import stream_phase_offsets
 from sitl.plant import PlantParams, PointMassPlant
-from sitl.vehicle import PlantView, VehicleCore, VehicleLink
+from sitl.truth import Observer, Observers, TruthFrame
+from sitl.vehicle import VehicleCore
 from sitl.wind import Gust, WindField, WindParams
 
 log = logging.getLogger("sitl.launcher")
 
 FloatArray = NDArray[np.float64]
 T = TypeVar("T")
-
-STREAM_PHASE_MODES = ("random", "aligned")
-
-
-def stream_phase_offsets(mode: str | Sequence[float], n: int, dt: float, seed: int) -> list[float]:
-    """Each vehicle's telemetry phase: its streams go out at phase + k / rate (sitl/vehicle.py).
-
-    Real autopilots each run on their own clock from their own boot, so their sample instants are
-    unrelated; one physics thread stepping every stub vehicle would otherwise send every sample in
-    the same step. That is the worst case for a swarm: every agent wakes in the same millisecond
-    (on 2 cores they queue, and more setpoints miss the next physics step), and each hears its
-    neighbours' state of the previous period, just after its own tick (docs/architecture.md, "Stack
-    vs batch"). "random" draws a whole number of physics steps in [0, 1 s) per vehicle from the
-    seed (its own stream: the wind and noise draws do not move); "aligned" is 0 for all.
-    An explicit sequence is rounded to whole physics steps (a sample leaves after a step)."""
-    if isinstance(mode, str):
-        if mode == "aligned":
-            return [0.0] * n
-        if mode == "random":
-            steps_per_s = max(1, round(1.0 / dt))
-            rng = np.random.default_rng([0x5E5, 0xF5, seed])
-            return [int(k) * dt for k in rng.integers(steps_per_s, size=n)]
-        raise ValueError(f"stream_phases must be one of {', '.join(STREAM_PHASE_MODES)}, or one offset per "
-                         f"vehicle; got {mode!r}")
-    phases = [float(x) for x in mode]
-    if len(phases) != n:
-        raise ValueError(f"stream_phases: {len(phases)} offsets for {n} vehicles")
-    if not all(math.isfinite(x) and x >= 0 for x in phases):
-        raise ValueError(f"stream_phases must be finite and >= 0, got {phases}")
-    return [round(x / dt) * dt for x in phases]
-
 
 DEFAULT_BASE_PORT = 14540
 DEFAULT_SPACING_M = 3.0
@@ -106,7 +81,6 @@ class LoopStats:
     steps: int = 0
     lag_s: float = 0.0
     overruns: int = 0
-    control_requests: int = 0
 
 
 class Launcher:
@@ -164,8 +138,8 @@ class Launcher:
         self.homes: list[Geodetic] = []
         self._socks: list[socket.socket] = []
         for s in specs:
-            core = VehicleCore(s.sysid, s.params)
             home = self.frame.to_geodetic(s.home_ned)
+            core = VehicleCore(s.sysid, s.params, home_alt_m=home.alt_m)
             sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             sock.bind((host, 0))  # ephemeral: never collides with a real PX4's 14580+i
             sock.setblocking(False)
@@ -175,15 +149,11 @@ class Launcher:
             self.homes.append(home)
             self._socks.append(sock)
         self._index = {s.sysid: i for i, s in enumerate(specs)}
+        self.ids = tuple(s.sysid for s in specs)
         for link, phase in zip(self.links, self.stream_phases, strict=True):
-            link.set_stream_phase(phase, 0.0)
-        self.control_port = control_port
-        self._control: socket.socket | None = None
-        if control_port is not None:
-            self._control = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            self._control.bind(("127.0.0.1", control_port))
-            self._control.setblocking(False)
-            self.control_port = self._control.getsockname()[1]
+            link.streams.set_phase(phase, 0.0)
+        self.control = None if control_port is None else ControlServer(self, control_port)
+        self.control_port = None if self.control is None else self.control.port
         self.stats = LoopStats()
         self.record = record
         self.trace: list[tuple[int, FloatArray, FloatArray, list[int]]] = []
@@ -195,9 +165,7 @@ class Launcher:
         self._thread: threading.Thread | None = None
         self._loop_thread_id: int | None = None
         self._closed = False
-        self._views = [PlantView() for _ in specs]
-        self._seq = 0
-        self._seq_steps = 0
+        self._observers = Observers()
         self._anchor: float | None = None
         """Monotonic time of sim time 0 while the real-time loop runs (moved on a re-anchor)."""
 
@@ -238,8 +206,8 @@ class Launcher:
         self._closed = True
         for s in self._socks:
             s.close()
-        if self._control is not None:
-            self._control.close()
+        if self.control is not None:
+            self.control.close()
 
     def __enter__(self) -> Launcher:
         return self.start()
@@ -253,15 +221,15 @@ class Launcher:
         self._loop_thread_id = threading.get_ident()
         sel = selectors.DefaultSelector()
         for link, sock in zip(self.links, self._socks, strict=True):
-            sel.register(sock, selectors.EVENT_READ, link)
-        if self._control is not None:
-            sel.register(self._control, selectors.EVENT_READ, None)
+            sel.register(sock, selectors.EVENT_READ, (sock, link))
+        control = self.control
+        if control is not None:
+            sel.register(control.sock, selectors.EVENT_READ, None)
         dt = self.dt
         step = self.stats.steps  # continue after advance(), if any
         t0 = time.monotonic() - step * dt
         self._anchor = t0
-        self._seq_steps = step
-        self._publish(step * dt)
+        self._publish(step)
         try:
             while not self._stop.is_set():
                 wall = time.monotonic() - t0
@@ -277,14 +245,11 @@ class Launcher:
                     target = step + 1
                 stepped = step < target
                 while step < target:
-                    self._seq += 1  # odd: a step is being written (see truth_snapshot)
                     self._physics_step(step)
                     step += 1
-                    self._seq_steps = step
-                    self._seq += 1
                 if stepped:
                     self.stats.steps = step
-                    self._publish(step * dt)
+                    self._publish(step)
                 while True:
                     try:
                         self._calls.get_nowait()()
@@ -292,13 +257,14 @@ class Launcher:
                         break
                 timeout = (step + 1) * dt - (time.monotonic() - t0)
                 for key, _ in sel.select(max(0.0, timeout)):
-                    if key.data is None:
-                        self._serve_control()
-                    else:
-                        self._drain(key.fileobj, key.data)  # type: ignore[arg-type]
+                    if key.data is not None:
+                        self._drain(*key.data)
+                    elif control is not None:
+                        control.serve()
         finally:
             sel.close()
             self._loop_thread_id = None
+            self._anchor = None
             log.info("launcher stopped after %d steps", step)
             if self._thread is None:
                 self.close()
@@ -314,7 +280,7 @@ class Launcher:
         for _ in range(round(seconds / self.dt)):
             self._physics_step(self.stats.steps)
             self.stats.steps += 1
-            self._publish(self.stats.steps * self.dt)
+            self._publish(self.stats.steps)
 
     def _drain(self, sock: socket.socket, link: VehicleLink) -> None:
         for _ in range(256):  # bounded: a flood on one socket must not starve the physics
@@ -364,7 +330,11 @@ class Launcher:
         if self.record:
             self.trace.append((step, vsp, plant.position.copy(), inert))
 
-    def _publish(self, t: float) -> None:
+    def _publish(self, step: int) -> None:
+        """After the physics advanced to `step`: truth to the observers, then each vehicle's telemetry."""
+        t = step * self.dt
+        if self._observers:
+            self._observers.emit(self._truth(step))
         plant = self.plant
         pos, vel = plant.position, plant.velocity
         sp, sv = self.sensor_noise
@@ -386,9 +356,22 @@ class Launcher:
             link = self.links[i]
             view = PlantView((pos_l[i][0], pos_l[i][1], pos_l[i][2]), (vel_l[i][0], vel_l[i][1], vel_l[i][2]),
                              (acc_l[i][0], acc_l[i][1], acc_l[i][2]))
-            self._views[i] = view
-            link.battery_step(dt_batt)
-            link.tick(t, view)
+            link.tick(t, view, dt_batt)
+
+    def _truth(self, step: int) -> TruthFrame:
+        t = step * self.dt
+        sps = [c.offboard_sp for c in self.cores]
+        return TruthFrame(
+            t=None if self._anchor is None else self._anchor + t, sim_t=t, ids=self.ids,
+            position=self.plant.position + self.offsets, velocity=self.plant.velocity.copy(),
+            modes=tuple(c.mode.name for c in self.cores), armed=tuple(c.armed for c in self.cores),
+            setpoint_velocity=tuple(None if sp is None else sp.velocity for sp in sps),
+            setpoint_age_s=tuple(math.inf if sp is None else t - sp.t for sp in sps))
+
+    def add_observer(self, fn: Observer) -> Callable[[], None]:
+        """Call fn(TruthFrame) on the loop thread after every physics advance (sitl/truth.py); returns
+        the function that removes it. fn must be quick: it runs between physics steps."""
+        return self._observers.add(fn)
 
     # -- cross-thread calls ------------------------------------------------------------------
     def _call(self, fn: Callable[[], T], timeout_s: float = 5.0) -> T:
@@ -429,7 +412,7 @@ class Launcher:
 
         def apply() -> None:
             self.links[i].faults.killed = True
-            self.cores[i].armed = False
+            self.cores[i].cut_power()
             log.warning("vehicle %d: killed", sysid)
 
         self._call(apply)
@@ -462,28 +445,6 @@ class Launcher:
     def sim_time(self) -> float:
         return self.stats.steps * self.dt
 
-    def truth_snapshot(self, rows: Sequence[int]) -> tuple[float, FloatArray] | None:
-        """(monotonic time the state is of, true swarm-frame positions of the vehicles at `rows`).
-
-        Any thread, no hand-off: reads the plant between two physics steps (a sequence counter,
-        retried if a step ran meanwhile). The time is that of the physics step the state belongs
-        to (anchor + steps x dt), not the time of the read: the loop steps every dt, so a read
-        lands up to a step (and on a busy host more) after the state it sees, and a reference
-        evaluated at the read time was compared with a state that much older (at 1 m/s, a 0-5 mm
-        sawtooth plus the host's jitter in every demo's formation error). None when the loop is
-        not running in real time (advance()) or the plant kept changing.
-        """
-        for _ in range(20):
-            s0 = self._seq
-            anchor = self._anchor
-            if s0 % 2 == 0 and anchor is not None:
-                p = self.plant.position[list(rows)] + self.offsets[list(rows)]
-                steps = self._seq_steps
-                if self._seq == s0:
-                    return anchor + steps * self.dt, p
-            time.sleep(0)
-        return None
-
     def state(self, sysid: int) -> dict[str, Any]:
         """A snapshot of one vehicle (local NED, swarm NED, mode, ...)."""
         i = self._i(sysid)
@@ -500,56 +461,9 @@ class Launcher:
                 "home": [self.homes[i].lat_deg, self.homes[i].lon_deg, self.homes[i].alt_m],
                 "url": self.url_of(sysid),
                 "faults": {k: getattr(link.faults, FAULT_ATTR[k]) for k in FAULTS} | {"killed": link.faults.killed},
-                "stream_hz": {str(m): link.stream_rate_hz(m) for m in link._interval},
-                "rx": vars(link.stats) | {"commands": dict(link.stats.commands)},
+                "stream_hz": {str(m): hz for m, hz in link.streams.rates().items()},
+                "rx": link.stats.as_dict(),
             }
 
         return self._call(snap)
 
-    # -- control socket ----------------------------------------------------------------------
-    def _serve_control(self) -> None:
-        assert self._control is not None
-        for _ in range(64):
-            try:
-                data, addr = self._control.recvfrom(65536)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                return
-            self.stats.control_requests += 1
-            try:
-                reply = self._control_request(json.loads(data))
-            except Exception as e:  # bad JSON or bad request: answer, never crash
-                reply = {"ok": False, "error": f"{type(e).__name__}: {e}"}
-                log.warning("control request rejected: %s", reply["error"])
-            try:
-                self._control.sendto(json.dumps(reply).encode(), addr)
-            except OSError as e:
-                log.warning("control reply failed: %s", e)
-
-    def _control_request(self, req: dict[str, Any]) -> dict[str, Any]:
-        cmd = req.get("cmd")
-        if cmd == "status":
-            return {"ok": True, "t": self.sim_time, "vehicles": [self.state(s.sysid) for s in self.specs]}
-        if cmd == "fault":
-            self.set_fault(int(req["vehicle"]), str(req["fault"]), bool(req.get("on", True)))
-            return {"ok": True}
-        if cmd == "kill":
-            self.kill(int(req["vehicle"]))
-            return {"ok": True}
-        if cmd == "wind":
-            keys = {"mean_mps", "max_mps", "direction_deg", "turbulence_mps", "length_scale_m", "vertical_ratio"}
-            changes = {k: req[k] for k in keys & req.keys()}
-            self.set_wind(self.wind_params.updated(**changes), req.get("seed"))
-            return {"ok": True}
-        if cmd == "gust":
-            self.add_gust(float(req["peak_mps"]), float(req["duration_s"]), req.get("direction_deg"),
-                          float(req.get("in_s", 0.0)))
-            return {"ok": True}
-        if cmd == "param":
-            self.set_param(int(req["vehicle"]), str(req["name"]), float(req["value"]))
-            return {"ok": True}
-        if cmd == "shutdown":
-            self.request_stop()
-            return {"ok": True}
-        raise ValueError(f"unknown cmd {cmd!r}")

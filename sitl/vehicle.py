@@ -6,10 +6,9 @@ velocity setpoint the shared plant (sitl/plant.py) should track. It is what test
 without any I/O, and what decides every behaviour MAVSDK can observe: modes, arming, landed
 state, offboard entry/loss, land and auto-disarm.
 
-`VehicleLink` is the MAVLink 2 shell around one core (pymavlink encodes and parses every byte):
-it owns the vehicle's UDP endpoint, answers the command/parameter/timesync protocols, schedules
-telemetry streams at rates MAVSDK can change, and applies the telemetry/link fault hooks.
-The launcher (sitl/launcher.py) owns the physics and steps every vehicle's plant row at once.
+The MAVLink 2 shell around one core is sitl/link/ (streams, encoders, parameter and command
+protocols); the launcher (sitl/launcher.py) owns the physics and steps every vehicle's plant row at
+once. Nothing outside writes a core's attributes: the shell calls its methods.
 
 PX4 behaviour copied here (numbers are PX4 defaults; see docs/sitl.md for what differs):
 * heartbeat: MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4, custom_mode = (sub << 24) | (main << 16);
@@ -27,17 +26,13 @@ from __future__ import annotations
 
 import logging
 import math
-import socket
-import struct
-import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import Enum, IntEnum
 from typing import ClassVar
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl.geo import Geodetic, TangentPlane
+from sitl.params import ParamStore
 
 log = logging.getLogger("sitl.vehicle")
 
@@ -92,36 +87,6 @@ class FlightMode(Enum):
 AUTO_MODES = frozenset({FlightMode.TAKEOFF, FlightMode.HOLD, FlightMode.MISSION, FlightMode.RTL,
                         FlightMode.LAND})
 
-# PARAM types
-PARAM_INT32 = mavlink.MAV_PARAM_TYPE_INT32
-PARAM_REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
-
-DEFAULT_PARAMS: dict[str, tuple[float, int]] = {
-    # name: (default, MAV_PARAM_TYPE). Only parameters the stub honours, plus identity ones MAVSDK
-    # or agents may read. Values are PX4's defaults.
-    "MIS_TAKEOFF_ALT": (2.5, PARAM_REAL32),
-    "MPC_TKO_SPEED": (1.5, PARAM_REAL32),
-    "MPC_TKO_RAMP_T": (3.0, PARAM_REAL32),
-    "MPC_LAND_SPEED": (0.7, PARAM_REAL32),
-    "MPC_LAND_ALT1": (10.0, PARAM_REAL32),
-    "MPC_LAND_ALT2": (5.0, PARAM_REAL32),
-    "MPC_Z_VEL_MAX_DN": (1.5, PARAM_REAL32),
-    "MPC_Z_VEL_MAX_UP": (3.0, PARAM_REAL32),
-    "MPC_XY_CRUISE": (5.0, PARAM_REAL32),
-    "MPC_XY_P": (0.95, PARAM_REAL32),
-    "MPC_Z_P": (1.0, PARAM_REAL32),
-    "COM_OF_LOSS_T": (1.0, PARAM_REAL32),
-    "COM_OBL_RC_ACT": (0.0, PARAM_INT32),
-    "COM_DISARM_LAND": (2.0, PARAM_REAL32),
-    "COM_DISARM_PRFLT": (10.0, PARAM_REAL32),
-    "NAV_DLL_ACT": (0.0, PARAM_INT32),
-    "RTL_RETURN_ALT": (30.0, PARAM_REAL32),
-    "MAV_SYS_ID": (1.0, PARAM_INT32),
-    "MAV_TYPE": (2.0, PARAM_INT32),
-    "SYS_AUTOSTART": (10040.0, PARAM_INT32),
-}
-
-
 @dataclass
 class OffboardSetpoint:
     position: Vec3 | None
@@ -146,12 +111,11 @@ class VehicleCore:
     """PX4's land detector needs its conditions to hold for a while before declaring 'landed'."""
     ACCEPTANCE_RADIUS_M = 0.15
 
-    def __init__(self, sysid: int = 1, params: dict[str, float] | None = None) -> None:
+    def __init__(self, sysid: int = 1, params: dict[str, float] | None = None, home_alt_m: float = 0.0) -> None:
         self.sysid = sysid
-        self.params: dict[str, list[float | int]] = {k: [v, t] for k, (v, t) in DEFAULT_PARAMS.items()}
-        self.params["MAV_SYS_ID"][0] = float(sysid)
-        for k, v in (params or {}).items():
-            self.set_param(k, v)
+        self.params = ParamStore(overrides={"MAV_SYS_ID": float(sysid), **(params or {})})
+        self.home_alt_m = float(home_alt_m)
+        """Home altitude AMSL: an absolute takeoff altitude (param7) is relative to it."""
         self.armed = False
         self.mode = FlightMode.HOLD
         self.landed = True
@@ -174,15 +138,10 @@ class VehicleCore:
 
     # -- parameters --------------------------------------------------------------------------
     def p(self, name: str) -> float:
-        return float(self.params[name][0])
+        return self.params.get(name)
 
     def set_param(self, name: str, value: float) -> bool:
-        if name not in self.params:
-            return False
-        if self.params[name][1] == PARAM_INT32:
-            value = float(int(value))
-        self.params[name][0] = float(value)
-        return True
+        return self.params.set(name, value)
 
     # -- derived outputs ---------------------------------------------------------------------
     @property
@@ -219,6 +178,17 @@ class VehicleCore:
         self.events.append((severity, text))
         log.info("vehicle %d: %s", self.sysid, text)
 
+    def take_events(self) -> list[tuple[int, str]]:
+        """The (severity, text) events since the last call, oldest first (the shell's STATUSTEXT)."""
+        if not self.events:
+            return []
+        out, self.events = self.events, []
+        return out
+
+    def cut_power(self) -> None:
+        """Power loss: the motors stop wherever the vehicle is (it falls; control() descends at once)."""
+        self.armed = False
+
     # -- mode changes ------------------------------------------------------------------------
     def _enter(self, mode: FlightMode, pos: Vec3, target: Vec3 | None = None) -> None:
         if mode is not self.mode:
@@ -243,7 +213,7 @@ class VehicleCore:
         if cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
             alt_amsl = p[6]
             # param7 is AMSL; NaN means "use MIS_TAKEOFF_ALT above home" (what MAVSDK sends).
-            rel = self.p("MIS_TAKEOFF_ALT") if not math.isfinite(alt_amsl) else alt_amsl - self.home_alt
+            rel = self.p("MIS_TAKEOFF_ALT") if not math.isfinite(alt_amsl) else alt_amsl - self.home_alt_m
             if not rel > 0:
                 return MAV_RESULT_DENIED
             self._enter(FlightMode.TAKEOFF, pos, (pos[0], pos[1], -rel))
@@ -261,9 +231,6 @@ class VehicleCore:
         if cmd == mavlink.MAV_CMD_DO_SET_MODE:
             return self._set_mode(t, p, pos)
         return MAV_RESULT_UNSUPPORTED
-
-    home_alt = 0.0
-    """Home altitude AMSL; set by the shell, needed to interpret absolute takeoff altitudes."""
 
     def reposition(self, target: Vec3, speed: float) -> int:
         """DO_REPOSITION (MAVSDK goto_location): PX4 switches to Hold with a new target."""
@@ -480,540 +447,3 @@ class VehicleCore:
                 self.target = (0.0, 0.0, pos[2])
             return self._track(pos, tgt, self.p("MPC_XY_CRUISE"))
         return self._land_velocity(pos)
-
-
-# ---------------------------------------------------------------------------------------------
-# MAVLink shell
-# ---------------------------------------------------------------------------------------------
-
-# Streams and their default rates (Hz) on PX4's "onboard" link as measured on the real SITL
-# (docs/sitl.md). 0 = available on request (SET_MESSAGE_INTERVAL) but off by default.
-DEFAULT_STREAM_HZ: dict[int, float] = {
-    mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
-    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 5.0,
-    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
-    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0,
-    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0,
-    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
-    mavlink.MAVLINK_MSG_ID_ATTITUDE: 0.0,
-    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 8.0,
-    mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
-    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
-    mavlink.MAVLINK_MSG_ID_VFR_HUD: 0.0,
-}
-
-SYS_STATUS_PRESENT = 50348079
-SYS_STATUS_ENABLED = 50413615
-SYS_STATUS_HEALTH = 320915519
-"""PX4 SITL's SYS_STATUS sensor bit fields when ready to fly (copied from the real SITL)."""
-
-# What we advertise in AUTOPILOT_VERSION. Not PX4's full set: no mission, FTP, fence or rally,
-# so MAVSDK does not try those protocols against a stub that lacks them.
-CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
-                | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
-
-G = 9.80665
-
-GRID_EPS_S = 1e-9
-"""Tolerance of the stream schedule's sim-time comparisons (grid points are float multiples)."""
-
-
-def _next_on_grid(t: float, interval_s: float, phase_s: float = 0.0) -> float:
-    """The first point of the grid `phase_s + k * interval_s` at or after sim time t.
-
-    Every stream is sent on its own rate's grid anchored at the vehicle's phase (the same for all its
-    streams; sitl/launcher.py stream_phase_offsets), not from the moment its rate was
-    requested: then streams of one rate go out in the same physics step (PX4 fills GLOBAL_POSITION_INT
-    and LOCAL_POSITION_NED from the same estimator output). Anchored at the request instead, MAVSDK's
-    two back-to-back rate requests landed in different steps on about half the vehicles, and an
-    agent's velocity then lagged its position by one physics step (5 ms) at every sample, i.e. by
-    15 ms at its tick (measured with the agent's MAVSDK adapter).
-    """
-    return phase_s + math.ceil((t - phase_s) / interval_s - GRID_EPS_S / interval_s) * interval_s
-
-
-# SET_POSITION_TARGET type_mask bits
-_IGNORE_POS = 0b111
-_IGNORE_VEL = 0b111 << 3
-
-
-@dataclass
-class TelemetryFaults:
-    """Fault flags of one vehicle's link (see sitl/faults.py for the public names)."""
-
-    freeze_telemetry: bool = False
-    drop_telemetry: bool = False
-    drop_commands: bool = False
-    drop_setpoints: bool = False
-    nan_position: bool = False
-    severed: bool = False
-    killed: bool = False
-
-
-@dataclass
-class PlantView:
-    """The plant state of one vehicle that telemetry reports (local NED, floats)."""
-
-    pos: Vec3 = (0.0, 0.0, 0.0)
-    vel: Vec3 = (0.0, 0.0, 0.0)
-    acc: Vec3 = (0.0, 0.0, 0.0)
-
-
-@dataclass
-class LinkStats:
-    rx_messages: int = 0
-    rx_bad: int = 0
-    rx_unknown: int = 0
-    rx_errors: int = 0
-    tx_messages: int = 0
-    commands: dict[int, int] = field(default_factory=dict)
-
-
-class _Writer:
-    """File-like sink pymavlink's MAVLink.send() writes packed frames into."""
-
-    def __init__(self, link: VehicleLink) -> None:
-        self.link = link
-
-    def write(self, buf: bytes) -> None:
-        self.link._sendto(buf)
-
-
-class VehicleLink:
-    """MAVLink 2 over UDP for one vehicle: sends to `target` from its own bound socket."""
-
-    def __init__(self, core: VehicleCore, home: Geodetic, sock: socket.socket,
-                 target: tuple[str, int], clock: Callable[[], float] | None = None,
-                 on_setpoint: Callable[[], None] | None = None) -> None:
-        self.core = core
-        self.sysid = core.sysid
-        self.home = home
-        core.home_alt = home.alt_m
-        self.plane = TangentPlane(home)
-        self.sock = sock
-        self.target = target
-        self.faults = TelemetryFaults()
-        self.stats = LinkStats()
-        self.mav = mavlink.MAVLink(_Writer(self), srcSystem=self.sysid, srcComponent=1)
-        self.rx = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=1)
-        # Keep parsing after garbage or bad CRCs instead of raising: they come back as BAD_DATA.
-        self.rx.robust_parsing = True
-        self.view = PlantView()
-        self._frozen: PlantView | None = None
-        self.t = 0.0
-        self._clock = clock or time.monotonic
-        self.on_setpoint = on_setpoint
-        self._interval: dict[int, float] = {}
-        self._due: dict[int, float] = {}
-        self.stream_phase_s = 0.0
-        for mid, hz in DEFAULT_STREAM_HZ.items():
-            self._set_rate(mid, hz, 0.0)
-        self._next_any = 0.0
-        self._battery = 100.0
-        self._warned: dict[str, int] = {}
-
-    # -- output ------------------------------------------------------------------------------
-    def _sendto(self, buf: bytes) -> None:
-        f = self.faults
-        if f.severed or f.killed:
-            return
-        try:
-            self.sock.sendto(buf, self.target)
-            self.stats.tx_messages += 1
-        except OSError as e:  # e.g. ECONNREFUSED echoes on loopback: harmless, keep flying
-            self._warn("send", f"vehicle {self.sysid}: send failed: {e}")
-
-    def _warn(self, key: str, text: str) -> None:
-        # Rate-limited logging: the first few occurrences and then every 100th, so garbage input
-        # is visible in the log without flooding it.
-        n = self._warned.get(key, 0) + 1
-        self._warned[key] = n
-        if n <= 5 or n % 100 == 0:
-            log.warning("%s (x%d)", text, n)
-
-    def _set_rate(self, msg_id: int, hz: float, t: float) -> None:
-        if hz <= 0:
-            self._interval.pop(msg_id, None)
-            self._due.pop(msg_id, None)
-        else:
-            iv = self._interval[msg_id] = 1.0 / hz
-            self._due[msg_id] = _next_on_grid(t, iv, self.stream_phase_s)
-        self._next_any = min(self._due.values(), default=math.inf)
-
-    def set_stream_phase(self, phase_s: float, t: float) -> None:
-        """Put every stream on the grid `phase_s + k / rate` (see _next_on_grid) from sim time t."""
-        self.stream_phase_s = float(phase_s)
-        for mid, iv in self._interval.items():
-            self._due[mid] = _next_on_grid(t, iv, self.stream_phase_s)
-        self._next_any = min(self._due.values(), default=math.inf)
-
-    def stream_rate_hz(self, msg_id: int) -> float:
-        iv = self._interval.get(msg_id)
-        return 0.0 if iv is None else 1.0 / iv
-
-    def tick(self, t: float, view: PlantView) -> None:
-        """Send due telemetry at sim time t. Cheap when nothing is due (one comparison)."""
-        self.t = t
-        self.view = view
-        if self.core.events:
-            for sev, text in self.core.events:
-                self.mav.statustext_send(sev, text.encode()[:50])
-            self.core.events.clear()
-        if t < self._next_any - GRID_EPS_S:
-            return
-        due = self._due
-        for mid, when in due.items():
-            if t >= when - GRID_EPS_S:
-                iv = self._interval[mid]
-                nxt = when + iv
-                # After a stall re-anchor (on the grid) instead of bursting to catch up.
-                due[mid] = nxt if nxt > t + GRID_EPS_S else _next_on_grid(t + iv, iv, self.stream_phase_s)
-                self._send_stream(mid)
-        self._next_any = min(due.values(), default=math.inf)
-
-    def _send_stream(self, mid: int) -> None:
-        f = self.faults
-        if f.drop_telemetry and mid != mavlink.MAVLINK_MSG_ID_HEARTBEAT:
-            return
-        encode = self._encoders.get(mid)
-        if encode is not None:
-            encode(self)
-
-    # Each encoder reads the (possibly frozen) plant view and the core's state.
-    def _state(self) -> PlantView:
-        if self.faults.freeze_telemetry:
-            if self._frozen is None:
-                self._frozen = self.view
-            return self._frozen
-        self._frozen = None
-        return self.view
-
-    def _boot_ms(self) -> int:
-        return int(self.t * 1000.0) & 0xFFFFFFFF
-
-    def send_heartbeat(self) -> None:
-        c = self.core
-        self.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, c.base_mode,
-                                c.mode.custom_mode, c.system_status, 3)
-
-    def send_sys_status(self) -> None:
-        health = SYS_STATUS_HEALTH
-        if self.faults.nan_position or not self.core.position_valid:
-            health &= ~(mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_PREARM_CHECK)
-        mv = int(16200 - 1200 * (1.0 - self._battery / 100.0))
-        self.mav.sys_status_send(SYS_STATUS_PRESENT, SYS_STATUS_ENABLED, health, 100, mv, -1,
-                                 int(self._battery), 0, 0, 0, 0, 0, 0, 0, 0, 1)
-
-    def send_extended_sys_state(self) -> None:
-        self.mav.extended_sys_state_send(mavlink.MAV_VTOL_STATE_UNDEFINED, int(self.core.landed_state))
-
-    def send_local_position(self) -> None:
-        s = self._state()
-        if self.faults.nan_position:
-            nan = math.nan
-            self.mav.local_position_ned_send(self._boot_ms(), nan, nan, nan, nan, nan, nan)
-            return
-        p, v = s.pos, s.vel
-        self.mav.local_position_ned_send(self._boot_ms(), p[0], p[1], p[2], v[0], v[1], v[2])
-
-    def _latlonalt(self, s: PlantView) -> tuple[int, int, int]:
-        lat, lon, alt = self.plane.to_geodetic(*s.pos)
-        return round(lat * 1e7), round(lon * 1e7), round(alt * 1000.0)
-
-    def send_global_position(self) -> None:
-        if self.faults.nan_position:
-            return  # PX4 stops publishing a global position it does not have
-        s = self._state()
-        lat, lon, alt = self._latlonalt(s)
-        v = s.vel
-        self.mav.global_position_int_send(self._boot_ms(), lat, lon, alt, round(-s.pos[2] * 1000.0),
-                                          int(v[0] * 100), int(v[1] * 100), int(v[2] * 100), 0)
-
-    def _attitude(self, s: PlantView) -> tuple[float, float]:
-        # Tilt that produces the commanded horizontal acceleration at hover thrust (yaw north).
-        a = s.acc
-        return math.atan2(a[1], G), -math.atan2(a[0], G)
-
-    def send_attitude_quaternion(self) -> None:
-        roll, pitch = self._attitude(self._state())
-        cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-        cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-        self.mav.attitude_quaternion_send(self._boot_ms(), cr * cp, sr * cp, cr * sp, -sr * sp,
-                                          0.0, 0.0, 0.0, [0.0, 0.0, 0.0, 0.0])
-
-    def send_attitude(self) -> None:
-        roll, pitch = self._attitude(self._state())
-        self.mav.attitude_send(self._boot_ms(), roll, pitch, 0.0, 0.0, 0.0, 0.0)
-
-    def send_gps_raw(self) -> None:
-        if self.faults.nan_position:
-            self.mav.gps_raw_int_send(int(self.t * 1e6), 0, 0, 0, 0, 65535, 65535, 0, 65535, 0)
-            return
-        s = self._state()
-        lat, lon, alt = self._latlonalt(s)
-        v = s.vel
-        speed = math.hypot(v[0], v[1])
-        cog = int(math.degrees(math.atan2(v[1], v[0])) % 360.0 * 100) if speed > 0.1 else 65535
-        self.mav.gps_raw_int_send(int(self.t * 1e6), 3, lat, lon, alt, 70, 110, int(speed * 100), cog, 10,
-                                  alt, 900, 1780, 400, 0, 0)
-
-    def send_home(self) -> None:
-        h = self.home
-        self.mav.home_position_send(round(h.lat_deg * 1e7), round(h.lon_deg * 1e7),
-                                    round(h.alt_m * 1000.0), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
-                                    0.0, 0.0, 0.0, int(self.t * 1e6))
-
-    def send_battery(self) -> None:
-        mv = int(16200 - 1200 * (1.0 - self._battery / 100.0))
-        self.mav.battery_status_send(0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO,
-                                     32767, [mv] + [65535] * 9, -1, -1, -1, int(self._battery), 0,
-                                     mavlink.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0)
-
-    def send_vfr_hud(self) -> None:
-        s = self._state()
-        gs = math.hypot(s.vel[0], s.vel[1])
-        self.mav.vfr_hud_send(gs, gs, 0, 50 if self.core.armed else 0, self.home.alt_m - s.pos[2], -s.vel[2])
-
-    _encoders: ClassVar[dict[int, Callable[[VehicleLink], None]]] = {
-        mavlink.MAVLINK_MSG_ID_HEARTBEAT: send_heartbeat,
-        mavlink.MAVLINK_MSG_ID_SYS_STATUS: send_sys_status,
-        mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: send_extended_sys_state,
-        mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: send_local_position,
-        mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: send_global_position,
-        mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: send_attitude_quaternion,
-        mavlink.MAVLINK_MSG_ID_ATTITUDE: send_attitude,
-        mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: send_gps_raw,
-        mavlink.MAVLINK_MSG_ID_HOME_POSITION: send_home,
-        mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: send_battery,
-        mavlink.MAVLINK_MSG_ID_VFR_HUD: send_vfr_hud,
-    }
-
-    def send_autopilot_version(self) -> None:
-        uid = 0x5354554200000000 | self.sysid  # "STUB" + sysid: unique per vehicle, stable
-        self.mav.autopilot_version_send(CAPABILITIES, 0x010F0000, 0, 0, 1, [0] * 8, [0] * 8, [0] * 8,
-                                        0, 0, uid, [self.sysid] + [0] * 17)
-
-    def battery_step(self, dt: float) -> None:
-        # ~1 %/min while armed: enough for agents to see it move, no battery failsafe modelled.
-        if self.core.armed:
-            self._battery = max(0.0, self._battery - dt / 60.0)
-
-    # -- input -------------------------------------------------------------------------------
-    def on_datagram(self, data: bytes) -> None:
-        """Parse and dispatch one UDP datagram. Never raises: bad input is logged and dropped."""
-        f = self.faults
-        if f.severed or f.killed:
-            return
-        try:
-            msgs = self.rx.parse_buffer(data) or []
-        except Exception as e:  # pymavlink can still raise on pathological frames
-            self.stats.rx_errors += 1
-            self._warn("parse", f"vehicle {self.sysid}: unparsable datagram ({len(data)} B): {e}")
-            return
-        for msg in msgs:
-            try:
-                self._dispatch(msg)
-            except Exception as e:  # a handler bug must not take the vehicle down
-                self.stats.rx_errors += 1
-                self._warn("handler", f"vehicle {self.sysid}: error handling {msg.get_type()}: {e!r}")
-
-    def _dispatch(self, msg: mavlink.MAVLink_message) -> None:
-        mtype = msg.get_type()
-        if mtype == "BAD_DATA":
-            self.stats.rx_bad += 1
-            self._warn("bad", f"vehicle {self.sysid}: dropped bad MAVLink data ({getattr(msg, 'reason', '')})")
-            return
-        self.stats.rx_messages += 1
-        handler = self._handlers.get(mtype)
-        if handler is None:
-            self.stats.rx_unknown += 1
-            if mtype.startswith("UNKNOWN"):
-                self._warn("unknown", f"vehicle {self.sysid}: ignored unknown message {mtype}")
-            return
-        handler(self, msg)
-
-    def _for_me(self, target_system: int) -> bool:
-        return target_system in (0, self.sysid)
-
-    def _ack(self, msg: mavlink.MAVLink_message, command: int, result: int) -> None:
-        self.mav.command_ack_send(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
-
-    def _on_heartbeat(self, msg: mavlink.MAVLink_message) -> None:
-        pass  # GCS heartbeats: no data-link-loss failsafe (NAV_DLL_ACT=0 as PX4's default)
-
-    def _on_command_long(self, msg: mavlink.MAVLink_message) -> None:
-        if not self._for_me(msg.target_system) or self.faults.drop_commands:
-            return
-        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
-        self._command(msg, msg.command, p, None)
-
-    def _on_command_int(self, msg: mavlink.MAVLink_message) -> None:
-        if not self._for_me(msg.target_system) or self.faults.drop_commands:
-            return
-        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x * 1e-7, msg.y * 1e-7, msg.z)
-        self._command(msg, msg.command, p, msg.frame)
-
-    def _command(self, msg: mavlink.MAVLink_message, cmd: int, p: tuple[float, ...], frame: int | None) -> None:
-        self.stats.commands[cmd] = self.stats.commands.get(cmd, 0) + 1
-        try:
-            result = self._execute(cmd, p, frame)
-        except (ValueError, OverflowError) as e:  # e.g. int(NaN) of a message id: NACK, keep going
-            self._warn("cmd", f"vehicle {self.sysid}: command {cmd} with bad params: {e}")
-            result = MAV_RESULT_DENIED
-        if result not in (MAV_RESULT_ACCEPTED,):
-            log.info("vehicle %d: command %d %s -> result %d", self.sysid, cmd,
-                     [round(x, 3) if math.isfinite(x) else x for x in p], result)
-        self._ack(msg, cmd, result)
-
-    def _execute(self, cmd: int, p: tuple[float, ...], frame: int | None) -> int:
-        t = self.t
-        if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            mid, us = int(p[0]), p[1]
-            if mid not in self._encoders:
-                return MAV_RESULT_FAILED  # what PX4 answers for a stream it does not have
-            if us == -1:
-                self._set_rate(mid, 0.0, t)
-            elif us == 0:
-                self._set_rate(mid, DEFAULT_STREAM_HZ[mid], t)
-            elif us > 0:
-                self._set_rate(mid, min(1e6 / us, 1000.0), t)
-            else:
-                return MAV_RESULT_DENIED
-            return MAV_RESULT_ACCEPTED
-        if cmd == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
-            mid = int(p[0])
-            iv = self._interval.get(mid)
-            self.mav.message_interval_send(mid, -1 if iv is None else int(iv * 1e6))
-            return MAV_RESULT_ACCEPTED
-        if cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
-            mid = int(p[0])
-            if mid == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-                self.send_autopilot_version()
-            elif mid in self._encoders:
-                self._encoders[mid](self)
-            else:
-                return MAV_RESULT_DENIED
-            return MAV_RESULT_ACCEPTED
-        if cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            self.send_autopilot_version()
-            return MAV_RESULT_ACCEPTED
-        if cmd == mavlink.MAV_CMD_DO_REPOSITION:
-            lat, lon, alt = p[4], p[5], p[6]
-            if not (math.isfinite(lat) and math.isfinite(lon)):
-                return MAV_RESULT_DENIED
-            if frame is None:  # COMMAND_LONG carries degrees as floats, not 1e7 integers
-                lat, lon = p[4], p[5]
-            if frame == mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT:
-                alt = self.home.alt_m + alt
-            n, e, d = self.plane.to_ned(lat, lon, alt if math.isfinite(alt) else self.home.alt_m - self.view.pos[2])
-            return self.core.reposition((n, e, d), p[0])
-        return self.core.command(t, cmd, p, self.view.pos)
-
-    def _on_set_position_target_local_ned(self, msg: mavlink.MAVLink_message) -> None:
-        if not self._for_me(msg.target_system) or self.faults.drop_setpoints:
-            return
-        if msg.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
-            self._warn("frame", f"vehicle {self.sysid}: setpoint frame {msg.coordinate_frame} unsupported")
-            return
-        mask = msg.type_mask
-        pos = None if mask & _IGNORE_POS == _IGNORE_POS else (msg.x, msg.y, msg.z)
-        vel = None if mask & _IGNORE_VEL == _IGNORE_VEL else (msg.vx, msg.vy, msg.vz)
-        if not self.core.setpoint(self.t, pos, vel):
-            self._warn("sp", f"vehicle {self.sysid}: setpoint with type_mask {mask} has nothing usable")
-        elif self.on_setpoint is not None:
-            self.on_setpoint()
-
-    def _on_set_position_target_global_int(self, msg: mavlink.MAVLink_message) -> None:
-        if not self._for_me(msg.target_system) or self.faults.drop_setpoints:
-            return
-        mask = msg.type_mask
-        pos = None
-        if mask & _IGNORE_POS != _IGNORE_POS:
-            alt = msg.alt
-            if msg.coordinate_frame in (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                                        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT):
-                alt = self.home.alt_m + alt
-            elif msg.coordinate_frame not in (mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_FRAME_GLOBAL):
-                self._warn("frame", f"vehicle {self.sysid}: setpoint frame {msg.coordinate_frame} unsupported")
-                return
-            pos = self.plane.to_ned(msg.lat_int * 1e-7, msg.lon_int * 1e-7, alt)
-        vel = None if mask & _IGNORE_VEL == _IGNORE_VEL else (msg.vx, msg.vy, msg.vz)
-        if self.core.setpoint(self.t, pos, vel) and self.on_setpoint is not None:
-            self.on_setpoint()
-
-    # -- parameters (PX4 bytewise encoding: INT32 bits travel inside the float field) ---------
-    def _param_index(self) -> list[str]:
-        return sorted(self.core.params)
-
-    @staticmethod
-    def _encode(value: float, ptype: int) -> float:
-        if ptype == PARAM_INT32:
-            return struct.unpack("<f", struct.pack("<i", int(value)))[0]
-        return value
-
-    @staticmethod
-    def _decode(raw: float, ptype: int) -> float:
-        if ptype == PARAM_INT32:
-            return float(struct.unpack("<i", struct.pack("<f", raw))[0])
-        return raw
-
-    def _send_param(self, name: str) -> None:
-        names = self._param_index()
-        value, ptype = self.core.params[name]
-        self.mav.param_value_send(name.encode(), self._encode(float(value), int(ptype)), int(ptype),
-                                  len(names), names.index(name))
-
-    def _on_param_request_read(self, msg: mavlink.MAVLink_message) -> None:
-        if not self._for_me(msg.target_system):
-            return
-        names = self._param_index()
-        name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id.decode()
-        if msg.param_index >= 0:
-            if msg.param_index >= len(names):
-                self._warn("param", f"vehicle {self.sysid}: param index {msg.param_index} out of range")
-                return
-            name = names[msg.param_index]
-        if name not in self.core.params:
-            self._warn("param", f"vehicle {self.sysid}: unknown param {name!r} requested")
-            return
-        self._send_param(name)
-
-    def _on_param_request_list(self, msg: mavlink.MAVLink_message) -> None:
-        if self._for_me(msg.target_system):
-            for name in self._param_index():
-                self._send_param(name)
-
-    def _on_param_set(self, msg: mavlink.MAVLink_message) -> None:
-        if not self._for_me(msg.target_system):
-            return
-        name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id.decode()
-        if name not in self.core.params:
-            self._warn("param", f"vehicle {self.sysid}: PARAM_SET of unknown param {name!r} ignored")
-            return
-        ptype = int(self.core.params[name][1])
-        value = self._decode(msg.param_value, ptype)
-        if not math.isfinite(value):
-            self._warn("param", f"vehicle {self.sysid}: PARAM_SET {name} to non-finite value ignored")
-        else:
-            self.core.set_param(name, value)
-            log.info("vehicle %d: param %s = %s", self.sysid, name, value)
-        self._send_param(name)  # PX4 answers with the (possibly unchanged) current value
-
-    def _on_timesync(self, msg: mavlink.MAVLink_message) -> None:
-        if msg.tc1 == 0:  # a request: answer with our clock, echo theirs (PX4 does the same)
-            self.mav.timesync_send(int(self._clock() * 1e9), msg.ts1)
-
-    _handlers: ClassVar[dict[str, Callable[[VehicleLink, mavlink.MAVLink_message], None]]] = {
-        "HEARTBEAT": _on_heartbeat,
-        "COMMAND_LONG": _on_command_long,
-        "COMMAND_INT": _on_command_int,
-        "SET_POSITION_TARGET_LOCAL_NED": _on_set_position_target_local_ned,
-        "SET_POSITION_TARGET_GLOBAL_INT": _on_set_position_target_global_int,
-        "PARAM_REQUEST_READ": _on_param_request_read,
-        "PARAM_REQUEST_LIST": _on_param_request_list,
-        "PARAM_SET": _on_param_set,
-        "TIMESYNC": _on_timesync,
-    }

@@ -56,6 +56,7 @@ from agent.scenario import Scenario, load_scenario
 from sitl.geo import DEFAULT_SWARM_ORIGIN
 from sitl.launcher import Launcher, VehicleSpec
 from sitl.metrics import formation_error
+from sitl.truth import LatestTruth, TruthFrame
 from sitl.vehicle import FlightMode
 
 log = logging.getLogger("ddsmc.chaos")
@@ -291,8 +292,8 @@ class ChaosFlight:
         core = LeaderCore(scn, duration_s=1e9)
         loop = asyncio.get_running_loop()
         bus = ZenohBus(ZenohSpec(listen=[fl.leader_endpoint]), loop)
-        rows = [fl.launcher._index[i] for i in scn.ids]
-        cores = [fl.launcher.cores[r] for r in rows]
+        latest = LatestTruth()
+        fl.launcher.add_observer(latest)
         lk, ck = leader_key(fl.swarm), command_key(fl.swarm)
         wind_on = False
         ends_flight = False
@@ -341,7 +342,7 @@ class ChaosFlight:
                         else:
                             s0, s1, w0 = open_.pop(f.name)
                             self.windows.append((f, s0, s1, t, w0))
-                    self._sample(fl, core, cores, rows, t, now)
+                    self._sample(core, latest.frame, t)
                     if not pending and landing_t is None and not ends_flight:
                         core.command(CommandKind.LAND)
                         landing_t = now
@@ -358,24 +359,16 @@ class ChaosFlight:
         return {"t0": core.t0, "phases": {i: p.name for i, p in core.phases.items()},
                 "landed": core.all_in(frozenset({Phase.LANDED}))}
 
-    def _sample(self, fl: Flight, core: LeaderCore, cores: list[Any], rows: list[int], t: float,
-                now: float) -> None:
-        la = fl.launcher
-        # The reference at the instant the true state is of (Launcher.truth_snapshot, as the demo).
-        snap = la.truth_snapshot(rows) if core.t0 is not None else None
-        if snap is not None:
-            t_ref, p = snap[0] - core.t0, snap[1]
-        else:
-            t_ref, p = t, la.plant.position[rows].copy() + la.offsets[rows]
-        sim_t = la.sim_time
-        sp_v, sp_age = [], []
-        for c in cores:
-            sp = c.offboard_sp
-            sp_v.append(None if sp is None or sp.velocity is None else tuple(sp.velocity))
-            sp_age.append(np.inf if sp is None else sim_t - sp.t)
+    def _sample(self, core: LeaderCore, frame: TruthFrame | None, t: float) -> None:
+        if frame is None or frame.t is None or core.t0 is None:
+            return
+        # The reference at the instant the true state is of (the frame's stamp, as the demo).
+        t_ref = frame.t - core.t0
+        rows = frame.rows(self.scn.ids)
         p0, _ = core.traj.state(t_ref)
-        self.samples.append(Sample(t, time.time(), p, [c.mode for c in cores], sp_v, sp_age, np.asarray(p0),
-                                   core.formation.offsets(t_ref), dict(core.phases)))
+        self.samples.append(Sample(t, time.time(), frame.position[rows], [FlightMode[frame.modes[r]] for r in rows],
+                                   [frame.setpoint_velocity[r] for r in rows], [frame.setpoint_age_s[r] for r in rows],
+                                   np.asarray(p0), core.formation.offsets(t_ref), dict(core.phases)))
 
     # -- judging ------------------------------------------------------------------------------
     def judge(self, summary: dict[str, Any]) -> list[FaultResult]:

@@ -32,7 +32,8 @@ from agent.io.messages import MessageError, decode, encode
 from agent.runtime.types import Phase, StateMsg
 from agent.scenario import ScenarioError, parse_scenario
 from sitl.geo import DEFAULT_SWARM_ORIGIN, SwarmFrame
-from sitl.vehicle import VehicleCore, VehicleLink
+from sitl.link import VehicleLink
+from sitl.vehicle import VehicleCore
 from tests.agent.stepped import SteppedSwarm
 
 ROOT = Path(__file__).resolve().parents[2]

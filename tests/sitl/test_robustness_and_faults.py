@@ -22,7 +22,9 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl_helpers import count_for, first, latest, mavsdk_vehicle, takeoff, wait_healthy
 
 from sitl.faults import ControlClient
-from sitl.launcher import Launcher, VehicleSpec, stream_phase_offsets
+from sitl.launcher import Launcher, VehicleSpec
+from sitl.link.streams import stream_phase_offsets
+from sitl.truth import LatestTruth
 from sitl.wind import WindParams
 
 REPO = Path(__file__).resolve().parents[2]
@@ -35,7 +37,7 @@ class RawGcs:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", launcher.port_of(sysid)))
         self.sock.settimeout(0.2)
-        self.vehicle = launcher.links[launcher._i(sysid)].sock.getsockname()
+        self.vehicle = launcher.links[launcher.ids.index(sysid)].sock.getsockname()
         self.mav = mavlink.MAVLink(None, srcSystem=245, srcComponent=190)
         self.rx = mavlink.MAVLink(None)
         self.rx.robust_parsing = True
@@ -343,13 +345,16 @@ def test_each_vehicle_samples_on_its_own_phase() -> None:
                 g.sock.close()
 
 
-def test_truth_snapshot_is_the_state_of_the_step_it_is_stamped_with() -> None:
+def test_truth_frames_hold_the_state_of_the_step_they_are_stamped_with() -> None:
     """The demo's formation error compares each true state with the leader at the instant the state
-    is of. A snapshot is stamped anchor + steps x dt and must hold exactly that step's positions,
-    also while the loop thread keeps stepping (taken here from another thread during a climb)."""
+    is of. A truth frame is stamped anchor + steps x dt and must hold exactly that step's positions,
+    also while the loop thread keeps stepping (read here from another thread during a climb)."""
     launcher = Launcher([VehicleSpec(1, (0.0, 0.0, 0.0))], base_port=free_port_block(1), physics_hz=200.0,
                         record=True)
-    assert launcher.truth_snapshot([0]) is None  # not running in real time: no time to stamp with
+    latest = LatestTruth()
+    launcher.add_observer(latest)
+    launcher.advance(launcher.dt)
+    assert latest.frame is not None and latest.frame.t is None  # not paced in real time: no instant to stamp
     launcher.start()
     try:
         core = launcher.cores[0]
@@ -364,16 +369,18 @@ def test_truth_snapshot_is_the_state_of_the_step_it_is_stamped_with() -> None:
         snaps = []
         t_end = time.monotonic() + 1.0
         while time.monotonic() < t_end:
-            s = launcher.truth_snapshot([0])
-            assert s is not None
-            snaps.append((s[0], s[1][0].copy(), time.monotonic()))
+            f = latest.frame
+            assert f is not None and f.t is not None
+            snaps.append((f.t, f.sim_t, f.position[0], time.monotonic()))
             time.sleep(0.0007)
     finally:
         launcher.stop()
     by_step = {step + 1: pos[0].copy() for step, _, pos, _ in launcher.trace}  # state after step = at steps
+    anchor = snaps[0][0] - snaps[0][1]
+    assert all(abs(at - sim_t - anchor) < 1e-6 for at, sim_t, _, _ in snaps)  # every stamp anchor + steps x dt
     zs = []
-    for at, p, read_t in snaps:
-        steps = (at - launcher._anchor) / launcher.dt
+    for at, sim_t, p, read_t in snaps:
+        steps = sim_t / launcher.dt
         assert abs(steps - round(steps)) < 1e-6          # on the step grid
         assert at <= read_t + 1e-9                        # a state is never stamped later than its read
         np.testing.assert_array_equal(p, by_step[round(steps)] + launcher.offsets[0])

@@ -243,7 +243,7 @@ def test_sensor_noise_is_on_the_reports_not_on_the_truth() -> None:
         dp, dv = [], []
         for _ in range(500):
             sim.advance(sim.dt)
-            for i, view in enumerate(sim._views):
+            for i, view in enumerate(link.view for link in sim.links):
                 dp.append(np.subtract(view.pos, sim.plant.position[i]))
                 dv.append(np.subtract(view.vel, sim.plant.velocity[i]))
         dp_a, dv_a = np.array(dp), np.array(dv)
