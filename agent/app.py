@@ -34,8 +34,8 @@ from typing import Any, Protocol
 import numpy as np
 import zenoh
 
-from agent.chaos.bus import maybe_wrap
 from agent.config import SwarmPlan
+from agent.io.chaos_bus import maybe_wrap
 from agent.io.flight_log import FlightLogger, RecordingController, diag_key, flight_id_from_env, new_flight_id
 from agent.io.mavsdk_link import MavsdkLink, relative_takeoff_altitude
 from agent.io.messages import CommandMsg, LeaderMsg, StateMsg, command_key, leader_key, state_key
@@ -344,7 +344,7 @@ class Agent:
             self.bus = ZenohBus(cfg.zenoh, loop, NodeIdentity(cfg.swarm, drone_cn(plan.drone_id), tuple(plan.ids)),
                                 polled=True,
                                 downsample={state_key(cfg.swarm, j): cfg.zenoh.proximity_rate_hz for j in others})
-            # Fault-injection seam for `ddsmc chaos` (agent/chaos/bus.py): a no-op unless
+            # Fault-injection seam for `ddsmc chaos` (agent/io/chaos_bus.py): a no-op unless
             # DDSMC_CHAOS_FILE is set, and then refused for any non-loopback endpoint.
             self.bus = maybe_wrap(self.bus, [*cfg.zenoh.listen, *cfg.zenoh.connect], loop)
             for j in plan.neighbours:

@@ -25,16 +25,20 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from agent.demo import DEFAULT_SCENARIO, _fly, resize_scenario, with_duration  # noqa: E402
 from agent.runtime.types import CommandKind  # noqa: E402
 from agent.scenario import load_scenario  # noqa: E402
+from sitl.demo import DEFAULT_SCENARIO  # noqa: E402
 from sitl.link.streams import STREAM_PHASE_MODES  # noqa: E402
+from sitl.scenario import resize_scenario, with_duration  # noqa: E402
+from sitl.stack import StackFlight  # noqa: E402
+from sitl.vehicles import StubVehicles  # noqa: E402
 
 TICKS = os.sysconf("SC_CLK_TCK")
 
@@ -52,7 +56,7 @@ def main() -> int:
     ap.add_argument("--drones", type=int, default=9)
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--out", default=None)
-    ap.add_argument("--no-log", action="store_true", help="Agents without their flight log (DDSMC_LOG_DIR unset).")
+    ap.add_argument("--no-log", action="store_true", help="Agents without their flight log.")
     ap.add_argument("--stream-phases", choices=STREAM_PHASE_MODES, default="random",
                     help="the stub vehicles' telemetry phases (sitl/link/streams.py stream_phase_offsets); "
                          "not the default: the result is not merged into bench/results.json")
@@ -63,22 +67,28 @@ def main() -> int:
     scn = with_duration(resize_scenario(load_scenario(DEFAULT_SCENARIO), a.drones), a.duration)
     out = Path(a.out or tempfile.mkdtemp(prefix="bench-agent-"))
     overrides = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in a.set)}
-    window: dict[str, object] = {}
+    window: dict[str, Any] = {}
 
-    def hook(core, now, procs) -> None:
-        if core.mode is CommandKind.START and "t0" not in window:
-            window["t0"] = time.monotonic()
-            window["cpu0"] = [cpu_s(p.pid) for p in procs]
-            window["self0"] = time.process_time()
-        elif core.mode is CommandKind.LAND and "t1" not in window and "t0" in window:
-            window["t1"] = time.monotonic()
-            window["cpu1"] = [cpu_s(p.pid) for p in procs]
-            window["self1"] = time.process_time()
+    vehicles = StubVehicles(scn, scn.seeds[0], stream_phases=a.stream_phases)
+    with StackFlight(scn, out, vehicles=vehicles, swarm=f"bench{os.getpid()}", stats=True,
+                     flight_log=not a.no_log, agent_config=overrides) as flight:
 
-    rec, summary, codes, launcher = asyncio.run(_fly(scn, out, scn.seeds[0], f"bench{os.getpid()}", None,
-                                              extra_env={"DDSMC_LOG_DIR": ""} if a.no_log else None,
-                                              stats=True, hook=hook, agent_overrides=overrides or None,
-                                              stream_phases=a.stream_phases))
+        def cpu() -> list[float]:
+            return [cpu_s(p.pid) if p.pid is not None else float("nan") for p in flight.agents.values()]
+
+        def on_tick(core: Any, now: float) -> None:
+            if core.mode is CommandKind.START and "t0" not in window:
+                window["t0"] = time.monotonic()
+                window["cpu0"] = cpu()
+                window["self0"] = time.process_time()
+            elif core.mode is CommandKind.LAND and "t1" not in window and "t0" in window:
+                window["t1"] = time.monotonic()
+                window["cpu1"] = cpu()
+                window["self1"] = time.process_time()
+
+        summary = asyncio.run(flight.fly(on_tick))
+        codes = list(flight.stop_agents().values())
+    rec, launcher = flight.truth, vehicles.launcher
     stats = [json.loads((out / f"stats-{i}.json").read_text()) for i in scn.ids
              if (out / f"stats-{i}.json").exists()]
     span = float(window["t1"]) - float(window["t0"]) if "t1" in window else float("nan")

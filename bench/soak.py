@@ -23,8 +23,10 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from agent.demo import DEFAULT_SCENARIO, _fly, resize_scenario, with_duration
 from agent.scenario import load_scenario
+from sitl.demo import DEFAULT_SCENARIO
+from sitl.scenario import resize_scenario, with_duration
+from sitl.stack import StackFlight
 
 MAX_MISSED_RATE = 0.01
 """1 % of 50 Hz deadlines: 9 agents + the SITL + the leader share 2 cores here."""
@@ -47,26 +49,28 @@ def main() -> int:
     ap.add_argument("--minutes", type=float, default=30.0)
     ap.add_argument("--out", default="out/soak")
     ap.add_argument("--no-log", action="store_true",
-                    help="Agents without flight logs (DDSMC_LOG_DIR unset): tells the logger's memory apart.")
+                    help="Agents without flight logs: tells the logger's memory apart.")
     a = ap.parse_args()
     out = Path(a.out)
     scn = with_duration(resize_scenario(load_scenario(DEFAULT_SCENARIO), a.drones), a.minutes * 60.0)
     mem: dict[int, list[tuple[float, float]]] = {}
     last = [0.0]
 
-    def hook(core: Any, now: float, procs: list[Any]) -> None:
-        if core.t0 is None or now - last[0] < 5.0:
-            return
-        last[0] = now
-        for k, p in enumerate(procs):
-            r = rss_mb(p.pid)
-            if r is not None:
-                mem.setdefault(scn.ids[k], []).append((now - core.t0, r))
-
     t0 = time.monotonic()
-    rec, summary, codes, _ = asyncio.run(_fly(scn, out, scn.seeds[0], f"soak{int(time.time())}", None,
-                                              extra_env={"DDSMC_LOG_DIR": ""} if a.no_log else None,
-                                              stats=True, hook=hook))
+    with StackFlight(scn, out, swarm=f"soak{int(time.time())}", stats=True, flight_log=not a.no_log) as flight:
+
+        def on_tick(core: Any, now: float) -> None:
+            if core.t0 is None or now - last[0] < 5.0:
+                return
+            last[0] = now
+            for i, p in flight.agents.items():
+                r = rss_mb(p.pid) if p.pid is not None else None
+                if r is not None:
+                    mem.setdefault(i, []).append((now - core.t0, r))
+
+        summary = asyncio.run(flight.fly(on_tick))
+        codes = list(flight.stop_agents().values())
+    rec = flight.truth
     wall = time.monotonic() - t0
     reasons: list[str] = []
     rows = []

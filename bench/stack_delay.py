@@ -13,8 +13,8 @@ Prints per drone the delay's percentiles and its split into 0 / 1 / 2+ physics s
 period of the stub's position samples on the wall clock (how regularly its physics thread ran),
 and per drone the error of the inputs its controller used (own position and velocity, neighbours'
 positions and velocities) against the truth at the tick's instant: the sensor noise alone is 10 mm / 20 mm/s.
-A diagnostic: instruments the launcher by wrapping two of its methods in this process only;
-nothing is written to results.json.
+A diagnostic: reads the launcher's truth frames (an observer) and its per-step trace; nothing is
+written to results.json.
 """
 
 from __future__ import annotations
@@ -36,33 +36,39 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import sitl.launcher as launcher_mod  # noqa: E402
-from agent.demo import DEFAULT_SCENARIO, _fly, _metrics, with_duration  # noqa: E402
 from agent.scenario import load_scenario  # noqa: E402
+from sitl.demo import DEFAULT_SCENARIO, stack_metrics  # noqa: E402
+from sitl.launcher import Launcher  # noqa: E402
 from sitl.link.streams import STREAM_PHASE_MODES  # noqa: E402
+from sitl.scenario import with_duration  # noqa: E402
+from sitl.stack import StackFlight  # noqa: E402
+from sitl.truth import TruthFrame  # noqa: E402
+from sitl.vehicles import StubVehicles  # noqa: E402
 
 PUBLISHED: list[tuple[float, float]] = []                       # (monotonic, sim time of the state)
-STEPPED: list[tuple[int, float, list[Any]]] = []                 # (step, monotonic, setpoint held per vehicle)
+STEPPED: list[tuple[int, float, list[Any]]] = []                 # (step, monotonic, setpoint integrated per vehicle)
 TRUTH: list[tuple[float, Any, Any]] = []                         # (instant of the state, positions, velocities)
 
 
-def _instrument() -> None:
-    cls = launcher_mod.Launcher
-    publish, physics = cls._publish, cls._physics_step
+def _record(frame: TruthFrame) -> None:
+    """Observer: every publish of the stub (after its physics steps, before its telemetry goes out)."""
+    PUBLISHED.append((time.monotonic(), frame.sim_t))
+    if frame.t is not None:
+        TRUTH.append((frame.t, frame.position, frame.velocity))
 
-    def _publish(self: Any, step: int) -> None:
-        PUBLISHED.append((time.monotonic(), step * self.dt))
-        publish(self, step)
 
-    def _physics_step(self: Any, step: int) -> None:
-        held = [None if c.offboard_sp is None else c.offboard_sp.velocity for c in self.cores]
-        STEPPED.append((step, time.monotonic(), held))
-        physics(self, step)
-        if self._anchor is not None:
-            TRUTH.append((self._anchor + (step + 1) * self.dt, self.plant.position + self.offsets,
-                          self.plant.velocity.copy()))
-
-    cls._publish, cls._physics_step = _publish, _physics_step  # type: ignore[method-assign]
+def _steps(launcher: Launcher) -> None:
+    """STEPPED from the launcher's trace: each physics step, the setpoint it integrated, and the wall time
+    of the publish that followed it (within the step's loop iteration)."""
+    dt = launcher.dt
+    walls = {round(t / dt): w for w, t in PUBLISHED}
+    pending: list[tuple[int, list[Any]]] = []
+    for step, vsp, _pos, _inert in launcher.trace:
+        pending.append((step, [tuple(v) for v in vsp.tolist()]))
+        w = walls.get(step + 1)
+        if w is not None:
+            STEPPED.extend((s, w, held) for s, held in pending)
+            pending = []
 
 
 def _input_errors(out: Path, drone_id: int, rows: dict[int, int]) -> tuple[Any, Any, Any, Any]:
@@ -114,19 +120,22 @@ def main() -> int:
                     help="the stub vehicles' telemetry phases (sitl/link/streams.py stream_phase_offsets)")
     a = ap.parse_args()
     overrides = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in a.set)}
-    _instrument()
     scn = with_duration(load_scenario(DEFAULT_SCENARIO), a.duration)
     out = Path(tempfile.mkdtemp(prefix="stack-delay-"))
-    rec, _, codes, launcher = asyncio.run(_fly(scn, out, scn.seeds[0], f"delay{os.getpid()}", None,
-                                               agent_overrides=overrides or None,
-                                               stream_phases=a.stream_phases))
-    m = _metrics(scn, rec, scn.seeds[0])
+    vehicles = StubVehicles(scn, scn.seeds[0], stream_phases=a.stream_phases, record=True)
+    launcher = vehicles.launcher
+    launcher.add_observer(_record)
+    with StackFlight(scn, out, vehicles=vehicles, swarm=f"delay{os.getpid()}", agent_config=overrides) as flight:
+        asyncio.run(flight.fly())
+        codes = list(flight.stop_agents().values())
+    _steps(launcher)
+    m = stack_metrics(scn, flight.truth, scn.seeds[0])
     nan = float("nan")
     print(f"formation error (SITL truth){' with ' + str(overrides) if overrides else ''}: steady "
           f"{m.get('steady_error_m') or nan:.5f} m, gust peak {m.get('peak_gust_error_m') or nan:.4f} m, "
           f"settle {m.get('settle_time_s') or nan:.2f} s")
     dt = launcher.dt
-    # _publish runs every physics step; the position samples an agent asked for are the steps on
+    # The stub publishes after every physics step; the position samples an agent asked for are the steps on
     # its vehicle's grid phase + k / rate (sitl/link/streams.py).
     period_s = 1.0 / scn.rate_hz
 
@@ -135,7 +144,7 @@ def main() -> int:
         return abs(x - round(x)) < 1e-6
 
     print(f"stack_delay: {len(scn.ids)} drones, {a.duration:.0f} s of formation, physics step {dt * 1e3:.1f} ms")
-    rows = {d: launcher._index[d] for d in scn.ids}
+    rows = {d: launcher.ids.index(d) for d in scn.ids}
     for d in scn.ids:
         phase = launcher.stream_phases[rows[d]]
         samples = [(w, t) for w, t in PUBLISHED if on_grid(t, phase)]

@@ -42,10 +42,12 @@ sys.path.insert(0, str(ROOT))
 
 import sitl.batch as batch  # noqa: E402
 from agent.config import dump_config  # noqa: E402
-from agent.demo import DEFAULT_SCENARIO, agent_config, agent_guard, resize_scenario, with_duration  # noqa: E402
 from agent.runtime.guard import GuardSettings, guard_setpoint  # noqa: E402
 from agent.scenario import load_scenario  # noqa: E402
+from sitl.demo import DEFAULT_SCENARIO, agent_guard  # noqa: E402
 from sitl.plant import PointMassPlant  # noqa: E402
+from sitl.scenario import resize_scenario, with_duration  # noqa: E402
+from sitl.stack import agent_config  # noqa: E402
 
 ROWS = ("fresh", "previous", "previous-p", "previous-q", "fresh-independent", "previous-independent",
         "late-36", "stack")
@@ -163,7 +165,7 @@ def fly(pattern: Pattern, seed: int, duration_s: float) -> tuple[float, np.ndarr
 
 def _demo_guard(scn: Any) -> GuardSettings:
     """The guard the demo's agents fly: the config the demo writes for drone 1, read back as the
-    agent reads it (agent.demo.agent_guard)."""
+    agent reads it (sitl.demo.agent_guard)."""
     with tempfile.TemporaryDirectory() as tmp:
         scn_path = Path(tmp) / "scenario.yaml"
         scn_path.write_text(Path(DEFAULT_SCENARIO).read_text())

@@ -11,9 +11,16 @@ import logging
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
+
+from sitl.metrics import formation_error
+
+if TYPE_CHECKING:
+    from agent.leader import LeaderCore
+    from agent.scenario import Scenario
 
 log = logging.getLogger("sitl.truth")
 
@@ -94,3 +101,53 @@ class LatestTruth:
     def __call__(self, frame: TruthFrame) -> None:
         self.frame = frame
 
+
+class FormationTruth:
+    """The flight's true formation error, sampled at the leader's ticks (the demo's figures).
+
+    Register `observe` with the vehicles; call `sample(core)` every leader tick. Each sample compares
+    the newest true state with the leader's reference *at the instant that state is of* (the frame's
+    stamp), not at the moment the tick reads it, and uses the one definition of the error
+    (sitl/metrics.py formation_error)."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.ids = scenario.ids
+        self.duration_s = scenario.duration_s
+        self.formation = scenario.formation()
+        self.observe = LatestTruth()
+        self.t: list[float] = []
+        self.errors: list[float] = []
+        self.deviations: list[FloatArray] = []
+        """Per sample, (n, 3): p_i - p0 - d_i of every drone (truth.npz `deviation`)."""
+        self.leader_velocity: list[FloatArray] = []
+        self._rows: list[int] | None = None
+
+    def sample(self, core: LeaderCore) -> None:
+        frame = self.observe.frame
+        if core.t0 is None or frame is None or frame.t is None:
+            return
+        t = frame.t - core.t0
+        if t < 0.0 or (self.t and t <= self.t[-1]):
+            return  # before t = 0, or the same physics step as the last sample (a stalled backend)
+        # Up to and including the first sample at or after duration_s (the tick on which the leader
+        # says LAND), so the t = duration row of the table exists even when a tick runs late.
+        if self.t and self.t[-1] >= self.duration_s:
+            return
+        if self._rows is None:
+            self._rows = frame.rows(self.ids)
+        p = frame.position[self._rows]
+        p0, q0 = core.traj.state(t)
+        d = self.formation.offsets(t)
+        self.t.append(t)
+        self.errors.append(float(formation_error(p, p0, d)))
+        self.deviations.append(p - p0 - d)
+        self.leader_velocity.append(np.asarray(q0, float))
+
+    def current(self) -> float | None:
+        return self.errors[-1] if self.errors else None
+
+    def arrays(self) -> dict[str, FloatArray]:
+        """What truth.npz holds: t, error, ids, per-drone deviation (N, n, 3), leader velocity (N, 3)."""
+        return {"t": np.array(self.t), "error": np.array(self.errors), "ids": np.array(self.ids),
+                "deviation": np.array(self.deviations).reshape(-1, len(self.ids), 3),
+                "leader_velocity": np.array(self.leader_velocity).reshape(-1, 3)}

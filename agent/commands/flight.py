@@ -1,4 +1,4 @@
-"""`ddsmc agent`, `ddsmc leader`, `ddsmc demo`: thin wrappers over agent.app, agent.leader, agent.demo."""
+"""`ddsmc agent`, `ddsmc leader`: thin wrappers over agent.app and agent.leader."""
 
 from __future__ import annotations
 
@@ -86,21 +86,3 @@ def register(app: typer.Typer) -> None:
         summary = asyncio.run(run_leader(scn, swarm, spec, duration_s=duration))
         print(summary)
         raise typer.Exit(0 if summary["landed"] else 1)
-
-    @app.command("demo")
-    def demo_cmd(
-        drones: int = typer.Option(5, "--drones", "-n", min=1, max=32, help="Number of drones."),
-        scenario: str | None = typer.Option(None, "--scenario", help="Default: configs/experiments/paper-gust-7.yaml"),
-        out: str = typer.Option("out/demo", "--out", help="Output directory (metrics.json, logs, configs)."),
-        duration: float | None = typer.Option(None, "--duration", help="Shorten the formation flight (s)."),
-        no_batch: bool = typer.Option(False, "--no-batch", help="Skip the batch-simulator comparison."),
-        tls: bool = typer.Option(False, "--tls", help="Zenoh over mutual TLS with the swarm ACL (certificates "
-                                 "made into OUT/tls, as `ddsmc certs` makes them)."),
-        log_level: str = typer.Option("warning", "--log-level"),
-    ) -> None:
-        """Full stack: N SITL vehicles, N agent processes, the leader; prints the error table."""
-        from agent.demo import run_demo
-
-        _logging(log_level)
-        res = run_demo(drones=drones, scenario=scenario, out=out, duration_s=duration, batch=not no_batch, tls=tls)
-        raise typer.Exit(0 if res.ok else 1)

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agent.demo import run_demo
 from agent.scenario import load_scenario
 from sitl.batch import simulate
+from sitl.demo import run_demo
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from agent.app import AgentStats, LoopWatchdog, sleep_until
-from agent.demo import resize_scenario
 from agent.leader import LeaderCore
 from agent.runtime.types import CommandKind, Phase, StateMsg
 from agent.scenario import load_scenario, parse_scenario
@@ -68,13 +67,6 @@ def test_leader_sends_every_step_of_a_formation_transition():
     during = [y for tt, y in sent if 2.02 < tt < 3.0]
     assert len(during) > 40 and during == sorted(during) and 1.0 < during[0] < during[-1] < 2.0
     assert sent[-1][1] == pytest.approx(2.0)
-
-
-def test_resize_scenario_to_nine_keeps_a_spanning_tree():
-    scn = resize_scenario(load_scenario(ROOT / "configs/experiments/paper-gust-7.yaml"), 9)
-    assert scn.ids == tuple(range(1, 10))
-    assert scn.graph().reachable_from_leader() == set(range(1, 10))
-    assert resize_scenario(scn, 3).ids == (1, 2, 3)
 
 
 class FakeLink:

@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import pytest
 
-from agent.chaos.catalogue import ci_programme
-from agent.chaos.runner import MIN_SEPARATION_M, ChaosFlight
+from sitl.chaos.catalogue import ci_programme
+from sitl.chaos.runner import MIN_SEPARATION_M, ChaosFlight
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 

@@ -12,8 +12,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agent.chaos.bus import ChaosBus, ChaosError, ChaosSpec, check_loopback
 from agent.control.trajectory import LeaderTrajectory
+from agent.io.chaos_bus import ChaosBus, ChaosError, ChaosSpec, check_loopback
 from agent.runtime.failsafe import Level
 from agent.runtime.guard import Geofence, GuardSettings, clamp, guard_setpoint
 from agent.runtime.state_machine import ActionKind

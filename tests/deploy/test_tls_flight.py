@@ -34,8 +34,7 @@ import yaml
 pytest.importorskip("cryptography")
 zenoh = pytest.importorskip("zenoh")
 
-from agent.demo import run_demo  # noqa: E402 - after the importorskip guards
-from agent.io import zenoh_security as zs  # noqa: E402
+from agent.io import zenoh_security as zs  # noqa: E402 - after the importorskip guards
 from agent.io.messages import (  # noqa: E402
     CommandKind,
     CommandMsg,
@@ -49,6 +48,7 @@ from agent.io.messages import (  # noqa: E402
     leader_key,
     state_key,
 )
+from sitl.demo import run_demo  # noqa: E402
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 
@@ -88,7 +88,7 @@ class Intruders:
         self._last_wall = 0.0
 
     # -- leader thread -----------------------------------------------------------------------------
-    def hook(self, core: Any, now: float, procs: Any) -> None:
+    def hook(self, core: Any, now: float) -> None:
         if self.thread is None:
             # Configs and certificates exist once the agents are started, which is before the first tick.
             self.thread = threading.Thread(target=self._run, name="intruders", daemon=True)

@@ -25,8 +25,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
-from agent.chaos.bus import ChaosError, ChaosSpec
 from agent.config import ConfigError, parse_config
+from agent.io.chaos_bus import ChaosError, ChaosSpec
 from agent.io.flight_log import DiagError, decode_diag, read_records
 from agent.io.messages import MessageError, decode, encode
 from agent.runtime.types import Phase, StateMsg

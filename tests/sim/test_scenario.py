@@ -4,6 +4,7 @@ import pytest
 import yaml
 
 from agent.scenario import ScenarioError, load_scenario, parse_scenario
+from sitl.scenario import resize_scenario
 
 SUITE = Path(__file__).resolve().parents[2] / "configs" / "experiments"
 BASE = {
@@ -73,3 +74,10 @@ def test_not_a_mapping_and_bad_yaml(tmp_path: Path) -> None:
         load_scenario(bad)
     with pytest.raises(ScenarioError, match="cannot read"):
         load_scenario(tmp_path / "missing.yaml")
+
+
+def test_resize_scenario_to_nine_keeps_a_spanning_tree():
+    scn = resize_scenario(load_scenario(SUITE / "paper-gust-7.yaml"), 9)
+    assert scn.ids == tuple(range(1, 10))
+    assert scn.graph().reachable_from_leader() == set(range(1, 10))
+    assert resize_scenario(scn, 3).ids == (1, 2, 3)

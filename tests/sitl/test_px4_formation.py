@@ -25,22 +25,20 @@ from __future__ import annotations
 import asyncio
 import json
 import os
-import subprocess
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 from px4_runner import px4_available, px4_instances
 
-from agent.config import ZenohSpec
-from agent.demo import _stop_agents, start_agents, with_duration
 from agent.io.flight_log import read_records
-from agent.leader import LeaderCore, run_leader
+from agent.leader import LeaderCore
 from agent.scenario import load_scenario
 from sitl.geo import DEFAULT_SWARM_ORIGIN, SwarmFrame
-from sitl.ports import free_port_block
+from sitl.scenario import with_duration
+from sitl.stack import StackFlight
+from sitl.vehicles import ExternalVehicles
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIO = REPO / "configs" / "experiments" / "px4-sih-field-3.yaml"
@@ -119,28 +117,19 @@ def test_three_agents_fly_formation_on_real_px4(tmp_path: Path) -> None:
         g = frame.to_geodetic([ls[0] + d.start_m[0], ls[1] + d.start_m[1], 0.0])
         homes.append((g.lat_deg, g.lon_deg, g.alt_m))
     out = tmp_path / "flight"
-    (out / "configs").mkdir(parents=True)
-    (out / "logs").mkdir()
-    scn_path = out / "configs" / "scenario.yaml"
-    scn_path.write_text(yaml.safe_dump(scn.model_dump(mode="json", exclude_none=True), sort_keys=False))
     swarm = f"px4t{os.getpid()}"
-    zenoh_base = free_port_block(max(scn.ids) + 1)
-    env = {"DDSMC_LOG_DIR": str(out), "DDSMC_FLIGHT_ID": f"{swarm}-flight"}
-    procs: list[subprocess.Popen[bytes]] = []
     try:
         insts = px4_instances(tmp_path / "px4", homes)
     except LookupError as e:
         pytest.skip(str(e))
     with insts as px4s:
         rec = ErrorRecorder(scn.ids)
-        try:
-            procs += start_agents(scn, out, scn_path, swarm, {d.id: px.url for d, px in zip(scn.drones, px4s,
-                                                                                           strict=True)},
-                                  zenoh_base, env)
-            summary = asyncio.run(run_leader(scn, swarm, ZenohSpec(listen=[f"tcp/127.0.0.1:{zenoh_base}"]),
-                                             on_tick=rec.sample, up_timeout_s=90.0, land_timeout_s=60.0))
-        finally:
-            codes = _stop_agents(procs)
+        # The same harness as the demo, on real autopilots: no truth source, so the flight is judged on
+        # what the drones publish (ErrorRecorder).
+        vehicles = ExternalVehicles({d.id: px.url for d, px in zip(scn.drones, px4s, strict=True)})
+        with StackFlight(scn, out, vehicles=vehicles, swarm=swarm, flight_id=f"{swarm}-flight") as flight:
+            summary = asyncio.run(flight.fly(rec.sample, up_timeout_s=90.0, land_timeout_s=60.0))
+            codes = list(flight.stop_agents().values())
     logs = {d.id: (out / "logs" / f"agent-{d.id}.log").read_text(errors="replace")[-3000:] for d in scn.drones}
     steady = rec.mean_error(STEADY_FROM_S)
     initial = rec.mean_error(0.0, 1.0)

@@ -19,11 +19,11 @@ from collections.abc import Callable
 
 import zenoh
 
-from agent.chaos.runner import COM_OF_LOSS_T, HOLD_BEFORE_LAND_S, FaultPlan, Flight
 from agent.config import ZenohSpec
 from agent.io.messages import LeaderMsg, StateMsg, encode, leader_key, state_key
 from agent.io.zenoh_bus import zenoh_config
 from agent.runtime.types import Phase
+from sitl.chaos.runner import COM_OF_LOSS_T, HOLD_BEFORE_LAND_S, FaultPlan, Flight, Hook
 from sitl.wind import WindParams
 
 FORMATION = frozenset({Phase.FORMATION})
@@ -122,13 +122,22 @@ def malformed_messages(fl: Flight, seed: int = 11) -> Callable[[int], list[tuple
     return lambda k: [(key, one()) for key in keys]
 
 
+def chaos_on(ids: tuple[int, ...], **spec: float) -> Hook:
+    """A hook that gives every agent in `ids` the chaos spec (none: back to no faults)."""
+    def apply(fl: Flight) -> None:
+        for i in ids:
+            fl.set_chaos(i, **spec)
+
+    return apply
+
+
 def catalogue(drones: int = 5) -> list[FaultPlan]:
     """The full catalogue on the 5-drone V (`ddsmc chaos`); each fault flies its own flight."""
     ids = tuple(range(1, drones + 1))
     leaf, relay, dependant = 4, 3, 5
 
-    def chaos_all(**spec: float) -> Callable[[Flight], None]:
-        return lambda fl: [fl.set_chaos(i, **spec) for i in ids]  # type: ignore[func-returns-value]
+    def chaos_all(**spec: float) -> Hook:
+        return chaos_on(ids, **spec)
 
     calm = chaos_all()
 
@@ -151,7 +160,7 @@ def catalogue(drones: int = 5) -> list[FaultPlan]:
                   safe=(relay,), safe_within_s=COM_OF_LOSS_T + 0.4, final_phase={dependant: FORMATION}),
         FaultPlan("leader publisher killed", "every drone: no path to the leader -> HOLD within ~0.5 s, "
                   f"then LAND after {HOLD_BEFORE_LAND_S:.0f} s of hold",
-                  lambda fl: setattr(fl, "leader_publishing", False), duration_s=HOLD_BEFORE_LAND_S + 6.0,
+                  Flight.silence_leader, duration_s=HOLD_BEFORE_LAND_S + 6.0,
                   after_s=0.0, safe=ids, safe_within_s=1.0, final_phase={i: DOWN for i in ids},
                   healthy=(), ends_flight=True),
         FaultPlan("30 % Zenoh packet loss", "no failsafe (timeouts 0.5 s >> gaps of a few 20 ms ticks); "
@@ -206,8 +215,7 @@ def ci_programme() -> list[FaultPlan]:
                   lambda fl: fl.launcher.set_fault(3, "nan_position", False), target=3, start_s=0.5, duration_s=2.0,
                   after_s=4.0, safe=(3,), safe_within_s=0.9, final_phase={3: FORMATION}),
         FaultPlan("30 % Zenoh packet loss", "no failsafe",
-                  lambda fl: [fl.set_chaos(i, loss=0.3, seed=5) for i in ids],  # type: ignore[func-returns-value]
-                  lambda fl: [fl.set_chaos(i) for i in ids],  # type: ignore[func-returns-value]
+                  chaos_on(ids, loss=0.3, seed=5), chaos_on(ids),
                   start_s=0.0, duration_s=3.0, after_s=0.0, final_phase={i: FORMATION for i in ids},
                   max_healthy_error_m=0.5),
         FaultPlan("neighbour agent killed", "drone 3's vehicle PX4 Hold", lambda fl: fl.kill_agent(3), target=3,

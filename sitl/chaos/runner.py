@@ -1,12 +1,12 @@
-"""Fly the full stack (SITL stub + agent processes + leader) and inject faults on a schedule.
+"""Fly the full stack (sitl/stack.py StackFlight) and inject faults on a schedule.
 
-    SITL Launcher (this process)  <-MAVLink->  N `ddsmc agent` processes (DDSMC_CHAOS_FILE each)
-                                                 <-Zenoh (loopback)->  chaos leader loop (here)
+    SITL stub (this process)  <-MAVLink->  N `ddsmc agent` processes (each with its chaos file)
+                                             <-Zenoh (loopback)->  chaos leader loop (here)
 
 The leader loop is `LeaderCore` (the same decisions as `ddsmc leader`) with a switch that silences
 its publisher, so "leader killed" is a real loss of every leader and command message. Faults act
 only through the SITL hooks (launcher.set_fault / kill / set_wind), the agents' chaos files
-(agent/chaos/bus.py), signals to agent processes, and extra Zenoh sessions on loopback.
+(agent/io/chaos_bus.py), signals to agent processes, and extra Zenoh sessions on loopback.
 
 Every leader tick the runner samples the SITL *truth* (plant positions, vehicle modes, the
 offboard setpoint each vehicle is flying and its age) and judges from it, not from what the agents
@@ -24,9 +24,6 @@ import json
 import logging
 import os
 import re
-import signal
-import subprocess
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -34,34 +31,25 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from agent.config import (
-    AgentConfig,
-    FormationSpec,
-    MavlinkSpec,
-    OriginSpec,
-    SafetySpec,
-    TimeoutsSpec,
-    ZenohSpec,
-    dump_config,
-)
-from agent.demo import DEFAULT_SCENARIO, free_port_block, resize_scenario
+from agent.config import SafetySpec
 from agent.io.messages import StateMsg, command_key, leader_key
 from agent.io.zenoh_bus import ZenohBus
 from agent.leader import LeaderCore
 from agent.runtime.loop import TickScheduler
 from agent.runtime.types import CommandKind, Phase
 from agent.scenario import Scenario, load_scenario
-from sitl.geo import DEFAULT_SWARM_ORIGIN
-from sitl.launcher import Launcher, VehicleSpec
+from sitl.demo import DEFAULT_SCENARIO
+from sitl.launcher import Launcher
 from sitl.metrics import formation_error
+from sitl.scenario import resize_scenario
+from sitl.stack import StackFlight
 from sitl.truth import LatestTruth, TruthFrame
 from sitl.vehicle import FlightMode
+from sitl.vehicles import StubVehicles
 
 log = logging.getLogger("ddsmc.chaos")
 
-ROOT = Path(__file__).resolve().parents[2]
 HOLD_BEFORE_LAND_S = 6.0
 """Shorter than the 30 s default so the LAND layer shows within a chaos flight."""
 COM_OF_LOSS_T = 1.0
@@ -88,45 +76,43 @@ class Sample:
 
 @dataclass
 class Flight:
-    """Everything a fault's inject/clear hooks may touch."""
+    """Everything a fault's inject/clear hooks may touch: the stack flight, its stub vehicles (fault
+    hooks: launcher.set_fault / kill / set_wind), the agents, their chaos files, the leader's publisher."""
 
+    stack: StackFlight
     launcher: Launcher
-    scenario: Scenario
-    out: Path
-    swarm: str
-    zenoh_base: int
-    procs: dict[int, subprocess.Popen[bytes]]
-    env: dict[int, dict[str, str]]
-    cmds: dict[int, list[str]]
     leader_publishing: bool = True
     background: list[Any] = field(default_factory=list)
     """Objects with .stop() started by faults (foreign publishers), stopped at the end."""
-    log_files: list[Any] = field(default_factory=list)
 
-    def chaos_file(self, drone: int) -> Path:
-        return self.out / f"chaos-{drone}.json"
+    @property
+    def scenario(self) -> Scenario:
+        return self.stack.scenario
 
-    def set_chaos(self, drone: int, **spec: Any) -> None:
-        # Write-then-rename: the agent never reads a half-written file.
-        tmp = self.chaos_file(drone).with_suffix(".tmp")
-        tmp.write_text(json.dumps(spec))
-        os.replace(tmp, self.chaos_file(drone))
+    @property
+    def swarm(self) -> str:
+        return self.stack.swarm
 
-    def start_agent(self, drone: int) -> None:
-        logf = open(self.out / "logs" / f"agent-{drone}.log", "ab")  # noqa: SIM115 - closed at the end
-        self.log_files.append(logf)
-        self.procs[drone] = subprocess.Popen(self.cmds[drone], stdout=logf, stderr=subprocess.STDOUT, cwd=str(ROOT),
-                                             env={**os.environ, **self.env[drone]})
-
-    def kill_agent(self, drone: int) -> None:
-        p = self.procs[drone]
-        if p.poll() is None:
-            p.send_signal(signal.SIGKILL)
-            p.wait(5)
+    @property
+    def out(self) -> Path:
+        return self.stack.out
 
     @property
     def leader_endpoint(self) -> str:
-        return f"tcp/127.0.0.1:{self.zenoh_base}"
+        return self.stack.leader_endpoint
+
+    def set_chaos(self, drone: int, **spec: Any) -> None:
+        self.stack.set_chaos(drone, **spec)
+
+    def start_agent(self, drone: int) -> None:
+        self.stack.agents[drone].start()
+
+    def kill_agent(self, drone: int) -> None:
+        self.stack.agents[drone].kill()
+
+    def silence_leader(self) -> None:
+        """Every leader and command message stops (the leader process is gone, as far as the swarm can tell)."""
+        self.leader_publishing = False
 
 
 Hook = Callable[[Flight], None]
@@ -233,57 +219,21 @@ class ChaosFlight:
         return ev
 
     async def _fly(self) -> dict[str, Any]:
-        scn, out = self.scn, self.out
-        out.mkdir(parents=True, exist_ok=True)
-        for sub in ("configs", "logs"):
-            (out / sub).mkdir(exist_ok=True)
-        for old in (out / "logs").glob("*.log"):
-            old.unlink()
-        scn_path = out / "configs" / "scenario.yaml"
-        scn_path.write_text(yaml.safe_dump(scn.model_dump(mode="json", exclude_none=True), sort_keys=False))
-        ids = scn.ids
-        mav_base = free_port_block(max(ids), udp=True)
-        zenoh_base = free_port_block(max(ids) + 1)
-        start = scn.leader_start_m()
-        specs = [VehicleSpec(d.id, (float(start[0] + d.start_m[0]), float(start[1] + d.start_m[1]), 0.0),
-                             scn.plant_for(d.id), {"COM_OF_LOSS_T": COM_OF_LOSS_T}) for d in scn.drones]
-        launcher = Launcher(specs, base_port=mav_base, physics_hz=scn.physics_hz, seed=self.seed)
-        launcher.start()
-        swarm = f"chaos{os.getpid()}"
-        fl = Flight(launcher, scn, out, swarm, zenoh_base, {}, {}, {})
-        try:
-            for d in scn.drones:
-                connect = [fl.leader_endpoint] + [f"tcp/127.0.0.1:{zenoh_base + j}" for j in d.neighbours]
-                cfg = AgentConfig(
-                    swarm=swarm, drone_id=d.id, mavlink=MavlinkSpec(url=launcher.url_of(d.id), connect_timeout_s=30),
-                    origin=OriginSpec(lat_deg=DEFAULT_SWARM_ORIGIN[0], lon_deg=DEFAULT_SWARM_ORIGIN[1],
-                                      alt_m=DEFAULT_SWARM_ORIGIN[2]),
-                    zenoh=ZenohSpec(listen=[f"tcp/127.0.0.1:{zenoh_base + d.id}"], connect=connect),
-                    rate_hz=scn.rate_hz, timeouts=TimeoutsSpec(hold_before_land_s=HOLD_BEFORE_LAND_S),
-                    formation=FormationSpec(scenario=str(scn_path)))
-                cpath = out / "configs" / f"drone-{d.id}.yaml"
-                cpath.write_text(dump_config(cfg))
-                fl.cmds[d.id] = [sys.executable, "-m", "agent.cli", "agent", "--config", str(cpath)]
-                fl.env[d.id] = {"DDSMC_CHAOS_FILE": str(fl.chaos_file(d.id))}
-                fl.set_chaos(d.id)
-                fl.start_agent(d.id)
-            return await self._lead(fl)
-        finally:
-            for b in fl.background:
-                with contextlib.suppress(Exception):
-                    b.stop()
-            for p in fl.procs.values():
-                if p.poll() is None:
-                    p.send_signal(signal.SIGTERM)
-            for p in fl.procs.values():
-                try:
-                    p.wait(15)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
-            for f in fl.log_files:
-                f.close()
-            launcher.stop()
+        scn = self.scn
+        # No sensor noise and no wind until t = 0 (then the steady scenario wind, set by _lead): what
+        # a fault does must stand out. PX4's COM_OF_LOSS_T explicit, as the judging relies on it.
+        vehicles = StubVehicles(scn, self.seed, params={"COM_OF_LOSS_T": COM_OF_LOSS_T}, wind=False,
+                                sensor_noise=False)
+        with StackFlight(scn, self.out, vehicles=vehicles, seed=self.seed, swarm=f"chaos{os.getpid()}",
+                         agent_config={"timeouts": {"hold_before_land_s": HOLD_BEFORE_LAND_S}}, flight_log=False,
+                         chaos=True) as stack:
+            fl = Flight(stack, vehicles.launcher)
+            try:
+                return await self._lead(fl)
+            finally:
+                for b in fl.background:
+                    with contextlib.suppress(Exception):
+                        b.stop()
 
     async def _lead(self, fl: Flight) -> dict[str, Any]:
         scn = self.scn
@@ -291,9 +241,9 @@ class ChaosFlight:
         total = schedule[-1][0] if schedule else 5.0
         core = LeaderCore(scn, duration_s=1e9)
         loop = asyncio.get_running_loop()
-        bus = ZenohBus(ZenohSpec(listen=[fl.leader_endpoint]), loop)
+        bus = ZenohBus(fl.stack.leader_zenoh(), loop)
         latest = LatestTruth()
-        fl.launcher.add_observer(latest)
+        fl.stack.vehicles.add_observer(latest)
         lk, ck = leader_key(fl.swarm), command_key(fl.swarm)
         wind_on = False
         ends_flight = False
@@ -463,3 +413,25 @@ class ChaosFlight:
                      sp_age=np.array([s.sp_age for s in self.samples]))
         (self.out / "results.json").write_text(json.dumps([r.row() for r in results], indent=2, default=str))
         return results, summary
+
+
+def _f(v: float | None) -> str:
+    return "-" if v is None or not np.isfinite(v) else f"{v:.2f}"
+
+
+def print_results(results: list[FaultResult]) -> None:
+    """The catalogue's table: one row per fault, its figures and verdict."""
+    from rich.console import Console
+    from rich.table import Table
+
+    tab = Table(title=f"fault catalogue (min separation {MIN_SEPARATION_M:.1f} m, stale setpoint <= COM_OF_LOSS_T)",
+                show_lines=True)
+    for col in ("fault", "expected", "observed", "detect (s)", "safe (s)", "healthy err mean/max (m)",
+                "min sep (m)", "max sp age (s)", "result"):
+        tab.add_column(col, overflow="fold")
+    for r in results:
+        tab.add_row(r.name, r.expected, r.observed, _f(r.detect_s), _f(r.safe_s),
+                    f"{_f(r.healthy_error_mean_m)} / {_f(r.healthy_error_max_m)}", _f(r.min_separation_m),
+                    _f(r.max_stale_setpoint_s),
+                    "[green]pass[/]" if r.passed else f"[red]FAIL[/]: {'; '.join(r.reasons)}")
+    Console(width=220).print(tab)
