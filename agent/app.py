@@ -41,7 +41,7 @@ from agent.io.mavsdk_link import MavsdkLink, relative_takeoff_altitude
 from agent.io.messages import CommandMsg, LeaderMsg, StateMsg, command_key, leader_key, state_key
 from agent.io.zenoh_bus import NodeIdentity, ZenohBus
 from agent.io.zenoh_security import drone_cn
-from agent.runtime.core import AgentCore, CoreSettings
+from agent.runtime.core import AgentCore
 from agent.runtime.loop import TickScheduler, lock_reference, loop_stalled, percentile
 from agent.runtime.neighbours import is_newer, transit_time
 from agent.runtime.state_machine import Action, ActionKind, VehicleStatus
@@ -78,10 +78,12 @@ async def sleep_until(deadline: float, clock: Callable[[], float], margin_s: flo
 
 
 class Notifier(Protocol):
-    def ready(self) -> None: ...
-    def watchdog(self) -> None: ...
-    def status(self, text: str) -> None: ...
-    def stopping(self) -> None: ...
+    """What the agent tells its supervisor (agent/io/notify.py: systemd); return values are ignored."""
+
+    def ready(self) -> object: ...
+    def watchdog(self) -> object: ...
+    def status(self, text: str) -> object: ...
+    def stopping(self) -> object: ...
 
 
 class NullNotifier:
@@ -170,6 +172,11 @@ def freeze_startup_objects() -> None:
     gc.freeze()
 
 
+def _state_of(drone_id: int) -> Callable[[Any], bool]:
+    """Accept only drone_id's own state messages on its key (a forged sender id is dropped)."""
+    return lambda m: isinstance(m, StateMsg) and m.drone_id == drone_id
+
+
 def _newer_msg(new: Any, held: Any) -> bool:
     """The bus slot's ordering: the core's own (sequence, or a restart's jump in time)."""
     return is_newer(new.seq, new.t, held.seq, held.t)
@@ -182,7 +189,7 @@ class Agent:
         self.cfg = plan.config
         self.notifier = notifier or NullNotifier()
         self.clock = clock
-        self.core = AgentCore(CoreSettings.from_plan(plan))
+        self.core = AgentCore(plan.core_settings())
         # Onboard flight log (agent/io/flight_log.py): every controller call and tick, off the control
         # thread. On when DDSMC_LOG_DIR is set (the demo sets it; systemd units set /var/lib/ddsmc).
         self.flight_log: FlightLogger | None = None
@@ -348,13 +355,12 @@ class Agent:
             # DDSMC_CHAOS_FILE is set, and then refused for any non-loopback endpoint.
             self.bus = maybe_wrap(self.bus, [*cfg.zenoh.listen, *cfg.zenoh.connect], loop)
             for j in plan.neighbours:
-                self.bus.subscribe(state_key(cfg.swarm, j), self._on_peer,
-                                   accept=lambda m, j=j: isinstance(m, StateMsg) and m.drone_id == j, newer=_newer_msg)
+                self.bus.subscribe(state_key(cfg.swarm, j), self._on_peer, accept=_state_of(j), newer=_newer_msg)
             # Every other drone too, for the separation guard only (one subscription per key: the
             # bus keeps one latest-value slot per key, so overlapping subscriptions would race).
             for j in others:
-                self.bus.subscribe(state_key(cfg.swarm, j), self.core.on_proximity,
-                                   accept=lambda m, j=j: isinstance(m, StateMsg) and m.drone_id == j, newer=_newer_msg)
+                self.bus.subscribe(state_key(cfg.swarm, j), self.core.on_proximity, accept=_state_of(j),
+                                   newer=_newer_msg)
             self.bus.subscribe(leader_key(cfg.swarm), self._on_leader, accept=lambda m: isinstance(m, LeaderMsg),
                                newer=_newer_msg)
             if self.flight_log is not None:

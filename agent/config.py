@@ -25,6 +25,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from agent.control.graph import FormationGraph, GraphError
 from agent.control.law import CommandLimits
+from agent.runtime.core import CoreSettings
+from agent.runtime.guard import Geofence, GuardSettings
 from agent.scenario import ControllerSpec, DroneSpec, Scenario, ScenarioError, load_scenario
 
 DEFAULT_ORIGIN = (47.397742, 8.545594, 488.0)
@@ -201,6 +203,28 @@ class SwarmPlan:
     @property
     def dt(self) -> float:
         return 1.0 / self.config.rate_hz
+
+    def core_settings(self) -> CoreSettings:
+        """What the pure runtime needs of this plan (it never reads the config itself)."""
+        cfg, t = self.config, self.config.timeouts
+        return CoreSettings(drone_id=self.drone_id, ids=self.ids, neighbours=self.neighbours,
+                            sees_leader=self.sees_leader, offsets=self.offsets, controller=self.controller,
+                            gains=self.gains, limits=self.limits, rate_hz=cfg.rate_hz,
+                            takeoff_altitude_m=self.takeoff_altitude_m, neighbour_timeout_s=t.neighbour_s,
+                            own_timeout_s=t.own_state_s, leader_timeout_s=t.leader_s, healthy_timeout_s=t.healthy_s,
+                            hold_before_land_s=t.hold_before_land_s, recover_s=t.recover_s,
+                            auto_takeoff=cfg.auto_takeoff, guard=guard_settings(cfg.safety, self.limits),
+                            proximity_timeout_s=t.neighbour_s, land_battery_pct=cfg.safety.land_battery_pct)
+
+
+def guard_settings(safety: SafetySpec, limits: CommandLimits) -> GuardSettings:
+    """The separation guard, geofence and limits a config's `safety` section gives under `limits`; the
+    demo hands the same settings to the batch simulator it compares with."""
+    g = safety.geofence
+    fence = None if g is None else Geofence(g.north_m, g.east_m, g.down_m)
+    return GuardSettings(min_separation_m=safety.min_separation_m, margin_m=safety.separation_margin_m,
+                         gain=safety.guard_gain_per_s, max_speed_mps=limits.max_speed_mps,
+                         max_vertical_speed_mps=limits.max_vertical_speed_mps, geofence=fence, enabled=safety.guard)
 
 
 def _zenoh_errors(z: ZenohSpec) -> list[tuple[str, str]]:

@@ -249,7 +249,8 @@ class Scenario(_Strict):
         return sorted(times)
 
     def with_controller(self, controller_type: str, gains: dict[str, Any] | None = None) -> Scenario:
-        spec = ControllerSpec(type=controller_type, gains=self.controller.gains if gains is None else gains)  # type: ignore[arg-type]
+        spec = ControllerSpec.model_validate({"type": controller_type,
+                                              "gains": self.controller.gains if gains is None else gains})
         return self.model_copy(update={"controller": spec})
 
 

@@ -25,9 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from agent.config import load_config
+from agent.config import guard_settings, load_config
 from agent.leader import LeaderCore
-from agent.runtime.core import guard_settings
 from agent.runtime.guard import GuardSettings
 from agent.scenario import Scenario, load_scenario
 from sitl.metrics import ERROR_TIMES_S, flight_metrics
@@ -130,7 +129,7 @@ def run_demo(drones: int = 5, scenario: str | Path | None = None, out: str | Pat
         (out / "batch-metrics.json").write_text(json.dumps(bm, indent=2))
     # Per-drone deviations and the leader's velocity too: an along-track bias (a drone that lags
     # its slot by latency x speed) and noise look alike in the scalar error, not in these.
-    np.savez(out / "truth.npz", **flight.truth.arrays())
+    flight.truth.save(out / "truth.npz")
     print_table(console, scn, metrics, bm)
     for fdir in sorted((out / "flights").glob("*")) if (out / "flights").is_dir() else []:
         console.print(f"flight logs: {fdir}\n  replay:  ddsmc replay {fdir} --verify\n"

@@ -11,6 +11,7 @@ import logging
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -151,3 +152,9 @@ class FormationTruth:
         return {"t": np.array(self.t), "error": np.array(self.errors), "ids": np.array(self.ids),
                 "deviation": np.array(self.deviations).reshape(-1, len(self.ids), 3),
                 "leader_velocity": np.array(self.leader_velocity).reshape(-1, 3)}
+
+    def save(self, path: Path) -> None:
+        """truth.npz: the arrays above, by name."""
+        a = self.arrays()
+        np.savez(path, t=a["t"], error=a["error"], ids=a["ids"], deviation=a["deviation"],
+                 leader_velocity=a["leader_velocity"])

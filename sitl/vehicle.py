@@ -39,11 +39,11 @@ log = logging.getLogger("sitl.vehicle")
 Vec3 = tuple[float, float, float]
 
 # -- MAVLink constants we use by name (values from the common dialect) -------------------------
-MAV_RESULT_ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
-MAV_RESULT_TEMPORARILY_REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-MAV_RESULT_DENIED = mavlink.MAV_RESULT_DENIED
-MAV_RESULT_UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
-MAV_RESULT_FAILED = mavlink.MAV_RESULT_FAILED
+MAV_RESULT_ACCEPTED: int = mavlink.MAV_RESULT_ACCEPTED
+MAV_RESULT_TEMPORARILY_REJECTED: int = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+MAV_RESULT_DENIED: int = mavlink.MAV_RESULT_DENIED
+MAV_RESULT_UNSUPPORTED: int = mavlink.MAV_RESULT_UNSUPPORTED
+MAV_RESULT_FAILED: int = mavlink.MAV_RESULT_FAILED
 
 FORCE_DISARM_MAGIC = 21196.0
 """param2 of MAV_CMD_COMPONENT_ARM_DISARM that forces a disarm in the air (PX4, MAVSDK kill())."""
@@ -306,7 +306,8 @@ class VehicleCore:
             position = None
         if velocity is not None:
             # PX4 treats a NaN velocity component as "not controlled"; we hold it at zero.
-            velocity = tuple(c if math.isfinite(c) else 0.0 for c in velocity)  # type: ignore[assignment]
+            vx, vy, vz = (c if math.isfinite(c) else 0.0 for c in velocity)
+            velocity = (vx, vy, vz)
         if position is None and velocity is None:
             return False
         self.offboard_sp = OffboardSetpoint(position, velocity, t)
@@ -383,8 +384,10 @@ class VehicleCore:
                 v = self._track(pos, sp.position, math.inf)
                 if sp.velocity is not None:
                     v = (v[0] + sp.velocity[0], v[1] + sp.velocity[1], v[2] + sp.velocity[2])
-            else:
-                v = sp.velocity  # type: ignore[assignment]
+            elif sp.velocity is not None:
+                v = sp.velocity
+            else:  # setpoint() never stores one without either part
+                v = (0.0, 0.0, 0.0)
         elif mode is FlightMode.TAKEOFF:
             tgt = self.target or pos
             v = self._track(pos, tgt, self.p("MPC_XY_CRUISE"))

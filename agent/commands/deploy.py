@@ -284,7 +284,7 @@ def config_check(
     findings = [f for r in reports for f in r.findings] + check_swarm(reports)
     for r in reports:
         if r.ok:
-            what = f"drone {r.plan.drone_id}" if r.kind == "drone" else f"scenario {r.scenario.name!r}"
+            what = f"drone {r.plan.drone_id}" if r.scenario is None else f"scenario {r.scenario.name!r}"
             typer.echo(f"ok    {r.source} ({what})")
     for f in findings:
         typer.echo(f"error {f}", err=True)

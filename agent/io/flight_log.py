@@ -531,10 +531,10 @@ class FlightLogger:
         nan6 = (float("nan"),) * 6
         diag = st["diag"] if st is not None and st["t"] == r["t"] else {}
         self._diag_seq += 1
+        phi, d_hat, s, u_sw = (tuple(diag.get(k, nan6)) for k in _DIAG_KEYS)
         msg = DiagMsg(self.drone_id, self._diag_seq, r["w"], _phase_value(r["phase"]),
                       _finite_or_nan(1e3 * r["jitter"]) if r["jitter"] is not None else float("nan"),
-                      *(tuple(diag.get(k, nan6)) for k in _DIAG_KEYS),
-                      tuple(r["setpoint"]) if r["setpoint"] is not None else (0.0, 0.0, 0.0),
+                      phi, d_hat, s, u_sw, tuple(r["setpoint"]) if r["setpoint"] is not None else (0.0, 0.0, 0.0),
                       tuple((int(j), 1e3 * a) for j, a in sorted(r["nb_age"].items())))
         try:
             self.publish(encode_diag(msg))

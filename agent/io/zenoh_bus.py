@@ -44,8 +44,8 @@ from agent.io.zenoh_security import secure_if_tls
 
 log = logging.getLogger("ddsmc.zenoh")
 
-Handler = Callable[[Any, float], None]
-"""handler(message, receive_time_monotonic), called on the event loop thread."""
+Handler = Callable[[Any, float], object]
+"""handler(message, receive_time_monotonic), called on the event loop thread (its result is ignored)."""
 
 
 @dataclass(frozen=True)

@@ -321,11 +321,11 @@ def flight_arrays(logs: dict[int, DroneLog], dt: float | None = None) -> FlightA
     ids = tuple(sorted(logs))
     ticks = {i: logs[i].of("tick") for i in ids}
     steps = {i: logs[i].of("step") for i in ids}
-    lead = sorted({(ld["seq"], r["w"] - ld["age"], tuple(ld["p"])) for i in ids for r in ticks[i]
-                   if (ld := r.get("leader"))})
+    heard = sorted({(ld["seq"], r["w"] - ld["age"], tuple(ld["p"])) for i in ids for r in ticks[i]
+                    if (ld := r.get("leader"))})
     # One entry per leader sample (by sequence number), at its earliest receipt.
     first: dict[int, tuple[float, tuple[float, ...]]] = {}
-    for seq, w, p in lead:
+    for seq, w, p in heard:
         if seq not in first or w < first[seq][0]:
             first[seq] = (w, p)
     lead = sorted(first.values())
@@ -341,7 +341,7 @@ def flight_arrays(logs: dict[int, DroneLog], dt: float | None = None) -> FlightA
     tw = np.arange(t0, end, dt)
     if tw.size < 2:
         raise ReplayError("the flight log ends before the formation started")
-    lt = np.array([x[0] for x in lead])  # type: ignore[index]
+    lt = np.array([x[0] for x in lead])
     leader = _interp(tw, lt, np.array([x[1] for x in lead]))
     pos, off, phi, dh = [], [], [], []
     for i in ids:

@@ -118,7 +118,7 @@ class ColumnBuffer:
         self.rec = rec
         self.timeline = timeline
         self._scalars: dict[str, tuple[list[float], list[Sequence[float]]]] = defaultdict(lambda: ([], []))
-        self._points: dict[str, tuple[list[float], list[Sequence[float]]]] = defaultdict(lambda: ([], []))
+        self._points: dict[str, tuple[list[float], list[Sequence[float] | np.ndarray]]] = defaultdict(lambda: ([], []))
         self._strips: dict[str, tuple[list[float], list[list[np.ndarray]]]] = defaultdict(lambda: ([], []))
         self._text: dict[str, tuple[list[float], list[str], list[str]]] = defaultdict(lambda: ([], [], []))
         self.rows = 0
@@ -129,10 +129,10 @@ class ColumnBuffer:
     def scalars(self, path: str, t: float, values: float | Sequence[float]) -> None:
         ts, vs = self._scalars[path]
         ts.append(t)
-        vs.append([float(values)] if np.isscalar(values) else list(values))  # type: ignore[arg-type]
+        vs.append([float(v) for v in values] if isinstance(values, Sequence | np.ndarray) else [float(values)])
         self.rows += 1
 
-    def point(self, path: str, t: float, position: Sequence[float]) -> None:
+    def point(self, path: str, t: float, position: Sequence[float] | np.ndarray) -> None:
         ts, ps = self._points[path]
         ts.append(t)
         ps.append(position)

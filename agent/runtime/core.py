@@ -13,7 +13,6 @@ import logging
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
@@ -57,44 +56,6 @@ class CoreSettings:
     """LAND below this battery percentage (0: off)."""
     obstacle_memory_s: float = 300.0
     """A drone silent for longer than proximity_timeout_s stays a still obstacle at its last position this long."""
-
-    @classmethod
-    def from_plan(cls, plan: object) -> CoreSettings:
-        """From agent.config.SwarmPlan (duck-typed so the runtime does not import the config layer)."""
-        cfg = plan.config  # type: ignore[attr-defined]
-        t = cfg.timeouts
-        return cls(drone_id=plan.drone_id, ids=plan.ids, neighbours=plan.neighbours,  # type: ignore[attr-defined]
-                   sees_leader=plan.sees_leader, offsets=plan.offsets,  # type: ignore[attr-defined]
-                   controller=plan.controller, gains=plan.gains, limits=plan.limits,  # type: ignore[attr-defined]
-                   rate_hz=cfg.rate_hz, takeoff_altitude_m=plan.takeoff_altitude_m,  # type: ignore[attr-defined]
-                   neighbour_timeout_s=t.neighbour_s, own_timeout_s=t.own_state_s, leader_timeout_s=t.leader_s,
-                   healthy_timeout_s=t.healthy_s, hold_before_land_s=t.hold_before_land_s,
-                   recover_s=t.recover_s, auto_takeoff=cfg.auto_takeoff,
-                   guard=guard_settings(getattr(cfg, "safety", None), plan.limits),  # type: ignore[attr-defined]
-                   proximity_timeout_s=t.neighbour_s,
-                   land_battery_pct=float(getattr(getattr(cfg, "safety", None), "land_battery_pct", 0.0)))
-
-
-def guard_settings(sf: Any, limits: CommandLimits) -> GuardSettings:
-    """The guard a config's `safety` section gives under `limits` (None: GuardSettings' defaults);
-    the demo hands the same settings to the batch simulator it compares with."""
-    from agent.runtime.guard import Geofence
-
-    base = GuardSettings(max_speed_mps=limits.max_speed_mps, max_vertical_speed_mps=limits.max_vertical_speed_mps)
-    if sf is None:
-        return base
-    fence = None
-    if sf.geofence is not None:
-        g = sf.geofence
-        fence = Geofence(_pair(g.north_m), _pair(g.east_m), _pair(g.down_m))
-    return GuardSettings(min_separation_m=sf.min_separation_m, margin_m=sf.separation_margin_m,
-                         gain=sf.guard_gain_per_s, max_speed_mps=limits.max_speed_mps,
-                         max_vertical_speed_mps=limits.max_vertical_speed_mps, geofence=fence,
-                         enabled=sf.guard)
-
-
-def _pair(v: object) -> tuple[float, float] | None:
-    return None if v is None else (float(v[0]), float(v[1]))  # type: ignore[index]
 
 
 @dataclass
@@ -225,9 +186,9 @@ class AgentCore:
         """(p, q, age): position carried forward to `now` by its age; age of the older stream."""
         o = self._own
         age = self.own_age(now)
-        if age is None:
+        if age is None or o.p_t is None:
             return o.p, o.q, None
-        return o.p + o.q * max(0.0, now - o.p_t), o.q, age  # type: ignore[operator]
+        return o.p + o.q * max(0.0, now - o.p_t), o.q, age
 
     def own_age(self, now: float) -> float | None:
         """Age of the older of the own position and velocity samples (None before both exist)."""
@@ -386,4 +347,4 @@ def _same3(a: np.ndarray, b: np.ndarray) -> bool:
         return bool(np.array_equal(a, b))
     x, y, z = a.tolist()
     u, v, w = b.tolist()
-    return x == u and y == v and z == w
+    return bool(x == u and y == v and z == w)

@@ -200,14 +200,15 @@ class FlightStateMachine:
             alt = vehicle.altitude_m
             in_band = alt is not None and abs(alt - self.takeoff_altitude_m) < ALTITUDE_TOLERANCE_M
             # Out of the band (not there yet, or an overshoot) the settle clock restarts.
-            self._near_since = (now if self._near_since is None else self._near_since) if in_band else None
+            near = (now if self._near_since is None else self._near_since) if in_band else None
+            self._near_since = near
             if mode is CommandKind.LAND:
                 self._go(now, Phase.LANDING, "swarm command LAND during takeoff")
             elif self._done and vehicle.in_air and in_band:
                 climb = vehicle.climb_rate_mps
                 if climb is None or abs(climb) < HOVER_CLIMB_RATE_MPS:
                     self._go(now, Phase.HOVER, f"reached {alt:.2f} m")
-                elif now - self._near_since >= HOVER_SETTLE_TIMEOUT_S:  # type: ignore[operator]
+                elif near is not None and now - near >= HOVER_SETTLE_TIMEOUT_S:
                     # A vehicle that bobs (gusty air, a soft altitude loop) must not stay in TAKEOFF.
                     self._go(now, Phase.HOVER, f"reached {alt:.2f} m, still climbing at "
                              f"{climb:+.2f} m/s after {HOVER_SETTLE_TIMEOUT_S:.0f} s")
