@@ -19,10 +19,11 @@ from typing import Any
 import numpy as np
 
 from agent.control.ddsmc import DDSMC, DDSMCGains
-from agent.control.estimator import PseudoJacobianEstimator
+from agent.control.estimator import EstimatorGains, PseudoJacobianEstimator
 from agent.control.factory import LawFactory, make_law
-from agent.control.law import BoolArray, CommandLimits, FloatArray, FormationLaw
+from agent.control.law import BoolArray, CommandLimits, FloatArray, FormationLaw, LawInputs, LawOutput
 from agent.control.observer import ExtendedStateObserver, ObserverGains
+from agent.scenario import Scenario
 
 INF = float("inf")
 
@@ -59,6 +60,26 @@ class PrintedObserver(ExtendedStateObserver):
         return self.d_hat
 
 
+class NormedEstimator(PseudoJacobianEstimator):
+    """Eq. 17 with its projection normalised by μ + ||u||² over the adapted channels ("row", the
+    flying law), over all six channels as printed ("vector"), or by μ + u_l² per channel ("channel")."""
+
+    def __init__(self, gains: EstimatorGains, m: int, dt: float, norm: str) -> None:
+        if norm not in ("channel", "row", "vector"):
+            raise ValueError(f"unknown Eq. 17 norm {norm!r}")
+        super().__init__(gains, m, dt)
+        self.norm = norm
+
+    def projection_denominator(self, u: FloatArray) -> FloatArray:
+        if self.norm == "row":
+            return super().projection_denominator(u)
+        if self.norm == "channel":
+            den: FloatArray = u * u + self.gains.mu
+            return den
+        n2: FloatArray = np.sum(u * u, axis=1, keepdims=True) + self.gains.mu
+        return n2
+
+
 @dataclass(frozen=True)
 class Form:
     """What a variant changes in the law's structure (every field's default is the flying law)."""
@@ -79,6 +100,11 @@ class Form:
     """False: Φ̂ learns outside the learning gate and through saturation (only the ESO is gated)."""
     freeze_saturated: bool = True
     """False: no freeze after a saturated command."""
+    eq17_norm: str = "row"
+    """Eq. 17's denominator: "row" μ + ||u_p||² over the adapted position row (the flying law);
+    "channel" μ + u_l², channel by channel; "vector" μ + ||u||² over all six channels, as printed."""
+    position_feedforward_paper: bool = False
+    """Y_p = ξ_p + (λ/l̄) ε(k-1) as printed, instead of the neighbours' displacement Ts ε."""
 
 
 class AblatedDDSMC(DDSMC):
@@ -87,8 +113,9 @@ class AblatedDDSMC(DDSMC):
     def __init__(self, gains: DDSMCGains, m: int, dt: float, limits: CommandLimits | None, form: Form) -> None:
         self.form = form
         estimator = None
-        if form.adapt_velocity_row:
-            estimator = PseudoJacobianEstimator(replace(gains.estimator_gains(), rows=(True, True)), m, dt)
+        if form.adapt_velocity_row or form.eq17_norm != "row":
+            rows = (True, True) if form.adapt_velocity_row else (True, False)
+            estimator = NormedEstimator(replace(gains.estimator_gains(), rows=rows), m, dt, form.eq17_norm)
         observer = None
         if form.observer_order != 2 or form.observer_delta:
             observer = PrintedObserver(gains.observer_gains(), m, dt, form.observer_order,
@@ -107,6 +134,11 @@ class AblatedDDSMC(DDSMC):
 
     def model_input(self, command: FloatArray, u: FloatArray) -> FloatArray:
         return u if self.form.model_input_row else super().model_input(command, u)
+
+    def position_feedforward(self, eps: FloatArray, dyd_q: FloatArray) -> FloatArray:
+        if self.form.position_feedforward_paper:
+            return dyd_q.copy()
+        return super().position_feedforward(eps, dyd_q)
 
     def equivalent_denominator(self, phi0: FloatArray, phi: FloatArray) -> FloatArray:
         if self.form.delta_in_equivalent:
@@ -151,6 +183,12 @@ REPORT_ABLATIONS: list[Ablation] = [
     Ablation("Eq. 17 as printed: no bounds, no dead zone, no filter (A9)",
              gains={"phi_bounds": (-INF, INF), "dead_zone": 0.0, "filter_time_s": 0.0}),
     Ablation("Eq. 17 on the velocity row too (A10)", form=Form(adapt_velocity_row=True)),
+    Ablation("Eq. 17 normalised by μ + u_l² per channel (A18)", form=Form(eq17_norm="channel")),
+    Ablation("Eq. 17 normalised by μ + ||u||² over all six channels, as printed (A18)",
+             form=Form(eq17_norm="vector")),
+    Ablation("Y_p = ξ_p + (λ/l̄) ε as printed (A20)", form=Form(position_feedforward_paper=True)),
+    Ablation("no low-pass on ε in the λ term (A21)", gains={"lam_filter_s": 0.0}),
+    Ablation("switching at Theorem 1's level, λ_s = 3 m/s > p95 ||Δd|| (A17)", gains={"lambda_sp": 3.0}),
     Ablation("data-model input u_p as printed (A11)", form=Form(model_input_row=True)),
     Ablation("Φ̂ learns outside the gate and through saturation", form=Form(gate_estimator=False)),
     Ablation("no freeze after a saturated command", form=Form(freeze_saturated=False)),
@@ -158,3 +196,112 @@ REPORT_ABLATIONS: list[Ablation] = [
     Ablation("standard MFAC estimator", kind="mfac"),
     Ablation("baseline (consensus PD)", kind="baseline"),
 ]
+
+
+class _Counting:
+    """A law wrapper that counts, over every drone and sample, how often Φ̂ and d̂ sit at their bounds
+    (the law's `phi_clamped`, `d_hat_clamped` diagnostics) and collects the observer's one-step
+    errors |Δd| (position row, per drone) where it learned."""
+
+    def __init__(self, inner: FormationLaw) -> None:
+        self.inner = inner
+        self.m, self.dt = inner.m, inner.dt
+        self.samples = 0
+        self.phi_at = 0.0
+        self.d_at = 0.0
+        self.delta_d: list[FloatArray] = []
+        obs = getattr(inner, "observer", None)
+        self._obs = obs if hasattr(obs, "one_minus_beta1") else None
+        self._w = None if self._obs is None else self._obs.w.copy()
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def reset_history(self) -> None:
+        self.inner.reset_history()
+
+    def snapshot(self) -> dict[str, object]:
+        return self.inner.snapshot()
+
+    def restore(self, snap: dict[str, object]) -> None:
+        self.inner.restore(snap)
+
+    def step(self, inputs: LawInputs) -> LawOutput:
+        out = self.inner.step(inputs)
+        d = out.diagnostics
+        if "phi_clamped" in d:
+            self.samples += 1
+            self.phi_at += float(d["phi_clamped"].mean())
+            self.d_at += float(d["d_hat_clamped"].mean())
+        if self._obs is not None and self._w is not None:
+            w = self._obs.w
+            moved = (w[:, :3] != self._w[:, :3]).any(axis=1)
+            if moved.any():
+                nu = w[:, :3] - self._obs.one_minus_beta1[:, :3] * self._w[:, :3]
+                self.delta_d.append(np.linalg.norm(nu[moved], axis=1))
+            self._w = w.copy()
+        return out
+
+
+def measure(scenario: Scenario, ablation: Ablation) -> dict[str, Any]:
+    """The tuning objective J (sitl/tuning.py), the flight metrics, the fraction of drone-samples with
+    Φ̂ / d̂ at a bound, and |Δd| percentiles (m/s) for one variant on the scenario's seeds."""
+    from sitl.batch import simulate
+    from sitl.tuning import objective_of
+
+    box: list[_Counting] = []
+    build = ablation.factory()
+
+    def counted(kind: str, gains: dict[str, Any] | None, m: int, dt: float,
+                limits: CommandLimits | None = None) -> FormationLaw:
+        box.append(_Counting(build(kind, gains, m, dt, limits)))
+        return box[-1]
+
+    res = simulate(scenario, ablation.kind, law_factory=counted)
+    law = box[-1]
+    dd = np.concatenate(law.delta_d) if law.delta_d else np.array([np.nan])
+    n = max(law.samples, 1)
+    return {"J": objective_of(res), "steady_m": res.metrics["steady_error_m"], "settle_s": res.metrics["settle_time_s"],
+            "gust_peak_m": res.metrics["peak_gust_error_m"], "phi_at_bound": law.phi_at / n,
+            "d_hat_at_limit": law.d_at / n, "delta_d_p50": float(np.percentile(dd, 50)),
+            "delta_d_p95": float(np.percentile(dd, 95))}
+
+
+def main(argv: list[str]) -> int:
+    """python -m sitl.ablation SCENARIO [--gains JSON] [SUBSTRING ...]: measure the report's rows
+    (those whose label contains a SUBSTRING; all by default) with the gains JSON on top of each."""
+    import json
+    import sys
+
+    from agent.scenario import load_scenario
+    from sitl.report import fmt, markdown_table
+
+    args = list(argv)
+    extra: dict[str, Any] = {}
+    if "--gains" in args:
+        i = args.index("--gains")
+        extra = json.loads(args[i + 1])
+        del args[i:i + 2]
+    if not args:
+        print(main.__doc__, file=sys.stderr)
+        return 2
+    scenario = load_scenario(args[0])
+    rows = []
+    for abl in REPORT_ABLATIONS:
+        if args[1:] and not any(s in abl.label for s in args[1:]):
+            continue
+        gains = dict(abl.gains) if abl.kind == "baseline" else {**extra, **abl.gains}
+        r = measure(scenario, replace(abl, gains=gains))
+        rows.append([abl.label, fmt(r["J"], 4), fmt(r["steady_m"], 4), fmt(r["settle_s"], 2), fmt(r["gust_peak_m"], 4),
+                     f"{100 * r['phi_at_bound']:.1f} %", f"{100 * r['d_hat_at_limit']:.1f} %",
+                     f"{fmt(r['delta_d_p50'], 2)} / {fmt(r['delta_d_p95'], 2)}"])
+        print(f"{abl.label}: J {r['J']:.4f}", file=sys.stderr, flush=True)
+    print(markdown_table(["variant", "J", "steady (m)", "settle (s)", "gust peak (m)", "Φ̂ at bound",
+                          "d̂ at limit", "|Δd| p50 / p95 (m/s)"], rows))
+    return 0
+
+
+if __name__ == "__main__":
+    import sys as _sys
+
+    raise SystemExit(main(_sys.argv[1:]))

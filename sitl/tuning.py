@@ -37,8 +37,9 @@ import numpy as np
 
 from agent.control.baseline import BASELINE_I_GAINS, BaselineGains
 from agent.control.ddsmc import DDSMCGains
+from agent.control.factory import LawFactory
 from agent.scenario import Scenario, load_scenario
-from sitl.batch import simulate
+from sitl.batch import BatchResult, simulate
 
 
 @dataclass(frozen=True)
@@ -61,14 +62,20 @@ class TuningResult:
 SETTLE_WEIGHT = 0.02  # m per second of settling (see the module docstring for why not 0.005)
 
 
-def objective(scenario: Scenario, controller: str, gains: dict[str, Any]) -> float:
-    res = simulate(scenario, controller, gains=gains)
+def objective(scenario: Scenario, controller: str, gains: dict[str, Any] | None,
+              law_factory: LawFactory | None = None) -> float:
+    """J on the scenario's seeds (`law_factory`: a research variant's builder, sitl/ablation.py)."""
+    return objective_of(simulate(scenario, controller, gains=gains, law_factory=law_factory))
+
+
+def objective_of(res: BatchResult) -> float:
+    """J of one batch result (the formula in the module docstring)."""
     if res.metrics["diverged"]:
         return 1e3
     mean_curve = res.errors.mean(axis=0)
     steady = mean_curve[res.t >= 15.0]
     settle = res.metrics["settle_time_s"]
-    settle = scenario.duration_s if settle is None else settle
+    settle = res.scenario.duration_s if settle is None else settle
     gust = res.metrics["peak_gust_error_m"] or 0.0
     return float(mean_curve.mean() + 2.0 * (steady.mean() if steady.size else 0.0) + SETTLE_WEIGHT * settle
                  + 0.5 * gust)

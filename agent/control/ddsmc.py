@@ -31,6 +31,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from agent.control.delay import InputDelay
 from agent.control.estimator import EstimatorGains, PseudoJacobianEstimator
 from agent.control.law import BoolArray, CommandLimits, FloatArray, LawInputs, LawOutput, all_finite, finite_rows
 from agent.control.observer import ExtendedStateObserver, ObserverGains
@@ -63,10 +64,11 @@ class DDSMCGains:
     h_q: float = 0.0
     eso_limit: float = 5.0
     eso_lag_s: float = 0.3    # s, velocity-loop lag used by the observer's and estimator's data model (0: one-step)
+    model_delay_s: float = 0.0  # s, the velocity loop's dead time in that data model (rounded to samples)
     learn_gate_m: float | None = 1.0  # m: Φ̂ and d̂ learn only while |ξ_p|/l̄ is below this (None: always)
     # switching law (Eq. 24); position-row values are rates (scaled by Ts), velocity-row per step;
     # all zero switches it off
-    lambda_sp: float = 0.001
+    lambda_sp: float = 0.0
     lambda_sq: float = 0.0
     boundary: float = 0.05
     b1p: float = 0.0
@@ -138,6 +140,10 @@ class JacobianEstimator(Protocol):
     def update(self, y_norm: FloatArray, u_prev: FloatArray, dxi_norm: FloatArray, du_prev: FloatArray,
                mask: BoolArray | None) -> FloatArray: ...
 
+    def clamped(self) -> FloatArray:
+        """Per drone, 1.0 where an adapted channel's Φ̂ sits at a bound of its projection, else 0.0."""
+        ...
+
     def snapshot(self) -> dict[str, FloatArray]: ...
 
     def restore(self, snap: dict[str, FloatArray]) -> None: ...
@@ -152,6 +158,10 @@ class DisturbanceObserver(Protocol):
 
     def update(self, y_norm: FloatArray, u_prev: FloatArray, phi_prev: FloatArray, learn: BoolArray | None,
                advance: BoolArray | None) -> FloatArray: ...
+
+    def clamped(self) -> FloatArray:
+        """Per drone, 1.0 where a channel's d̂ sits at its bound, else 0.0."""
+        ...
 
     def snapshot(self) -> dict[str, FloatArray]: ...
 
@@ -175,6 +185,7 @@ class DDSMC:
         self.surface = IntegralSlidingSurface(g.sliding_gains(dt), m)
         self._lam_alpha = 1.0 if g.lam_filter_s <= 0 else dt / (g.lam_filter_s + dt)
         self._delta_full = np.full((m, 6), g.delta)
+        self._delay = InputDelay(round(g.model_delay_s / dt), m)
         self._deg_key: bytes | None = None
         self.reset()
 
@@ -191,11 +202,12 @@ class DDSMC:
         m = self.m
         self._have_prev = np.zeros((m, 1), dtype=bool)
         self._prev_motion = np.zeros((m, 6))
-        self._prev_eps = np.zeros((m, 3))
+        self._prev_ff = np.zeros((m, 3))
         self._eps_f = np.zeros((m, 3))
         self._prev_deg = np.zeros(m)
         self._u_prev = np.zeros((m, 6))
         self._u_prev2 = np.zeros((m, 6))
+        self._delay.reset()
         self._xi_prev = np.zeros((m, 6))
         self._phi_prev = np.ones((m, 6))
         self._sat_prev = np.zeros((m, 1), dtype=bool)
@@ -230,6 +242,14 @@ class DDSMC:
         row's (the drone moves with all of v = u_p + u_q, after limits: A11), u_q as the velocity row's."""
         return np.concatenate([command, u[:, 3:]], axis=1)
 
+    def position_feedforward(self, eps: FloatArray, dyd_q: FloatArray) -> FloatArray:
+        """The position row's feed-forward, a fresh (m, 3) array in metres per step: the neighbours'
+        displacement over a step, Ts ε(k). It is both ΔY^d_p(k+1) and, one step later, the term the
+        output increment y_p(k+1) adds to Δξ_p. (The paper adds (λ/l̄) ε to Y_p instead, whose
+        increment is the velocity row's `dyd_q`; that reading is an ablation, docs/controller.md.)"""
+        ff: FloatArray = eps * self.dt
+        return ff
+
     def equivalent_denominator(self, phi0: FloatArray, phi: FloatArray) -> FloatArray:
         """Φ0 Φ̂: the equivalent control divides by Φ̂, not Φ̂ + δ (A5)."""
         den: FloatArray = phi0 * phi
@@ -243,7 +263,7 @@ class DDSMC:
         zero command and valid = False, and keeps its estimator state and history as they were.
         Masks are None where they would select every drone (the common case costs no masking).
         """
-        g, dt, m = self.gains, self.dt, self.m
+        g, m = self.gains, self.m
         xi_p, xi_q, eps, xi_d, deg = inputs.xi_p, inputs.xi_q, inputs.eps, inputs.xi_d, inputs.deg
         # -- validity: good rows as given, bad rows replaced by zeros (l̄ = 1) ---------------------
         ok: BoolArray | None = None      # None: every drone's inputs are good
@@ -265,16 +285,19 @@ class DDSMC:
         phi0, lam3 = self._phi0, self._lam3
         xi = np.concatenate([xi_p, xi_q], axis=1)
         have = self._have_all
-        old_eps_f = self._eps_f
-        # ε_f(k) = ε_f(k-1) + α (ε(k) - ε_f(k-1)), restarted at ε where there is no history
+        # ε_f(k) = ε_f(k-1) + α (ε(k) - ε_f(k-1)), restarted at ε where there is no history (and
+        # ε_f(k-1) taken as ε there too: no increment of the feed-forward may span a gap)
         if have is False:
+            old_eps_f = eps
             eps_f = eps.copy()
         else:
+            old_eps_f = self._eps_f
             eps_f = eps - old_eps_f
             eps_f *= self._lam_alpha
             eps_f += old_eps_f
             if have is None:
                 eps_f = np.where(self._have_prev, eps_f, eps)
+                old_eps_f = np.where(self._have_prev, old_eps_f, eps)
         # Y without its accumulated position feed-forward: [ξ_p + ξ_d, ξ_q + λ/l̄ ε_f(k-1)]
         motion = np.empty((m, 6))
         np.add(xi_p, xi_d, out=motion[:, :3])
@@ -298,7 +321,7 @@ class DDSMC:
         if hist_any:
             # y(k) = (motion(k) - motion(k-1)) + [Ts ε(k-1), 0], over Φ0
             y_n = motion - self._prev_motion
-            y_n[:, :3] += dt * self._prev_eps
+            y_n[:, :3] += self._prev_ff
             y_n /= phi0
             gate = None
             if g.learn_gate_m is not None:
@@ -323,10 +346,11 @@ class DDSMC:
         s = surface.surface(e)
         # ΔY^d(k+1) = [Ts ε(k), λ/l̄ (ε_f(k) - ε_f(k-1))]
         dyd = np.empty((m, 6))
-        np.multiply(eps, dt, out=dyd[:, :3])
         dq = dyd[:, 3:]
         np.subtract(eps_f, old_eps_f, out=dq)
         np.multiply(lam3, dq, out=dq)
+        ff = self.position_feedforward(eps, dq)
+        dyd[:, :3] = ff
         # u_eq = (ΔY^d + K1 e + K2 sig(e)^γ1) / (Φ0 Φ̂) - d̂ / Φ̂
         dyd += reaching
         dyd /= self.equivalent_denominator(phi0, phi)
@@ -358,11 +382,11 @@ class DDSMC:
             else:
                 surface.acc += reaching
             self._prev_motion = motion
-            self._prev_eps = eps.copy()
+            self._prev_ff = ff
             self._eps_f = eps_f
             self._prev_deg = deg.copy()
             self._u_prev2 = self._u_prev
-            self._u_prev = u_model
+            self._u_prev = self._delay.push(u_model, None if have else (True if have is False else ~self._have_prev))
             self._xi_prev = xi
             self._phi_prev = phi
             valid = np.ones(m, dtype=bool)
@@ -376,11 +400,11 @@ class DDSMC:
             command = np.where(okc, command, 0.0)
             surface.accumulate(np.where(okc, reaching, 0.0), frozen=sat_c)
             self._prev_motion = np.where(okc, motion, self._prev_motion)
-            self._prev_eps = np.where(okc, eps, self._prev_eps)
+            self._prev_ff = np.where(okc, ff, self._prev_ff)
             self._eps_f = np.where(okc, eps_f, self._eps_f)
             self._prev_deg = np.where(ok, deg, self._prev_deg)
             self._u_prev2 = np.where(okc, self._u_prev, self._u_prev2)
-            self._u_prev = np.where(okc, u_model, self._u_prev)
+            self._u_prev = np.where(okc, self._delay.push(u_model, okc & ~self._have_prev), self._u_prev)
             self._xi_prev = np.where(okc, xi, self._xi_prev)
             self._phi_prev = np.where(okc, phi, self._phi_prev)
             valid = ok
@@ -390,7 +414,8 @@ class DDSMC:
             self._sync_flags()
         return LawOutput(command=command, valid=valid, saturated=saturated,
                          diagnostics={"xi": xi, "phi": phi, "d_hat": d_hat, "s": s, "u_sw": u_sw,
-                                      "u_eq": u_eq})
+                                      "u_eq": u_eq, "phi_clamped": self.estimator.clamped(),
+                                      "d_hat_clamped": self.observer.clamped()})
 
     def _widen(self, rows: BoolArray) -> BoolArray:
         """A per-drone mask (m,) at the components' (m, 6) width."""
@@ -417,6 +442,7 @@ class DDSMC:
             "observer": self.observer.snapshot(),
             "surface": self.surface.snapshot(),
             "history": {k: getattr(self, k).copy() for k in _HISTORY},
+            "delay": self._delay.snapshot(),
         }
 
     def restore(self, snap: dict[str, Any]) -> None:
@@ -425,8 +451,9 @@ class DDSMC:
         self.surface.restore(snap["surface"])
         for k in _HISTORY:
             setattr(self, k, np.array(snap["history"][k]).copy())
+        self._delay.restore(snap["delay"])
         self._sync_flags()
 
 
-_HISTORY = ("_have_prev", "_prev_motion", "_prev_eps", "_eps_f", "_prev_deg", "_u_prev", "_u_prev2",
+_HISTORY = ("_have_prev", "_prev_motion", "_prev_ff", "_eps_f", "_prev_deg", "_u_prev", "_u_prev2",
             "_xi_prev", "_phi_prev", "_sat_prev")

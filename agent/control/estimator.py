@@ -6,9 +6,13 @@ means "the drone moves exactly as commanded" whatever the sample period or the n
 neighbours, and the paper's μ, ε and initial value keep one meaning for all channels.
 The per-drone twin of this code is agent/control/scalar.py (`ScalarDDSMC._estimate`).
 
-Paper, Eq. 17, element-wise on the diagonal:
-    Φ̂(k) = Φ̂(k-1) + η [y(k) - Φ̂(k-1) u(k-1)] u(k-1) / (μ + u(k-1)^2)
+Paper, Eq. 17:
+    Φ̂(k) = Φ̂(k-1) + η [y(k) - Φ̂(k-1) u(k-1)] u(k-1)^T / (μ + ||u(k-1)||^2)
     Φ̂_ll(k) = Φ̂_ll(t_1)  if |Φ̂_ll(k)| <= ε          (reset rule)
+With Φ̂ diagonal (Eq. 9) the update of each diagonal element l is
+    Φ̂_ll += η [y_l - Φ̂_ll u_l] u_l / (μ + ||u||^2),
+and here ||u||^2 is taken over the channels that adapt (the position row, see `rows`): the velocity
+row's input u_q is not an input of the position row's model (docs/controller.md, D2).
 
 Additions beyond the paper, each measured in docs/controller.md:
   - `bounds`: projection of φ̃ onto [lo, hi] (Lemma 1 assumes a bounded PJM; this enforces it);
@@ -65,6 +69,7 @@ class PseudoJacobianEstimator:
         # times a same-shape one.
         self._frozen_full = np.ascontiguousarray(np.broadcast_to(~rows, (m, 6)))
         self._all_rows = bool(rows.all())
+        self._adapted = np.flatnonzero(rows)
         self.reset()
 
     def reset(self) -> None:
@@ -116,9 +121,7 @@ class PseudoJacobianEstimator:
         np.subtract(y, step, out=step)
         step *= g.eta
         step *= u
-        den = u * u
-        den += g.mu
-        step /= den
+        step /= self.projection_denominator(u)
         if g.dead_zone > 0:
             step = np.where(np.abs(u) > g.dead_zone, step, 0.0)
         phi = self.phi + step
@@ -132,6 +135,21 @@ class PseudoJacobianEstimator:
             np.copyto(phi, self.phi, where=~mask | self._frozen_full)
         self.phi = phi
         return self.phi
+
+    def projection_denominator(self, u: FloatArray) -> FloatArray:
+        """μ + ||u||² over the adapted channels, (m, 1) (Eq. 17's normalisation)."""
+        ua = u[:, self._adapted]
+        den: FloatArray = np.einsum("ij,ij->i", ua, ua)[:, None]
+        den += self.gains.mu
+        return den
+
+    def clamped(self) -> FloatArray:
+        """Per drone, 1.0 where an adapted channel of φ̃ sits at a bound of the projection."""
+        lo, hi = self.gains.bounds
+        at = (self.phi <= lo) | (self.phi >= hi)
+        at &= ~self._frozen_full
+        out: FloatArray = at.any(axis=1).astype(float)
+        return out
 
     def snapshot(self) -> dict[str, FloatArray]:
         return {"phi": self.phi.copy(), "y_f": self._y_f.copy(), "u_f": self._u_f.copy(),

@@ -42,6 +42,10 @@ class StandardMFACEstimator:
         self.phi = phi if mask is None else np.where(mask, phi, self.phi)
         return self.phi
 
+    def clamped(self) -> FloatArray:
+        """No projection: never at a bound."""
+        return np.zeros(self.m)
+
     def snapshot(self) -> dict[str, FloatArray]:
         return {"phi": self.phi.copy()}
 

@@ -71,6 +71,9 @@ class ExtendedStateObserver:
         # same-shape one; the values are the same). Channels with h = 0 are masked out.
         full = (m, 6)
         self._omb1_full = np.ascontiguousarray(np.broadcast_to(1.0 - (2.0 * H - H * H), full))
+        self.one_minus_beta1 = self._omb1_full
+        """1 - β1 per channel: ν(k) = w(k) - (1 - β1) w(k-1) where w moved (the observer's one-step
+        error Δd, which Theorem 1's λ_s must exceed; sitl/ablation.py measures it)."""
         self._beta2_full = np.ascontiguousarray(np.broadcast_to(H * H, full))
         self._off_full = np.ascontiguousarray(np.broadcast_to(H == 0.0, full))
         self._any_off = bool((H == 0.0).any())
@@ -129,6 +132,11 @@ class ExtendedStateObserver:
             np.copyto(d_new, self.d_hat, where=keep)
         self.d_hat = d_new
         return self.d_hat
+
+    def clamped(self) -> FloatArray:
+        """Per drone, 1.0 where a channel of d̂ sits at ±limit."""
+        out: FloatArray = (np.abs(self.d_hat) >= self.gains.limit).any(axis=1).astype(float)
+        return out
 
     def snapshot(self) -> dict[str, FloatArray]:
         return {"d_hat": self.d_hat.copy(), "u_lag": self.u_lag.copy(), "w": self.w.copy()}

@@ -60,6 +60,7 @@ class ScalarDDSMC:
         self._beta = 1.0 if g.eso_lag_s <= 0 else dt / (g.eso_lag_s + dt)
         # observer (Eq. 20, second order): both poles at 1 - h; channels with h = 0 do not observe
         self._alpha_o = self._beta
+        self._n_delay = max(0, round(g.model_delay_s / dt))
         H = [g.h_p] * 3 + [g.h_q] * 3
         self._omb1 = [1.0 - (2.0 * h - h * h) for h in H]
         self._beta2 = [h * h for h in H]
@@ -87,12 +88,13 @@ class ScalarDDSMC:
         self._eps_f = [0.0] * 3
         self._prev_deg = 0.0
         self._u_prev = [0.0] * 6
+        self._u_line: list[Vec] = [[0.0] * 6 for _ in range(self._n_delay)]
         self._phi_prev = [1.0] * 6
         self._sat_prev = False
 
     # -- one sample -----------------------------------------------------------------------------
     def step(self, xi_p: Vec, xi_q: Vec, eps: Vec, deg: float, xi_d: Vec
-             ) -> tuple[Vec, bool, bool, dict[str, Vec]]:
+             ) -> tuple[Vec, bool, bool, dict[str, Vec | float]]:
         """(command, valid, saturated, diagnostics) for one drone; inputs are 3-sequences and l̄.
 
         ξ_p, ξ_q: the distributed formation errors (Eqs. 3-4); ε = Σ a_ij q_j + b_i q_0; ξ_d =
@@ -114,14 +116,16 @@ class ScalarDDSMC:
         f0 = dt * deg  # Φ0 of the position row; the velocity row's is l̄ itself
         xi = [px, py, pz, qx, qy, qz]
         lam_l = self._lam / deg
-        ef0, ef1, ef2 = self._eps_f
         have_prev = self._have_prev
         # The λ term's ε, low-passed (its increment is the neighbours' acceleration, which raw is
-        # velocity-sensor noise / Ts): ε_f(k) = ε_f(k-1) + α (ε(k) - ε_f(k-1)).
+        # velocity-sensor noise / Ts): ε_f(k) = ε_f(k-1) + α (ε(k) - ε_f(k-1)); restarted at ε
+        # without history, ε_f(k-1) taken as ε too (no increment of the feed-forward spans a gap).
         if have_prev:
+            ef0, ef1, ef2 = self._eps_f
             a = self._lam_alpha
             eps_f = [(ex - ef0) * a + ef0, (ey - ef1) * a + ef1, (ez - ef2) * a + ef2]
         else:
+            ef0, ef1, ef2 = ex, ey, ez
             eps_f = [ex, ey, ez]
         # Eq. 5, Y without its accumulated position feed-forward ("motion"):
         #   position row ξ_p + ξ_d;  velocity row Y_q = ξ_q + (λ/l̄) ε_f(k-1).
@@ -197,15 +201,30 @@ class ScalarDDSMC:
             self._eps_f = eps_f
             self._prev_deg = deg
             # The data model's input for the next sample: the setpoint actually sent as the position
-            # row's (the drone moves with all of it, A11), u_q as the velocity row's.
-            self._u_prev = [*command, u[3], u[4], u[5]]
+            # row's (the drone moves with all of it, A11), u_q as the velocity row's; with a dead time
+            # (model_delay_s) the one n samples older, from a line a restarting history fills.
+            u_model = [*command, u[3], u[4], u[5]]
+            if self._n_delay:
+                line = self._u_line if have_prev else [u_model] * self._n_delay
+                line = [*line, u_model]
+                u_model = line.pop(0)
+                self._u_line = line
+            self._u_prev = u_model
             self._phi_prev = phi
         else:
             command = [0.0, 0.0, 0.0]
         self._sat_prev = saturated
         self._have_prev = ok
+        # Whether Φ̂ (position row) or d̂ sits at its bound now (the fraction of time they do is the
+        # test of "bounded" that can fail).
+        lo, hi = self.gains.phi_bounds
+        lim = self.gains.eso_limit
+        d0, d1, d2, d3, d4, d5 = d_hat
+        phi_c = 1.0 if (p0 <= lo or p0 >= hi or p1 <= lo or p1 >= hi or p2 <= lo or p2 >= hi) else 0.0
+        d_c = 1.0 if (abs(d0) >= lim or abs(d1) >= lim or abs(d2) >= lim or abs(d3) >= lim or abs(d4) >= lim
+                      or abs(d5) >= lim) else 0.0
         return command, ok, saturated, {"xi": xi, "phi": phi[:], "d_hat": d_hat[:], "s": s, "u_sw": u_sw,
-                                        "u_eq": u_eq}
+                                        "u_eq": u_eq, "phi_clamped": phi_c, "d_hat_clamped": d_c}
 
     def _switch(self, s: Vec, phi: Vec, f0: float, f0q: float) -> Vec:
         """Eq. 24: (λ_s sat(s/φ_b) + B1 s + B2 sig(s)^γ2) / (Φ0 (Φ̂ + δ)); sat is the boundary layer
@@ -223,9 +242,9 @@ class ScalarDDSMC:
         return out
 
     def _estimate(self, y: Vec) -> None:
-        """Eq. 17 on the position row (the velocity row is not identifiable, A10):
+        """Eq. 17 on the position row (the velocity row is not identifiable, A10), element l:
 
-            φ̃(k) = φ̃(k-1) + η [y(k) - φ̃(k-1) u(k-1)] u(k-1) / (μ + u(k-1)²),
+            φ̃_l(k) = φ̃_l(k-1) + η [y_l(k) - φ̃_l(k-1) u_l(k-1)] u_l(k-1) / (μ + ||u_p(k-1)||²),
             φ̃ = φ̃(t1) if |φ̃| <= ε (reset rule), then projected onto the bounds (A9),
 
         with u(k-1) through the velocity loop's first-order lag and y, u low-passed (A7, A9), and no
@@ -243,9 +262,11 @@ class ScalarDDSMC:
         out = phi[:]
         eta, mu, dz, rt = g.eta, g.mu, g.dead_zone, g.reset_threshold
         lo, hi = g.phi_bounds
+        # μ + ||u||² over the adapted channels (the position row)
+        n2 = u[0] * u[0] + u[1] * u[1] + u[2] * u[2] + mu
         for c in range(3):
             uc = u[c]
-            step = (y[c] - phi[c] * uc) * eta * uc / (uc * uc + mu)
+            step = (y[c] - phi[c] * uc) * eta * uc / n2
             if dz > 0 and not abs(uc) > dz:
                 step = 0.0
             p = phi[c] + step
@@ -288,4 +309,4 @@ class ScalarDDSMC:
 
 
 _STATE = ("phi", "_y_f", "_u_f", "_u_lag", "d_hat", "_u_lag_o", "_w", "_acc", "_e0", "_active", "_have_prev",
-          "_prev_motion", "_prev_eps", "_eps_f", "_prev_deg", "_u_prev", "_phi_prev", "_sat_prev")
+          "_prev_motion", "_prev_eps", "_eps_f", "_prev_deg", "_u_prev", "_u_line", "_phi_prev", "_sat_prev")

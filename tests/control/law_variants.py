@@ -29,6 +29,8 @@ DDSMC_VARIANTS: list[dict[str, Any]] = [
     {"h_q": 0.1, "eso_lag_s": 0.0},                              # velocity-row observer
     {"k1p": 2.5, "k1q": 1.5, "h_p": 2e-4, "eta": 0.5},          # the paper's printed gains
     {"mu": 1.0, "delta": 0.5, "eso_limit": 0.3},
+    {"model_delay_s": 0.1},                                      # dead time in the data model
+    {"model_delay_s": 0.2, "eso_lag_s": 0.0, "learn_gate_m": None},
 ]
 
 BASELINE_VARIANTS: list[dict[str, Any]] = [{}, {"accel_filter_s": 0.0}, {"ki": 0.01}, {"ki": 0.5, "i_limit": 0.1}]

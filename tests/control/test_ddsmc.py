@@ -67,7 +67,7 @@ def test_printed_gains_read_per_step_diverge_and_as_rates_converge() -> None:
 def test_linearised_law_is_a_consensus_pd_with_feed_forward() -> None:
     """What the law is: with Φ̂ at Φ0, d̂ = 0, no finite-time or switching term, the command is
     v = ε/l̄ + (λ/l̄²)Δε_f - (k1p ξ_p + k1q ξ_q)/l̄, a consensus PD with the neighbours' velocity fed
-    forward (ε_f the λ term's low-pass of ε, restarted at ε on the first sample)."""
+    forward (ε_f the λ term's low-pass of ε, restarted at ε on the first sample: Δε_f = 0 there)."""
     g = DDSMCGains(k2p=0.0, k2q=0.0, eta=0.0, h_p=0.0, lambda_sp=0.0)
     law = DDSMC(g, 4, DT, CommandLimits(1e9, 1e9))
     rng = np.random.default_rng(8)
@@ -77,7 +77,9 @@ def test_linearised_law_is_a_consensus_pd_with_feed_forward() -> None:
     for k in range(30):
         xp, xq, eps = (rng.normal(size=(4, 3)) for _ in range(3))
         out = law.step(LawInputs(xp, xq, eps, deg, np.zeros((4, 3))))
-        new_f = eps if k == 0 else eps_f + alpha * (eps - eps_f)
+        if k == 0:
+            eps_f = eps
+        new_f = eps_f + alpha * (eps - eps_f)
         expect = (eps + g.lam / deg[:, None] * (new_f - eps_f) - g.k1p * xp - g.k1q * xq) / deg[:, None]
         assert np.allclose(out.command, expect, rtol=1e-9, atol=1e-12), k
         eps_f = new_f
@@ -174,3 +176,31 @@ def test_eso_lag_runs_outside_the_learning_gate() -> None:
     law.step(inputs([1.9, 0, 0], [0, 0, 0], [0, 0, 0]))
     assert not law.observer.d_hat.any()
     assert np.allclose(law.observer.u_lag[0, :3], 0.1 * first[0])  # type: ignore[attr-defined]
+
+
+def test_no_feed_forward_kick_after_a_history_reset() -> None:
+    """A formation in steady motion (ξ = 0, neighbours at 1 m/s): a topology change resets the
+    history, and the next command is the steady one, ε/l̄. (The λ term's increment once spanned the
+    reset, from a filter state of 0: a one-sample kick of λ ε / l̄², 4 m/s at λ = 4, l̄ = 1.)"""
+    law = DDSMC(DDSMCGains(lam=4.0, eta=0.0, h_p=0.0), 1, DT, CommandLimits(100, 100))
+    steady = inputs([0, 0, 0], [0, 0, 0], [1.0, 0, 0])
+    first = law.step(steady).command[0, 0]
+    for _ in range(50):
+        law.step(steady)
+    law.reset_history()
+    again = law.step(steady).command[0, 0]
+    assert first == pytest.approx(1.0, abs=1e-9) and again == pytest.approx(1.0, abs=1e-6)
+
+
+def test_clamp_diagnostics_report_bounded_estimates_at_their_bounds() -> None:
+    """phi_clamped / d_hat_clamped: 1.0 per drone while Φ̂ (position row) or d̂ sits at its bound."""
+    g = DDSMCGains(phi_bounds=(0.5, 2.0), eso_limit=0.2, dead_zone=0.0, learn_gate_m=None, eta=0.5, h_p=0.5)
+    law = DDSMC(g, 2, DT, CommandLimits(100, 100))
+    out = law.step(inputs([[0.0, 0, 0]] * 2, [[0, 0, 0]] * 2, [[0, 0, 0]] * 2))
+    assert not out.diagnostics["phi_clamped"].any() and not out.diagnostics["d_hat_clamped"].any()
+    # drone 0's neighbour moves at 1 m/s, drone 0 never moves (ξ_p falls by Ts per step, ξ_q = -1):
+    # y_p = Δξ_p + Ts ε = 0 against a command of ~1 m/s, so Φ̂ falls to its floor and d̂ to -limit
+    for k in range(1, 200):
+        out = law.step(inputs([[-DT * k, 0, 0], [0.0, 0, 0]], [[-1.0, 0, 0], [0, 0, 0]], [[1.0, 0, 0], [0, 0, 0]]))
+    assert np.array_equal(out.diagnostics["phi_clamped"], [1.0, 0.0])
+    assert np.array_equal(out.diagnostics["d_hat_clamped"], [1.0, 0.0])

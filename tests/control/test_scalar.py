@@ -23,7 +23,8 @@ def run_both(gains: DDSMCGains, seq: list[tuple]) -> None:
         cmd, valid, sat, diag = sca.step(list(xi_p), list(xi_q), list(eps), deg, list(xi_d))
         assert valid == bool(out.valid[0]) and sat == bool(out.saturated[0]), k
         assert np.allclose(cmd, out.command[0], rtol=1e-9, atol=1e-9), (k, cmd, out.command[0])
-        for key in ("xi", "phi", "d_hat", "s", "u_sw", "u_eq"):
+        assert set(diag) == set(out.diagnostics), k
+        for key in diag:
             assert np.allclose(diag[key], out.diagnostics[key][0], rtol=1e-9, atol=1e-9), (k, key)
 
 

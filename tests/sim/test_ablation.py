@@ -115,3 +115,18 @@ def test_every_report_row_builds_and_flies_a_step() -> None:
         assert out.valid.all() and np.isfinite(out.command).all(), abl.label
     with pytest.raises(ValueError, match="form applies"):
         Ablation("x", kind="baseline", form=Form()).factory()("baseline", None, 1, DT, LIM)
+
+
+def test_measure_counts_the_time_estimates_sit_at_their_bounds() -> None:
+    """The "bounded" check that can fail: with Eq. 17 on the velocity row too (A10), Φ̂_q sinks to its
+    floor and stays there; the flying law's Φ̂ is at a bound far less often."""
+    from agent.scenario import parse_scenario
+    from sitl.ablation import measure
+    from tests.sim.test_closed_loop import SMALL
+
+    sc = parse_scenario(dict(SMALL, duration_s=8, seeds=[11]))
+    flying = measure(sc, Ablation("flying"))
+    pinned = measure(sc, Ablation("A10", form=Form(adapt_velocity_row=True)))
+    assert 0.0 <= flying["phi_at_bound"] < 0.5 < pinned["phi_at_bound"] <= 1.0
+    assert flying["d_hat_at_limit"] == 0.0
+    assert 0.3 < flying["delta_d_p50"] < 3.0  # the observer's one-step error, m/s: differenced noise

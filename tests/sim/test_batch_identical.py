@@ -173,27 +173,21 @@ STUB_DIGESTS: list[dict[str, str]] = [
     },
 ]
 LAW_DIGESTS: list[dict[str, str]] = [
-    {  # A
-        "gusty/ddsmc": "b085ea823ee537cfdbd8b0ac",
+    {  # A (ddsmc, mfac: none since their law changed; that host kind regenerates them)
         "gusty/baseline": "507e34c4fd8562180406d443",
-        "gusty/mfac": "413fea51ca327dc02d339708",
-        "changes/ddsmc": "4f3e99c8c695badc6e8d62fa",
         "changes/baseline": "a767e4e523c5ded29d0ade55",
-        "changes/mfac": "fa25968a5f9739fe8f49bc4e",
-        "hover/ddsmc": "96f51f2267eb1237fcd5bca7",
         "hover/baseline": "a91a52fcb5fe3fa47812893b",
-        "hover/mfac": "8618d0ac2cacb26a37e43539",
     },
     {  # B
-        "gusty/ddsmc": "36fa2092c029f4ddcab7fa23",
+        "gusty/ddsmc": "05f1d0047212976f12d6cf37",
         "gusty/baseline": "1914d852c70598a68a627b4f",
-        "gusty/mfac": "1da4e76bf460a26784d9fed2",
-        "changes/ddsmc": "401eedfae3322e05de7f0a3c",
+        "gusty/mfac": "9758f40b29ea9466b4bf0fdc",
+        "changes/ddsmc": "a710a57d6c0d4c0b970424cc",
         "changes/baseline": "105f8dbe60c775c567d711df",
-        "changes/mfac": "54515a31b467549708556cf7",
-        "hover/ddsmc": "abadbef7ac5428585955a3cd",
+        "changes/mfac": "8f5e74178c0ae1956329df5a",
+        "hover/ddsmc": "07e80be2209d85ed3ddc3ef5",
         "hover/baseline": "3bf442af745c66be2eff4f63",
-        "hover/mfac": "7572e154dace6f9a81d82252",
+        "hover/mfac": "eadbfef251b36575dbcd8dea",
     },
 ]
 
