@@ -14,7 +14,10 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from agent.control.graph import FormationChange, FormationGraph, FormationSchedule, GraphError
 from agent.control.trajectory import LeaderTrajectory
+from sitl.estimate import ESTIMATE_FIELDS, EstimateParams
+from sitl.estimate import PRESETS as ESTIMATE_PRESETS
 from sitl.plant import PLANT_FIELDS, PlantParams
+from sitl.plant import PRESETS as PLANT_PRESETS
 from sitl.wind import Gust, WindParams
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
@@ -29,23 +32,65 @@ class _Strict(BaseModel):
 
 
 class PlantOverride(_Strict):
-    velocity_time_constant_s: float | None = Field(None, gt=0)
-    velocity_integral_gain: float | None = Field(None, ge=0)
-    max_acceleration_mps2: float | None = Field(None, gt=0)
-    max_vertical_acceleration_mps2: float | None = Field(None, gt=0)
-    max_speed_mps: float | None = Field(None, gt=0)
-    max_vertical_speed_mps: float | None = Field(None, gt=0)
-    drag_per_s: float | None = Field(None, ge=0)
-    quadratic_drag_per_m: float | None = Field(None, ge=0)
+    """A plant: a named preset (default PX4, `sitl.plant.PRESETS`) with any field changed."""
+
+    preset: Literal["px4", "stiff"] | None = None
+    velocity_time_constant_s: float | None = Field(None, gt=0, le=10)
+    velocity_integral_gain: float | None = Field(None, ge=0, le=20)
+    velocity_derivative_gain: float | None = Field(None, ge=0, le=5)
+    vertical_time_constant_s: float | None = Field(None, gt=0, le=10)
+    vertical_integral_gain: float | None = Field(None, ge=0, le=20)
+    max_acceleration_mps2: float | None = Field(None, gt=0, le=100)
+    max_vertical_acceleration_mps2: float | None = Field(None, gt=0, le=100)
+    max_speed_mps: float | None = Field(None, gt=0, le=100)
+    max_vertical_speed_mps: float | None = Field(None, gt=0, le=50)
+    max_descent_speed_mps: float | None = Field(None, gt=0, le=50)
+    attitude_time_constant_s: float | None = Field(None, ge=0, le=5)
+    thrust_time_constant_s: float | None = Field(None, ge=0, le=5)
+    drag_per_s: float | None = Field(None, ge=0, le=20)
+    quadratic_drag_per_m: float | None = Field(None, ge=0, le=5)
     latency_s: float | None = Field(None, ge=0, le=1.0)
-    max_jerk_mps3: float | None = Field(None, gt=0)
+    anti_windup: Literal["tracking", "conditional"] | None = None
+    max_jerk_mps3: float | None = Field(None, gt=0, le=1e4)
 
     def apply(self, base: PlantParams) -> PlantParams:
-        changes = {k: v for k, v in self.model_dump().items() if v is not None}
-        return base.updated(**changes)
+        """This override on top of `base` (or on top of its preset, when it names one)."""
+        start = PLANT_PRESETS[self.preset] if self.preset is not None else base
+        changes = {k: v for k, v in self.model_dump().items() if v is not None and k != "preset"}
+        return start.updated(**changes)
 
 
-assert set(PlantOverride.model_fields) == set(PLANT_FIELDS), "PlantOverride must mirror PlantParams"
+assert set(PlantOverride.model_fields) - {"preset"} == set(PLANT_FIELDS), "PlantOverride must mirror PlantParams"
+
+
+Axes3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+
+
+class EstimateSpec(_Strict):
+    """What the drones' autopilots report against the truth: a preset (`sitl.estimate.PRESETS`,
+    default PX4 SITL's EKF2 on SIH) with any field changed. Units and meaning in sitl/estimate.py."""
+
+    preset: Literal["px4-sih", "gnss", "rtk", "white", "perfect"] = "px4-sih"
+    position_sigma_m: Axes3 | None = None
+    position_time_s: float | None = Field(None, gt=0, le=3600)
+    position_smoothing_s: float | None = Field(None, ge=0, le=60)
+    common_fraction: float | None = Field(None, ge=0, le=1)
+    velocity_sigma_mps: Axes3 | None = None
+    velocity_time_s: float | None = Field(None, gt=0, le=3600)
+    velocity_scale: Axes3 | None = None
+    white_position_m: float | None = Field(None, ge=0, le=100)
+    white_velocity_mps: float | None = Field(None, ge=0, le=100)
+
+    def params(self) -> EstimateParams:
+        changes = {k: (tuple(v) if isinstance(v, list) else v) for k, v in self.model_dump().items()
+                   if v is not None and k != "preset"}
+        try:
+            return ESTIMATE_PRESETS[self.preset].updated(**changes)
+        except ValueError as exc:
+            raise ValueError(f"estimate: {exc}") from None
+
+
+assert set(EstimateSpec.model_fields) - {"preset"} == set(ESTIMATE_FIELDS), "EstimateSpec must mirror EstimateParams"
 
 
 class TrajectorySpec(_Strict):
@@ -106,6 +151,10 @@ class WindSpec(_Strict):
 class ControllerSpec(_Strict):
     type: Literal["ddsmc", "baseline", "mfac"] = "ddsmc"
     gains: dict[str, Any] = {}
+    velocity_consistency_s: float = Field(0.5, ge=0, le=10)
+    """Time over which each drone's own velocity (the autopilot's estimate) is pulled onto the
+    derivative of its own reported position before any law sees it (agent/runtime/velocity_consistency.py);
+    0 = use the autopilot's velocity as reported."""
 
 
 class PlantChange(_Strict):
@@ -118,11 +167,6 @@ class FormationChangeSpec(_Strict):
     t_s: float = Field(ge=0)
     scale: float | None = Field(None, gt=0)
     offsets: dict[int, Vec3] | None = None
-
-
-class SensorSpec(_Strict):
-    position_noise_m: float = Field(0.01, ge=0)
-    velocity_noise_mps: float = Field(0.02, ge=0)
 
 
 class LimitsSpec(_Strict):
@@ -145,7 +189,7 @@ class Scenario(_Strict):
     wind: WindSpec = WindSpec()
     formation_changes: list[FormationChangeSpec] = []
     formation_transition_s: float = Field(0.0, ge=0)
-    sensors: SensorSpec = SensorSpec()
+    estimate: EstimateSpec = EstimateSpec()
     limits: LimitsSpec = LimitsSpec()
 
     @field_validator("drones")
@@ -169,6 +213,7 @@ class Scenario(_Strict):
                 raise ValueError(f"formation_changes.{k}.offsets: {sorted(set(fc.offsets) - ids)} not in the swarm")
         if [c.t_s for c in self.formation_changes] != sorted(c.t_s for c in self.formation_changes):
             raise ValueError("formation_changes must be in time order")
+        self.estimate.params()
         try:
             self.graph()
         except GraphError as exc:
@@ -217,6 +262,9 @@ class Scenario(_Strict):
             if c is change:
                 break
         return current
+
+    def estimate_params(self) -> EstimateParams:
+        return self.estimate.params()
 
     def wind_params(self) -> WindParams:
         w = self.wind

@@ -2,8 +2,13 @@
 
 All seeds and drones are stacked along one axis (m = S·n) so the plant, the wind and the
 controller each take a few array operations per step, whatever the swarm size.
-Sensor noise is drawn per seed from its own generator, so a seed's flight does not depend on
-which other seeds share the batch.
+
+What each drone's law sees is what its agent would: the autopilot's estimate (the truth plus the
+scenario's estimate-error process, sitl/estimate.py, drawn per seed from its own stream so a seed's
+flight does not depend on which other seeds share the batch), its own velocity made consistent with
+its position (agent/runtime/velocity_consistency.py), the others' states as they publish them. PX4's
+velocity loop acts on the same estimate. The formation error is reported on the truth (`errors`,
+the metrics) and on the estimates the drones fly on (`errors_estimate`, metrics["estimate"]).
 """
 
 from __future__ import annotations
@@ -19,13 +24,15 @@ from agent.control.errors import SwarmErrors
 from agent.control.factory import LawFactory, make_law
 from agent.control.law import CommandLimits, LawInputs
 from agent.runtime.guard import GuardSettings, guard_setpoint
+from agent.runtime.velocity_consistency import VelocityConsistency
 from agent.scenario import Scenario, leader_trajectory
+from sitl.estimate import EstimateErrors
 from sitl.metrics import flight_metrics, formation_error
 from sitl.plant import PointMassPlant
 from sitl.wind import WindBatch, WindField
 
 FloatArray = NDArray[np.float64]
-NOISE_CHUNK = 500
+CHUNK = 500
 
 
 @dataclass
@@ -33,8 +40,9 @@ class BatchResult:
     scenario: Scenario
     controller: str
     t: FloatArray                      # (N,)
-    errors: FloatArray                 # (S, N) formation error per seed
+    errors: FloatArray                 # (S, N) formation error per seed, on the truth
     metrics: dict[str, Any]
+    errors_estimate: FloatArray | None = None  # (S, N) the same on the drones' estimates
     positions: FloatArray | None = None   # (N, n, 3) seed 0, true
     leader: FloatArray | None = None      # (N, 3)
     offsets: FloatArray | None = None     # (N, n, 3)
@@ -81,13 +89,14 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
     wind = WindBatch([WindField(scenario.wind_params(), s) for s in seeds])
     limits = CommandLimits(scenario.limits.max_speed_mps, scenario.limits.max_vertical_speed_mps)
     law = (law_factory or make_law)(kind, gains, m, dt, limits)
-    rngs = [np.random.default_rng([0x5E5, s]) for s in seeds]
-    sp, sv = scenario.sensors.position_noise_m, scenario.sensors.velocity_noise_mps
+    estimate = EstimateErrors([scenario.estimate_params()] * m, dt, seeds, groups=np.repeat(np.arange(S), n))
+    consistency = VelocityConsistency(scenario.controller.velocity_consistency_s, m)
 
     changes = sorted(scenario.plant_changes, key=lambda c: c.t_s)
     next_change = 0
     t_arr = np.arange(N) * dt
     errors = np.empty((S, N))
+    errors_est = np.empty((S, N))
     rec = record
     if rec:
         pos_r, off_r, cmd_r = np.empty((N, n, 3)), np.empty((N, n, 3)), np.empty((N, n, 3))
@@ -98,16 +107,16 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
     d_max = 0.0
     report_every = max(1, round(scenario.rate_hz))
     # The loop below is per-step Python around a few array operations, so what it does not
-    # recompute is what it saves: ξ_d only when the offsets change, the noise scaled once per chunk,
-    # the formation error once per chunk over the stored states. Each value is computed by the
-    # same operations as one step at a time (tests/sim/test_batch_identical.py pins them).
-    blk = min(NOISE_CHUNK, N)
-    pos_blk, p0_blk, d_blk = np.empty((blk, S, n, 3)), np.empty((blk, 3)), np.empty((blk, n, 3))
+    # recompute is what it saves: ξ_d only when the offsets change, the formation errors once per
+    # chunk over the stored states.
+    blk = min(CHUNK, N)
+    pos_blk, est_blk = np.empty((blk, S, n, 3)), np.empty((blk, S, n, 3))
+    p0_blk, d_blk = np.empty((blk, 3)), np.empty((blk, n, 3))
     d_key = b""
     xi_d_all = np.empty((m, 3))
     for k in range(N):
         t = k * dt
-        j = k % NOISE_CHUNK
+        j = k % CHUNK
         if progress is not None and k % report_every == 0:
             progress(t)
         while next_change < len(changes) and changes[next_change].t_s <= t + 1e-9:
@@ -123,20 +132,17 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
             d_key = d.tobytes()
             xi_d_all = np.tile(graph.degrees[:, None] * d - A @ d, (S, 1))
         p_true = plant.position.reshape(S, n, 3)
-        pos_blk[j], p0_blk[j], d_blk[j] = p_true, p0, d
-        if j == 0:
-            # Drawn per seed in chunks: the same stream as one draw per step, far fewer calls.
-            rows = min(NOISE_CHUNK, N - k)
-            # Scaled here, once per chunk (the same products as per step); the unscaled draw is dropped.
-            chunk = np.stack([r.normal(size=(rows, n, 6)) for r in rngs], axis=1)
-            p_noise, q_noise = sp * chunk[..., :3], sv * chunk[..., 3:]
-            del chunk
+        e_p, e_v = estimate.step(plant.velocity)
+        p_flat = plant.position + e_p
+        q_flat = consistency.update(p_flat, plant.velocity + e_v, dt)
+        p_meas, q_meas = p_flat.reshape(S, n, 3), q_flat.reshape(S, n, 3)
+        pos_blk[j], est_blk[j], p0_blk[j], d_blk[j] = p_true, p_meas, p0, d
+        rows = min(CHUNK, N - (k - j))
         if j == rows - 1:
-            # Chunk complete (or the last step): the true formation error of every step in it.
+            # Chunk complete (or the last step): the formation errors of every step in it.
             k0 = k - j
             errors[:, k0:k + 1] = formation_error(pos_blk[:rows], p0_blk[:rows, None, :], d_blk[:rows, None]).T
-        p_meas = p_true + p_noise[j]
-        q_meas = plant.velocity.reshape(S, n, 3) + q_noise[j]
+            errors_est[:, k0:k + 1] = formation_error(est_blk[:rows], p0_blk[:rows, None, :], d_blk[:rows, None]).T
         xi_p, xi_q, eps = errors_of(p_meas, q_meas, p0, q0, d)
         out = law.step(LawInputs(xi_p=xi_p.reshape(m, 3), xi_q=xi_q.reshape(m, 3), eps=eps.reshape(m, 3),
                                  deg=deg, xi_d=xi_d_all))
@@ -150,18 +156,20 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
         if k == N - 1:
             break
         w = wind.velocity(p_true, t).reshape(m, 3)
-        sent = out.command if guard is None else guarded_commands(out.command, p_meas.reshape(m, 3),
-                                                                   q_meas.reshape(m, 3), S, n, guard)
-        plant.step(sent, w, substeps=sub)
+        sent = out.command if guard is None else guarded_commands(out.command, p_flat, q_flat, S, n, guard)
+        plant.step(sent, w, substeps=sub, velocity_error=e_v)
 
     gust_times = [g.t_s for g in scenario.wind.all_gusts()]
     metrics = flight_metrics(t_arr, errors, seeds, scenario.event_times(),
                              [c.t_s for c in scenario.formation_changes], gust_times, scenario.duration_s)
+    metrics["estimate"] = flight_metrics(t_arr, errors_est, seeds, scenario.event_times(),
+                                         [c.t_s for c in scenario.formation_changes], gust_times, scenario.duration_s)
+    metrics["estimate"].pop("per_seed")
     metrics["controller"] = kind
     metrics["scenario"] = scenario.name
     metrics["seeds"] = seeds
     res = BatchResult(scenario=scenario, controller=kind, t=t_arr, errors=errors, metrics=metrics,
-                      extra={"phi_max": phi_max, "d_hat_max": d_max})
+                      errors_estimate=errors_est, extra={"phi_max": phi_max, "d_hat_max": d_max})
     if rec:
         res.positions, res.leader, res.offsets = pos_r, lead_r, off_r
         res.phi, res.d_hat, res.commands = phi_r, dh_r, cmd_r

@@ -38,6 +38,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sitl.control import ControlServer
+from sitl.estimate import PRESETS as ESTIMATE_PRESETS
+from sitl.estimate import EstimateErrors, EstimateParams
 from sitl.faults import FAULT_ATTR, FAULTS
 from sitl.geo import DEFAULT_SWARM_ORIGIN, Geodetic, SwarmFrame
 from sitl.link import PlantView, VehicleLink
@@ -95,11 +97,13 @@ class Launcher:
                  physics_hz: float = 200.0, wind: WindParams | None = None, seed: int = 0,
                  host: str = "127.0.0.1", control_port: int | None = None,
                  swarm_origin: tuple[float, float, float] = DEFAULT_SWARM_ORIGIN,
-                 record: bool = False, sensor_noise: tuple[float, float] = (0.0, 0.0),
+                 record: bool = False, estimate: EstimateParams | None = None, estimate_hz: float = 50.0,
                  stream_phases: str | Sequence[float] = "random") -> None:
-        """`sensor_noise`: (position m, velocity m/s), the 1-sigma white noise per axis and sample
-        on what the vehicles report (the scenario's `sensors`, as the batch simulator draws it);
-        the plant's true state, which metrics are computed from, stays noise-free.
+        """`estimate`: the vehicles report their state through this estimate-error process
+        (sitl/estimate.py; the scenario's `estimate`, as the batch simulator draws it: the same
+        stream for the same seed, stepped at `estimate_hz`, the scenario's control rate), and
+        their velocity loop acts on it as PX4's does on its EKF; the plant's true state, which
+        metrics are computed from, stays exact. None: they report the truth.
 
         `stream_phases`: where each vehicle's telemetry grid starts (`stream_phase_offsets`).
         "random" (the default): each vehicle on its own phase, drawn from `seed`, as independent
@@ -121,11 +125,11 @@ class Launcher:
         self.physics_hz = physics_hz
         self.frame = SwarmFrame(swarm_origin)
         self.seed = seed
-        if min(sensor_noise) < 0 or not all(math.isfinite(x) for x in sensor_noise):
-            raise ValueError(f"sensor_noise must be finite and >= 0, got {sensor_noise}")
-        self.sensor_noise = (float(sensor_noise[0]), float(sensor_noise[1]))
-        # Its own stream: the noise does not shift the wind's draws (or the other way round).
-        self._noise_rng = np.random.default_rng([0x5E5, 0x5E7, seed])
+        if not (math.isfinite(estimate_hz) and 0 < estimate_hz <= physics_hz):
+            raise ValueError(f"estimate_hz must be in (0, physics_hz], got {estimate_hz}")
+        self.estimate = EstimateErrors([estimate or ESTIMATE_PRESETS["perfect"]] * len(specs), 1.0 / estimate_hz, [seed])
+        self._estimate_every = max(1, round(physics_hz / estimate_hz))
+        self._estimate_phase = 0
         self._order_rng = np.random.default_rng([0x5E5, 0x0D, seed])  # service order, its own stream
         self.wind_params = wind or CALM
         self.wind = WindField(self.wind_params, seed)
@@ -313,8 +317,10 @@ class Launcher:
         vsp = np.array(rows)
         if step % self._wind_every == 0:
             self._wind_now = self.wind.velocity(plant.position + self.offsets, t)
+        if (step - self._estimate_phase) % self._estimate_every == 0:
+            self.estimate.step(plant.velocity)
         before = plant.position.copy()  # step() may update in place in future versions
-        plant.step(vsp, self._wind_now)
+        plant.step(vsp, self._wind_now, velocity_error=self.estimate.velocity_error)
         # Ground contact: NED z = 0 is the ground under each vehicle's home; z > 0 is underground.
         under = plant.position[:, 2] > 0.0
         if under.any():
@@ -323,10 +329,7 @@ class Launcher:
         if inert:
             # Idle on the ground: no sliding in the wind, no integrator wind-up before takeoff.
             plant.position[inert] = before[inert]
-            plant.velocity[inert] = 0.0
-            plant.acceleration[inert] = 0.0
-            plant.acceleration_command[inert] = 0.0
-            plant.integrator[inert] = 0.0
+            plant.hold_still(np.array([i in inert for i in range(len(self.cores))]))
         if self.record:
             self.trace.append((step, vsp, plant.position.copy(), inert))
 
@@ -337,12 +340,9 @@ class Launcher:
             self._observers.emit(self._truth(step))
         plant = self.plant
         pos, vel = plant.position, plant.velocity
-        sp, sv = self.sensor_noise
-        if sp > 0.0 or sv > 0.0:
-            # One draw per published sample, shared by every message of that sample (GPS, local
-            # position): as the batch simulator's measurement p + n_p, q + n_q.
-            n = self._noise_rng.normal(size=(len(self.links), 6))
-            pos, vel = pos + sp * n[:, :3], vel + sv * n[:, 3:]
+        # What the autopilot's estimator reports, shared by every message of that sample (GPS,
+        # local position): as the batch simulator's p + e_p, q + e_v.
+        pos, vel = pos + self.estimate.position_error, vel + self.estimate.velocity_error
         pos_l, vel_l, acc_l = pos.tolist(), vel.tolist(), plant.acceleration_command.tolist()
         dt_batt = t - self._last_publish
         self._last_publish = t
@@ -367,6 +367,15 @@ class Launcher:
             modes=tuple(c.mode.name for c in self.cores), armed=tuple(c.armed for c in self.cores),
             setpoint_velocity=tuple(None if sp is None else sp.velocity for sp in sps),
             setpoint_age_s=tuple(math.inf if sp is None else t - sp.t for sp in sps))
+
+    def restart_estimate(self, seed: int) -> None:
+        """Start the estimate-error process again from `seed` (thread-safe): the batch simulator's
+        draws for that seed from here on, so a flight from formation t = 0 flies the batch's errors."""
+        def restart() -> None:
+            self.estimate = EstimateErrors([self.estimate_params] * len(self.specs), self.dt * self._estimate_every,
+                                           [seed])
+            self._estimate_phase = self.stats.steps
+        self._call(restart)
 
     def add_observer(self, fn: Observer) -> Callable[[], None]:
         """Call fn(TruthFrame) on the loop thread after every physics advance (sitl/truth.py); returns

@@ -54,21 +54,22 @@ class StubVehicles:
     """The scenario's drones as SITL stub vehicles, in this process (sitl/launcher.py).
 
     Calm air until formation_started, then (`wind`) the scenario's wind with its gusts at their
-    formation times. With `sensor_noise` the scenario's noise is on what the vehicles report, as the
-    batch simulator draws it; truth stays noise-free. `params`: PX4 parameters of every vehicle (e.g.
+    formation times. With `estimate` the vehicles report, and fly their velocity loop on, the
+    scenario's estimate (sitl/estimate.py), restarted at formation t = 0 from the flight's seed so the
+    stack flies the very estimate errors the batch simulator draws for that seed; truth stays exact. `params`: PX4 parameters of every vehicle (e.g.
     {"COM_OF_LOSS_T": 1.0}). `launcher` is public for fault hooks (set_fault, kill, set_wind) and its
     trace (record=True).
     """
 
     def __init__(self, scenario: Scenario, seed: int, *, stream_phases: str = "random",
                  params: Mapping[str, float] | None = None, record: bool = False, wind: bool = True,
-                 sensor_noise: bool = True) -> None:
+                 estimate: bool = True) -> None:
         self.scenario = scenario
         self.wind = wind
-        noise = (scenario.sensors.position_noise_m, scenario.sensors.velocity_noise_mps) if sensor_noise else (0.0, 0.0)
         base = free_port_block(max(scenario.ids), udp=True)
         self.launcher = Launcher(scenario_specs(scenario, params), base_port=base, physics_hz=scenario.physics_hz,
-                                 seed=seed, record=record, sensor_noise=noise, stream_phases=stream_phases)
+                                 seed=seed, record=record, estimate=scenario.estimate_params() if estimate else None,
+                                 estimate_hz=scenario.rate_hz, stream_phases=stream_phases)
 
     def url_of(self, drone_id: int) -> str:
         return self.launcher.url_of(drone_id)
@@ -83,6 +84,7 @@ class StubVehicles:
         return self.launcher.add_observer(fn)
 
     def formation_started(self, scenario: Scenario, seed: int) -> None:
+        self.launcher.restart_estimate(seed)
         if self.wind:
             self.launcher.set_wind(shifted_wind(scenario, self.launcher.sim_time), seed)
 

@@ -223,7 +223,7 @@ class ChaosFlight:
         # No sensor noise and no wind until t = 0 (then the steady scenario wind, set by _lead): what
         # a fault does must stand out. PX4's COM_OF_LOSS_T explicit, as the judging relies on it.
         vehicles = StubVehicles(scn, self.seed, params={"COM_OF_LOSS_T": COM_OF_LOSS_T}, wind=False,
-                                sensor_noise=False)
+                                estimate=False)
         with StackFlight(scn, self.out, vehicles=vehicles, seed=self.seed, swarm=f"chaos{os.getpid()}",
                          agent_config={"timeouts": {"hold_before_land_s": HOLD_BEFORE_LAND_S}}, flight_log=False,
                          chaos=True) as stack:

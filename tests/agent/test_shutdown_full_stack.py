@@ -22,7 +22,7 @@ def test_sigterm_in_formation_holds_and_exits_cleanly(tmp_path):
     scn = parse_scenario({"name": "one", "duration_s": 60,
                           "leader": {"trajectory": {"type": "line", "speed_mps": 2.0, "altitude_m": 5}},
                           "drones": [{"id": 1, "offset_m": [0, -2, 0], "start_m": [0, -2, 0], "sees_leader": True}]})
-    vehicles = StubVehicles(scn, seed=1, wind=False, sensor_noise=False)  # calm, exact: only the agent moves it
+    vehicles = StubVehicles(scn, seed=1, wind=False, estimate=False)  # calm, exact: only the agent moves it
     stop = asyncio.Event()
     seen: dict[str, float] = {}
     with StackFlight(scn, tmp_path, vehicles=vehicles, swarm="sig", flight_log=False) as flight:

@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
+from sitl.estimate import EstimateParams
 from sitl.launcher import Launcher, line_specs
 from sitl.vehicle import FORCE_DISARM_MAGIC, FlightMode, LandedState, VehicleCore
 from sitl.wind import WindParams
@@ -237,8 +238,9 @@ def test_return_to_launch_climbs_flies_home_lands_and_disarms(sim: Launcher) -> 
     assert np.hypot(*sim.plant.position[0, :2]) < 1.0  # landed at home
 
 
-def test_sensor_noise_is_on_the_reports_not_on_the_truth() -> None:
-    sim = Launcher(line_specs(2), base_port=9, seed=5, sensor_noise=(0.01, 0.02))
+def test_estimate_errors_are_on_the_reports_not_on_the_truth() -> None:
+    est = EstimateParams(white_position_m=0.01, white_velocity_mps=0.02)
+    sim = Launcher(line_specs(2), base_port=9, seed=5, estimate=est, estimate_hz=200.0)
     try:
         dp, dv = [], []
         for _ in range(500):
@@ -253,5 +255,5 @@ def test_sensor_noise_is_on_the_reports_not_on_the_truth() -> None:
         assert not sim.plant.position.any()  # idle on the ground: the truth stays exactly 0
     finally:
         sim.close()
-    with pytest.raises(ValueError, match="sensor_noise"):
-        Launcher(line_specs(1), base_port=9, sensor_noise=(-0.1, 0.0))
+    with pytest.raises(ValueError, match="estimate_hz"):
+        Launcher(line_specs(1), base_port=9, estimate_hz=0.0)
