@@ -199,6 +199,7 @@ class SwarmPlan:
     limits: CommandLimits
     takeoff_altitude_m: float
     scenario: Scenario | None
+    velocity_consistency_s: float = 0.5
 
     @property
     def dt(self) -> float:
@@ -214,7 +215,8 @@ class SwarmPlan:
                             own_timeout_s=t.own_state_s, leader_timeout_s=t.leader_s, healthy_timeout_s=t.healthy_s,
                             hold_before_land_s=t.hold_before_land_s, recover_s=t.recover_s,
                             auto_takeoff=cfg.auto_takeoff, guard=guard_settings(cfg.safety, self.limits),
-                            proximity_timeout_s=t.neighbour_s, land_battery_pct=cfg.safety.land_battery_pct)
+                            proximity_timeout_s=t.neighbour_s, land_battery_pct=cfg.safety.land_battery_pct,
+                            velocity_consistency_s=self.velocity_consistency_s)
 
 
 def guard_settings(safety: SafetySpec, limits: CommandLimits) -> GuardSettings:
@@ -337,7 +339,8 @@ def resolve(cfg: AgentConfig, base_dir: Path, source: str = "<config>") -> Swarm
                      offsets={d.id: np.array(d.offset_m, float) for d in drones},
                      neighbours=tuple(me.neighbours), sees_leader=me.sees_leader,
                      controller=controller.type, gains=dict(controller.gains), limits=limits,
-                     takeoff_altitude_m=float(alt), scenario=scenario)
+                     takeoff_altitude_m=float(alt), scenario=scenario,
+                     velocity_consistency_s=controller.velocity_consistency_s)
 
 
 def _pydantic_errors(exc: ValidationError) -> list[tuple[str, str]]:

@@ -78,6 +78,8 @@ class EstimateSpec(_Strict):
     velocity_sigma_mps: Axes3 | None = None
     velocity_time_s: float | None = Field(None, gt=0, le=3600)
     velocity_scale: Axes3 | None = None
+    position_from_velocity: Axes3 | None = None
+    position_pullback_s: float | None = Field(None, gt=0, le=3600)
     white_position_m: float | None = Field(None, ge=0, le=100)
     white_velocity_mps: float | None = Field(None, ge=0, le=100)
 

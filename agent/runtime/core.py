@@ -23,6 +23,7 @@ from agent.runtime.guard import GuardResult, GuardSettings, guard_setpoint
 from agent.runtime.neighbours import LeaderWatch, NeighbourTable, PeerSlot, Slot, hops_to_leader, is_newer
 from agent.runtime.state_machine import Action, ActionKind, FlightStateMachine, Transition, VehicleStatus
 from agent.runtime.types import AIRBORNE, NO_PATH, CommandKind, CommandMsg, LeaderMsg, Phase, StateMsg
+from agent.runtime.velocity_consistency import VelocityConsistency
 
 log = logging.getLogger("ddsmc.agent")
 
@@ -56,6 +57,9 @@ class CoreSettings:
     """LAND below this battery percentage (0: off)."""
     obstacle_memory_s: float = 300.0
     """A drone silent for longer than proximity_timeout_s stays a still obstacle at its last position this long."""
+    velocity_consistency_s: float = 0.5
+    """The own velocity is pulled onto the derivative of the own position over this time
+    (agent/runtime/velocity_consistency.py); 0: the autopilot's velocity as reported."""
 
 
 @dataclass
@@ -94,6 +98,7 @@ class AgentCore:
         self.vehicle = VehicleStatus()
         self.mode: CommandKind | None = None
         self._own = _Own()
+        self._velocity = VelocityConsistency(s.velocity_consistency_s)
         self._cmd_seq: int | None = None
         self._seq = 0
         self._bad_since: float | None = None
@@ -117,6 +122,8 @@ class AgentCore:
         p = np.asarray(p, float)
         if self._own.changed_t is None or not _same3(p, self._own.p):
             self._own.changed_t = t
+        if self._own.p_t is not None:
+            self._velocity.update(p, self._own.q, t - self._own.p_t)
         self._own.p, self._own.p_t = p, t
 
     def on_velocity(self, q: np.ndarray, t: float) -> None:
@@ -183,12 +190,14 @@ class AgentCore:
 
     # -- derived --------------------------------------------------------------------------------
     def own_state(self, now: float) -> tuple[np.ndarray, np.ndarray, float | None]:
-        """(p, q, age): position carried forward to `now` by its age; age of the older stream."""
+        """(p, q, age): position carried forward to `now` by its age; age of the older stream. q is the
+        autopilot's velocity made consistent with its position (agent/runtime/velocity_consistency.py)."""
         o = self._own
         age = self.own_age(now)
+        q = o.q - self._velocity.bias[0]
         if age is None or o.p_t is None:
-            return o.p, o.q, None
-        return o.p + o.q * max(0.0, now - o.p_t), o.q, age
+            return o.p, q, None
+        return o.p + q * max(0.0, now - o.p_t), q, age
 
     def own_age(self, now: float) -> float | None:
         """Age of the older of the own position and velocity samples (None before both exist)."""

@@ -16,5 +16,4 @@ drones:
   - {id: 7, offset_m: [-4.5, -8.0, 0.0], start_m: [-6.9, -9.8, 0.5],  neighbours: [4]}
   - {id: 8, offset_m: [4.5, -8.0, 0.0],  start_m: [7.1, -10.4, -0.5], neighbours: [5]}
   - {id: 9, offset_m: [0.0, -8.0, 0.0],  start_m: [-2.3, -11.2, 0.3], neighbours: [6, 4]}
-plant: {velocity_time_constant_s: 0.25, max_acceleration_mps2: 5, max_speed_mps: 8, drag_per_s: 0.3, latency_s: 0.02}
 wind: {mean_mps: 2, max_mps: 3, direction_deg: 45, gust: {t_s: 26, duration_s: 0.5, peak_mps: 7}}

@@ -10,6 +10,5 @@ drones:
   - {id: 1, offset_m: [0.0, 0.0, 0.0],   start_m: [-1.8, 1.5, 0.5], sees_leader: true}
   - {id: 2, offset_m: [-1.2, -2.0, 0.0], start_m: [-3.2, -3.9, 0.4], neighbours: [1]}
   - {id: 3, offset_m: [1.2, -2.0, 0.0],  start_m: [3.5, -3.8, -0.4], neighbours: [1]}
-plant: {velocity_time_constant_s: 0.3, max_acceleration_mps2: 4, max_speed_mps: 5, drag_per_s: 0.3, latency_s: 0.03}
 wind: {mean_mps: 1, max_mps: 2, direction_deg: 120}
 limits: {max_speed_mps: 5, max_vertical_speed_mps: 2, min_separation_m: 1.0}

@@ -12,6 +12,5 @@ drones:
   - {id: 3, offset_m: [1.2, -4.0, 0.0],  start_m: [3.8, -2.4, 0.4],  neighbours: [1]}
   - {id: 4, offset_m: [-2.4, -6.0, 0.0], start_m: [-1.0, -8.8, -0.6], neighbours: [2]}
   - {id: 5, offset_m: [2.4, -6.0, 0.0],  start_m: [4.9, -7.6, 0.5],  neighbours: [3, 2]}
-plant: {velocity_time_constant_s: 0.25, max_acceleration_mps2: 5, max_speed_mps: 8, drag_per_s: 0.3, latency_s: 0.02}
 wind: {mean_mps: 2, max_mps: 3, direction_deg: 45}
 formation_changes: [{t_s: 20, scale: 0.5}, {t_s: 45, scale: 1.0}]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sitl.estimate import PRESETS, EstimateErrors, EstimateParams
+from sitl.estimate import PRESETS, EstimateErrors, EstimateParams, fit_estimate
 
 DT = 0.02
 
@@ -41,13 +41,19 @@ def test_stationary_std_and_correlation_time() -> None:
     assert acv == pytest.approx(np.exp(-1), abs=0.1)
 
 
-def test_velocity_error_is_not_the_derivative_of_the_position_error() -> None:
-    """The property the agent's velocity-consistency filter is for: PX4's reported velocity wanders
-    apart from its reported position."""
-    pos, vel = _run(PRESETS["px4-sih"], 10, 120.0)
-    rate = np.diff(pos, axis=0) / DT
-    c = np.corrcoef(rate[:, :, 1].ravel(), vel[1:, :, 1].ravel())[0, 1]
-    assert abs(c) < 0.3
+def test_position_error_is_the_leaky_integral_of_the_velocity_error() -> None:
+    """As measured on PX4 SITL: the reported position integrates the velocity error and GNSS pulls
+    it back over τ_g, so the two agree slowly but not fast; and what the fit recovers is that."""
+    p = EstimateParams(velocity_sigma_mps=(0.3, 0.3, 0.2), velocity_time_s=4.0, position_from_velocity=(0.6, 0.6, 0.9),
+                       position_pullback_s=1.5, position_sigma_m=(0.03, 0.03, 0.05), position_time_s=2.0)
+    pos, vel = _run(p, 8, 240.0)
+    fit = fit_estimate(DT, np.zeros((pos.shape[0], 3)), np.zeros((pos.shape[0], 3)), pos[:, 0], vel[:, 0])
+    assert fit.position_pullback_s == pytest.approx(1.5, abs=0.6)
+    assert fit.velocity_sigma_mps == pytest.approx((0.3, 0.3, 0.2), rel=0.3)
+    assert fit.position_sigma_m[0] < 0.06
+    # Integrated over τ_g the velocity error is 0.6 x 1.5 s x 0.3 m/s: the position wanders that far
+    # while its velocity says the vehicle moved faster.
+    assert 0.1 < pos[:, :, 0].std() < 0.35
 
 
 def test_common_fraction_is_shared_within_a_swarm_and_not_across_swarms() -> None:
