@@ -127,9 +127,10 @@ class Launcher:
         self.seed = seed
         if not (math.isfinite(estimate_hz) and 0 < estimate_hz <= physics_hz):
             raise ValueError(f"estimate_hz must be in (0, physics_hz], got {estimate_hz}")
-        self.estimate = EstimateErrors([estimate or ESTIMATE_PRESETS["perfect"]] * len(specs), 1.0 / estimate_hz, [seed])
+        self.estimate_params = estimate or ESTIMATE_PRESETS["perfect"]
         self._estimate_every = max(1, round(physics_hz / estimate_hz))
         self._estimate_phase = 0
+        self.estimate = EstimateErrors([self.estimate_params] * len(specs), self.dt * self._estimate_every, [seed])
         self._order_rng = np.random.default_rng([0x5E5, 0x0D, seed])  # service order, its own stream
         self.wind_params = wind or CALM
         self.wind = WindField(self.wind_params, seed)
