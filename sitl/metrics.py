@@ -6,7 +6,10 @@ One definition, so the three can never disagree about what "formation error" mea
 
 * error_at_s[T]     mean over seeds of error at the sample nearest T seconds;
 * settle_time_s     first t from which error stays < 0.1 m until the first event (gust, plant
-                    change, formation change) or the end; None if it never does;
+                    change, formation change) or the end; None if it never does. Judged on the
+                    error averaged over SETTLE_SMOOTHING_S (centred): on PX4's estimate a drone's
+                    error wanders by centimetres within a second, and one such excursion above
+                    0.1 m is not a formation that failed to settle;
 * steady_error_m    mean of error over t >= 15 s;
 * peak_gust_error_m max error from the first gust's start to 10 s after it (None without gusts);
 * reconverge_time_s per formation change: time from the change until error stays < 0.1 m up to
@@ -28,6 +31,7 @@ FloatArray = NDArray[np.float64]
 
 ERROR_TIMES_S: tuple[int, ...] = (2, 5, 10, 30, 50, 70)
 SETTLE_THRESHOLD_M = 0.1
+SETTLE_SMOOTHING_S = 1.0
 STEADY_FROM_S = 15.0
 DIVERGED_M = 50.0
 GUST_WINDOW_S = 10.0
@@ -38,13 +42,29 @@ def formation_error(p: FloatArray, p0: FloatArray, d: FloatArray) -> FloatArray:
     return np.linalg.norm(p - np.expand_dims(p0, -2) - d, axis=-1).mean(axis=-1)
 
 
-def _stays_below_from(t: FloatArray, err: FloatArray, start: float, end: float) -> float | None:
-    """First time >= start from which err < threshold holds until `end` (exclusive)."""
+def smoothed(t: FloatArray, err: FloatArray, span_s: float = SETTLE_SMOOTHING_S) -> FloatArray:
+    """Centred moving average over span_s (shorter at the ends); non-finite values stay non-finite."""
+    if len(t) < 2 or span_s <= 0:
+        return err
+    dt = float(t[1] - t[0])
+    k = max(1, round(span_s / dt))
+    if k <= 1:
+        return err
+    kernel = np.ones(k)
+    num = np.convolve(np.where(np.isfinite(err), err, 0.0), kernel, mode="same")
+    den = np.convolve(np.ones_like(err), kernel, mode="same")
+    out = num / den
+    return np.where(np.isfinite(err), out, err)
+
+
+def stays_below_from(t: FloatArray, err: FloatArray, start: float, end: float,
+                      threshold: float = SETTLE_THRESHOLD_M) -> float | None:
+    """First time >= start from which the smoothed err < threshold holds until `end` (exclusive)."""
     window = (t >= start) & (t < end)
     idx = np.flatnonzero(window)
     if idx.size == 0:
         return None
-    below = err[idx] < SETTLE_THRESHOLD_M
+    below = smoothed(t, err)[idx] < threshold
     if not below[-1]:
         return None
     above = np.flatnonzero(~below)
@@ -64,7 +84,7 @@ def curve_metrics(t: FloatArray, err: FloatArray, events: Sequence[float], forma
         else:
             at[str(T)] = None
     first_event = min([e for e in events if e > 0], default=duration_s + 1.0)
-    settle = _stays_below_from(t, err_f, 0.0, first_event)
+    settle = stays_below_from(t, err_f, 0.0, first_event)
     steady_mask = t >= STEADY_FROM_S
     steady = float(np.mean(err_f[steady_mask])) if steady_mask.any() else None
     peak_gust = None
@@ -76,7 +96,7 @@ def curve_metrics(t: FloatArray, err: FloatArray, events: Sequence[float], forma
     later_events = sorted(events)
     for tc in formation_changes:
         nxt = min([e for e in later_events if e > tc + 1e-9], default=duration_s + 1.0)
-        t_ok = _stays_below_from(t, err_f, tc, nxt)
+        t_ok = stays_below_from(t, err_f, tc, nxt)
         reconverge.append(None if t_ok is None else t_ok - tc)
     return {"error_at_s": at, "settle_time_s": settle, "steady_error_m": steady,
             "peak_gust_error_m": peak_gust, "reconverge_time_s": reconverge, "diverged": diverged}

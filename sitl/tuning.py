@@ -12,6 +12,12 @@ measured on the tuning scenario's seeds only (the paper suite reports on other s
     J = mean_t error(t) + 2 · mean_{t >= 15 s} error(t) + 0.02 · settle_time_s + 0.5 · peak_gust_error
                                                    (settle = duration if never; 1e3 if diverged)
 
+on the formation error of the estimates the drones fly on (what a law can act on, and what the
+paper's table reports; the truth adds the estimator's own error, the same for every law: in the
+tuning scenario truth and estimate errors move together, truth ≈ estimate + 0.17 m, measured over
+gain scalings). Settling is to within max(0.1 m, 1.25 x the steady error) of the smoothed curve:
+on PX4's estimate the floor can sit near 0.1 m itself.
+
 so the transient, the steady state, the response time and the rejection of the gust all count
 (0.02 m per second of settling: one second slower costs as much as 1 cm more steady error. An
 earlier weight of 0.005 made a second of settling worth less than the 5 mm steady-error floor,
@@ -40,6 +46,7 @@ from agent.control.ddsmc import DDSMCGains
 from agent.control.factory import LawFactory
 from agent.scenario import Scenario, load_scenario
 from sitl.batch import BatchResult, simulate
+from sitl.metrics import GUST_WINDOW_S, SETTLE_THRESHOLD_M, stays_below_from
 
 
 @dataclass(frozen=True)
@@ -69,16 +76,27 @@ def objective(scenario: Scenario, controller: str, gains: dict[str, Any] | None,
 
 
 def objective_of(res: BatchResult) -> float:
-    """J of one batch result (the formula in the module docstring)."""
-    if res.metrics["diverged"]:
+    """J of one batch result (the formula in the module docstring), on the estimate-based error."""
+    if res.metrics["diverged"] or res.errors_estimate is None:
         return 1e3
-    mean_curve = res.errors.mean(axis=0)
-    steady = mean_curve[res.t >= 15.0]
-    settle = res.metrics["settle_time_s"]
-    settle = res.scenario.duration_s if settle is None else settle
-    gust = res.metrics["peak_gust_error_m"] or 0.0
-    return float(mean_curve.mean() + 2.0 * (steady.mean() if steady.size else 0.0) + SETTLE_WEIGHT * settle
-                 + 0.5 * gust)
+    return objective_of_curve(res.t, res.errors_estimate.mean(axis=0), res.scenario)
+
+
+def objective_of_curve(t: np.ndarray, curve: np.ndarray, scenario: Scenario) -> float:
+    """J of one (seed-mean) error curve; see the module docstring."""
+    tail = curve[t >= 15.0]
+    steady = float(tail.mean()) if tail.size else 0.0
+    events = scenario.event_times()
+    first_event = min([e for e in events if e > 0], default=scenario.duration_s + 1.0)
+    band = max(SETTLE_THRESHOLD_M, 1.25 * steady)
+    settle = stays_below_from(t, curve, 0.0, first_event, band)
+    settle = scenario.duration_s if settle is None else settle
+    gusts = [g.t_s for g in scenario.wind.all_gusts()]
+    gust = 0.0
+    if gusts:
+        w = (t >= min(gusts)) & (t <= min(gusts) + GUST_WINDOW_S)
+        gust = float(curve[w].max()) if w.any() else 0.0
+    return float(curve.mean() + 2.0 * steady + SETTLE_WEIGHT * settle + 0.5 * gust)
 
 
 def _halton(index: int, base: int) -> float:
