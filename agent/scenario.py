@@ -171,6 +171,16 @@ class FormationChangeSpec(_Strict):
     offsets: dict[int, Vec3] | None = None
 
 
+class VariationSpec(_Strict):
+    """What changes from seed to seed besides the turbulence: each drone's start position (uniform
+    within ±start_m per horizontal axis, ±start_m/4 vertically) and every gust's time (uniform
+    within ±gust_time_s). Drawn from the seed alone (`Scenario.for_seed`), so the batch simulator and
+    a full-stack flight of the same seed fly the same variation."""
+
+    start_m: float = Field(0.0, ge=0, le=10)
+    gust_time_s: float = Field(0.0, ge=0, le=60)
+
+
 class LimitsSpec(_Strict):
     max_speed_mps: float = Field(8.0, gt=0)
     max_vertical_speed_mps: float = Field(3.0, gt=0)
@@ -192,6 +202,7 @@ class Scenario(_Strict):
     formation_changes: list[FormationChangeSpec] = []
     formation_transition_s: float = Field(0.0, ge=0)
     estimate: EstimateSpec = EstimateSpec()
+    variation: VariationSpec = VariationSpec()
     limits: LimitsSpec = LimitsSpec()
 
     @field_validator("drones")
@@ -297,6 +308,27 @@ class Scenario(_Strict):
         times = [g.t_s for g in self.wind.all_gusts()]
         times += [c.t_s for c in self.plant_changes] + [c.t_s for c in self.formation_changes]
         return sorted(times)
+
+    def for_seed(self, seed: int) -> Scenario:
+        """This scenario as seed `seed` flies it: starts and gust times varied by `variation`."""
+        v = self.variation
+        if v.start_m == 0 and v.gust_time_s == 0:
+            return self
+        rng = np.random.default_rng([0x5EED, int(seed)])
+        drones = []
+        for d in self.drones:
+            jitter = rng.uniform(-1.0, 1.0, 3) * np.array([v.start_m, v.start_m, v.start_m / 4])
+            drones.append(d.model_copy(update={"start_m": [round(float(a + b), 4) for a, b in zip(d.start_m, jitter,
+                                                                                                  strict=True)]}))
+
+        def shifted(g: GustSpec) -> GustSpec:
+            return g.model_copy(update={"t_s": max(0.0, round(g.t_s + float(rng.uniform(-1.0, 1.0)) * v.gust_time_s,
+                                                              3))})
+
+        w = self.wind
+        wind = w.model_copy(update={"gust": None if w.gust is None else shifted(w.gust),
+                                    "gusts": [shifted(g) for g in w.gusts]})
+        return self.model_copy(update={"drones": drones, "wind": wind, "variation": VariationSpec()})
 
     def with_controller(self, controller_type: str, gains: dict[str, Any] | None = None) -> Scenario:
         spec = ControllerSpec.model_validate({"type": controller_type,

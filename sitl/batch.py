@@ -83,10 +83,11 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
     ids = list(scenario.ids)
 
     p0_start, _ = traj.state(0.0)
-    start = np.array([d.start_m for d in scenario.drones], float) + p0_start
-    plant = PointMassPlant([scenario.plant_for(i) for _ in seeds for i in ids], dt / sub,
-                           position=np.tile(start, (S, 1)))
-    wind = WindBatch([WindField(scenario.wind_params(), s) for s in seeds])
+    # Each seed flies its own variation of the scenario (start positions, gust times; Scenario.for_seed).
+    per_seed = [scenario.for_seed(s) for s in seeds]
+    start = np.concatenate([np.array([d.start_m for d in sc.drones], float) + p0_start for sc in per_seed])
+    plant = PointMassPlant([scenario.plant_for(i) for _ in seeds for i in ids], dt / sub, position=start)
+    wind = WindBatch([WindField(sc.wind_params(), s) for sc, s in zip(per_seed, seeds, strict=True)])
     limits = CommandLimits(scenario.limits.max_speed_mps, scenario.limits.max_vertical_speed_mps)
     law = (law_factory or make_law)(kind, gains, m, dt, limits)
     estimate = EstimateErrors([scenario.estimate_params()] * m, dt, seeds, groups=np.repeat(np.arange(S), n))
@@ -160,10 +161,12 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
         plant.step(sent, w, substeps=sub, velocity_error=e_v)
 
     gust_times = [g.t_s for g in scenario.wind.all_gusts()]
-    metrics = flight_metrics(t_arr, errors, seeds, scenario.event_times(),
-                             [c.t_s for c in scenario.formation_changes], gust_times, scenario.duration_s)
-    metrics["estimate"] = flight_metrics(t_arr, errors_est, seeds, scenario.event_times(),
-                                         [c.t_s for c in scenario.formation_changes], gust_times, scenario.duration_s)
+    seed_events = [(sc.event_times(), [g.t_s for g in sc.wind.all_gusts()]) for sc in per_seed]
+    changes_t = [c.t_s for c in scenario.formation_changes]
+    metrics = flight_metrics(t_arr, errors, seeds, scenario.event_times(), changes_t, gust_times,
+                             scenario.duration_s, seed_events)
+    metrics["estimate"] = flight_metrics(t_arr, errors_est, seeds, scenario.event_times(), changes_t, gust_times,
+                                         scenario.duration_s, seed_events)
     metrics["estimate"].pop("per_seed")
     metrics["controller"] = kind
     metrics["scenario"] = scenario.name

@@ -47,7 +47,7 @@ def smoothed(t: FloatArray, err: FloatArray, span_s: float = SETTLE_SMOOTHING_S)
     if len(t) < 2 or span_s <= 0:
         return err
     dt = float(t[1] - t[0])
-    k = max(1, round(span_s / dt))
+    k = min(len(err), max(1, round(span_s / dt)))
     if k <= 1:
         return err
     kernel = np.ones(k)
@@ -64,7 +64,8 @@ def stays_below_from(t: FloatArray, err: FloatArray, start: float, end: float,
     idx = np.flatnonzero(window)
     if idx.size == 0:
         return None
-    below = smoothed(t, err)[idx] < threshold
+    # Smoothed within the window only: an event after `end` must not leak back into it.
+    below = smoothed(t[idx], err[idx]) < threshold
     if not below[-1]:
         return None
     above = np.flatnonzero(~below)
@@ -104,14 +105,25 @@ def curve_metrics(t: FloatArray, err: FloatArray, events: Sequence[float], forma
 
 def flight_metrics(t: FloatArray, errors: FloatArray, seeds: Sequence[int], events: Sequence[float],
                    formation_changes: Sequence[float], gust_times: Sequence[float],
-                   duration_s: float) -> dict[str, Any]:
-    """metrics.json content from per-seed error curves errors (S, N) sampled at times t (N,)."""
+                   duration_s: float, seed_events: Sequence[tuple[Sequence[float], Sequence[float]]] | None = None
+                   ) -> dict[str, Any]:
+    """metrics.json content from per-seed error curves errors (S, N) sampled at times t (N,).
+
+    `seed_events`: per seed its own (events, gust times) where seeds vary them (Scenario.variation);
+    the seed-mean curve is judged on the scenario's nominal ones. `spread` holds, for each scalar
+    metric, the mean and standard deviation over the seeds' own values."""
     errors = np.atleast_2d(errors)
     mean_curve = errors.mean(axis=0)
     out = curve_metrics(t, mean_curve, events, formation_changes, gust_times, duration_s)
-    out["per_seed"] = {
-        str(s): curve_metrics(t, errors[k], events, formation_changes, gust_times, duration_s)
-        for k, s in enumerate(seeds)
-    }
+    out["per_seed"] = {}
+    for k, s in enumerate(seeds):
+        ev, gu = seed_events[k] if seed_events is not None else (events, gust_times)
+        out["per_seed"][str(s)] = curve_metrics(t, errors[k], ev, formation_changes, gu, duration_s)
     out["diverged"] = bool(out["diverged"] or any(v["diverged"] for v in out["per_seed"].values()))
+    spread: dict[str, list[float] | None] = {}
+    for key in ("steady_error_m", "settle_time_s", "peak_gust_error_m"):
+        vals = [v[key] for v in out["per_seed"].values()]
+        finite = [float(x) for x in vals if x is not None and np.isfinite(x)]
+        spread[key] = [float(np.mean(finite)), float(np.std(finite))] if len(finite) == len(vals) and vals else None
+    out["spread"] = spread
     return out

@@ -17,3 +17,4 @@ drones:
   - {id: 8, offset_m: [4.5, -8.0, 0.0],  start_m: [7.1, -10.4, -0.5], neighbours: [5]}
   - {id: 9, offset_m: [0.0, -8.0, 0.0],  start_m: [-2.3, -11.2, 0.3], neighbours: [6, 4]}
 wind: {mean_mps: 2, max_mps: 3, direction_deg: 45, gust: {t_s: 26, duration_s: 0.5, peak_mps: 7}}
+variation: {start_m: 0.5, gust_time_s: 2.0}   # each report seed its own starts and gust time

@@ -12,3 +12,4 @@ drones:
   - {id: 3, offset_m: [1.2, -2.0, 0.0],  start_m: [3.5, -3.8, -0.4], neighbours: [1]}
 wind: {mean_mps: 1, max_mps: 2, direction_deg: 120}
 limits: {max_speed_mps: 5, max_vertical_speed_mps: 2, min_separation_m: 1.0}
+variation: {start_m: 0.5, gust_time_s: 2.0}   # each report seed its own starts and gust time

@@ -14,3 +14,4 @@ drones:
   - {id: 5, offset_m: [2.4, -6.0, 0.0],  start_m: [4.9, -7.6, 0.5],  neighbours: [3, 2]}
 wind: {mean_mps: 2, max_mps: 3, direction_deg: 45}
 formation_changes: [{t_s: 20, scale: 0.5}, {t_s: 45, scale: 1.0}]
+variation: {start_m: 0.5, gust_time_s: 2.0}   # each report seed its own starts and gust time

@@ -17,3 +17,4 @@ wind: {mean_mps: 2, max_mps: 3, direction_deg: 45, gust: {t_s: 26, duration_s: 0
 plant_changes:
   - {t_s: 35, drones: [2, 4], plant: {drag_per_s: 1.88, velocity_time_constant_s: 0.9, latency_s: 0.15}}
   - {t_s: 35, drones: [5], plant: {velocity_integral_gain: 0.0}}
+variation: {start_m: 0.5, gust_time_s: 2.0}   # each report seed its own starts and gust time

@@ -81,3 +81,22 @@ def test_resize_scenario_to_nine_keeps_a_spanning_tree():
     assert scn.ids == tuple(range(1, 10))
     assert scn.graph().reachable_from_leader() == set(range(1, 10))
     assert resize_scenario(scn, 3).ids == (1, 2, 3)
+
+
+def test_each_seed_flies_its_own_starts_and_gust_times_within_the_bounds() -> None:
+    import numpy as np
+
+    path = Path(__file__).resolve().parents[2] / "configs/experiments/paper-gust-7.yaml"
+    data = yaml.safe_load(path.read_text())
+    base = parse_scenario({**data, "variation": {"start_m": 0.0, "gust_time_s": 0.0}})
+    varied = parse_scenario({**data, "variation": {"start_m": 0.5, "gust_time_s": 2.0}})
+    a, b, again = varied.for_seed(3), varied.for_seed(4), varied.for_seed(3)
+    assert a == again                                       # a pure function of the seed
+    assert a.wind.gust.t_s != b.wind.gust.t_s
+    for sc in (a, b):
+        assert abs(sc.wind.gust.t_s - base.wind.gust.t_s) <= 2.0
+        for d, d0 in zip(sc.drones, base.drones, strict=True):
+            dev = np.subtract(d.start_m, d0.start_m)
+            assert np.all(np.abs(dev[:2]) <= 0.5) and abs(dev[2]) <= 0.125
+        assert sc.variation.start_m == 0 and sc.for_seed(9) == sc   # applied once
+    assert base.for_seed(3) is base                          # no variation: the scenario itself

@@ -108,7 +108,7 @@ def test_offboard_loss_falls_back_to_hold_and_says_so(sim: Launcher) -> None:
     sim.advance(0.1)
     assert core.mode is FlightMode.HOLD and core.failsafe
     assert core.system_status == mavlink.MAV_STATE_CRITICAL
-    sim.advance(4.0)
+    sim.advance(6.0)  # PX4's velocity loop brakes in seconds, not at once
     assert abs(sim.plant.velocity[0, 1]) < 0.05  # stopped instead of flying on at 2 m/s
     # Setpoints coming back do not re-enter offboard by themselves (PX4 neither).
     core.setpoint(sim.sim_time, None, (0.0, 2.0, 0.0))
