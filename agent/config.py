@@ -199,7 +199,7 @@ class SwarmPlan:
     limits: CommandLimits
     takeoff_altitude_m: float
     scenario: Scenario | None
-    velocity_consistency_s: float = 0.5
+    velocity_consistency_s: float = 0.25
 
     @property
     def dt(self) -> float:

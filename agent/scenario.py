@@ -153,7 +153,7 @@ class WindSpec(_Strict):
 class ControllerSpec(_Strict):
     type: Literal["ddsmc", "baseline", "mfac"] = "ddsmc"
     gains: dict[str, Any] = {}
-    velocity_consistency_s: float = Field(0.5, ge=0, le=10)
+    velocity_consistency_s: float = Field(0.25, ge=0, le=10)
     """Time over which each drone's own velocity (the autopilot's estimate) is pulled onto the
     derivative of its own reported position before any law sees it (agent/runtime/velocity_consistency.py);
     0 = use the autopilot's velocity as reported."""

@@ -102,7 +102,7 @@ PRESETS: dict[str, EstimateParams] = {
     "px4-sih": EstimateParams(velocity_sigma_mps=(0.16, 0.29, 0.17), velocity_time_s=3.8,
                               position_from_velocity=(0.55, 0.45, 0.9), position_pullback_s=1.5,
                               position_sigma_m=(0.043, 0.056, 0.14), position_time_s=2.3, position_smoothing_s=0.3,
-                              white_position_m=0.002, white_velocity_mps=0.01),
+                              white_position_m=0.004, white_velocity_mps=0.01),
     # A single-band GNSS receiver with EKF2, no RTK. Assumed values, not measured here: metre-level
     # absolute error that drifts over tens of seconds and is largely common to receivers metres
     # apart; good velocity.

@@ -57,7 +57,7 @@ class CoreSettings:
     """LAND below this battery percentage (0: off)."""
     obstacle_memory_s: float = 300.0
     """A drone silent for longer than proximity_timeout_s stays a still obstacle at its last position this long."""
-    velocity_consistency_s: float = 0.5
+    velocity_consistency_s: float = 0.25
     """The own velocity is pulled onto the derivative of the own position over this time
     (agent/runtime/velocity_consistency.py); 0: the autopilot's velocity as reported."""
 
