@@ -200,6 +200,7 @@ class SwarmPlan:
     takeoff_altitude_m: float
     scenario: Scenario | None
     velocity_consistency_s: float = 0.25
+    velocity_feedforward: bool = True
 
     @property
     def dt(self) -> float:
@@ -216,7 +217,8 @@ class SwarmPlan:
                             hold_before_land_s=t.hold_before_land_s, recover_s=t.recover_s,
                             auto_takeoff=cfg.auto_takeoff, guard=guard_settings(cfg.safety, self.limits),
                             proximity_timeout_s=t.neighbour_s, land_battery_pct=cfg.safety.land_battery_pct,
-                            velocity_consistency_s=self.velocity_consistency_s)
+                            velocity_consistency_s=self.velocity_consistency_s,
+                            velocity_feedforward=self.velocity_feedforward)
 
 
 def guard_settings(safety: SafetySpec, limits: CommandLimits) -> GuardSettings:
@@ -340,7 +342,8 @@ def resolve(cfg: AgentConfig, base_dir: Path, source: str = "<config>") -> Swarm
                      neighbours=tuple(me.neighbours), sees_leader=me.sees_leader,
                      controller=controller.type, gains=dict(controller.gains), limits=limits,
                      takeoff_altitude_m=float(alt), scenario=scenario,
-                     velocity_consistency_s=controller.velocity_consistency_s)
+                     velocity_consistency_s=controller.velocity_consistency_s,
+                     velocity_feedforward=controller.velocity_feedforward)
 
 
 def _pydantic_errors(exc: ValidationError) -> list[tuple[str, str]]:

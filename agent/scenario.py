@@ -157,6 +157,9 @@ class ControllerSpec(_Strict):
     """Time over which each drone's own velocity (the autopilot's estimate) is pulled onto the
     derivative of its own reported position before any law sees it (agent/runtime/velocity_consistency.py);
     0 = use the autopilot's velocity as reported."""
+    velocity_feedforward: bool = True
+    """Add the filter's bias (the autopilot's velocity less its position's motion) to every setpoint,
+    so the reported position moves as the law commands (docs/decisions/0042)."""
 
 
 class PlantChange(_Strict):

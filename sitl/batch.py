@@ -44,6 +44,7 @@ class BatchResult:
     metrics: dict[str, Any]
     errors_estimate: FloatArray | None = None  # (S, N) the same on the drones' estimates
     positions: FloatArray | None = None   # (N, n, 3) seed 0, true
+    positions_estimate: FloatArray | None = None  # (N, n, 3) seed 0, what the drones fly on
     leader: FloatArray | None = None      # (N, 3)
     offsets: FloatArray | None = None     # (N, n, 3)
     phi: FloatArray | None = None         # (N, n, 6) seed 0
@@ -92,6 +93,7 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
     law = (law_factory or make_law)(kind, gains, m, dt, limits)
     estimate = EstimateErrors([scenario.estimate_params()] * m, dt, seeds, groups=np.repeat(np.arange(S), n))
     consistency = VelocityConsistency(scenario.controller.velocity_consistency_s, m)
+    feed_forward = scenario.controller.velocity_feedforward
 
     changes = sorted(scenario.plant_changes, key=lambda c: c.t_s)
     next_change = 0
@@ -101,11 +103,18 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
     rec = record
     if rec:
         pos_r, off_r, cmd_r = np.empty((N, n, 3)), np.empty((N, n, 3)), np.empty((N, n, 3))
+        est_r = np.empty((N, n, 3))
         lead_r = np.empty((N, 3))
         phi_r, dh_r = np.full((N, n, 6), np.nan), np.full((N, n, 6), np.nan)
 
     phi_max = 0.0
     d_max = 0.0
+    # How often the estimates sit at their projection bounds: a bound that holds them there most of
+    # the time is doing the work, not the adaptation (the robustness sweep's "bounded" check).
+    lg = getattr(law, "gains", None)
+    bounds = getattr(lg, "phi_bounds", None)
+    eso_limit = getattr(lg, "eso_limit", None)
+    at_bound = [0, 0, 0]  # phi samples at a bound, d_hat samples at the limit, samples
     report_every = max(1, round(scenario.rate_hz))
     # The loop below is per-step Python around a few array operations, so what it does not
     # recompute is what it saves: ξ_d only when the offsets change, the formation errors once per
@@ -148,16 +157,28 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
         out = law.step(LawInputs(xi_p=xi_p.reshape(m, 3), xi_q=xi_q.reshape(m, 3), eps=eps.reshape(m, 3),
                                  deg=deg, xi_d=xi_d_all))
         if "phi" in out.diagnostics:
-            phi_max = max(phi_max, float(np.abs(out.diagnostics["phi"]).max()))
-            d_max = max(d_max, float(np.abs(out.diagnostics["d_hat"]).max()))
+            phi_d, dh_d = out.diagnostics["phi"], out.diagnostics["d_hat"]
+            phi_max = max(phi_max, float(np.abs(phi_d).max()))
+            d_max = max(d_max, float(np.abs(dh_d).max()))
+            if k % 5 == 0:  # sampled at 10 Hz: the fraction, not every step, is what is reported
+                pr = phi_d[:, :3]
+                if bounds is not None:
+                    at_bound[0] += int(np.count_nonzero((pr <= bounds[0] + 1e-9) | (pr >= bounds[1] - 1e-9)))
+                if eso_limit is not None:
+                    at_bound[1] += int(np.count_nonzero(np.abs(dh_d[:, :3]) >= eso_limit - 1e-9))
+                at_bound[2] += pr.size
         if rec:
             pos_r[k], lead_r[k], off_r[k], cmd_r[k] = p_true[0], p0, d, out.command[:n]
+            est_r[k] = p_meas[0]
             if "phi" in out.diagnostics:
                 phi_r[k], dh_r[k] = out.diagnostics["phi"][:n], out.diagnostics["d_hat"][:n]
         if k == N - 1:
             break
         w = wind.velocity(p_true, t).reshape(m, 3)
-        sent = out.command if guard is None else guarded_commands(out.command, p_flat, q_flat, S, n, guard)
+        # PX4 flies its velocity estimate, which runs ahead of the reported position's motion by the
+        # filter's bias: commanding law + bias makes the reported position move as the law asked.
+        cmd = out.command + consistency.bias if feed_forward else out.command
+        sent = cmd if guard is None else guarded_commands(cmd, p_flat, q_flat, S, n, guard)
         plant.step(sent, w, substeps=sub, velocity_error=e_v)
 
     gust_times = [g.t_s for g in scenario.wind.all_gusts()]
@@ -167,14 +188,16 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
                              scenario.duration_s, seed_events)
     metrics["estimate"] = flight_metrics(t_arr, errors_est, seeds, scenario.event_times(), changes_t, gust_times,
                                          scenario.duration_s, seed_events)
-    metrics["estimate"].pop("per_seed")
     metrics["controller"] = kind
     metrics["scenario"] = scenario.name
     metrics["seeds"] = seeds
     res = BatchResult(scenario=scenario, controller=kind, t=t_arr, errors=errors, metrics=metrics,
-                      errors_estimate=errors_est, extra={"phi_max": phi_max, "d_hat_max": d_max})
+                      errors_estimate=errors_est, extra={"phi_max": phi_max, "d_hat_max": d_max,
+                             "phi_at_bound": at_bound[0] / at_bound[2] if at_bound[2] else 0.0,
+                             "d_hat_at_limit": at_bound[1] / at_bound[2] if at_bound[2] else 0.0})
     if rec:
         res.positions, res.leader, res.offsets = pos_r, lead_r, off_r
+        res.positions_estimate = est_r
         res.phi, res.d_hat, res.commands = phi_r, dh_r, cmd_r
     return res
 

@@ -121,7 +121,8 @@ def experiment_cmd(
     from rich.console import Console
 
     from agent.scenario import ScenarioError, load_scenario
-    from sitl.experiment import run_paper_suite, run_scenario
+    from sitl.experiment import run_scenario
+    from sitl.paper_suite import run_paper_suite
 
     console = Console()
     if paper:

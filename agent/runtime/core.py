@@ -60,6 +60,8 @@ class CoreSettings:
     velocity_consistency_s: float = 0.25
     """The own velocity is pulled onto the derivative of the own position over this time
     (agent/runtime/velocity_consistency.py); 0: the autopilot's velocity as reported."""
+    velocity_feedforward: bool = True
+    """The filter's bias is added to every formation setpoint (docs/decisions/0042)."""
 
 
 @dataclass
@@ -269,6 +271,10 @@ class AgentCore:
                 self._controller_ok = command.valid and _finite3(command.velocity)
                 self._saturated = command.saturated
                 setpoint = command.velocity if self._controller_ok else np.zeros(3)
+                if self._controller_ok and self.s.velocity_feedforward:
+                    # PX4 flies its velocity estimate, ahead of the reported position's motion by
+                    # the filter's bias: law + bias moves the reported position as the law asked.
+                    setpoint = setpoint + self._velocity.bias[0]
                 guarded = guard_setpoint(setpoint, p, self._proximity_states(now), self.s.guard)
                 setpoint = guarded.velocity
                 self.guard_active_ticks += guarded.separation_active
