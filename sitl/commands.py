@@ -151,20 +151,30 @@ def experiment_cmd(
 def identify_cmd(
     url: str = typer.Argument(..., help="MAVSDK URL of the vehicle, e.g. udpin://0.0.0.0:14540."),
     out: Path = typer.Option(Path("out/identify.json"), "--out", help="Recorded samples and the fit (JSON)."),
-    altitude_m: float = typer.Option(5.0, "--altitude", min=2.0, help="Takeoff altitude above home (m)."),
+    altitude_m: float = typer.Option(8.0, "--altitude", min=3.0, help="Takeoff altitude above home (m)."),
+    truth_port: int | None = typer.Option(None, "--truth-port",
+                                          help="PX4 SITL (SIH) only: its ground-truth link, 19410 + instance; "
+                                               "also fits the estimate-error model."),
 ) -> None:
-    """Fly the identification schedule (steps and a multisine, ~25 s, <= 1 m/s) and fit the plant.
+    """Fly the identification schedule (steps on both horizontal axes, a multisine, vertical steps;
+    76 s, up to 3 m/s) and fit the airframe under PX4's velocity controller.
 
-    Prints the plant keys to paste into a scenario's `plant:` block; tune gains on it with
-    `python -m sitl.tuning` (docs/controller.md, "Tuning for a different airframe").
+    Prints the plant keys to paste into a scenario's `plant:` block (and, with --truth-port, its
+    `estimate:` block); tune gains on it with `python -m sitl.tuning` (docs/controller.md).
     """
     from rich.console import Console
 
     from sitl.identify_flight import identify
 
-    fit, rec = identify(url, out, altitude_m)
+    fit, est, rec = identify(url, out, altitude_m, truth_port)
     c = Console()
     c.print(f"{len(rec.t_sp)} setpoints, {len(rec.t_v)} velocity samples; residual {fit.rms_mps:.3f} m/s "
-            f"(nominal plant: {fit.rms_nominal_mps:.3f} m/s)")
+            f"horizontal, {fit.rms_vertical_mps:.3f} m/s vertical (PX4's default airframe: "
+            f"{fit.rms_start_mps:.3f} m/s)")
     c.print("plant: {" + ", ".join(f"{k}: {v}" for k, v in fit.as_dict().items()) + "}")
+    if est is not None:
+        c.print(f"estimate: {{velocity_sigma_mps: {list(est.velocity_sigma_mps)}, velocity_time_s: "
+                f"{est.velocity_time_s}, position_from_velocity: {list(est.position_from_velocity)}, "
+                f"position_pullback_s: {est.position_pullback_s}, position_sigma_m: {list(est.position_sigma_m)}, "
+                f"position_time_s: {est.position_time_s}}}")
     c.print(f"samples and fit: {out}")

@@ -106,7 +106,7 @@ class PlantParams:
 
     def updated(self, **changes: float | str | None) -> PlantParams:
         """A copy with some fields changed (unknown names raise TypeError)."""
-        return replace(self, **changes)  # type: ignore[arg-type]
+        return replace(self, **changes)
 
 
 PLANT_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(PlantParams))

@@ -56,7 +56,8 @@ class StubVehicles:
     Calm air until formation_started, then (`wind`) the scenario's wind with its gusts at their
     formation times. With `estimate` the vehicles report, and fly their velocity loop on, the
     scenario's estimate (sitl/estimate.py), restarted at formation t = 0 from the flight's seed so the
-    stack flies the very estimate errors the batch simulator draws for that seed; truth stays exact. `params`: PX4 parameters of every vehicle (e.g.
+    stack flies the very estimate errors the batch simulator draws for that seed; truth stays exact.
+    `params`: PX4 parameters of every vehicle (e.g.
     {"COM_OF_LOSS_T": 1.0}). `launcher` is public for fault hooks (set_fault, kill, set_wind) and its
     trace (record=True).
     """
