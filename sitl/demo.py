@@ -6,12 +6,14 @@
 2. The leader commands TAKEOFF; when every drone hovers at its starting slot it sends START and the
    trajectory clock starts: formation t = 0. The scenario's wind (gusts at their formation times) is
    switched on then, as the batch simulator has it from t = 0.
-3. Every leader tick the vehicles' TRUE states give the formation error (sitl/truth.py, the one
-   definition in sitl/metrics.py); after duration_s, LAND.
-4. The table of the error at t = 2/5/10/30/50/70 s: paper / batch simulator / full stack.
+3. Every leader tick the vehicles' states give the formation error (sitl/truth.py, the one
+   definition in sitl/metrics.py), on what their estimators report (what the agents fly on) and on
+   the truth; after duration_s, LAND.
+4. The table of the error at t = 2/5/10/30/50/70 s: paper / batch simulator / full stack. The
+   batch flies the same seed: the same starts, gust times, turbulence and estimate errors.
 
 Exit code 0 only if every drone came up, flew and landed, no agent failed, nothing diverged and the
-mean formation error over t >= 15 s stayed below STEADY_LIMIT_M.
+mean formation error on the estimates over t >= 15 s stayed below STEADY_LIMIT_M.
 """
 
 from __future__ import annotations
@@ -51,11 +53,16 @@ class DemoResult:
 
 
 def stack_metrics(scn: Scenario, truth: FormationTruth, seed: int) -> dict[str, Any]:
-    """metrics.json of a stack flight: the experiment CLI's keys, from the truth samples."""
+    """metrics.json of a stack flight: the experiment CLI's keys, from the truth samples (and, under
+    "estimate", the same on what the vehicles reported, where the backend knows it)."""
     if not truth.t:
         return {"error_at_s": {str(T): None for T in ERROR_TIMES_S}, "diverged": True}
-    m = flight_metrics(np.array(truth.t), np.array(truth.errors)[None], [seed], scn.event_times(),
-                       [c.t_s for c in scn.formation_changes], [g.t_s for g in scn.wind.all_gusts()], scn.duration_s)
+    t = np.array(truth.t)
+    changes, gusts = [c.t_s for c in scn.formation_changes], [g.t_s for g in scn.wind.all_gusts()]
+    m = flight_metrics(t, np.array(truth.errors)[None], [seed], scn.event_times(), changes, gusts, scn.duration_s)
+    est = np.array(truth.errors_estimate)
+    if est.size and np.isfinite(est).all():
+        m["estimate"] = flight_metrics(t, est[None], [seed], scn.event_times(), changes, gusts, scn.duration_s)
     m["controller"] = scn.controller.type
     m["scenario"] = scn.name
     m["seeds"] = [seed]
@@ -80,7 +87,7 @@ def verdict(summary: dict[str, Any], codes: dict[int, int], metrics: dict[str, A
         reasons.append(f"agent exit codes {list(codes.values())}")
     if metrics.get("diverged"):
         reasons.append("formation diverged")
-    steady = metrics.get("steady_error_m")
+    steady = metrics.get("estimate", metrics).get("steady_error_m")
     if steady is not None and not steady < STEADY_LIMIT_M:
         # "Diverged" is a 50 m test; a formation held 20 m off (e.g. by forged states) is a failure too.
         reasons.append(f"steady formation error {steady:.3f} m >= {STEADY_LIMIT_M} m")
@@ -94,8 +101,10 @@ def run_demo(drones: int = 5, scenario: str | Path | None = None, out: str | Pat
     from rich.console import Console
 
     console = Console()
-    scn = with_duration(resize_scenario(load_scenario(scenario or DEFAULT_SCENARIO), drones), duration_s)
-    seed = scn.seeds[0]
+    base = with_duration(resize_scenario(load_scenario(scenario or DEFAULT_SCENARIO), drones), duration_s)
+    seed = base.seeds[0]
+    # The flight of that seed: its own starts and gust times (Scenario.for_seed), as the batch flies it.
+    scn = base.for_seed(seed)
     out = Path(out)
     last = [0.0]
 
@@ -121,7 +130,7 @@ def run_demo(drones: int = 5, scenario: str | Path | None = None, out: str | Pat
 
         # Like with like: the batch flies the agents' own last filter too (the separation guard
         # bends the converging swarm's first seconds; without it the batch settled 1.5 s sooner).
-        bm = simulate(scn, guard=agent_guard(flight.config_path(scn.ids[0]))).metrics
+        bm = simulate(scn, seeds=[seed], guard=agent_guard(flight.config_path(scn.ids[0]))).metrics
     reasons = verdict(summary, codes, metrics)
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
@@ -153,16 +162,24 @@ def print_table(console: Any, scn: Scenario, metrics: dict[str, Any], batch: dic
     from rich.table import Table
 
     paper = PAPER_GUST_7 if scn.name.startswith("paper-gust-7") and len(scn.drones) == 5 else None
+    est = metrics.get("estimate")
+    best = None if batch is None else batch.get("estimate")
     tab = Table(title=f"formation error (m), {scn.name}",
-                caption="batch sim: the scenario's seeds (the stack flies the first), each command "
-                        "through the agents' separation guard as in the stack" if batch else None)
+                caption="on the estimates the drones fly on, and on the truth; batch sim: the same seed "
+                        "(starts, gusts, turbulence, estimate errors), each command through the agents' "
+                        "separation guard as in the stack")
     tab.add_column("t (s)", justify="right")
     if paper:
         tab.add_column("paper (7 m/s)", justify="right")
-    if batch:
-        tab.add_column("batch sim", justify="right")
-    tab.add_column("full stack", justify="right")
-    if batch:
+    cols: list[tuple[str, dict[str, Any] | None]] = []
+    if est is not None:
+        cols += [("batch, estimate", best), ("stack, estimate", est)]
+    cols += [("batch, truth", batch), ("stack, truth", metrics)]
+    cols = [(label, m) for label, m in cols if not (label.startswith("batch") and batch is None)]
+    for label, _ in cols:
+        tab.add_column(label, justify="right")
+    judged_stack, judged_batch = (est, best) if est is not None else (metrics, batch)
+    if judged_batch is not None:
         tab.add_column("stack / batch", justify="right")
 
     def f(v: float | None) -> str:
@@ -173,16 +190,18 @@ def print_table(console: Any, scn: Scenario, metrics: dict[str, Any], batch: dic
         row = [k]
         if paper:
             row.append(f(paper[k]))
-        b = batch["error_at_s"].get(k) if batch else None
-        d = metrics["error_at_s"].get(k)
-        if batch:
-            row.append(f(b))
-        row.append(f(d))
-        if batch:
+        for _, m in cols:
+            row.append(f(m["error_at_s"].get(k) if m else None))
+        if judged_batch is not None:
+            b, d = judged_batch["error_at_s"].get(k), judged_stack["error_at_s"].get(k)
             row.append("-" if (b is None or d is None or b == 0) else f"{d / b:.2f}")
         tab.add_row(*row)
     console.print(tab)
     for label, key in (("steady error (mean, t >= 15 s)", "steady_error_m"),
                        ("peak error after the gust", "peak_gust_error_m"), ("settle time (s)", "settle_time_s")):
-        b = batch.get(key) if batch else None
-        console.print(f"{label}: stack {f(metrics.get(key))}" + (f", batch {f(b)}" if batch else ""))
+        line = f"{label}: stack {f(judged_stack.get(key))}"
+        if judged_batch is not None:
+            line += f", batch {f(judged_batch.get(key))}"
+        if est is not None:
+            line += f" (truth: stack {f(metrics.get(key))}" + (f", batch {f(batch.get(key))})" if batch else ")")
+        console.print(line)

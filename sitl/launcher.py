@@ -367,7 +367,8 @@ class Launcher:
             position=self.plant.position + self.offsets, velocity=self.plant.velocity.copy(),
             modes=tuple(c.mode.name for c in self.cores), armed=tuple(c.armed for c in self.cores),
             setpoint_velocity=tuple(None if sp is None else sp.velocity for sp in sps),
-            setpoint_age_s=tuple(math.inf if sp is None else t - sp.t for sp in sps))
+            setpoint_age_s=tuple(math.inf if sp is None else t - sp.t for sp in sps),
+            reported_position=self.plant.position + self.offsets + self.estimate.position_error)
 
     def restart_estimate(self, seed: int) -> None:
         """Start the estimate-error process again from `seed` (thread-safe): the batch simulator's

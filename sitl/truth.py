@@ -8,6 +8,7 @@ an observer may keep them, and reads no backend internals.
 from __future__ import annotations
 
 import logging
+import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -50,6 +51,9 @@ class TruthFrame:
     """The offboard velocity setpoint each vehicle flies on (None: none, or not reported)."""
     setpoint_age_s: tuple[float, ...]
     """Backend seconds since each vehicle last received an offboard setpoint (inf: never or unknown)."""
+    reported_position: FloatArray | None = None
+    """(n, 3) swarm-frame NED: what each vehicle's estimator reports at that instant (what its agent
+    flies on); None where the backend does not know it."""
 
     def rows(self, ids: tuple[int, ...] | list[int]) -> list[int]:
         """Row index of each id in `ids` (KeyError for an id the backend does not fly)."""
@@ -118,6 +122,8 @@ class FormationTruth:
         self.observe = LatestTruth()
         self.t: list[float] = []
         self.errors: list[float] = []
+        self.errors_estimate: list[float] = []
+        """The same error on the positions the vehicles report (NaN where the backend cannot say)."""
         self.deviations: list[FloatArray] = []
         """Per sample, (n, 3): p_i - p0 - d_i of every drone (truth.npz `deviation`)."""
         self.leader_velocity: list[FloatArray] = []
@@ -141,6 +147,8 @@ class FormationTruth:
         d = self.formation.offsets(t)
         self.t.append(t)
         self.errors.append(float(formation_error(p, p0, d)))
+        rep = frame.reported_position
+        self.errors_estimate.append(math.nan if rep is None else float(formation_error(rep[self._rows], p0, d)))
         self.deviations.append(p - p0 - d)
         self.leader_velocity.append(np.asarray(q0, float))
 
@@ -149,12 +157,13 @@ class FormationTruth:
 
     def arrays(self) -> dict[str, FloatArray]:
         """What truth.npz holds: t, error, ids, per-drone deviation (N, n, 3), leader velocity (N, 3)."""
-        return {"t": np.array(self.t), "error": np.array(self.errors), "ids": np.array(self.ids),
+        return {"t": np.array(self.t), "error": np.array(self.errors),
+                "error_estimate": np.array(self.errors_estimate), "ids": np.array(self.ids),
                 "deviation": np.array(self.deviations).reshape(-1, len(self.ids), 3),
                 "leader_velocity": np.array(self.leader_velocity).reshape(-1, 3)}
 
     def save(self, path: Path) -> None:
         """truth.npz: the arrays above, by name."""
         a = self.arrays()
-        np.savez(path, t=a["t"], error=a["error"], ids=a["ids"], deviation=a["deviation"],
-                 leader_velocity=a["leader_velocity"])
+        np.savez(path, t=a["t"], error=a["error"], error_estimate=a["error_estimate"], ids=a["ids"],
+                 deviation=a["deviation"], leader_velocity=a["leader_velocity"])
