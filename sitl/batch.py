@@ -181,13 +181,14 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
         sent = cmd if guard is None else guarded_commands(cmd, p_flat, q_flat, S, n, guard)
         plant.step(sent, w, substeps=sub, velocity_error=e_v)
 
-    gust_times = [g.t_s for g in scenario.wind.all_gusts()]
     seed_events = [(sc.event_times(), [g.t_s for g in sc.wind.all_gusts()]) for sc in per_seed]
+    # The seed-mean curve has every seed's events in it: judged up to the earliest, from the earliest gust.
+    events = sorted({e for ev, _ in seed_events for e in ev})
+    gust_times = sorted({g for _, gu in seed_events for g in gu})
     changes_t = [c.t_s for c in scenario.formation_changes]
-    metrics = flight_metrics(t_arr, errors, seeds, scenario.event_times(), changes_t, gust_times,
-                             scenario.duration_s, seed_events)
-    metrics["estimate"] = flight_metrics(t_arr, errors_est, seeds, scenario.event_times(), changes_t, gust_times,
-                                         scenario.duration_s, seed_events)
+    metrics = flight_metrics(t_arr, errors, seeds, events, changes_t, gust_times, scenario.duration_s, seed_events)
+    metrics["estimate"] = flight_metrics(t_arr, errors_est, seeds, events, changes_t, gust_times, scenario.duration_s,
+                                         seed_events)
     metrics["controller"] = kind
     metrics["scenario"] = scenario.name
     metrics["seeds"] = seeds

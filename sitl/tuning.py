@@ -79,19 +79,22 @@ def objective_of(res: BatchResult) -> float:
     """J of one batch result (the formula in the module docstring), on the estimate-based error."""
     if res.metrics["diverged"] or res.errors_estimate is None:
         return 1e3
-    return objective_of_curve(res.t, res.errors_estimate.mean(axis=0), res.scenario)
+    seeds = res.metrics.get("seeds") or list(res.scenario.seeds)
+    return objective_of_curve(res.t, res.errors_estimate.mean(axis=0), res.scenario, seeds)
 
 
-def objective_of_curve(t: np.ndarray, curve: np.ndarray, scenario: Scenario) -> float:
-    """J of one (seed-mean) error curve; see the module docstring."""
+def objective_of_curve(t: np.ndarray, curve: np.ndarray, scenario: Scenario, seeds: list[int] | None = None) -> float:
+    """J of one seed-mean error curve over `seeds` (default the scenario's); see the module docstring.
+    With seeds that vary gust times the curve is judged up to the earliest seed's event."""
     tail = curve[t >= 15.0]
     steady = float(tail.mean()) if tail.size else 0.0
-    events = scenario.event_times()
+    flown = [scenario.for_seed(s) for s in (seeds or scenario.seeds)]
+    events = sorted({e for sc in flown for e in sc.event_times()})
     first_event = min([e for e in events if e > 0], default=scenario.duration_s + 1.0)
     band = max(SETTLE_THRESHOLD_M, 1.25 * steady)
     settle = stays_below_from(t, curve, 0.0, first_event, band)
     settle = scenario.duration_s if settle is None else settle
-    gusts = [g.t_s for g in scenario.wind.all_gusts()]
+    gusts = [g.t_s for sc in flown for g in sc.wind.all_gusts()]
     gust = 0.0
     if gusts:
         w = (t >= min(gusts)) & (t <= min(gusts) + GUST_WINDOW_S)
