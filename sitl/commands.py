@@ -57,13 +57,16 @@ def demo_cmd(
     no_batch: bool = typer.Option(False, "--no-batch", help="Skip the batch-simulator comparison."),
     tls: bool = typer.Option(False, "--tls", help="Zenoh over mutual TLS with the swarm ACL (certificates "
                              "made into OUT/tls, as `ddsmc certs` makes them)."),
+    px4: Path | None = typer.Option(None, "--px4", help="Fly N real PX4 SITL (SIH) instances from this PX4 build "
+                                    "folder instead of the stub (calm air; judged on SIH's ground truth)."),
     log_level: str = typer.Option("warning", "--log-level"),
 ) -> None:
-    """Full stack: N SITL vehicles, N agent processes, the leader; prints the error table."""
+    """Full stack: N SITL vehicles (or PX4 SITL), N agent processes, the leader; prints the error table."""
     from sitl.demo import run_demo
 
     _logging(log_level)
-    res = run_demo(drones=drones, scenario=scenario, out=out, duration_s=duration, batch=not no_batch, tls=tls)
+    res = run_demo(drones=drones, scenario=scenario, out=out, duration_s=duration, batch=not no_batch, tls=tls,
+                   px4=px4)
     raise typer.Exit(0 if res.ok else 1)
 
 

@@ -21,6 +21,8 @@ from __future__ import annotations
 import asyncio
 import json
 import os
+from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,10 +33,12 @@ from agent.config import guard_settings, load_config
 from agent.leader import LeaderCore
 from agent.runtime.guard import GuardSettings
 from agent.scenario import Scenario, load_scenario
+from sitl.geo import DEFAULT_SWARM_ORIGIN
 from sitl.metrics import ERROR_TIMES_S, flight_metrics
 from sitl.scenario import resize_scenario, with_duration
 from sitl.stack import ROOT, StackFlight, TickHook
 from sitl.truth import FormationTruth
+from sitl.vehicles import ExternalVehicles
 
 DEFAULT_SCENARIO = ROOT / "configs/experiments/paper-gust-7.yaml"
 STEADY_LIMIT_M = 0.1
@@ -96,23 +100,34 @@ def verdict(summary: dict[str, Any], codes: dict[int, int], metrics: dict[str, A
 
 def run_demo(drones: int = 5, scenario: str | Path | None = None, out: str | Path = "out/demo",
              duration_s: float | None = None, batch: bool = True, live: bool = True, tls: bool = False,
-             hook: TickHook | None = None) -> DemoResult:
-    """Fly the demo and print the table; `tls` secures Zenoh, `hook(core, now)` runs every leader tick."""
+             hook: TickHook | None = None, px4: str | Path | None = None) -> DemoResult:
+    """Fly the demo and print the table; `tls` secures Zenoh, `hook(core, now)` runs every leader tick.
+
+    `px4`: a PX4 SITL build folder (sitl/px4.py): the drones are N real PX4 SIH instances powered up
+    at the scenario's start positions instead of the stub, in calm air (SIH has no wind), judged on
+    SIH's ground truth and on what PX4 reports; the batch column is then the scenario's seeds (the
+    same estimate-error statistics, not the same draws)."""
     from rich.console import Console
 
     console = Console()
     base = with_duration(resize_scenario(load_scenario(scenario or DEFAULT_SCENARIO), drones), duration_s)
+    if px4 is not None:
+        base = calm(base)
     seed = base.seeds[0]
     # The flight of that seed: its own starts and gust times (Scenario.for_seed), as the batch flies it.
     scn = base.for_seed(seed)
     out = Path(out)
     last = [0.0]
 
-    console.print(f"demo: {len(scn.drones)} SITL vehicles + {len(scn.drones)} agent processes + leader, "
+    kind = "PX4 SITL (SIH)" if px4 is not None else "SITL"
+    console.print(f"demo: {len(scn.drones)} {kind} vehicles + {len(scn.drones)} agent processes + leader, "
                   f"scenario {scn.name}, {scn.duration_s:.0f} s of formation, out {out}")
     if tls:
         console.print(f"zenoh: mutual TLS + access control, swarm CA and node certificates in {out / 'tls'}")
-    with StackFlight(scn, out, seed=seed, swarm=f"demo{os.getpid()}", tls=tls) as flight:
+    with ExitStack() as stack:
+        vehicles = None if px4 is None else stack.enter_context(px4_vehicles(Path(px4), scn, out / "px4"))
+        flight = stack.enter_context(StackFlight(scn, out, seed=seed, swarm=f"demo{os.getpid()}", tls=tls,
+                                                 vehicles=vehicles))
 
         def on_tick(core: LeaderCore, now: float) -> None:
             if hook is not None:
@@ -130,7 +145,9 @@ def run_demo(drones: int = 5, scenario: str | Path | None = None, out: str | Pat
 
         # Like with like: the batch flies the agents' own last filter too (the separation guard
         # bends the converging swarm's first seconds; without it the batch settled 1.5 s sooner).
-        bm = simulate(scn, seeds=[seed], guard=agent_guard(flight.config_path(scn.ids[0]))).metrics
+        seeds = list(base.seeds) if px4 is not None else [seed]
+        bm = simulate(base if px4 is not None else scn, seeds=seeds,
+                      guard=agent_guard(flight.config_path(scn.ids[0]))).metrics
     reasons = verdict(summary, codes, metrics)
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
@@ -146,6 +163,35 @@ def run_demo(drones: int = 5, scenario: str | Path | None = None, out: str | Pat
     ok = not reasons
     console.print("[green]flight succeeded[/]" if ok else f"[red]flight FAILED[/]: {'; '.join(reasons)}")
     return DemoResult(ok, metrics, bm, reasons, summary)
+
+
+def calm(scn: Scenario) -> Scenario:
+    """The scenario without wind (PX4's SIH simulates none)."""
+    wind = scn.wind.model_copy(update={"mean_mps": 0.0, "max_mps": 0.0, "turbulence_mps": 0.0, "gust": None,
+                                       "gusts": []})
+    return scn.model_copy(update={"wind": wind, "name": f"{scn.name}-calm"})
+
+
+@contextmanager
+def px4_vehicles(build_dir: Path, scn: Scenario, workdir: Path) -> Iterator[ExternalVehicles]:
+    """One PX4 SITL (SIH) instance per drone, powered up at its start position on the ground, with the
+    field's offboard-loss action (COM_OBL_RC_ACT 5: hold); their ground truth as the flight's truth."""
+    from sitl.geo import SwarmFrame
+    from sitl.px4 import Px4Build, SwarmTruth, px4_instances
+
+    build = Px4Build.find(build_dir)
+    frame = SwarmFrame(DEFAULT_SWARM_ORIGIN)
+    lead = scn.leader_start_m()
+    homes: list[tuple[float, float, float] | None] = []
+    for d in scn.drones:
+        g = frame.to_geodetic([float(lead[0] + d.start_m[0]), float(lead[1] + d.start_m[1]), 0.0])
+        homes.append((g.lat_deg, g.lon_deg, g.alt_m))
+    with px4_instances(build, workdir, homes, params={"COM_OBL_RC_ACT": 5}) as insts:
+        truth = SwarmTruth({d.id: px for d, px in zip(scn.drones, insts, strict=True)}, frame)
+        try:
+            yield ExternalVehicles({d.id: px.url for d, px in zip(scn.drones, insts, strict=True)}, truth=truth.add)
+        finally:
+            truth.close()
 
 
 def print_progress(console: Any, scn: Scenario, core: LeaderCore, truth: FormationTruth, now: float) -> None:

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from sitl.geo import SwarmFrame
+from sitl.truth import Observer, Observers, TruthFrame
 
 READY_TIMEOUT_S = 40.0
 MAX_INSTANCES = 9
@@ -228,6 +229,8 @@ class GroundTruth:
         self.on_truth = on_truth
         self.record = TruthRecord()
         self.latest: TruthSample | None = None
+        self.latest_reported: tuple[float, tuple[float, float, float]] | None = None
+        """(receipt time, swarm-frame position) of the newest GLOBAL_POSITION_INT: what the agent flies on."""
         self._conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=250)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"px4-truth-{port}", daemon=True)
@@ -261,13 +264,15 @@ class GroundTruth:
                     self.record.truth.append(s)
                 if self.on_truth is not None:
                     self.on_truth(s)
+            elif kind == "GLOBAL_POSITION_INT":
+                p = self.frame.to_ned(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
+                self.latest_reported = (now, (float(p[0]), float(p[1]), float(p[2])))
+                if self.keep:
+                    self.record.global_estimate.append(self.latest_reported)
             elif not self.keep:
                 continue
             elif kind == "LOCAL_POSITION_NED":
                 self.record.estimate.append(EstimateSample(now, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz)))
-            elif kind == "GLOBAL_POSITION_INT":
-                p = self.frame.to_ned(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
-                self.record.global_estimate.append((now, (float(p[0]), float(p[1]), float(p[2]))))
             elif kind == "ATTITUDE":
                 self.record.yaw_estimate.append((now, float(msg.yaw)))
 
@@ -293,3 +298,44 @@ def truth_at(record: TruthRecord, times: np.ndarray) -> tuple[np.ndarray, np.nda
         return nan, nan.copy()
     return (np.stack([np.interp(times, t, p[:, c], left=np.nan, right=np.nan) for c in range(3)], axis=1),
             np.stack([np.interp(times, t, v[:, c], left=np.nan, right=np.nan) for c in range(3)], axis=1))
+
+
+class SwarmTruth:
+    """The ground truth of several PX4 SITL instances as one backend truth source (sitl/truth.py).
+
+    Each instance's HIL_STATE_QUATERNION arrives on its own thread; every arrival emits a TruthFrame of
+    every drone's newest true state (and newest reported position), stamped with the newest receipt:
+    the drones' samples in one frame are at most a telemetry period apart. Modes, arming and
+    setpoints are not on this link (None / unknown)."""
+
+    def __init__(self, instances: Mapping[int, Px4Instance], frame: SwarmFrame) -> None:
+        self.ids = tuple(instances)
+        self._observers = Observers()
+        self._lock = threading.Lock()
+        self.readers = {i: GroundTruth(px, frame, keep=False, on_truth=self._on_sample) for i, px in instances.items()}
+
+    def _on_sample(self, _s: TruthSample) -> None:
+        if not self._observers:
+            return
+        with self._lock:
+            latest = [self.readers[i].latest for i in self.ids]
+            if any(x is None for x in latest):
+                return
+            samples = [x for x in latest if x is not None]
+            rep = [self.readers[i].latest_reported for i in self.ids]
+            t = max(x.t for x in samples)
+            n = len(self.ids)
+            frame = TruthFrame(
+                t=t, sim_t=t, ids=self.ids, position=np.array([x.position for x in samples]),
+                velocity=np.array([x.velocity for x in samples]), modes=("UNKNOWN",) * n, armed=(False,) * n,
+                setpoint_velocity=(None,) * n, setpoint_age_s=(math.inf,) * n,
+                reported_position=None if any(r is None for r in rep) else np.array([r[1] for r in rep if r]))
+        self._observers.emit(frame)
+
+    def add(self, fn: Observer) -> Callable[[], None]:
+        """Register an observer of TruthFrames (ExternalVehicles' `truth`); returns its remover."""
+        return self._observers.add(fn)
+
+    def close(self) -> None:
+        for r in self.readers.values():
+            r.close()

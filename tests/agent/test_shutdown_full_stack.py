@@ -43,6 +43,8 @@ def test_sigterm_in_formation_holds_and_exits_cleanly(tmp_path):
         p0 = st["swarm_ned"]
         time.sleep(1.5)                 # nobody streams the 2 m/s formation velocity any more
         p1 = vehicles.launcher.state(1)["swarm_ned"]
-        assert abs(p1[0] - p0[0]) < 0.5, (p0, p1)
+        # PX4 brakes over about a second (its 0.55 s velocity loop): well short of the 3 m that flying
+        # on at 2 m/s would cover.
+        assert abs(p1[0] - p0[0]) < 1.0, (p0, p1)
         text = agent.log_path.read_text()
         assert "shutdown requested: hold" in text

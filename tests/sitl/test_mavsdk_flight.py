@@ -56,7 +56,9 @@ async def test_full_flight_takeoff_offboard_velocity_hold_land(make_launcher) ->
         # Tolerance: setpoint switch timing jitter (asyncio sleep + 20 Hz MAVSDK resend) ~ 1-3 cm.
         assert abs(moved[0] - expected[0]) < 0.1, (moved, expected)
         assert abs(moved[1]) < 0.05 and abs(moved[2]) < 0.1, moved
-        assert 3.5 < moved[0] < 4.2  # the integrated amount: 4 s at 1 m/s minus the velocity lag
+        # The integrated amount: 4 s at 1 m/s less PX4's velocity lag (0.55 s loop, 0.24 s dead time and
+        # attitude lag), part of it made up after the stop.
+        assert 3.0 < moved[0] < 4.2
 
         await offboard.stop()
         await action.hold()
