@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from agent.control.errors import SwarmErrors
 from agent.control.factory import LawFactory, make_law
 from agent.control.law import CommandLimits, LawInputs
-from agent.runtime.guard import GuardSettings, guard_setpoint
+from agent.runtime.guard import GuardSettings, clamp, guard_setpoint
 from agent.runtime.velocity_consistency import VelocityConsistency
 from agent.scenario import Scenario, leader_trajectory
 from sitl.estimate import EstimateErrors
@@ -177,8 +177,12 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
         w = wind.velocity(p_true, t).reshape(m, 3)
         # PX4 flies its velocity estimate, which runs ahead of the reported position's motion by the
         # filter's bias: commanding law + bias makes the reported position move as the law asked.
-        cmd = out.command + consistency.bias if feed_forward else out.command
-        sent = cmd if guard is None else guarded_commands(cmd, p_flat, q_flat, S, n, guard)
+        if not feed_forward:
+            sent = out.command if guard is None else guarded_commands(out.command, p_flat, q_flat, S, n, guard)
+        elif guard is None:
+            sent = clamped(out.command + consistency.bias, limits)
+        else:  # the guard clamps it, as the agent's does
+            sent = guarded_commands(out.command + consistency.bias, p_flat, q_flat, S, n, guard)
         plant.step(sent, w, substeps=sub, velocity_error=e_v)
 
     seed_events = [(sc.event_times(), [g.t_s for g in sc.wind.all_gusts()]) for sc in per_seed]
@@ -201,6 +205,19 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
         res.positions_estimate = est_r
         res.phi, res.d_hat, res.commands = phi_r, dh_r, cmd_r
     return res
+
+
+def clamped(command: FloatArray, limits: CommandLimits) -> FloatArray:
+    """The law's limits applied again after the feed-forward, by the function the agent's guard applies
+    them with (agent/runtime/guard.py `clamp`), only on the rows that exceed them."""
+    h = np.hypot(command[:, 0], command[:, 1])
+    over = np.flatnonzero((h > limits.max_speed_mps) | (np.abs(command[:, 2]) > limits.max_vertical_speed_mps))
+    if over.size == 0:
+        return command
+    out = command.copy()
+    for i in over:
+        out[i] = clamp(command[i], limits.max_speed_mps, limits.max_vertical_speed_mps)[0]
+    return out
 
 
 def guarded_commands(command: FloatArray, p_meas: FloatArray, q_meas: FloatArray, S: int, n: int,

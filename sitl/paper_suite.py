@@ -149,8 +149,9 @@ class Suite:
                     self.check(f"{reading} reading, {g} m/s: estimate error at t = 10/30/50/70 s ≤ paper", ok, detail)
                 if reading == "gust" and g == 7:
                     st = est["settle_time_s"]
-                    self.check("gust 7 m/s: settles below 0.1 m within 10 s (estimates)",
-                               st is not None and st <= 10.0, f"settle {fmt(st, 2)} s")
+                    # The paper: "converged to within 0.1 m after 15 seconds".
+                    self.check("gust 7 m/s: settles below 0.1 m within 15 s (estimates)",
+                               st is not None and st <= 15.0, f"settle {fmt(st, 2)} s")
         self.md += ["## 1. Formation error under wind (the paper's table, both readings)", "",
                     "Rows: DDSMC on the estimates, the same flights on the truth, and the paper. Steady = mean "
                     "over t ≥ 15 s; ± is the standard deviation over seeds. *Holding station* is the acceleration "

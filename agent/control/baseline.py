@@ -26,8 +26,8 @@ from agent.control.law import CommandLimits, LawInputs, LawOutput, finite_rows
 @dataclass(frozen=True)
 class BaselineGains:
     # Defaults tuned on configs/experiments/tuning.yaml by `python -m sitl.tuning`, same budget as DDSMC.
-    kp: float = 7.6837      # 1/s
-    kv: float = 3.0808      # dimensionless velocity-error feedback
+    kp: float = 7.046       # 1/s
+    kv: float = 3.3596      # dimensionless velocity-error feedback
     ki: float = 0.0        # 1/s^2 integral on ξ_p (0: pure PD)
     tau_nominal_s: float = 0.25
     accel_filter_s: float = 0.2  # s, low-pass on the neighbours' acceleration (raw Δε/Ts is mostly sensor noise)
@@ -47,7 +47,7 @@ class BaselineGains:
 
 
 # "baseline+I": the same law with integral action, tuned by the same procedure (bench/tuning.json).
-BASELINE_I_GAINS: dict[str, float] = {"kp": 9.1375, "kv": 5.1812, "ki": 0.6484}
+BASELINE_I_GAINS: dict[str, float] = {"kp": 6.4612, "kv": 3.3596, "ki": 0.6484}
 
 
 class ConsensusPD:

@@ -120,11 +120,16 @@ def test_every_report_row_builds_and_flies_a_step() -> None:
 def test_measure_counts_the_time_estimates_sit_at_their_bounds() -> None:
     """The "bounded" check that can fail: with Eq. 17 on the velocity row too (A10), Φ̂_q sinks to its
     floor and stays there; the flying law's Φ̂ is at a bound far less often."""
+    from pathlib import Path
+
+    import yaml
+
     from agent.scenario import parse_scenario
     from sitl.ablation import measure
-    from tests.sim.test_closed_loop import SMALL
 
-    sc = parse_scenario(dict(SMALL, duration_s=8, seeds=[11]))
+    # The tuning flight (PX4's plant and estimate, wind and gust), its first 20 s, one tuning seed.
+    data = yaml.safe_load((Path(__file__).resolve().parents[2] / "configs/experiments/tuning.yaml").read_text())
+    sc = parse_scenario({**data, "duration_s": 20, "seeds": [1]})
     flying = measure(sc, Ablation("flying"))
     pinned = measure(sc, Ablation("A10", form=Form(adapt_velocity_row=True)))
     assert 0.0 <= flying["phi_at_bound"] < 0.5 < pinned["phi_at_bound"] <= 1.0
