@@ -209,7 +209,7 @@ def ci_programme() -> list[FaultPlan]:
     ids = (1, 2, 3)
     return [
         FaultPlan("bursts of malformed messages", "dropped, no failsafe",
-                  lambda fl: _start_bg(fl, malformed_messages(fl), 100.0), _stop_bg, start_s=2.0,
+                  lambda fl: _start_bg(fl, malformed_messages(fl), 100.0), _stop_bg, start_s=6.0,
                   duration_s=2.0, after_s=0.0, final_phase={i: FORMATION for i in ids}, max_healthy_error_m=0.5),
         FaultPlan("NaN position", "drone 3 HOLD, re-joins", lambda fl: fl.launcher.set_fault(3, "nan_position", True),
                   lambda fl: fl.launcher.set_fault(3, "nan_position", False), target=3, start_s=0.5, duration_s=2.0,

@@ -22,19 +22,22 @@ def test_three_drone_full_stack_flight_matches_the_batch_simulator(tmp_path, mon
     res = run_demo(drones=3, duration_s=12.0, out=Path(tmp_path.name), live=False)
     assert res.ok, res.reasons
     assert res.summary["landed"]
-    stack, batch = res.metrics["error_at_s"], res.batch["error_at_s"]
-    assert stack["2"] is not None and stack["10"] is not None
-    # Formation reached and held: the same error as the batch simulator within 20 % (+ 1 cm, as
-    # both are a few millimetres here and GPS quantisation alone is ~1 cm). Compared as means over
-    # the window t in [6, 12] s, not single samples: at millimetre level one sample is mostly noise
-    # (a single-sample version of this check failed under CPU load with a healthy flight).
+    stack, batch = res.metrics["estimate"], res.batch["estimate"]  # type: ignore[index]
+    assert stack["error_at_s"]["2"] is not None and stack["error_at_s"]["10"] is not None
+    # Formation reached and held: the error the batch simulator gives for the same seed (starts,
+    # gusts, turbulence, estimate errors) within 20 % + 1 cm, on the estimates the agents fly on and on
+    # the truth. Compared as means over t in [6, 12] s, not single samples (one sample is mostly
+    # noise; a single-sample version of this check failed under CPU load with a healthy flight).
     truth = np.load(tmp_path / "truth.npz")
     window = (truth["t"] >= 6.0) & (truth["t"] <= 12.0)
-    stack_mean = float(np.mean(truth["error"][window]))
-    sim = simulate(load_scenario(tmp_path / "configs" / "scenario.yaml"))
-    batch_mean = float(np.mean(sim.errors.mean(axis=0)[(sim.t >= 6.0) & (sim.t <= 12.0)]))
-    assert abs(stack_mean - batch_mean) <= 0.2 * batch_mean + 0.01, (stack_mean, batch_mean)
-    assert stack["10"] < 0.1 and batch["10"] < 0.1
+    sim = simulate(load_scenario(tmp_path / "configs" / "scenario.yaml"), seeds=[res.batch["seeds"][0]])
+    sim_window = (sim.t >= 6.0) & (sim.t <= 12.0)
+    assert sim.errors_estimate is not None
+    pairs = ((truth["error_estimate"], sim.errors_estimate[0]), (truth["error"], sim.errors[0]))
+    for stack_curve, batch_curve in pairs:
+        s_mean, b_mean = float(np.mean(stack_curve[window])), float(np.mean(batch_curve[sim_window]))
+        assert abs(s_mean - b_mean) <= 0.2 * b_mean + 0.01, (s_mean, b_mean)
+    assert stack["error_at_s"]["10"] < 0.15 and batch["error_at_s"]["10"] < 0.15
     assert (tmp_path / "metrics.json").exists()
     for i in (1, 2, 3):
         log = (tmp_path / "logs" / f"agent-{i}.log").read_text()

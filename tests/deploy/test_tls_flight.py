@@ -52,7 +52,7 @@ from sitl.demo import run_demo  # noqa: E402
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 
-FORMATION_S = 6.0
+FORMATION_S = 12.0
 FORGED_SEQ = 2**31  # far above any real sequence number: a delivered forgery would win every replay check
 FORGED_DRONE1 = (777.0, 777.0, -77.0)
 FORGED_LEADER = (888.0, 888.0, -88.0)
@@ -206,11 +206,12 @@ def test_swarm_flies_over_tls_acl_and_intruders_cannot_steer_it(tmp_path):
             intruders.thread.join(10.0)
     wall_s = time.monotonic() - started
     truth = np.load(tmp_path / "truth.npz")
-    window = (truth["t"] >= 4.0) & (truth["t"] <= FORMATION_S)
+    # From 8 s: PX4's plant brings a 2-3 m start in within about 5 s.
+    window = (truth["t"] >= 8.0) & (truth["t"] <= FORMATION_S)
     # One line of evidence, shown with the captured output when an assertion below fails.
-    print(f"tls flight: wall {wall_s:.1f} s, ok {res.ok} {res.reasons}, error mean/max t in [4, {FORMATION_S:g}] s "
-          f"{np.mean(truth['error'][window]) if window.any() else float('nan'):.4f}/"
-          f"{np.max(truth['error'][window]) if window.any() else float('nan'):.4f} m, forgery rounds "
+    print(f"tls flight: wall {wall_s:.1f} s, ok {res.ok} {res.reasons}, error mean/max t in [8, {FORMATION_S:g}] s "
+          f"{np.mean(truth['error_estimate'][window]) if window.any() else float('nan'):.4f}/"
+          f"{np.max(truth['error_estimate'][window]) if window.any() else float('nan'):.4f} m (estimates), rounds "
           f"{intruders.rounds} ({intruders.formation_rounds} in formation), puts {intruders.sent}, "
           f"peers {intruders.peers}, swarm samples received {intruders.received}, error {intruders.error!r}")
 
@@ -229,11 +230,14 @@ def test_swarm_flies_over_tls_acl_and_intruders_cannot_steer_it(tmp_path):
     assert res.ok, res.reasons
     assert res.summary["landed"] and set(res.summary["phases"].values()) == {"LANDED"}
     assert window.sum() > 50
-    # A few millimetres when healthy (batch-simulator level); one forged state of drone 1 at 777 m
-    # would put its followers hundreds of metres off.
-    # Bounds with margin for a loaded 2-core machine (a stall can spike one sample), still far below that.
-    assert float(np.mean(truth["error"][window])) < 0.05, truth["error"][window]
-    assert float(np.max(truth["error"][window])) < 0.25, truth["error"][window]
+    # Centimetres on the estimates the agents fly on when healthy (PX4 SITL's estimate errors, the batch
+    # simulator's level), the truth another few decimetres (the estimator's own error); one forged
+    # state of drone 1 at 777 m would put its followers hundreds of metres off. Bounds with margin for
+    # a loaded 2-core machine, still far below that.
+    est = truth["error_estimate"][window]
+    assert float(np.mean(est)) < 0.15, est
+    assert float(np.max(est)) < 0.4, est
+    assert float(np.max(truth["error"][window])) < 1.0, truth["error"][window]
 
     # No forged command reached an agent: TAKEOFF, START, then LAND only after the leader sent it.
     for i in (1, 2, 3):
