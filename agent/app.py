@@ -1,16 +1,22 @@
-"""The flight agent process: wires config, Zenoh, MAVSDK and the pure AgentCore together.
+"""The flight agent process: the I/O shell around the pure AgentCore. No policy lives here.
 
     MAVSDK telemetry --(swarm frame)--> AgentCore <-- Zenoh neighbour/leader/command slots
-                                            |  tick at rate_hz (monotonic deadlines)
-              offboard velocity setpoint <--+--> own state on <swarm>/drone/<id>/state
-                         autopilot actions <--  (one at a time, each awaits its ACK)
+                                           |  tick(TickInputs) at rate_hz, planned by TickPlanner
+                                           v
+                                       TickRecord --> offboard velocity setpoint (MAVSDK)
+                                                  --> own state on <swarm>/drone/<id>/state
+                                                  --> autopilot actions (one at a time, each awaits its ACK)
+                                                  --> flight log (its writer: the .rrd, the diag message)
+
+Every decision is the core's or the planner's (agent/runtime/): when to tick, what to send, when to
+fail safe. The shell drains its inputs, carries out the record, and keeps the loop's statistics.
 
 Three guards keep a stalled agent from flying on: the core holds on stale inputs; a watchdog
 *thread* (it runs even if the event loop is stuck) zeroes MAVSDK's re-sent setpoint when no tick
 has happened for timeouts.loop_stall_s; and PX4's own COM_OF_LOSS_T if the whole process dies.
 
 Notifier hook: `ready()` once MAVSDK is connected, Zenoh is up and the config is valid;
-`watchdog()` from the control loop only while it meets its deadlines; `status(text)` on every
+`watchdog()` from the control loop on ticks that did not overrun; `status(text)` on every
 transition; `stopping()` on shutdown. agent/io/notify.py (sd_notify) plugs in here.
 """
 
@@ -26,9 +32,8 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -36,13 +41,17 @@ import zenoh
 
 from agent.config import SwarmPlan
 from agent.io.chaos_bus import maybe_wrap
-from agent.io.flight_log import FlightLogger, RecordingController, diag_key, flight_id_from_env, new_flight_id
+from agent.io.flight_log import FlightLog
+from agent.io.keys import command_key, diag_key, leader_key, state_key
+from agent.io.log_format import new_flight_id
 from agent.io.mavsdk_link import MavsdkLink, relative_takeoff_altitude
-from agent.io.messages import CommandMsg, LeaderMsg, StateMsg, command_key, leader_key, state_key
+from agent.io.messages import CommandMsg, LeaderMsg, StateMsg
 from agent.io.zenoh_bus import NodeIdentity, ZenohBus
 from agent.io.zenoh_security import drone_cn
+from agent.records.publish import state_message
+from agent.records.tick import TickInputs, TickRecord
 from agent.runtime.core import AgentCore
-from agent.runtime.loop import TickScheduler, lock_reference, loop_stalled, percentile
+from agent.runtime.loop import OverrunReport, Run, TickPlanner, TickScheduler, loop_stalled, percentile
 from agent.runtime.neighbours import is_newer, transit_time
 from agent.runtime.state_machine import Action, ActionKind, VehicleStatus
 from agent.runtime.types import Phase
@@ -51,10 +60,6 @@ log = logging.getLogger("ddsmc.agent")
 
 STATS_WINDOW = 30_000
 """Latency samples kept for the exit summary (10 min of 50 Hz ticks)."""
-
-
-LATE_SAMPLE_POLL_S = 0.0005
-"""How often a tick waiting for its late own-state sample looks again (late_sample_wait_s)."""
 
 
 async def sleep_until(deadline: float, clock: Callable[[], float], margin_s: float) -> None:
@@ -102,20 +107,21 @@ class NullNotifier:
 
 @dataclass
 class AgentStats:
-    """Measured while flying; printed at exit and read by bench/bench_agent.py (via --stats FILE)."""
+    """Measured while flying; printed at exit and read by bench/bench_agent.py (via --stats FILE).
 
-    # Bounded (the newest STATS_WINDOW samples): an unbounded list grows ~0.4 MB/min per agent,
-    # which a long flight (the soak, bench/soak.py) sees as a leak.
+    Bounded (the newest STATS_WINDOW samples): an unbounded list grows ~0.4 MB/min per agent, which
+    a long flight (the soak, bench/soak.py) sees as a leak."""
+
     latency_s: deque[float] = field(default_factory=lambda: deque(maxlen=STATS_WINDOW))
     """Own-position receipt -> setpoint handed to MAVSDK, per FORMATION tick."""
     zenoh_oneway_s: deque[float] = field(default_factory=lambda: deque(maxlen=STATS_WINDOW))
+    """Sender wall time -> receive time of neighbour/leader states (same-host clocks)."""
     sample_age_s: deque[float] = field(default_factory=lambda: deque(maxlen=STATS_WINDOW))
     """Age at the FORMATION tick of the older of the own position/velocity samples it used. Above
     half a period the tick ran on the previous period's sample (it arrived after the tick began)."""
     period_s: float = 0.02
     sample_waits: int = 0
-    """Ticks that waited (late_sample_wait_s) for a late own-state sample."""
-    """Sender wall time -> receive time of neighbour/leader states (same-host clocks)."""
+    """Ticks that waited (timing.late_sample_wait_s) for a late own-state sample."""
     watchdog_trips: int = 0
 
     def summary(self, sched: TickScheduler) -> dict[str, Any]:
@@ -143,11 +149,11 @@ class LoopWatchdog(threading.Thread):
         self.link = link
         self.stats = stats
         self.last_tick: float | None = None
-        self._stop = threading.Event()
+        self._halt = threading.Event()
         self._tripped = False
 
     def run(self) -> None:
-        while not self._stop.wait(self.stall_s / 4):
+        while not self._halt.wait(self.stall_s / 4):
             if loop_stalled(self.last_tick, time.monotonic(), self.stall_s):
                 if not self._tripped and self.link.zero_velocity_from_thread():
                     self.stats.watchdog_trips += 1
@@ -157,7 +163,7 @@ class LoopWatchdog(threading.Thread):
                 self._tripped = False
 
     def stop(self) -> None:
-        self._stop.set()
+        self._halt.set()
 
 
 def freeze_startup_objects() -> None:
@@ -166,7 +172,8 @@ def freeze_startup_objects() -> None:
     Modules, MAVSDK/Zenoh/Rerun objects and the config live for the whole process. Otherwise the
     first full (gen 2) collection walks all of it, and in a swarm it comes due at the same flight
     time in every agent (same allocation rate): measured as a simultaneous ~0.5 s stall of all 9
-    agents ~14 s into formation. Used by the agent, the leader and the demo's stub process.
+    agents ~14 s into formation (docs/decisions/0021). Used by the agent, the leader and the
+    full-stack harness's process.
     """
     gc.collect()
     gc.freeze()
@@ -183,25 +190,26 @@ def _newer_msg(new: Any, held: Any) -> bool:
 
 
 class Agent:
+    """One drone's agent. `flight_id`: the id of this flight's log folder (default: a new one);
+    `chaos_file`: `ddsmc chaos`'s fault-injection seam (agent/io/chaos_bus.py, loopback only)."""
+
     def __init__(self, plan: SwarmPlan, notifier: Notifier | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, *, flight_id: str | None = None,
+                 chaos_file: str | None = None, environ: Mapping[str, str] | None = None) -> None:
         self.plan = plan
         self.cfg = plan.config
         self.notifier = notifier or NullNotifier()
         self.clock = clock
         self.core = AgentCore(plan.core_settings())
-        # Onboard flight log (agent/io/flight_log.py): every controller call and tick, off the control
-        # thread. On when DDSMC_LOG_DIR is set (the demo sets it; systemd units set /var/lib/ddsmc).
-        self.flight_log: FlightLogger | None = None
-        if os.environ.get("DDSMC_LOG_DIR"):
-            fid = flight_id_from_env() or new_flight_id(self.cfg.swarm)
-            self.flight_log = FlightLogger(Path(os.environ["DDSMC_LOG_DIR"]) / "flights" / fid, plan.drone_id, fid,
-                                           neighbours=tuple(plan.neighbours))
-            self.core.controller = RecordingController(self.core.controller, self.flight_log)  # type: ignore[assignment]
+        self.flight_id = flight_id or new_flight_id(self.cfg.swarm)
+        self.chaos_file = chaos_file
+        self.log_root = self.cfg.flight_log.root(os.environ if environ is None else environ)
+        self.flight_log: FlightLog | None = None
         self.stats = AgentStats()
         self.stop_event = asyncio.Event()
         self.sched: TickScheduler | None = None
         self._vehicle: dict[str, bool] = {"connected": False, "healthy": False, "armed": False, "in_air": False}
+        self._battery_pct: float | None = None
         self._action_task: asyncio.Task[None] | None = None
         self.link = MavsdkLink(self.cfg.mavlink.url, self.cfg.origin.as_tuple())
         self.bus: ZenohBus | None = None
@@ -229,9 +237,13 @@ class Agent:
     async def _watch_battery(self) -> None:
         """Battery level for the land-on-low-battery layer; a missing stream just leaves it unknown."""
         with contextlib.suppress(Exception):
-            async for b in self.link.telemetry.subscribe_battery():  # type: ignore[union-attr]
-                if b.remaining_percent is not None:
-                    self.core.on_battery(float(b.remaining_percent))
+            async for pct in self.link.battery_reports():
+                self._battery_pct = pct
+
+    def _inputs(self, now: float, late_s: float) -> TickInputs:
+        v = self._vehicle
+        return TickInputs(now, time.time(), VehicleStatus(v["connected"], v["healthy"], v["armed"], v["in_air"]),
+                          late_s, self._battery_pct)
 
     # -- actions -----------------------------------------------------------------------------
     async def _run_action(self, a: Action) -> None:
@@ -252,7 +264,7 @@ class Agent:
             ok, detail = False, f"{type(exc).__name__}: {exc}"
             log.warning("drone %d: %s failed: %s", self.plan.drone_id, a.kind.value, detail)
             if self.flight_log is not None:
-                self.flight_log.log_fault(self.clock(), f"action {a.kind.value} failed", detail)
+                self.flight_log.fault(self.clock(), f"action {a.kind.value} failed", detail)
         self.core.action_done(self.clock(), a.kind, ok, detail)
 
     def _start_action(self, a: Action) -> None:
@@ -265,78 +277,79 @@ class Agent:
                 await asyncio.wait_for(asyncio.shield(self._action_task), timeout_s)
 
     # -- the control loop ----------------------------------------------------------------------
-    def _on_previous_sample(self, now: float, period: float) -> bool:
-        """The newest own position or velocity sample is from the previous period (or older)."""
-        age = self.core.own_age(now)
-        return age is not None and age > 0.5 * period
+    def _carry_out(self, rec: TickRecord) -> None:
+        """Everything a tick's record asks of the outside world, most urgent first."""
+        assert self.bus is not None
+        if rec.setpoint is not None:
+            self.link.set_velocity_now(rec.setpoint)
+            p_t, age = rec.own.position_t, rec.own.age_s
+            if p_t is not None:
+                self.stats.latency_s.append(self.clock() - p_t)
+                if age is not None:
+                    self.stats.sample_age_s.append(age)
+        self.bus.publish(state_key(self.cfg.swarm, self.plan.drone_id), state_message(rec))
+        if self.flight_log is not None:  # after the setpoint and the state message: on neither's path
+            self.flight_log.put(rec)
+        for a in rec.actions:
+            self._start_action(a)
+        for tr in rec.transitions:
+            self.notifier.status(f"{tr.target.name}: {tr.reason}")
 
     async def _control_loop(self, watchdog: LoopWatchdog) -> None:
+        timing = self.cfg.timing
         period = 1.0 / self.cfg.rate_hz
         sched = self.sched = TickScheduler(period, self.clock())
+        planner = TickPlanner(period, timing.telemetry_rate_hz, timing.phase_lock, timing.late_sample_wait_s)
+        overruns = OverrunReport()
         self.stats.period_s = period
-        key = state_key(self.cfg.swarm, self.plan.drone_id)
-        last_overruns, last_warn = 0, -1e9
-        ratio = self.cfg.telemetry_rate_hz / self.cfg.rate_hz
-        lock = self.cfg.phase_lock and ratio >= 1.0 and abs(ratio - round(ratio)) < 1e-6
-        locked_t: float | None = None
-        wait_s = self.cfg.late_sample_wait_s
-        margin = self.cfg.wake_margin_s
+        assert self.bus is not None
         while not self.stop_event.is_set():
             now = self.clock()
             sched.begin(now)
+            late_s = sched.jitter_s[-1]
             self.link.drain_telemetry()
-            if lock and wait_s > 0 and self._on_previous_sample(now, period):
-                until = now + wait_s
-                while self.clock() < until and self._on_previous_sample(self.clock(), period):
-                    # asyncio's sleep here, not sleep_until: at asyncio's 1 ms granularity a
-                    # wait polls 4 times, not 8, and a host that runs late (every tick waiting)
-                    # must not spend more CPU polling for that (9-drone bench, 2026-12-18).
-                    await asyncio.sleep(LATE_SAMPLE_POLL_S)
-                    self.link.drain_telemetry()
-                self.stats.sample_waits += 1
+            while not isinstance(plan := planner.plan(self.clock(), self.core.position_t, self.core.velocity_t), Run):
+                await asyncio.sleep(max(0.0, plan.until - self.clock()))
+                self.link.drain_telemetry()
+            if plan.waited:
                 now = self.clock()
-            p_t = self.core.position_t
-            ref_t = lock_reference(p_t, self.core.velocity_t, period)
-            if lock and ref_t is not None and ref_t != locked_t:
-                sched.align(ref_t, lead_s=self.cfg.phase_lock_lead_s)
-                locked_t = ref_t
-            assert self.bus is not None
+            if plan.align_to is not None:
+                sched.align(plan.align_to, lead_s=timing.phase_lock_lead_s)
             self.bus.drain()
-            v = self._vehicle
-            self.core.on_vehicle(VehicleStatus(v["connected"], v["healthy"], v["armed"], v["in_air"]))
-            wall = time.time()
-            if self.flight_log is not None:
-                self.core.controller.set_time(now, wall)  # type: ignore[attr-defined]
-            out = self.core.tick(now, wall)
-            if out.setpoint is not None:
-                self.link.set_velocity_now(out.setpoint)
-                if p_t is not None:
-                    self.stats.latency_s.append(self.clock() - p_t)
-                    age = self.core.own_age(now)
-                    if age is not None:
-                        self.stats.sample_age_s.append(age)
-            self.bus.publish(key, out.state)
-            # After the setpoint and the state message: the log is on neither's path.
-            if self.flight_log is not None:
-                self.flight_log.log_tick(now, out, self.core, wall, sched.jitter_s[-1] if sched.jitter_s else 0.0)
-            for a in out.actions:
-                self._start_action(a)
-            for tr in out.transitions:
-                self.notifier.status(f"{tr.target.name}: {tr.reason}")
+            lg = self.flight_log
+            if lg is not None and lg.wants_snapshot():
+                # Between two ticks: the controller's state the log's next segment starts from.
+                lg.snapshot(now, time.time(), self.core.controller_snapshot())
+            rec = self.core.tick(self._inputs(now, late_s))
+            self._carry_out(rec)
             watchdog.last_tick = now
-            if out.phase is Phase.ABORTED:
+            self.stats.sample_waits = planner.waits
+            if rec.phase is Phase.ABORTED:
                 log.error("drone %d: aborted, agent exits", self.plan.drone_id)
                 return
             nxt = sched.end(self.clock())
-            if sched.overruns != last_overruns:
-                if now - last_warn >= 5.0:  # counted always, logged at most every 5 s
-                    log.warning("drone %d: control tick overran (%d overruns, %d deadlines missed so far)",
-                                self.plan.drone_id, sched.overruns, sched.missed)
-                    last_warn = now
-                last_overruns = sched.overruns
-            else:
+            overran, warning = overruns.check(now, sched.overruns, sched.missed)
+            if warning is not None:
+                log.warning("drone %d: %s", self.plan.drone_id, warning)
+            if not overran:
                 self.notifier.watchdog()
-            await sleep_until(nxt, self.clock, margin)
+            await sleep_until(nxt, self.clock, timing.wake_margin_s)
+
+    def _open_flight_log(self) -> None:
+        if self.log_root is None:
+            return
+        assert self.bus is not None
+        cfg, spec = self.cfg, self.cfg.flight_log
+        publish = None
+        if spec.diag_rate_hz > 0:
+            pub = self.bus.session.declare_publisher(diag_key(cfg.swarm, self.plan.drone_id),
+                                                     congestion_control=zenoh.CongestionControl.DROP)
+            publish = pub.put
+        self.flight_log = FlightLog(self.log_root / "flights" / self.flight_id, self.plan.drone_id, self.flight_id,
+                                    self.core.controller_info(), self.core.controller_snapshot(),
+                                    neighbours=self.plan.neighbours, rrd=spec.rrd, publish=publish,
+                                    diag_rate_hz=spec.diag_rate_hz, max_segment_bytes=int(spec.max_segment_mb * 2**20),
+                                    max_rrd_bytes=int(spec.max_rrd_mb * 2**20))
 
     async def run(self) -> int:
         """Fly until stopped; returns the process exit code."""
@@ -348,12 +361,12 @@ class Agent:
             # Polled: the control tick drains the bus (no event-loop wake-up per sample); drones
             # that are not neighbours are downsampled inside Zenoh (see agent/io/zenoh_bus.py).
             others = [j for j in plan.ids if j != plan.drone_id and j not in plan.neighbours]
-            self.bus = ZenohBus(cfg.zenoh, loop, NodeIdentity(cfg.swarm, drone_cn(plan.drone_id), tuple(plan.ids)),
-                                polled=True,
-                                downsample={state_key(cfg.swarm, j): cfg.zenoh.proximity_rate_hz for j in others})
-            # Fault-injection seam for `ddsmc chaos` (agent/io/chaos_bus.py): a no-op unless
-            # DDSMC_CHAOS_FILE is set, and then refused for any non-loopback endpoint.
-            self.bus = maybe_wrap(self.bus, [*cfg.zenoh.listen, *cfg.zenoh.connect], loop)
+            downsample = {state_key(cfg.swarm, j): cfg.zenoh.proximity_rate_hz for j in others}
+            bus = ZenohBus(cfg.zenoh, loop, NodeIdentity(cfg.swarm, drone_cn(plan.drone_id), tuple(plan.ids)),
+                           polled=True, downsample=downsample)
+            # Fault-injection seam for `ddsmc chaos` (agent/io/chaos_bus.py): the bus itself unless a
+            # chaos file is given, and then refused for any non-loopback endpoint.
+            self.bus = maybe_wrap(bus, [*cfg.zenoh.listen, *cfg.zenoh.connect], loop, self.chaos_file)
             for j in plan.neighbours:
                 self.bus.subscribe(state_key(cfg.swarm, j), self._on_peer, accept=_state_of(j), newer=_newer_msg)
             # Every other drone too, for the separation guard only (one subscription per key: the
@@ -363,17 +376,14 @@ class Agent:
                                    newer=_newer_msg)
             self.bus.subscribe(leader_key(cfg.swarm), self._on_leader, accept=lambda m: isinstance(m, LeaderMsg),
                                newer=_newer_msg)
-            if self.flight_log is not None:
-                diag_pub = self.bus.session.declare_publisher(diag_key(cfg.swarm, plan.drone_id),
-                                                              congestion_control=zenoh.CongestionControl.DROP)
-                self.flight_log.publish = diag_pub.put
             self.bus.subscribe(command_key(cfg.swarm), self._on_command, accept=lambda m: isinstance(m, CommandMsg),
                                queue=True)
+            self._open_flight_log()
             log.info("drone %d: zenoh up (%s), connecting MAVLink %s", plan.drone_id, cfg.zenoh.mode, cfg.mavlink.url)
             await self.link.connect(cfg.mavlink.connect_timeout_s)
             self._vehicle["connected"] = True
-            await self.link.start_telemetry(cfg.telemetry_rate_hz, self.core.on_position, self.core.on_velocity,
-                                            self._on_status)
+            await self.link.start_telemetry(cfg.timing.telemetry_rate_hz, self.core.on_position,
+                                            self.core.on_velocity, self._on_status)
             battery = asyncio.create_task(self._watch_battery(), name="telemetry-battery")
             self.notifier.ready()
             watchdog.start()
@@ -411,7 +421,7 @@ class Agent:
             await self._wait_action()
         if self.link.streaming:  # e.g. an ACK timed out above: at least stop re-sending
             with contextlib.suppress(Exception):
-                await asyncio.wait_for(self.link.offboard.stop(), 3.0)  # type: ignore[union-attr]
+                await self.link.stop_offboard()
 
 
 def write_stats(agent: Agent, path: str) -> None:
@@ -426,11 +436,12 @@ def write_stats(agent: Agent, path: str) -> None:
         json.dump({k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in s.items()}, fh)
 
 
-async def run_agent(plan: SwarmPlan, notifier: Notifier | None = None, stats_path: str | None = None) -> int:
+async def run_agent(plan: SwarmPlan, notifier: Notifier | None = None, stats_path: str | None = None, *,
+                    flight_id: str | None = None, chaos_file: str | None = None) -> int:
     # The flight-log writer and the Zenoh/MAVSDK callbacks share the GIL with the control loop;
     # a waiting tick gets it back within 1 ms instead of CPython's default 5 ms switch interval.
     sys.setswitchinterval(0.001)
-    agent = Agent(plan, notifier)
+    agent = Agent(plan, notifier, flight_id=flight_id, chaos_file=chaos_file)
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, agent.stop_event.set)
@@ -439,3 +450,4 @@ async def run_agent(plan: SwarmPlan, notifier: Notifier | None = None, stats_pat
     finally:
         if stats_path:
             write_stats(agent, stats_path)
+

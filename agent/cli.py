@@ -21,8 +21,9 @@ from agent.commands import deploy, flight, observe
 app = typer.Typer(no_args_is_help=True, add_completion=False,
                   help="ddsmc-swarm: quadrotor swarm formation flight with the DDSMC controller.")
 
-for module in (flight, deploy, observe):
-    module.register(app)
+flight.register(app)
+deploy.register(app)
+observe.register(app, report=sitl.commands.flight_report)
 sitl.commands.register(app)
 
 

@@ -15,13 +15,14 @@ one definition and the batch simulator flies exactly what the drones fly.
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from agent.control.graph import FormationGraph, GraphError
 from agent.control.law import CommandLimits
@@ -126,6 +127,56 @@ class SafetySpec(_Strict):
     """Land below this battery percentage (0 disables)."""
 
 
+class TimingSpec(_Strict):
+    """How the control loop is scheduled against the vehicle's telemetry (agent/runtime/loop.py)."""
+
+    telemetry_rate_hz: float = Field(50.0, gt=0, le=500)
+    """Own position and velocity stream rate requested from the autopilot."""
+    phase_lock: bool = True
+    """Start each control tick just after a position sample arrives (TickScheduler.align):
+    telemetry-to-setpoint latency ~2 ms instead of up to one period. Used only when the telemetry
+    rate is a whole multiple of rate_hz."""
+    phase_lock_lead_s: float = Field(0.0005, gt=0, le=0.01)
+    """How long after its sample's expected arrival a phase-locked tick starts: shorter is less
+    latency; a sample later than this is waited for (late_sample_wait_s). Measured: docs/decisions/0012."""
+    late_sample_wait_s: float = Field(0.004, ge=0, le=0.01)
+    """A phase-locked tick whose own-state sample has not arrived yet waits up to this long for it
+    (polled every 0.5 ms, which asyncio's 1 ms granularity makes ~1 ms) instead of running on the
+    previous period's; 0 = never wait. Measured: docs/decisions/0013."""
+    wake_margin_s: float = Field(0.0015, ge=0, le=0.005)
+    """The tick's last stretch of waiting is slept in the thread (`time.sleep`, GIL released)
+    instead of in the event loop: asyncio waits in whole milliseconds rounded up, so a tick woke
+    0-1 ms after its deadline before any scheduling delay. 0 = asyncio only (agent/app.py,
+    sleep_until). Measured: docs/decisions/0014."""
+
+
+class FlightLogSpec(_Strict):
+    """The onboard flight log (agent/io/flight_log.py): DIR/flights/<flight id>/drone-<id>/."""
+
+    dir: str | None = None
+    """Where flight folders go. Unset: systemd's state directory ($STATE_DIRECTORY, the unit's
+    StateDirectory=) when the agent runs under it, else no flight log."""
+    enabled: bool = True
+    rrd: bool | None = None
+    """Also write a Rerun .rrd: True = required, unset = when rerun-sdk is installed, False = never."""
+    diag_rate_hz: float = Field(10.0, ge=0, le=50)
+    """Controller diagnostics for the ground station (<swarm>/drone/<id>/diag); 0 = none."""
+    max_segment_mb: float = Field(32.0, gt=0)
+    max_rrd_mb: float = Field(64.0, gt=0)
+
+    def root(self, environ: Mapping[str, str]) -> Path | None:
+        """The folder flight folders go in, or None (no log)."""
+        if not self.enabled:
+            return None
+        d = self.dir or environ.get("STATE_DIRECTORY", "").split(":")[0]
+        return Path(d) if d else None
+
+
+MOVED_KEYS = {"telemetry_rate_hz": "timing", "phase_lock": "timing", "phase_lock_lead_s": "timing",
+              "late_sample_wait_s": "timing", "wake_margin_s": "timing"}
+"""Top-level keys of earlier configs and the section they live in now."""
+
+
 class FormationSpec(_Strict):
     scenario: str | None = None
     drones: list[DroneSpec] | None = None
@@ -139,30 +190,8 @@ class AgentConfig(_Strict):
     origin: OriginSpec = OriginSpec()
     zenoh: ZenohSpec = ZenohSpec()
     rate_hz: float = Field(50.0, gt=0, le=500)
-    telemetry_rate_hz: float = Field(50.0, gt=0, le=500)
-    phase_lock: bool = True
-    """Start each control tick just after a position sample arrives (agent/runtime/loop.py, align):
-    telemetry-to-setpoint latency ~2 ms instead of up to one period. Used only when the telemetry
-    rate is a whole multiple of rate_hz."""
-    phase_lock_lead_s: float = Field(0.0005, gt=0, le=0.01)
-    """How long after its sample's expected arrival a phase-locked tick starts: shorter is less
-    latency; a sample later than this is waited for (late_sample_wait_s). 0.5 ms, not the earlier
-    2 ms: 5-drone demo A/B twice, setpoints back within their sample's physics step 46 / 40 % ->
-    93 / 65 %, telemetry->setpoint p50 3.7-3.9 -> 2.1-2.5 ms and p99 6.1-7.5 -> 4.4-6.0 ms, steady
-    error -3 % (within spread); 9 drones, one pair: p50 4.5 -> 3.2 ms, p99 and CPU unchanged,
-    previous-sample ticks 0.27 -> 0.63 % (docs/architecture.md, "Stack vs batch")."""
-    late_sample_wait_s: float = Field(0.004, ge=0, le=0.01)
-    """A phase-locked tick whose own-state sample has not arrived yet waits up to this long for it
-    (polled every 0.5 ms, which asyncio's 1 ms wait granularity makes ~1 ms) instead of running on
-    the previous period's; 0 = never wait. Bounded, so the sampling stays near-periodic and a dead
-    stream costs a tick at most this much until the stale-state failsafe acts. 5-drone bench, A/B
-    twice: ticks on the previous sample 10.9 / 3.9 % -> 1.4 / 1.7 %, CPU and missed deadlines
-    unchanged (docs/architecture.md, "Stack vs batch")."""
-    wake_margin_s: float = Field(0.0015, ge=0, le=0.005)
-    """The tick's last stretch of waiting is slept in the thread (`time.sleep`, GIL released)
-    instead of in the event loop: asyncio waits in whole milliseconds rounded up (selectors'
-    epoll), so a tick woke 0-1 ms after its deadline before any scheduling delay. 0 = asyncio only
-    (agent/app.py, sleep_until)."""
+    """The control rate (the scenario's rate_hz: the gains are tuned for it)."""
+    timing: TimingSpec = TimingSpec()
     transit_compensation_max_s: float = Field(0.1, ge=0, le=0.5)
     """Neighbour and leader states are carried forward from their sender's wall-clock stamp, not
     only from their receipt, when the two wall clocks agree that the transit took 0..this long
@@ -170,7 +199,8 @@ class AgentConfig(_Strict):
     synchronised, a clock jump) by the receive age alone. 0 = receive age only. 0.1 s: the stamp
     is taken at the start of the sender's tick, so a loaded host's transit reaches tens of ms, and
     a tighter bound flips a neighbour between compensated and not (a jump of transit x speed);
-    the price is that clocks more than 0.1 s apart must be caught by their sync, not here."""
+    the price is that clocks more than 0.1 s apart must be caught by their sync, not here
+    (docs/decisions/0011)."""
     timeouts: TimeoutsSpec = TimeoutsSpec()
     limits: LimitsConfig | None = None
     takeoff_altitude_m: float | None = Field(None, gt=0, le=500)
@@ -180,7 +210,17 @@ class AgentConfig(_Strict):
     """Arm and climb as soon as healthy (else wait for a TAKEOFF or START command)."""
     on_shutdown: Literal["hold", "land"] = "hold"
     safety: SafetySpec = SafetySpec()
+    flight_log: FlightLogSpec = FlightLogSpec()
     formation: FormationSpec
+
+    @model_validator(mode="before")
+    @classmethod
+    def _moved(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            moved = [f"{k} is now {MOVED_KEYS[k]}.{k}" for k in data if k in MOVED_KEYS]
+            if moved:
+                raise ValueError("; ".join(moved))
+        return data
 
 
 @dataclass(frozen=True)
@@ -311,7 +351,7 @@ def resolve(cfg: AgentConfig, base_dir: Path, source: str = "<config>") -> Swarm
                                                    [d.id for d in drones if d.sees_leader])
         except GraphError as exc:
             errs.append(("formation.drones" if f.drones else "formation.scenario", str(exc)))
-    if cfg.timeouts.own_state_s < 2.0 / cfg.telemetry_rate_hz:
+    if cfg.timeouts.own_state_s < 2.0 / cfg.timing.telemetry_rate_hz:
         errs.append(("timeouts.own_state_s", "shorter than two telemetry periods: every jitter would hold"))
     if errs or graph is None:
         raise ConfigError(source, errs or [("formation", "no formation")])

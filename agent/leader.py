@@ -23,7 +23,8 @@ from typing import Any
 import numpy as np
 
 from agent.config import ZenohSpec
-from agent.io.messages import CommandMsg, LeaderMsg, StateMsg, command_key, leader_key
+from agent.io.keys import SwarmKeys, command_key, leader_key
+from agent.io.messages import CommandMsg, LeaderMsg, StateMsg
 from agent.io.zenoh_bus import NodeIdentity, ZenohBus
 from agent.io.zenoh_security import LEADER_CN
 from agent.runtime.loop import TickScheduler
@@ -140,7 +141,7 @@ async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_
 
     bus = ZenohBus(zenoh, loop, NodeIdentity(swarm, LEADER_CN, tuple(scenario.ids)))
     try:
-        bus.subscribe(f"{swarm}/drone/*/state", on_state, accept=lambda m: isinstance(m, StateMsg))
+        bus.subscribe(SwarmKeys(swarm).all_states, on_state, accept=lambda m: isinstance(m, StateMsg))
         sched = TickScheduler(scenario.dt, time.monotonic())
         started = time.monotonic()
         lk, ck = leader_key(swarm), command_key(swarm)

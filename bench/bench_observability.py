@@ -1,9 +1,10 @@
 """Observability benchmark: what the flight log costs the control thread, and what the dashboard costs.
 
-  log overhead / tick   RecordingController.step − DroneController.step (same inputs, the logger's
-                        writer thread running) + FlightLogger.log_tick, median and p99 (µs); goal <= 50 µs
-  loop jitter p99       a real-time 50 Hz control loop (DroneController, 2 neighbours + leader), tick start −
-                        deadline, without and with the flight log (.rrd on) (ms)
+  log overhead / tick   FlightLog.put of the tick's record (the control thread's whole share of the
+                        log: the record exists for every consumer anyway), median and p99 (µs); goal <= 50 µs
+  record size           one tick record as a log line (bytes; x 50 Hz = the log's disk rate)
+  loop jitter p99       a real-time 50 Hz loop ticking a stepped 5-drone swarm in formation, tick start −
+                        deadline, without and with drone 2's flight log (.rrd on) (ms)
   writer CPU            the flight log's CPU share during that 50 Hz run, minus the bare loop's (% of a core)
   dashboard CPU         `run_dashboard --save` in its own process, 9 drones at 50 Hz (+ 10 Hz diag) on
                         Zenoh loopback: utime + stime / wall (% of one core)
@@ -30,132 +31,58 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from agent.control.drone import DroneController  # noqa: E402
-from agent.io.flight_log import FlightLogger, RecordingController  # noqa: E402
-from agent.runtime.core import TickOutput  # noqa: E402
-from agent.runtime.failsafe import OK  # noqa: E402
-from agent.runtime.neighbours import LeaderWatch, NeighbourTable  # noqa: E402
-from agent.runtime.types import LeaderMsg, Phase, StateMsg  # noqa: E402
+from agent.io.log_format import to_line  # noqa: E402
 from bench.common import print_table, update_results  # noqa: E402
+from tests.observability.flights import in_formation, open_log  # noqa: E402
 
 DT = 0.02
-OFFSETS = {1: np.zeros(3), 2: np.array([-3.0, 3.0, 0.0]), 3: np.array([-3.0, -3.0, 0.0])}
-
-
-def inputs(k: int) -> tuple:
-    s = k * DT
-    lead = (np.array([np.sin(0.2 * s), 0.5 * s, -10.0]), np.array([0.2 * np.cos(0.2 * s), 0.5, 0.0]))
-    nbs = {1: (lead[0] + OFFSETS[1] + 0.1 * np.sin(s), lead[1]), 3: (lead[0] + OFFSETS[3], lead[1])}
-    own = (lead[0] + OFFSETS[2] + 0.2 * np.cos(s), lead[1] * 0.9)
-    return own, nbs, lead
-
-
-class FakeCore:
-    """What log_tick reads from an AgentCore: the neighbour table and the leader watch."""
-
-    def __init__(self) -> None:
-        self.neighbours = NeighbourTable((1, 3), 0.5)
-        self.leader = LeaderWatch(0.5)
-
-    def hear(self, k: int, now: float) -> None:
-        for j in (1, 3):
-            self.neighbours.update(StateMsg(j, k + 1, now, (0.0, 0.0, -10.0), (0.5, 0.0, 0.0), Phase.FORMATION, 1,
-                                            True, False), now - 0.01)
-        self.leader.update(LeaderMsg(k + 1, now, k * DT, (0.0, 0.0, -10.0), (0.5, 0.0, 0.0)), now - 0.005)
-
-
-def tick_output(k: int, cmd) -> TickOutput:
-    st = StateMsg(2, k, time.time(), (1.0, 2.0, -10.0), (0.5, 0.0, 0.0), Phase.FORMATION, 2, True, False)
-    return TickOutput(Phase.FORMATION, cmd.velocity, [], st, OK, [], cmd)
-
-
-class Timed:
-    """Times the wrapped controller's own step, so RecordingController's extra work is measured on
-    the very same call (same inputs, same cache state) rather than against another instance."""
-
-    def __init__(self, inner: DroneController) -> None:
-        self.inner = inner
-        self.last_s = 0.0
-
-    def __getattr__(self, name: str) -> object:
-        return getattr(self.inner, name)
-
-    def step(self, *a: object) -> object:
-        t = time.perf_counter()
-        out = self.inner.step(*a)  # type: ignore[arg-type]
-        self.last_s = time.perf_counter() - t
-        return out
+DRONE = 2
 
 
 def control_loop(seconds: float, tmp: Path | None) -> dict[str, float]:
-    """A real-time 50 Hz loop, bare or through the flight log (.rrd on, writer thread running as in
-    flight). Overhead of a tick = RecordingController.step − the inner step it timed + log_tick."""
-    bare = DroneController(2, "ddsmc", {}, DT)
-    lg = rec = timed = None
-    if tmp is not None:
-        lg = FlightLogger(tmp / "paced", 2, "bench", neighbours=(1, 3))
-        timed = Timed(bare)
-        rec = RecordingController(timed, lg)
-    core = FakeCore()
-    late, t_bare, over = [], [], []
+    """A real-time 50 Hz loop over a stepped swarm in formation, bare or with drone 2's flight log (.rrd on,
+    writer thread running as in flight). The log's cost on the control thread is FlightLog.put."""
+    swarm = in_formation()
+    lg = None if tmp is None else open_log(tmp / "paced", swarm.cores[DRONE], "bench")
+    late, put = [], []
     pc = time.perf_counter
     cpu0, t0 = time.process_time(), time.monotonic()
     k = 0
     while (now := time.monotonic()) - t0 < seconds:
         late.append(now - (t0 + k * DT))
-        own, nbs, lead = inputs(k)
-        core.hear(k, now)
-        if rec is None or lg is None or timed is None:
+        swarm.step()
+        if lg is not None:
             a = pc()
-            bare.step(own, nbs, lead, OFFSETS)
-            t_bare.append(pc() - a)
-        else:
-            b = pc()
-            cmd = rec.step(own, nbs, lead, OFFSETS)
-            c = pc()
-            out = tick_output(k, cmd)
-            d = pc()
-            lg.log_tick(now, out, core)
-            e = pc()
-            t_bare.append(timed.last_s)
-            over.append((c - b) - timed.last_s + (e - d))
+            lg.put(swarm.outputs[DRONE])
+            put.append(pc() - a)
         k += 1
         time.sleep(max(0.0, t0 + k * DT - time.monotonic()))
     if lg is not None:
         lg.close()
     cpu = (time.process_time() - cpu0) / (time.monotonic() - t0)
-    r = {"jitter_p99_ms": float(np.percentile(late, 99) * 1e3), "cpu_pct": 100 * cpu,
-         "step_us_median": float(np.median(t_bare) * 1e6), "ticks": k}
-    if over:
-        o = np.array(over) * 1e6
+    r = {"jitter_p99_ms": float(np.percentile(late, 99) * 1e3), "cpu_pct": 100 * cpu, "ticks": k,
+         "record_bytes": len(to_line(swarm.outputs[DRONE])) + 1}
+    if put:
+        o = np.array(put) * 1e6
         r.update(log_overhead_us_median=float(np.median(o)), log_overhead_us_p99=float(np.percentile(o, 99)),
                  log_overhead_us_max=float(o.max()), dropped=lg.dropped if lg else 0)
     return r
 
 
 def warm_overhead(ticks: int, tmp: Path) -> dict[str, float]:
-    """The same per-tick overhead in a tight loop (caches and clocks warm, writer thread running):
-    the cost of the code itself, without the idle-wakeup slowdown that a 50 Hz loop sees on a VM."""
-    timed = Timed(DroneController(2, "ddsmc", {}, DT))
-    lg = FlightLogger(tmp / "warm", 2, "bench", neighbours=(1, 3), queue_size=100_000)
-    rec = RecordingController(timed, lg)
-    core = FakeCore()
-    over = []
+    """The same per-tick cost in a tight loop (caches and clocks warm, writer thread running): the cost
+    of the code itself, without the idle-wakeup slowdown that a 50 Hz loop sees on a VM."""
+    swarm = in_formation()
+    lg = open_log(tmp / "warm", swarm.cores[DRONE], "bench", queue_size=100_000)
+    put = []
     pc = time.perf_counter
-    for k in range(ticks):
-        own, nbs, lead = inputs(k)
-        now = time.monotonic()
-        core.hear(k, now)
-        b = pc()
-        cmd = rec.step(own, nbs, lead, OFFSETS)
-        c = pc()
-        out = tick_output(k, cmd)
-        d = pc()
-        lg.log_tick(now, out, core)
-        e = pc()
-        over.append((c - b) - timed.last_s + (e - d))
+    for _ in range(ticks):
+        swarm.step()
+        a = pc()
+        lg.put(swarm.outputs[DRONE])
+        put.append(pc() - a)
     lg.close()
-    o = np.array(over) * 1e6
+    o = np.array(put) * 1e6
     return {"log_overhead_us_median_warm": float(np.median(o)), "log_overhead_us_p99_warm": float(np.percentile(o, 99))}
 
 
@@ -229,7 +156,7 @@ def main() -> int:
     bare = control_loop(a.seconds, None)
     ov = logged = control_loop(a.seconds, tmp)
     dash = dashboard_cpu(a.seconds, tmp)
-    figures = {**warm, "step_us_median": bare["step_us_median"], "log_overhead_us_median": ov["log_overhead_us_median"],
+    figures = {**warm, "record_bytes": ov["record_bytes"], "log_overhead_us_median": ov["log_overhead_us_median"],
                "log_overhead_us_p99": ov["log_overhead_us_p99"], "log_overhead_us_max": ov["log_overhead_us_max"],
                "log_dropped": ov["dropped"], "loop_jitter_p99_ms_bare": bare["jitter_p99_ms"],
                "loop_jitter_p99_ms_logged": logged["jitter_p99_ms"],
@@ -246,7 +173,7 @@ def main() -> int:
          "yes" if paced_ok else "NO"),
         ("log overhead / tick, 50 Hz (p99)", f"{ov['log_overhead_us_p99']:.1f} µs", "-", "-"),
         ("log overhead / tick, 50 Hz (max)", f"{ov['log_overhead_us_max']:.1f} µs", "-", "-"),
-        ("controller step alone, 50 Hz (median)", f"{bare['step_us_median']:.1f} µs", "-", "-"),
+        ("tick record as a log line", f"{ov['record_bytes']} B", "-", "-"),
         ("50 Hz loop jitter p99 bare / logged", f"{bare['jitter_p99_ms']:.2f} / {logged['jitter_p99_ms']:.2f} ms",
          "-", "-"),
         ("flight log CPU (control + writer thread)", f"{figures['writer_cpu_pct']:.1f} %", "-", "-"),

@@ -14,7 +14,7 @@ zenoh:
   connect: ["tcp/127.0.0.1:7450", "tcp/127.0.0.1:7452"]
   multicast: false
 rate_hz: 50
-telemetry_rate_hz: 50
+timing: {telemetry_rate_hz: 50}
 timeouts: {neighbour_s: 0.5, own_state_s: 0.3, leader_s: 0.5, loop_stall_s: 0.25, hold_before_land_s: 30}
 limits: {max_speed_mps: 5.0, max_vertical_speed_mps: 2.0}
 takeoff_altitude_m: 10

@@ -11,6 +11,7 @@ import json
 import logging
 import time
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -29,6 +30,13 @@ def register(app: typer.Typer) -> None:
     app.command("chaos")(chaos_cmd)
     app.command("experiment")(experiment_cmd)
     app.command("identify")(identify_cmd)
+
+
+def flight_report(flight_dir: Path, report_dir: Path | None, scenario: Any) -> dict[str, Any]:
+    """`ddsmc replay --report`'s writer (sitl/flight_report.py), imported when used: matplotlib is slow."""
+    from sitl.flight_report import write_report
+
+    return write_report(flight_dir, report_dir, scenario)
 
 
 def sitl_cmd(

@@ -1,6 +1,7 @@
 """Formation metrics shared by the batch simulator, the full-stack demo and replay.
 
-One definition, so the three can never disagree about what "formation error" means:
+One definition, so the three can never disagree about what "formation error" means (agent/formation.py,
+re-exported here as `formation_error`; the views and replay use the same function):
 
     error(t) = mean over followers of |p_i(t) - p_0(t) - d_i(t)|      (true states, metres)
 
@@ -24,6 +25,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from agent.formation import formation_error as formation_error  # the one definition, re-exported
+
 FloatArray = NDArray[np.float64]
 
 ERROR_TIMES_S: tuple[int, ...] = (2, 5, 10, 30, 50, 70)
@@ -31,11 +34,6 @@ SETTLE_THRESHOLD_M = 0.1
 STEADY_FROM_S = 15.0
 DIVERGED_M = 50.0
 GUST_WINDOW_S = 10.0
-
-
-def formation_error(p: FloatArray, p0: FloatArray, d: FloatArray) -> FloatArray:
-    """Mean over followers of |p_i - p0 - d_i|. p: (..., n, 3), p0: (..., 3), d: (..., n, 3) or (n, 3)."""
-    return np.linalg.norm(p - np.expand_dims(p0, -2) - d, axis=-1).mean(axis=-1)
 
 
 def _stays_below_from(t: FloatArray, err: FloatArray, start: float, end: float) -> float | None:

@@ -37,7 +37,7 @@ import yaml
 from agent.app import freeze_startup_objects
 from agent.config import AgentConfig, FormationSpec, MavlinkSpec, OriginSpec, TimeoutsSpec, ZenohSpec, dump_config
 from agent.io import zenoh_security as zs
-from agent.io.flight_log import new_flight_id
+from agent.io.log_format import new_flight_id
 from agent.leader import LeaderCore, run_leader
 from agent.scenario import Scenario
 from sitl.geo import DEFAULT_SWARM_ORIGIN
@@ -92,6 +92,18 @@ def make_certificates(tls_dir: Path, swarm: str, drone_ids: tuple[int, ...]) -> 
     (tls_dir / "access_control.json5").write_text(zs.to_json5({"access_control": zs.access_control_config(
         swarm, drone_ids)}))
     return written
+
+
+def with_overrides(data: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """`data` with each KEY or dotted SECTION.KEY of `overrides` set (bench A/B runs: timing.wake_margin_s=0)."""
+    out: dict[str, Any] = {k: dict(v) if isinstance(v, Mapping) else v for k, v in data.items()}
+    for key, value in overrides.items():
+        *path, leaf = key.split(".")
+        node = out
+        for part in path:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return out
 
 
 class AgentProcess:
@@ -157,10 +169,10 @@ class AgentProcess:
 class StackFlight:
     """Vehicles, one agent process per drone and (in `fly`) the leader; see the module docstring.
 
-    `agent_config`: top-level AgentConfig fields set in every agent's config (A/B runs, shorter
-    timeouts); `stats`: each agent writes OUT/stats-<id>.json at exit; `flight_log`: each agent logs
-    into OUT/flights/<flight_id>/; `chaos`: each agent reads its fault file OUT/chaos-<id>.json
-    (agent/io/chaos_bus.py, loopback only; `set_chaos` writes it).
+    `agent_config`: AgentConfig fields set in every agent's config, by KEY or SECTION.KEY (A/B runs,
+    shorter timeouts); `stats`: each agent writes OUT/stats-<id>.json at exit; `flight_log`: each
+    agent logs into OUT/flights/<flight_id>/; `chaos`: each agent reads its fault file
+    OUT/chaos-<id>.json (agent/io/chaos_bus.py, loopback only; `set_chaos` writes it).
     """
 
     def __init__(self, scenario: Scenario, out: Path, *, vehicles: Vehicles | None = None, seed: int | None = None,
@@ -247,21 +259,19 @@ class StackFlight:
         for d in scn.drones:
             cfg = agent_config(self.scenario_path, d.id, self.swarm, self.vehicles.url_of(d.id), self.zenoh_base,
                                list(d.neighbours), scn.rate_hz, self.tls_dir)
-            if self.overrides:
-                cfg = AgentConfig.model_validate({**cfg.model_dump(), **self.overrides})
+            data = cfg.model_dump(exclude_none=True)
+            data["flight_log"] = {"dir": str(self.out)} if self.flight_log else {"enabled": False}
+            cfg = AgentConfig.model_validate(with_overrides(data, self.overrides))
             self.config_path(d.id).write_text(dump_config(cfg))
-            cmd = [sys.executable, "-m", "agent.cli", "agent", "--config", str(self.config_path(d.id))]
+            cmd = [sys.executable, "-m", "agent.cli", "agent", "--config", str(self.config_path(d.id)),
+                   "--flight-id", self.flight_id]
             if self.stats:
                 cmd += ["--stats", str(self.out / f"stats-{d.id}.json")]
-            env: dict[str, str] = {}
-            if self.flight_log:
-                env |= {"DDSMC_LOG_DIR": str(self.out), "DDSMC_FLIGHT_ID": self.flight_id}
-            else:
-                env["DDSMC_LOG_DIR"] = ""
             if self.chaos:
                 self.set_chaos(d.id)
-                env["DDSMC_CHAOS_FILE"] = str(self.chaos_path(d.id))
-            self.agents[d.id] = AgentProcess(d.id, cmd, env, self.log_path(d.id))
+                cmd += ["--chaos-file", str(self.chaos_path(d.id))]
+            # Nothing reaches an agent through its environment: what it needs is in its config and command.
+            self.agents[d.id] = AgentProcess(d.id, cmd, {}, self.log_path(d.id))
         for agent in self.agents.values():
             agent.start()
 

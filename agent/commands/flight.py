@@ -21,10 +21,13 @@ def register(app: typer.Typer) -> None:
     def agent_cmd(
         config: str = typer.Option(..., "--config", "-c", help="Drone config (configs/drone-N.yaml)."),
         stats: str | None = typer.Option(None, "--stats", help="Write loop/latency statistics (JSON) at exit."),
+        flight_id: str | None = typer.Option(None, "--flight-id", help="This flight's id: its log folder "
+                                             "(flight_log.dir/flights/ID); default a new <swarm>-<UTC time> id."),
         log_level: str = typer.Option("info", "--log-level"),
-        profile: str | None = typer.Option(None, "--profile", envvar="DDSMC_PROFILE",
-                                           help="cProfile the event-loop thread; stats to FILE at exit "
-                                                "(a directory: FILE/agent-<id>.prof). For development."),
+        profile: str | None = typer.Option(None, "--profile", help="cProfile the event-loop thread; stats to FILE "
+                                           "at exit (a directory: FILE/agent-<id>.prof). For development."),
+        chaos_file: str | None = typer.Option(None, "--chaos-file", hidden=True,
+                                              help="Fault injection for `ddsmc chaos` (loopback endpoints only)."),
     ) -> None:
         """Fly one drone: MAVSDK to its autopilot, Zenoh to its neighbours, formation control."""
         from agent.app import run_agent
@@ -39,7 +42,8 @@ def register(app: typer.Typer) -> None:
         from agent.io.notify import SystemdNotifier
 
         # Under systemd (Type=notify) READY/WATCHDOG/STATUS/STOPPING go to NOTIFY_SOCKET; elsewhere a no-op.
-        main = run_agent(plan, notifier=SystemdNotifier(), stats_path=stats)
+        main = run_agent(plan, notifier=SystemdNotifier(), stats_path=stats, flight_id=flight_id,
+                         chaos_file=chaos_file)
         if not profile:
             raise typer.Exit(asyncio.run(main))
         import cProfile

@@ -1,12 +1,20 @@
-"""`ddsmc dashboard` (live Rerun view of a swarm) and `ddsmc replay` (flight logs: view, verify, report)."""
+"""`ddsmc dashboard` (live Rerun view of a swarm) and `ddsmc replay` (flight logs: view, verify, report).
+
+The report's figures and plots are the simulator's (sitl/flight_report.py): the command table hands
+its writer in (`register(app, report=...)`), so this module never imports the simulator.
+"""
 
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+
+ReportWriter = Callable[[Path, "Path | None", Any], dict[str, Any]]
+"""write_report(flight_dir, report_dir or None, scenario or None) -> metrics (with "table", "report_dir")."""
 
 
 def _scenario_layout(path: str | None) -> tuple[dict[int, Any], dict[int, list[int]]]:
@@ -18,7 +26,10 @@ def _scenario_layout(path: str | None) -> tuple[dict[int, Any], dict[int, list[i
     return ({d.id: tuple(d.offset_m) for d in scn.drones}, {d.id: list(d.neighbours) for d in scn.drones})
 
 
-def register(app: typer.Typer) -> None:
+def register(app: typer.Typer, report: ReportWriter | None = None) -> None:
+    """Add `dashboard` and `replay` to `app`; `report` writes `replay --report` (none: the flag is refused)."""
+    write_report = report
+
     @app.command("dashboard")
     def dashboard_cmd(
         swarm: str = typer.Option(..., "--swarm", help="Key prefix of the swarm (the agents' `swarm:`)."),
@@ -32,16 +43,16 @@ def register(app: typer.Typer) -> None:
         grpc_port: int = typer.Option(9876, "--grpc-port"),
         save: str | None = typer.Option(None, "--save", help="Also (or only: headless) write FILE.rrd."),
         duration: float | None = typer.Option(None, "--duration", help="Stop after this many seconds."),
-        flight_id: str | None = typer.Option(None, "--flight-id", help="Recording id (default: $DDSMC_FLIGHT_ID "
-                                             "or a new <swarm>-<UTC time> id)."),
+        flight_id: str | None = typer.Option(None, "--flight-id", help="Recording id (default: a new "
+                                             "<swarm>-<UTC time> id)."),
         scenario: str | None = typer.Option(None, "--scenario", help="Offsets and graph until the leader sends them."),
     ) -> None:
         """Live dashboard: 3D swarm, per-drone time series and transitions, from the swarm's Zenoh keys."""
-        from agent.io.flight_log import flight_id_from_env, new_flight_id
+        from agent.io.log_format import new_flight_id
         from agent.observability.dashboard import DashboardOptions, run_dashboard, web_url
 
         offsets, graph = _scenario_layout(scenario)
-        opts = DashboardOptions(swarm=swarm, flight_id=flight_id or flight_id_from_env() or new_flight_id(swarm),
+        opts = DashboardOptions(swarm=swarm, flight_id=flight_id or new_flight_id(swarm),
                                 listen=listen or [], connect=connect or [], spawn=spawn, connect_grpc=connect_grpc,
                                 web=web, web_port=web_port, grpc_port=grpc_port, save=save, duration_s=duration,
                                 offsets=offsets, graph=graph)
@@ -89,12 +100,15 @@ def register(app: typer.Typer) -> None:
                 console.print("[green]bit-exact[/]" if ok else "[red]MISMATCH[/]: recomputed commands differ")
                 code = code or (0 if ok else 1)
             if report:
+                if write_report is None:
+                    console.print("[red]--report: no report writer in this command table[/red]")
+                    raise typer.Exit(2)
                 scn = None
                 if scenario:
                     from agent.scenario import load_scenario
 
                     scn = load_scenario(scenario)
-                m = rp.write_report(flight_dir, report_dir, scn)
+                m = write_report(flight_dir, report_dir, scn)
                 console.print(m["table"])
                 console.print(f"wrote {m['report_dir']}")
             plain = not (verify or report or save is not None or screenshot is not None)

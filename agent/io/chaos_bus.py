@@ -1,8 +1,8 @@
 """A seeded lossy / delaying / clock-skewing wrapper around the agent's Zenoh bus (loopback only).
 
-Enabled only when the environment variable DDSMC_CHAOS_FILE names a JSON file (the chaos runner
-sets it per agent process). The file is re-read when it changes (checked at most every
-RELOAD_S), so the runner switches faults on and off mid-flight without a control socket:
+Enabled only when the agent is started with `--chaos-file FILE` (the chaos runner's agents are;
+sitl/stack.py). The file is re-read when it changes (checked at most every RELOAD_S), so the
+runner switches faults on and off mid-flight without a control socket:
 
     {"loss": 0.3, "delay_s": 0.2, "clock_jump_s": 3600.0, "seed": 7}
 
@@ -14,7 +14,7 @@ RELOAD_S), so the runner switches faults on and off mid-flight without a control
   the agent's own staleness judgement runs on the monotonic clock and is unaffected by design).
 
 The wrapper refuses any non-loopback Zenoh endpoint: it exists for tests on one machine, and a
-fault must never be injected into a real swarm by a stray environment variable.
+fault must never be injected into a real swarm by a stray option.
 """
 
 from __future__ import annotations
@@ -22,7 +22,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
-import os
 import random
 import time
 from collections.abc import Callable
@@ -34,7 +33,6 @@ from agent.runtime.types import StateMsg
 
 log = logging.getLogger("ddsmc.chaos")
 
-ENV = "DDSMC_CHAOS_FILE"
 RELOAD_S = 0.2
 _LOOPBACK = ("127.0.0.1", "localhost", "[::1]")
 
@@ -148,9 +146,8 @@ class ChaosBus:
         self.inner.close()
 
 
-def maybe_wrap(bus: Any, endpoints: list[str], loop: Any) -> Any:
-    """The bus itself unless DDSMC_CHAOS_FILE is set; then a ChaosBus (loopback endpoints only)."""
-    path = os.environ.get(ENV)
+def maybe_wrap(bus: Any, endpoints: list[str], loop: Any, path: str | None) -> Any:
+    """The bus itself without a chaos file; with one, a ChaosBus (loopback endpoints only)."""
     if not path:
         return bus
     check_loopback(endpoints)

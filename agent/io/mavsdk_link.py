@@ -22,7 +22,7 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import AsyncIterator, Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -198,6 +198,18 @@ class MavsdkLink:
         else:
             await self._command(self.action.hold())
 
+    async def stop_offboard(self, timeout_s: float = 3.0) -> None:
+        """Shutdown's last resort (an ACK timed out on the way): at least stop MAVSDK re-sending."""
+        if self.streaming and self.offboard is not None:
+            await asyncio.wait_for(self.offboard.stop(), timeout_s)
+
+    async def battery_reports(self) -> AsyncIterator[float]:
+        """The autopilot's remaining battery percentage, as it reports it."""
+        assert self.telemetry is not None
+        async for b in self.telemetry.subscribe_battery():
+            if b.remaining_percent is not None:
+                yield float(b.remaining_percent)
+
     async def _stop_stream(self) -> None:
         if self.streaming and self.offboard is not None:
             await self.zero_velocity()
@@ -207,10 +219,10 @@ class MavsdkLink:
                 self.streaming = False
 
     # -- setpoints ----------------------------------------------------------------------------
-    async def set_velocity(self, v: Vec) -> None:
+    async def set_velocity(self, v: Vec | Sequence[float]) -> None:
         self.set_velocity_now(v)
 
-    def set_velocity_now(self, v: Vec) -> None:
+    def set_velocity_now(self, v: Vec | Sequence[float]) -> None:
         """A local C call (~0.2 ms, no ACK): made on the loop thread rather than through the
         executor, which would cost two thread hand-offs per tick for nothing."""
         assert self.offboard is not None

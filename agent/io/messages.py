@@ -1,11 +1,16 @@
-"""The swarm's wire format: a small versioned binary schema, struct-packed, with a strict decoder.
+"""The swarm's wire format: small versioned binary schemas, struct-packed, with strict decoders.
 
-Every message is   header | payload | crc32
+STATE, LEADER and COMMAND (what flies the swarm) share one frame:
+    header | payload | crc32
     header  = magic b"DS" (2) | version u8 | type u8 | payload length u16      (little-endian)
     crc32   = zlib.crc32 over header + payload, u32
 The decoder rejects (raises MessageError) a wrong magic, an unknown version or type, a length that
 does not match the type's layout or the buffer, a bad checksum, non-finite floats and out-of-range
 enumerations. It never returns a half-parsed message: callers drop what raises and count it.
+
+DIAG (controller diagnostics for the ground station, never read by an agent) has a frame of its own,
+"DG" | version | fields | crc32, decoded by `decode_diag` (DiagError): a dashboard that cannot read
+diagnostics still reads the swarm.
 
 Timestamps are sender wall-clock seconds (time.time()): they are only used to measure one-way
 latency and to order messages; staleness is always judged by the receiver's monotonic receive time.
@@ -18,12 +23,14 @@ import struct
 import zlib
 from enum import IntEnum
 
-from agent.runtime.types import NO_PATH, CommandKind, CommandMsg, LeaderMsg, Phase, StateMsg
+from agent.runtime.types import NO_PATH, CommandKind, CommandMsg, DiagMsg, LeaderMsg, Phase, StateMsg
 
 __all__ = [
     "NO_PATH",
     "CommandKind",
     "CommandMsg",
+    "DiagError",
+    "DiagMsg",
     "FlightState",
     "LeaderMsg",
     "Message",
@@ -31,11 +38,10 @@ __all__ = [
     "MsgType",
     "Phase",
     "StateMsg",
-    "command_key",
     "decode",
+    "decode_diag",
     "encode",
-    "leader_key",
-    "state_key",
+    "encode_diag",
 ]
 
 MAGIC = b"DS"
@@ -180,14 +186,38 @@ def _decode_command(payload: bytes) -> CommandMsg:
     return CommandMsg(seq, t, kind, tuple(offsets))
 
 
-# -- key expressions ---------------------------------------------------------------------------
-def state_key(swarm: str, drone_id: int) -> str:
-    return f"{swarm}/drone/{drone_id}/state"
+# -- controller diagnostics -------------------------------------------------------------------
+DIAG_MAGIC = b"DG"
+DIAG_VERSION = 1
+_DIAG = struct.Struct("<2sBHIdBd24d3dB")
+_DIAG_LINK = struct.Struct("<Hd")
 
 
-def leader_key(swarm: str) -> str:
-    return f"{swarm}/leader/state"
+class DiagError(ValueError):
+    pass
 
 
-def command_key(swarm: str) -> str:
-    return f"{swarm}/command"
+def encode_diag(m: DiagMsg) -> bytes:
+    body = _DIAG.pack(DIAG_MAGIC, DIAG_VERSION, m.drone_id, m.seq, m.t, m.phase, m.jitter_ms, *m.phi, *m.d_hat,
+                      *m.s, *m.u_sw, *m.command, len(m.link_age_ms))
+    body += b"".join(_DIAG_LINK.pack(j, a) for j, a in m.link_age_ms)
+    return body + _CRC.pack(zlib.crc32(body))
+
+
+def decode_diag(buf: bytes | bytearray | memoryview) -> DiagMsg:
+    data = bytes(buf)
+    if len(data) < _DIAG.size + _CRC.size:
+        raise DiagError(f"too short ({len(data)} bytes)")
+    f = _DIAG.unpack_from(data)
+    if f[0] != DIAG_MAGIC or f[1] != DIAG_VERSION:
+        raise DiagError("bad magic or version")
+    n = f[-1]
+    if len(data) != _DIAG.size + n * _DIAG_LINK.size + _CRC.size:
+        raise DiagError("length does not match link count")
+    (crc,) = _CRC.unpack_from(data, len(data) - _CRC.size)
+    if crc != zlib.crc32(data[:-_CRC.size]):
+        raise DiagError("checksum mismatch")
+    links = tuple(_DIAG_LINK.unpack_from(data, _DIAG.size + k * _DIAG_LINK.size) for k in range(n))
+    v = f[7:34]
+    return DiagMsg(f[2], f[3], f[4], f[5], f[6], tuple(v[0:6]), tuple(v[6:12]), tuple(v[12:18]), tuple(v[18:24]),
+                   (v[24], v[25], v[26]), tuple((int(j), float(a)) for j, a in links))

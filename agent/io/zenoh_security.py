@@ -32,6 +32,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from agent.io.keys import SwarmKeys
+
 LEADER_CN = "leader"
 GROUND_CN = "ground"
 COMMANDER_CNS: tuple[str, ...] = (LEADER_CN, GROUND_CN)
@@ -61,32 +63,6 @@ def check_swarm_name(swarm: str) -> str:
     if not _SWARM_RE.match(swarm):
         raise SecurityConfigError(f"swarm name {swarm!r}: use chunks of letters, digits, '-' and '_' joined by '/'")
     return swarm
-
-
-@dataclass(frozen=True)
-class SwarmKeys:
-    """The key expressions of one swarm (must match what agent/io/zenoh_bus.py publishes on)."""
-
-    swarm: str
-
-    def drone_state(self, drone_id: int) -> str:
-        return f"{self.swarm}/drone/{int(drone_id)}/state"
-
-    def drone_diag(self, drone_id: int) -> str:
-        """Controller diagnostics for the ground station (agent/io/flight_log.py, diag_key)."""
-        return f"{self.swarm}/drone/{int(drone_id)}/diag"
-
-    @property
-    def command(self) -> str:
-        return f"{self.swarm}/command"
-
-    @property
-    def leader_state(self) -> str:
-        return f"{self.swarm}/leader/state"
-
-    @property
-    def everything(self) -> str:
-        return f"{self.swarm}/**"
 
 
 # -- TLS ---------------------------------------------------------------------------------------------

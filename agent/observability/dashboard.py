@@ -1,7 +1,7 @@
 """`ddsmc dashboard`: the swarm's Zenoh keys streamed live into a Rerun viewer.
 
     <swarm>/drone/*/state  (StateMsg, agent/io/messages.py)   -> 3D position, velocity, phase, formation error
-    <swarm>/drone/*/diag   (DiagMsg, agent/io/flight_log.py)  -> Φ̂, d̂, s, u_sw, command, loop jitter, link ages
+    <swarm>/drone/*/diag   (DiagMsg, agent/io/messages.py)    -> Φ̂, d̂, s, u_sw, command, loop jitter, link ages
     <swarm>/leader/state   (LeaderMsg)                        -> leader, desired slots
     <swarm>/command        (CommandMsg)                       -> formation offsets, swarm mode in the text log
 
@@ -25,8 +25,17 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from agent.io.flight_log import DiagError, decode_diag
-from agent.io.messages import CommandKind, CommandMsg, LeaderMsg, MessageError, StateMsg, decode
+from agent.io.keys import SwarmKeys
+from agent.io.messages import (
+    CommandKind,
+    CommandMsg,
+    DiagError,
+    LeaderMsg,
+    MessageError,
+    StateMsg,
+    decode,
+    decode_diag,
+)
 from agent.observability.scene import SwarmScene
 
 log = logging.getLogger("ddsmc.dashboard")
@@ -174,8 +183,8 @@ def run_dashboard(opts: DashboardOptions, stop: threading.Event | None = None,
         def cb(sample: Any) -> None:  # Zenoh thread: no decoding here, just hand over
             dash.on_sample(str(sample.key_expr), sample.payload.to_bytes())
 
-        for key in (f"{opts.swarm}/drone/*/state", f"{opts.swarm}/drone/*/diag", f"{opts.swarm}/leader/state",
-                    f"{opts.swarm}/command"):
+        keys = SwarmKeys(opts.swarm)
+        for key in (keys.all_states, keys.all_diags, keys.leader_state, keys.command):
             subs.append(session.declare_subscriber(key, cb))
         if on_ready is not None:
             on_ready(dash)

@@ -1,16 +1,18 @@
-"""Replay of a flight folder FLIGHT_DIR/drone-<id>/replay-*.jsonl (agent/io/flight_log.py).
+"""Replay of a flight folder FLIGHT_DIR/drone-<id>/replay-*.jsonl (agent/io/log_format.py).
 
-- `load_flight`: every drone's records, segments in order.
-- `verify_drone`: re-run the drone's controller from its logged inputs (same reset/step sequence)
-  and compare every logged output bit for bit (DroneController is deterministic).
-- `build_recording`: all drones merged onto the "wall" timeline as one Rerun recording (the
-  dashboard's entities and blueprint).
-- `flight_arrays` / `write_report`: the error table and PNG plots, as the experiment CLI writes them.
+- `load_flight`: every drone's typed records, segments in order.
+- `verify_drone`: re-run the drone's controller from its logged inputs (the same reset/step sequence)
+  and compare every logged output with the recomputed one, field by field and bit for bit
+  (DroneController is deterministic).
+- `build_recording`: all drones merged onto the "wall" timeline as one Rerun recording, drawn as on
+  board and on the dashboard (agent/observability/scene.py, draw_tick).
+- `flight_arrays`: the flight as arrays (formation time, positions, leader, offsets, estimates,
+  formation error) for reports (sitl/flight_report.py).
 """
 
 from __future__ import annotations
 
-import json
+import dataclasses
 import math
 import warnings
 from dataclasses import dataclass, field
@@ -19,9 +21,19 @@ from typing import Any
 
 import numpy as np
 
-from agent.io.flight_log import decode_value, drone_dirs, read_records, segments
-
-OUTPUT_FIELDS = ("v", "xi")
+from agent.formation import formation_error
+from agent.io.log_format import (
+    FaultRecord,
+    GapRecord,
+    LogFormatError,
+    LogRecord,
+    SegmentHeader,
+    decode_value,
+    drone_dirs,
+    read_records,
+    segments,
+)
+from agent.records.tick import ControlOutput, ControlStep, TickRecord
 
 
 class ReplayError(RuntimeError):
@@ -32,25 +44,35 @@ class ReplayError(RuntimeError):
 class DroneLog:
     drone_id: int
     flight_id: str | None
-    records: list[dict[str, Any]]
+    records: list[LogRecord]
     segments: int
 
-    def of(self, kind: str) -> list[dict[str, Any]]:
-        return [r for r in self.records if r["k"] == kind]
+    @property
+    def ticks(self) -> list[TickRecord]:
+        return [r for r in self.records if isinstance(r, TickRecord)]
+
+    @property
+    def header(self) -> SegmentHeader:
+        h = self.records[0]
+        assert isinstance(h, SegmentHeader)
+        return h
 
 
 def load_drone(drone_dir: str | Path) -> DroneLog:
     segs = segments(drone_dir)
     if not segs:
         raise ReplayError(f"{drone_dir}: no replay-*.jsonl segments")
-    records: list[dict[str, Any]] = []
+    records: list[LogRecord] = []
     flight_id, drone_id = None, None
     for s in segs:
-        recs = list(read_records(s))
-        if not recs or recs[0].get("k") != "header":
+        try:
+            recs = list(read_records(s))
+        except LogFormatError as exc:
+            raise ReplayError(str(exc)) from None
+        if not recs or not isinstance(recs[0], SegmentHeader):
             raise ReplayError(f"{s}: does not start with a header")
-        flight_id = flight_id or recs[0]["flight_id"]
-        drone_id = recs[0]["drone_id"] if drone_id is None else drone_id
+        flight_id = flight_id or recs[0].flight_id
+        drone_id = recs[0].drone_id if drone_id is None else drone_id
         records.extend(recs)
     assert drone_id is not None
     return DroneLog(int(drone_id), flight_id, records, len(segs))
@@ -68,7 +90,7 @@ def load_flight(flight_dir: str | Path) -> dict[int, DroneLog]:
 
 
 def flight_id_of(logs: dict[int, DroneLog]) -> str:
-    return next(lg.flight_id for lg in logs.values() if lg.flight_id) or "flight"
+    return next((lg.flight_id for lg in logs.values() if lg.flight_id), None) or "flight"
 
 
 # -- verify ---------------------------------------------------------------------------------------
@@ -91,7 +113,7 @@ class VerifyResult:
         return self.mismatches == 0 and self.verified > 0
 
 
-def _build_controller(info: dict[str, Any]) -> Any:
+def _build_controller(info: Any) -> Any:
     from agent.control.drone import DroneController
     from agent.control.law import CommandLimits
 
@@ -116,68 +138,67 @@ def _diff(a: np.ndarray, b: np.ndarray) -> float:
 def verify_drone(lg: DroneLog) -> VerifyResult:
     res = VerifyResult(lg.drone_id)
     ctrl: Any = None
-    offsets: dict[int, np.ndarray] = {}
     broken = True  # nothing to verify until the controller is known
     last_n: int | None = None
     for r in lg.records:
-        k = r["k"]
-        if k == "header":
-            offsets = {}  # each segment re-states its offsets in its first step
-            if "controller" in r and (ctrl is None or broken):
-                ctrl = _build_controller(r["controller"])
-                if r.get("snapshot") is not None:
-                    ctrl.restore(decode_value(r["snapshot"]))
-                    res.restored += 1
+        if isinstance(r, SegmentHeader):
+            if ctrl is None or broken:
+                ctrl = _build_controller(r.controller)
+                ctrl.restore(decode_value(dict(r.snapshot)))
+                res.restored += 1
                 broken, last_n = False, None
-        elif k == "controller":
-            ctrl = _build_controller(r)
-            ctrl.restore(decode_value(r["snapshot"]))
-            broken, last_n = False, None
-        elif k == "gap":
+        elif isinstance(r, GapRecord):
             broken = True
-            res.notes.append(f"{r['dropped']} records dropped by the onboard queue")
-        elif k in ("reset", "step"):
-            if k == "step":
-                res.steps += 1
-                if "off" in r:
-                    offsets = {int(i): np.array(d) for i, d in r["off"].items()}
-            if last_n is not None and r["n"] != last_n + 1:
+            res.notes.append(f"{r.dropped} records dropped by the onboard queue")
+        elif isinstance(r, TickRecord) and r.control is not None:
+            step = r.control
+            res.steps += 1
+            if last_n is not None and step.n != last_n + 1:
                 broken = True
-                res.notes.append(f"call {last_n + 1}..{r['n'] - 1} missing")
-            last_n = r["n"]
+                res.notes.append(f"step {last_n + 1}..{step.n - 1} missing")
+            last_n = step.n
             if broken or ctrl is None:
-                res.unverifiable += k == "step"
+                res.unverifiable += 1
                 continue
-            if k == "reset":
+            if step.reset:
                 ctrl.reset()
                 res.resets += 1
-                continue
-            res.mismatches += _check_step(ctrl, r, offsets, res)
+            res.mismatches += _check_step(ctrl, step, res)
     if res.verified == 0 and not res.notes:
         res.notes.append("no verifiable step")
     return res
 
 
-def _check_step(ctrl: Any, r: dict[str, Any], offsets: dict[int, np.ndarray], res: VerifyResult) -> int:
-    own = np.array(r["own"])
-    nbs = {int(j): (np.array(v[:3]), np.array(v[3:])) for j, v in r["nb"].items()}
-    lead = None if r["leader"] is None else (np.array(r["leader"][:3]), np.array(r["leader"][3:]))
-    cmd = ctrl.step((own[:3], own[3:]), nbs, lead, offsets)
+def _outputs(out: ControlOutput) -> dict[str, Any]:
+    """Every output value by field name (diagnostics.<name> for the law's internals)."""
+    values = {f.name: getattr(out, f.name) for f in dataclasses.fields(out) if f.name != "diagnostics"}
+    values |= {f"diagnostics.{f.name}": getattr(out.diagnostics, f.name) for f in dataclasses.fields(out.diagnostics)}
+    return values
+
+
+def _check_step(ctrl: Any, step: ControlStep, res: VerifyResult) -> int:
+    from agent.runtime.core import control_output
+
+    inp = step.inputs
+    own = (np.array(inp.own[0]), np.array(inp.own[1]))
+    nbs = {j: (np.array(p), np.array(q)) for j, (p, q) in inp.neighbours.items()}
+    lead = None if inp.leader is None else (np.array(inp.leader[0]), np.array(inp.leader[1]))
+    offsets = {i: np.array(d) for i, d in inp.offsets.items()}
+    got = _outputs(control_output(ctrl.step(own, nbs, lead, offsets)))
     res.verified += 1
-    pairs = [("velocity", cmd.velocity, r["v"]), ("xi", cmd.xi, r["xi"])]
-    pairs += [(f"diag.{key}", cmd.diagnostics.get(key, np.array([])), v) for key, v in r["diag"].items()]
     bad = False
-    for name, got, logged in pairs:
-        d = _diff(np.asarray(got, float), np.asarray(logged, float))
+    for name, logged in _outputs(step.output).items():
+        mine = got[name]
+        if isinstance(logged, bool) or logged is None or mine is None:
+            if mine != logged:
+                bad = True
+                res.first_mismatch = res.first_mismatch or f"step {step.n} ({name}): {mine} != {logged}"
+            continue
+        d = _diff(np.asarray(mine, float), np.asarray(logged, float))
         if d > 0:
             bad = True
             res.max_abs_diff = max(res.max_abs_diff, d)
-            if res.first_mismatch is None:
-                res.first_mismatch = f"call {r['n']} ({name}): |diff| {d:.3g}"
-    if cmd.valid != r["valid"] or cmd.saturated != r["sat"]:
-        bad = True
-        if res.first_mismatch is None:
-            res.first_mismatch = f"call {r['n']}: valid/saturated flags differ"
+            res.first_mismatch = res.first_mismatch or f"step {step.n} ({name}): |diff| {d:.3g}"
     return int(bad)
 
 
@@ -186,13 +207,13 @@ def verify_flight(flight_dir: str | Path) -> dict[int, VerifyResult]:
 
 
 # -- the merged recording -----------------------------------------------------------------------------
-def merged_events(logs: dict[int, DroneLog]) -> list[tuple[float, int, int, dict[str, Any]]]:
+def merged_events(logs: dict[int, DroneLog]) -> list[tuple[float, int, int, TickRecord | FaultRecord | GapRecord]]:
     """(wall, drone, order, record) of every drone, sorted by wall time (ties keep log order)."""
-    ev = []
+    ev: list[tuple[float, int, int, TickRecord | FaultRecord | GapRecord]] = []
     for i, lg in logs.items():
         for n, r in enumerate(lg.records):
-            if "w" in r and r["k"] in ("tick", "step", "transition", "fault", "gap"):
-                ev.append((float(r["w"]), i, n, r))
+            if isinstance(r, TickRecord | FaultRecord | GapRecord):
+                ev.append((r.wall, i, n, r))
     ev.sort(key=lambda e: (e[0], e[1], e[2]))
     return ev
 
@@ -204,25 +225,23 @@ def formation_start_wall(logs: dict[int, DroneLog]) -> float | None:
     sample's age), never on the leader's stamp: the leader's clock may be off from the drones'."""
     best = None
     for lg in logs.values():
-        for r in lg.records:
-            ld = r.get("leader") if r["k"] == "tick" else None
-            if ld and ld["traj_t"] >= 0:
-                t0 = r["w"] - ld["age"] - ld["traj_t"]
+        for r in lg.ticks:
+            ld = r.leader
+            if ld is not None and ld.trajectory_t is not None and ld.trajectory_t >= 0:
+                t0 = r.wall - ld.age_s - ld.trajectory_t
                 best = t0 if best is None else min(best, t0)
                 break
     return best
 
 
 def graph_of(logs: dict[int, DroneLog]) -> dict[int, tuple[int, ...]]:
-    out = {}
-    for i, lg in logs.items():
-        h = lg.records[0]
-        out[i] = tuple(int(j) for j in h.get("neighbours", ()))
-    return out
+    return {i: tuple(lg.header.neighbours) for i, lg in logs.items()}
 
 
 def feed_scene(scene: Any, logs: dict[int, DroneLog], frame_hz: float = 10.0) -> int:
     """Every record of every drone into a SwarmScene in wall-time order; returns the rows fed."""
+    from agent.observability.scene import draw_tick
+
     next_frame = None
     rows = 0
     for w, i, _, r in merged_events(logs):
@@ -233,26 +252,12 @@ def feed_scene(scene: Any, logs: dict[int, DroneLog], frame_hz: float = 10.0) ->
             next_frame += 1.0 / frame_hz
             if len(scene.buf) > 20000:
                 scene.flush()
-        k = r["k"]
-        if k == "tick":
-            ld = r.get("leader")
-            if ld is not None:
-                # Stamped when this drone received it (its clock); a sample heard by several drones is
-                # kept once (SwarmScene.leader drops samples not newer than the last).
-                scene.leader(w - ld["age"], ld["p"], ld["q"])
-            scene.drone_state(i, w, r["p"], r["q"], r["phase"])
-            scene.timing(i, w, None if r["jitter"] is None else 1e3 * r["jitter"],
-                         {int(j): 1e3 * a for j, a in r["nb_age"].items()})
-        elif k == "step":
-            if "off" in r and str(i) in r["off"]:
-                scene.set_own_offset(i, r["off"][str(i)])
-            scene.controller(i, w, r["v"], r["xi"], r["diag"])
-        elif k == "transition":
-            scene.text(w, f"drone {i}: {r['src']} -> {r['dst']} ({r['reason']})", "INFO")
-        elif k == "fault":
-            scene.text(w, f"drone {i}: FAULT {r['what']}: {r['detail']}", "ERROR")
-        elif k == "gap":
-            scene.text(w, f"drone {i}: {r['dropped']} log records dropped", "WARN")
+        if isinstance(r, TickRecord):
+            draw_tick(scene, r)
+        elif isinstance(r, FaultRecord):
+            scene.text(w, f"drone {i}: FAULT {r.what}: {r.detail}", "ERROR")
+        else:
+            scene.text(w, f"drone {i}: {r.dropped} log records dropped", "WARN")
         rows += 1
     if next_frame is not None:
         scene.frame(next_frame)
@@ -286,14 +291,14 @@ def build_recording(flight_dir: str | Path, out_rrd: str | Path, spawn: bool = F
     return out_rrd
 
 
-# -- report ---------------------------------------------------------------------------------------
+# -- the flight as arrays --------------------------------------------------------------------------
 @dataclass
 class FlightArrays:
     ids: tuple[int, ...]
     t: np.ndarray
     """formation time (s), 0 = leader trajectory start"""
     positions: np.ndarray
-    """(N, n, 3)"""
+    """(N, n, 3), what each drone reported"""
     leader: np.ndarray
     """(N, 3)"""
     offsets: np.ndarray
@@ -319,93 +324,42 @@ def flight_arrays(logs: dict[int, DroneLog], dt: float | None = None) -> FlightA
     if t0 is None:
         raise ReplayError("no drone heard the leader's trajectory start: no formation flight to report")
     ids = tuple(sorted(logs))
-    ticks = {i: logs[i].of("tick") for i in ids}
-    steps = {i: logs[i].of("step") for i in ids}
-    heard = sorted({(ld["seq"], r["w"] - ld["age"], tuple(ld["p"])) for i in ids for r in ticks[i]
-                    if (ld := r.get("leader"))})
-    # One entry per leader sample (by sequence number), at its earliest receipt.
+    ticks = {i: logs[i].ticks for i in ids}
+    steps = {i: [r for r in ticks[i] if r.control is not None] for i in ids}
+    # One entry per leader sample (by sequence number), at its earliest receipt on any drone's clock.
     first: dict[int, tuple[float, tuple[float, ...]]] = {}
-    for seq, w, p in heard:
-        if seq not in first or w < first[seq][0]:
-            first[seq] = (w, p)
+    for i in ids:
+        for r in ticks[i]:
+            ld = r.leader
+            if ld is not None:
+                w = r.wall - ld.age_s
+                if ld.seq not in first or w < first[ld.seq][0]:
+                    first[ld.seq] = (w, ld.position)
     lead = sorted(first.values())
     if not lead:
         raise ReplayError("no leader samples in the logs")
-    end = min(max(r["w"] for r in ticks[i]) for i in ids if ticks[i])
+    end = min(ticks[i][-1].wall for i in ids if ticks[i])
     if dt is None:
-        h = logs[ids[0]].records[0]
-        dt = float(h.get("controller", {}).get("dt", 0.02)) if "controller" in h else 0.02
-        ctrl = logs[ids[0]].of("controller")
-        if ctrl:
-            dt = float(ctrl[0]["dt"])
+        dt = float(logs[ids[0]].header.controller.get("dt", 0.02))
     tw = np.arange(t0, end, dt)
     if tw.size < 2:
         raise ReplayError("the flight log ends before the formation started")
-    lt = np.array([x[0] for x in lead])
-    leader = _interp(tw, lt, np.array([x[1] for x in lead]))
+    leader = _interp(tw, np.array([x[0] for x in lead]), np.array([x[1] for x in lead]))
     pos, off, phi, dh = [], [], [], []
     for i in ids:
-        w = np.array([r["w"] for r in ticks[i]])
-        pos.append(_interp(tw, w, np.array([r["p"] for r in ticks[i]])))
-        sw = np.array([r["w"] for r in steps[i]]) if steps[i] else np.array([t0])
-        cur = np.zeros(3)
-        offs = []
-        for r in steps[i]:
-            if "off" in r and str(i) in r["off"]:
-                cur = np.array(r["off"][str(i)])
-            offs.append(cur)
+        pos.append(_interp(tw, np.array([r.wall for r in ticks[i]]), np.array([r.report[0] for r in ticks[i]])))
+        sw = np.array([r.wall for r in steps[i]]) if steps[i] else np.array([t0])
+        offs = [np.array(r.control.inputs.offsets.get(i, (0.0, 0.0, 0.0))) for r in steps[i] if r.control]
         off.append(_hold(tw, sw, np.array(offs)) if offs else np.zeros((tw.size, 3)))
-        if steps[i] and "phi" in steps[i][0]["diag"]:
-            phi.append(_hold(tw, sw, np.array([r["diag"]["phi"] for r in steps[i]])))
-            dh.append(_hold(tw, sw, np.array([r["diag"]["d_hat"] for r in steps[i]])))
-    from sitl.metrics import formation_error
-
+        diags = [r.control.output.diagnostics for r in steps[i] if r.control]
+        if diags and all(d.phi is not None and d.d_hat is not None for d in diags):
+            phi.append(_hold(tw, sw, np.array([d.phi for d in diags])))
+            dh.append(_hold(tw, sw, np.array([d.d_hat for d in diags])))
     P, D = np.stack(pos, axis=1), np.stack(off, axis=1)
     err = formation_error(P, leader, D)
     have_est = len(phi) == len(ids)
     return FlightArrays(ids, tw - t0, P, leader, D, np.stack(phi, axis=1) if have_est else None,
                         np.stack(dh, axis=1) if have_est else None, err, t0)
-
-
-def write_report(flight_dir: str | Path, out_dir: str | Path | None = None,
-                 scenario: Any = None) -> dict[str, Any]:
-    """metrics.json, report.md (error table) and error/trajectories/estimates PNGs into out_dir."""
-    from sitl.metrics import ERROR_TIMES_S, flight_metrics
-    from sitl.report import error_row, markdown_table, plot_error, plot_estimates, plot_trajectories
-
-    flight_dir = Path(flight_dir)
-    out = Path(out_dir) if out_dir is not None else flight_dir / "report"
-    out.mkdir(parents=True, exist_ok=True)
-    logs = load_flight(flight_dir)
-    fid = flight_id_of(logs)
-    fa = flight_arrays(logs)
-    events: list[float] = []
-    changes: list[float] = []
-    gusts: list[float] = []
-    if scenario is not None:
-        events = list(scenario.event_times())
-        changes = [c.t_s for c in scenario.formation_changes]
-        gusts = [g.t_s for g in scenario.wind.all_gusts()]
-    m = flight_metrics(fa.t, fa.error[None], [0], events, changes, gusts, float(fa.t[-1]))
-    m["flight_id"] = fid
-    m["drones"] = list(fa.ids)
-    m["duration_s"] = float(fa.t[-1])
-    (out / "metrics.json").write_text(json.dumps(m, indent=2))
-    plot_error(out / "error.png", fa.t, {fid: fa.error}, f"formation error, {fid}", events=events)
-    plot_trajectories(out / "trajectories.png", fa.positions, fa.leader, fa.offsets, fa.ids, f"trajectories, {fid}")
-    if fa.phi is not None and fa.d_hat is not None:
-        plot_estimates(out / "estimates.png", fa.t, fa.phi, fa.d_hat, fa.ids, f"estimates, {fid}")
-    table = markdown_table(["flight", *[f"t={t} s" for t in ERROR_TIMES_S]], [[fid, *error_row(m)]])
-    md = [f"# Flight {fid}", "", f"{len(fa.ids)} drones, {fa.t[-1]:.1f} s of formation flight.", "",
-          "Formation error (m):", "", table, "",
-          f"settle time: {m['settle_time_s']} s, steady error: {m['steady_error_m']}, diverged: {m['diverged']}", "",
-          "![error](error.png)", "", "![trajectories](trajectories.png)", ""]
-    if fa.phi is not None:
-        md += ["![estimates](estimates.png)", ""]
-    (out / "report.md").write_text("\n".join(md))
-    m["report_dir"] = str(out)
-    m["table"] = table
-    return m
 
 
 # -- screenshot -------------------------------------------------------------------------------------

@@ -1,19 +1,25 @@
-"""The swarm as the dashboard shows it, fed sample by sample (live from Zenoh, or merged logs in replay).
+"""The swarm as the dashboard shows it, fed sample by sample: live from Zenoh (the dashboard), one
+drone's tick records on board (its .rrd), or every drone's logged records merged (replay).
 
 Pure bookkeeping (latest positions, trails, leader, offsets, link ages) plus a ColumnBuffer; the
 caller decides the clock: `frame(w)` draws trails and the communication graph for wall time w
 (call it at ~10 Hz; trails and graph lines are whole shapes, re-sent each frame), `flush()` sends.
+`draw_tick(scene, record)` is how a tick record looks, the same on board and in replay. A drone's
+formation error is agent/formation.py's, as everywhere.
 """
 
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
+from agent.formation import formation_error
 from agent.observability.rrd import TRAIL_S, ColumnBuffer, log_static_drone, log_static_world
+from agent.records.tick import TickRecord
+from agent.runtime.types import Phase
 
 LINK_TIMEOUT_S = 0.5
 """A link older than this is drawn as gone (the agents' own neighbour timeout)."""
@@ -77,15 +83,12 @@ class SwarmScene:
         self.buf.point(f"world/drones/{i}", w, pa)
         self.buf.scalars(f"series/velocity/{i}", w, [float(x) for x in q])
         if phase is not None:
-            from agent.runtime.types import Phase
-
             self.phases[i] = phase
             self.buf.scalars(f"series/phase/{i}", w, float(Phase[phase]))
         p0, d = self.leader_at(w), self.offset_of(i)
         if p0 is not None and d is not None:
-            slot = p0 + d
-            self.buf.point(f"world/slots/{i}", w, slot)
-            self.buf.scalars(f"series/formation_error/{i}", w, float(np.linalg.norm(pa - slot)))
+            self.buf.point(f"world/slots/{i}", w, p0 + d)
+            self.buf.scalars(f"series/formation_error/{i}", w, float(formation_error(pa[None], p0, d[None])))
 
     def controller(self, i: int, w: float, command: Sequence[float], xi: Sequence[float] | None = None,
                    diag: Mapping[str, Sequence[float]] | None = None) -> None:
@@ -131,8 +134,35 @@ class SwarmScene:
         segs = [np.stack([self.pos[j][1], self.pos[i][1]]) for j, i in self.fresh_links(w)]
         self.buf.strips("world/links", w, segs)
 
-    def flush(self) -> None:
-        self.buf.flush()
+    def flush(self, between: Callable[[], None] | None = None) -> None:
+        self.buf.flush(between)
+
+
+def draw_tick(scene: SwarmScene, rec: TickRecord) -> None:
+    """One drone's tick record into the scene, on its wall-clock stamp."""
+    i, w = rec.drone_id, rec.wall
+    lead = rec.leader
+    if lead is not None:
+        # Stamped when this drone received it, on its clock; a sample heard by several drones (replay)
+        # or on several ticks (a stale leader) is kept once.
+        scene.leader(w - lead.age_s, lead.position, lead.velocity)
+    step = rec.control
+    if step is not None and i in step.inputs.offsets:
+        scene.set_own_offset(i, step.inputs.offsets[i])
+    scene.drone_state(i, w, rec.report[0], rec.report[1], rec.phase.name)
+    scene.timing(i, w, 1e3 * rec.late_s, {j: 1e3 * h.age_s for j, h in rec.neighbours.items()})
+    if step is not None:
+        out = step.output
+        d = out.diagnostics
+        scene.controller(i, w, out.velocity, out.xi,
+                         {k: v for k, v in (("phi", d.phi), ("d_hat", d.d_hat), ("s", d.s), ("u_sw", d.u_sw))
+                          if v is not None})
+    for tr in rec.transitions:
+        scene.text(w, f"drone {i}: {tr.source.name} -> {tr.target.name} ({tr.reason})", "INFO")
+    fs = rec.failsafe
+    if fs.level != fs.previous_level:
+        scene.text(w, f"drone {i}: failsafe {fs.previous_level.name} -> {fs.level.name} ({fs.cause})",
+                   "INFO" if fs.level < fs.previous_level else "WARN")
 
 
 def _push_trail(tr: deque[tuple[float, np.ndarray]], w: float, p: np.ndarray, trail_s: float, period: float) -> None:

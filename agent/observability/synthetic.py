@@ -12,18 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from agent.io.flight_log import DiagMsg, diag_key, encode_diag
-from agent.io.messages import (
-    CommandKind,
-    CommandMsg,
-    LeaderMsg,
-    Phase,
-    StateMsg,
-    command_key,
-    encode,
-    leader_key,
-    state_key,
-)
+from agent.io.keys import command_key, diag_key, leader_key, state_key
+from agent.io.messages import CommandKind, CommandMsg, DiagMsg, LeaderMsg, Phase, StateMsg, encode, encode_diag
 
 
 def layout(n: int) -> tuple[dict[int, tuple[float, float, float]], dict[int, list[int]]]:

@@ -1,10 +1,12 @@
 """The whole agent minus its sockets: steppable with a fake clock and plain inputs.
 
 `AgentCore` owns the neighbour slots, the state machine, the failsafe ladder and the controller.
-The app (agent/app.py) feeds it telemetry, decoded Zenoh messages and action results, calls
-`tick(now)` at the control rate and carries out what the tick returns: a velocity setpoint (only
-in FORMATION), actions for the autopilot, and the state message to publish. Tests drive the same
-object with a simulated vehicle and hand-delivered messages (tests/agent/stepped.py).
+The app (agent/app.py) hands it telemetry (on_position, on_velocity), decoded Zenoh messages
+(on_peer, on_proximity, on_leader, on_command) and action results (action_done) as they arrive,
+and at the control rate calls `tick(TickInputs)`, which returns the tick's whole outcome as one
+TickRecord (agent/records/tick.py): the setpoint (FORMATION only), actions for the autopilot,
+what to publish, the failsafe verdict and the controller's inputs and outputs. Tests drive the
+same object with a simulated vehicle and hand-delivered messages (tests/agent/stepped.py).
 """
 
 from __future__ import annotations
@@ -13,15 +15,30 @@ import logging
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from agent.control.drone import DroneCommand, DroneController
 from agent.control.law import CommandLimits
+from agent.records.tick import (
+    ControlInputs,
+    ControlOutput,
+    ControlStep,
+    Failsafe,
+    GuardOutcome,
+    HeardState,
+    LawDiagnostics,
+    OwnSample,
+    State,
+    TickInputs,
+    TickRecord,
+    Vec3,
+)
 from agent.runtime.failsafe import Assessment, Level, Verdict, assess_inputs, battery_verdict, escalate
-from agent.runtime.guard import GuardResult, GuardSettings, guard_setpoint
+from agent.runtime.guard import GuardSettings, guard_setpoint
 from agent.runtime.neighbours import LeaderWatch, NeighbourTable, PeerSlot, Slot, hops_to_leader, is_newer
-from agent.runtime.state_machine import Action, ActionKind, FlightStateMachine, Transition, VehicleStatus
+from agent.runtime.state_machine import Action, ActionKind, FlightStateMachine, VehicleStatus
 from agent.runtime.types import AIRBORNE, NO_PATH, CommandKind, CommandMsg, LeaderMsg, Phase, StateMsg
 
 log = logging.getLogger("ddsmc.agent")
@@ -59,20 +76,6 @@ class CoreSettings:
 
 
 @dataclass
-class TickOutput:
-    phase: Phase
-    setpoint: np.ndarray | None
-    """NED velocity to send this tick (FORMATION only; zeros when the controller output is invalid)."""
-    actions: list[Action]
-    state: StateMsg
-    assessment: Assessment
-    transitions: list[Transition]
-    command: DroneCommand | None = None
-    level: Level = Level.OK
-    guard: GuardResult | None = None
-
-
-@dataclass
 class _Own:
     p: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     q: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
@@ -90,7 +93,9 @@ class AgentCore:
         self.sm = FlightStateMachine(takeoff_altitude_m=s.takeoff_altitude_m, auto_takeoff=s.auto_takeoff,
                                      healthy_timeout_s=s.healthy_timeout_s, recover_s=s.recover_s)
         self.controller = DroneController(s.drone_id, s.controller, dict(s.gains), 1.0 / s.rate_hz, s.limits)
-        self.offsets: dict[int, np.ndarray] = {i: np.asarray(d, float) for i, d in s.offsets.items()}
+        self.offsets: dict[int, np.ndarray] = {}
+        self._offsets_rec: dict[int, Vec3] = {}
+        self._set_offsets(s.offsets)
         self.vehicle = VehicleStatus()
         self.mode: CommandKind | None = None
         self._own = _Own()
@@ -110,6 +115,8 @@ class AgentCore:
         self._moving_since: float | None = None
         self._frozen_at: float | None = None
         self._last_finite_p: np.ndarray | None = None
+        self._steps = 0
+        self._reset_pending = False
 
     # -- inputs -------------------------------------------------------------------------------
     def on_position(self, p: np.ndarray, t: float) -> None:
@@ -135,9 +142,6 @@ class AgentCore:
         """Arrival time of the newest own-velocity sample (None before the first)."""
         return self._own.q_t
 
-    def on_battery(self, remaining_pct: float) -> None:
-        self.battery_pct = float(remaining_pct)
-
     def on_proximity(self, msg: StateMsg, recv_t: float) -> bool:
         """Any swarm drone's state, for the separation guard only (never for the consensus)."""
         if msg.drone_id == self.s.drone_id or msg.drone_id not in self.s.ids:
@@ -147,9 +151,6 @@ class AgentCore:
             return False
         self.proximity[msg.drone_id] = Slot(msg, recv_t)
         return True
-
-    def on_vehicle(self, status: VehicleStatus) -> None:
-        self.vehicle = status
 
     def on_peer(self, msg: StateMsg, recv_t: float, transit_s: float = 0.0) -> bool:
         """A neighbour's state received at monotonic recv_t, `transit_s` after its sender stamped it
@@ -170,7 +171,7 @@ class AgentCore:
                 log.warning("drone %d: FORMATION command ignored: offsets for %s, swarm is %s",
                             self.s.drone_id, sorted(offs), list(self.s.ids))
                 return False
-            self.offsets = {i: np.asarray(d, float) for i, d in offs.items()}
+            self._set_offsets(offs)
             return True
         self._cmd_seq = msg.seq
         if msg.kind is not self.mode:
@@ -180,6 +181,20 @@ class AgentCore:
 
     def action_done(self, now: float, kind: ActionKind, ok: bool, detail: str = "") -> None:
         self.sm.action_done(now, kind, ok, detail)
+
+    def _set_offsets(self, offsets: Mapping[int, np.ndarray | Vec3]) -> None:
+        self.offsets = {i: np.asarray(d, float) for i, d in offsets.items()}
+        self._offsets_rec = {i: _tuple3(d) for i, d in self.offsets.items()}
+
+    def controller_snapshot(self) -> dict[str, Any]:
+        """The controller's state between two ticks (a flight-log segment starts from it)."""
+        return self.controller.snapshot()
+
+    def controller_info(self) -> dict[str, Any]:
+        """What rebuilds an identical controller (replay): id, law, sample period, gains, limits."""
+        return {"drone_id": int(self.s.drone_id), "kind": str(self.s.controller), "dt": float(self.controller.dt),
+                "gains": dict(self.s.gains), "limits": [float(self.s.limits.max_speed_mps),
+                                                        float(self.s.limits.max_vertical_speed_mps)]}
 
     # -- derived --------------------------------------------------------------------------------
     def own_state(self, now: float) -> tuple[np.ndarray, np.ndarray, float | None]:
@@ -204,7 +219,12 @@ class AgentCore:
         return -vz if math.isfinite(vz) else None
 
     # -- the tick -------------------------------------------------------------------------------
-    def tick(self, now: float, wall_t: float | None = None) -> TickOutput:
+    def tick(self, inputs: TickInputs) -> TickRecord:
+        """One control tick at inputs.now: judge the inputs, step the state machine and (in FORMATION)
+        the controller and the guard; the whole outcome as one record."""
+        now = inputs.now
+        self.vehicle = inputs.vehicle
+        self.battery_pct = inputs.battery_pct
         p, q, age = self.own_state(now)
         # Only airborne neighbours count: a drone on the ground (or without a position yet) is
         # neither a formation reference nor a path to the leader.
@@ -216,76 +236,115 @@ class AgentCore:
             # Re-judged on the next formation entry; otherwise an invalid output would latch the hold.
             self._controller_ok = True
         stale = set(self.s.neighbours) - set(fresh)
-        # Frozen telemetry keeps arriving (fresh receive times) with bit-identical values; it is
-        # only judged while the drone has been commanded to move, since a still drone in calm air
-        # may legitimately repeat its values.
-        frozen = None
-        changed = self._own.changed_t
-        if self._frozen_at is not None and changed is not None and changed > self._frozen_at:
-            self._frozen_at = None  # values move again
-        if self._frozen_at is not None and changed is not None:
-            # Latched: out of FORMATION nothing is commanded any more, and a sensor that froze
-            # while moving must not look fine just because the drone now holds.
-            frozen = now - changed
-        elif self._moving_since is not None and changed is not None and self.sm.phase is Phase.FORMATION:
-            frozen = now - max(changed, self._moving_since)
-            if frozen > self.s.own_timeout_s:
-                self._frozen_at = now
-        inputs = assess_inputs(age, [*p, *q], self.s.own_timeout_s, hops, stale,
-                               lead is not None, self.s.sees_leader, self._controller_ok, frozen)
+        frozen = self._frozen_for(now)
+        inputs_ok = assess_inputs(age, [*p, *q], self.s.own_timeout_s, hops, stale,
+                                  lead is not None, self.s.sees_leader, self._controller_ok, frozen)
         low = battery_verdict(self.battery_pct, self.s.land_battery_pct)
         flying = self.sm.phase in (Phase.FORMATION, Phase.FAILSAFE_HOLD)
-        if inputs.ok or not flying:
+        if inputs_ok.ok or not flying:
             self._bad_since = None
         elif self._bad_since is None:
             self._bad_since = now
-        verdict = escalate(inputs, self._bad_since, now, self.s.hold_before_land_s)
-        if low is not None and self.sm.phase in (Phase.FORMATION, Phase.FAILSAFE_HOLD):
+        verdict = escalate(inputs_ok, self._bad_since, now, self.s.hold_before_land_s)
+        if low is not None and flying:
             verdict = low
         vehicle = VehicleStatus(self.vehicle.connected, self.vehicle.healthy, self.vehicle.armed,
                                 self.vehicle.in_air, self.altitude(), self.climb_rate())
         actions = self.sm.step(now, vehicle, self.mode, verdict)
-        setpoint = None
-        command = None
-        guarded = None
+        setpoint: np.ndarray | None = None
+        step: ControlStep | None = None
+        guard: GuardOutcome | None = None
         if self.sm.phase is Phase.FORMATION:
             if self.sm.entered_formation != self._formation_entries:
                 # A fresh entry (first time or after a hold): no estimator history spans the gap.
                 self._formation_entries = self.sm.entered_formation
                 self.controller.reset()
+                self._reset_pending = True
             if verdict.verdict is Verdict.OK:
-                neighbours = {i: sl.extrapolated(now) for i, sl in fresh.items()}
-                leader = lead.extrapolated(now) if (lead is not None and self.s.sees_leader) else None
-                command = self.controller.step((p, q), neighbours, leader, self.offsets)
-                self._controller_ok = command.valid and _finite3(command.velocity)
-                self._saturated = command.saturated
-                setpoint = command.velocity if self._controller_ok else np.zeros(3)
-                guarded = guard_setpoint(setpoint, p, self._proximity_states(now), self.s.guard)
-                setpoint = guarded.velocity
-                self.guard_active_ticks += guarded.separation_active
+                setpoint, step, guard = self._control(now, p, q, fresh, lead)
             else:
                 setpoint = np.zeros(3)
         if setpoint is not None and math.hypot(*setpoint.tolist()) > 0.05:
             self._moving_since = now if self._moving_since is None else self._moving_since
         else:
             self._moving_since = None
+        previous = self.level
         self._update_level(now, stale, verdict)
         self._seq += 1
+        own = OwnSample(_tuple3(p), _tuple3(q), self._own.p_t, self._own.q_t, age)
         if _finite3(p):
             self._last_finite_p = p.copy()
         elif self._last_finite_p is not None:
             # Own position lost (NaN, GPS gone): the vehicle holds where it last knew it was, and
             # the others' separation guards must keep avoiding that spot, not the origin.
             p, q = self._last_finite_p, np.zeros(3)
-        state = StateMsg(drone_id=self.s.drone_id, seq=self._seq, t=now if wall_t is None else wall_t,
-                         position=_tuple3(p), velocity=_tuple3(q), flight_state=self.sm.phase,
-                         hops_to_leader=hops if hops <= NO_PATH else NO_PATH,
-                         controller_ok=self._controller_ok, saturated=self._saturated)
         transitions = self.sm.drain_transitions()
         for tr in transitions:
             log.info("drone %d: %s -> %s (%s)", self.s.drone_id, tr.source.name, tr.target.name, tr.reason)
-        return TickOutput(self.sm.phase, setpoint, actions, state, verdict, transitions, command, self.level,
-                          guarded)
+        return TickRecord(
+            drone_id=self.s.drone_id, seq=self._seq, t=now, wall=inputs.wall, late_s=inputs.late_s,
+            phase=self.sm.phase, own=own, neighbours=self._heard_neighbours(now, fresh),
+            leader=self._heard_leader(now, lead is not None), hops_to_leader=hops if hops <= NO_PATH else NO_PATH,
+            failsafe=Failsafe(verdict.verdict, verdict.reason, self.level, self.level_reason, previous),
+            control=step, setpoint=None if setpoint is None else _tuple3(setpoint), guard=guard,
+            report=(_finite_tuple3(p), _finite_tuple3(q)), controller_ok=self._controller_ok, saturated=self._saturated,
+            transitions=tuple(transitions), actions=tuple(actions), battery_pct=self.battery_pct)
+
+    def _frozen_for(self, now: float) -> float | None:
+        """How long own telemetry has repeated bit-identical values while the drone was commanded to
+        move (None: not judged). Frozen telemetry keeps arriving (fresh receive times); a still drone in
+        calm air may legitimately repeat its values, so it is judged only while moving."""
+        changed = self._own.changed_t
+        if self._frozen_at is not None and changed is not None and changed > self._frozen_at:
+            self._frozen_at = None  # values move again
+        if self._frozen_at is not None and changed is not None:
+            # Latched: out of FORMATION nothing is commanded any more, and a sensor that froze
+            # while moving must not look fine just because the drone now holds.
+            return now - changed
+        if self._moving_since is not None and changed is not None and self.sm.phase is Phase.FORMATION:
+            frozen = now - max(changed, self._moving_since)
+            if frozen > self.s.own_timeout_s:
+                self._frozen_at = now
+            return frozen
+        return None
+
+    def _control(self, now: float, p: np.ndarray, q: np.ndarray, fresh: Mapping[int, PeerSlot],
+                 lead: Slot[LeaderMsg] | None) -> tuple[np.ndarray, ControlStep, GuardOutcome]:
+        """The law's step and the guard: the setpoint sent, the step's record, what the guard did."""
+        neighbours = {i: sl.extrapolated(now) for i, sl in fresh.items()}
+        leader = lead.extrapolated(now) if (lead is not None and self.s.sees_leader) else None
+        cmd = self.controller.step((p, q), neighbours, leader, self.offsets)
+        self._controller_ok = cmd.valid and _finite3(cmd.velocity)
+        self._saturated = cmd.saturated
+        setpoint = cmd.velocity if self._controller_ok else np.zeros(3)
+        guarded = guard_setpoint(setpoint, p, self._proximity_states(now), self.s.guard)
+        self.guard_active_ticks += guarded.separation_active
+        self._steps += 1
+        step = ControlStep(self._steps, self._reset_pending,
+                           ControlInputs((_tuple3(p), _tuple3(q)), {i: _state(v) for i, v in neighbours.items()},
+                                         None if leader is None else _state(leader), self._offsets_rec),
+                           control_output(cmd))
+        self._reset_pending = False
+        return guarded.velocity, step, GuardOutcome(guarded.separation_active, guarded.fence_active, guarded.limited,
+                                                    guarded.closest_m)
+
+    def _heard_neighbours(self, now: float, fresh: Mapping[int, PeerSlot]) -> dict[int, HeardState]:
+        out = {}
+        for j in sorted(self.neighbours.watched):
+            sl = self.neighbours.slot(j)
+            if sl is not None:
+                m = sl.msg
+                out[j] = HeardState(m.seq, m.t, sl.recv_t, now - sl.recv_t, sl.transit_s, m.position, m.velocity,
+                                    j in fresh, m.flight_state, m.hops_to_leader)
+        return out
+
+    def _heard_leader(self, now: float, fresh: bool) -> HeardState | None:
+        sl = self.leader.slot()
+        if sl is None:
+            return None
+        m = sl.msg
+        return HeardState(m.seq, m.t, sl.recv_t, now - sl.recv_t, sl.transit_s, m.position, m.velocity, fresh,
+                          trajectory_t=m.trajectory_t)
 
     def _proximity_states(self, now: float) -> list[tuple[np.ndarray, np.ndarray]]:
         # Only airborne drones: one on the ground below the swarm is not a collision partner, and
@@ -324,12 +383,35 @@ class AgentCore:
         return actions
 
 
-def _tuple3(v: np.ndarray) -> tuple[float, float, float]:
+def _finite_tuple3(v: np.ndarray) -> Vec3:
     # The wire format rejects non-finite values: a drone without a position reports zeros, and
     # its phase/hops tell the swarm not to trust it.
     if not _finite3(v):
         return (0.0, 0.0, 0.0)
-    return (float(v[0]), float(v[1]), float(v[2]))
+    return _tuple3(v)
+
+
+def _tuple3(v: np.ndarray | Vec3) -> Vec3:
+    x, y, z = v.tolist() if isinstance(v, np.ndarray) else v
+    return (float(x), float(y), float(z))
+
+
+def _state(pq: tuple[np.ndarray, np.ndarray]) -> State:
+    return (_tuple3(pq[0]), _tuple3(pq[1]))
+
+
+def _floats(v: np.ndarray | list[float] | tuple[float, ...]) -> tuple[float, ...]:
+    return tuple(v.tolist() if isinstance(v, np.ndarray) else (float(x) for x in v))
+
+
+_DIAG_FIELDS = ("phi", "d_hat", "s", "u_sw", "u_eq")
+
+
+def control_output(cmd: DroneCommand) -> ControlOutput:
+    """The command as plain tuples (the law may reuse its arrays on the next step)."""
+    d = cmd.diagnostics
+    diag = LawDiagnostics(**{k: _floats(d[k]) for k in _DIAG_FIELDS if k in d})
+    return ControlOutput(_tuple3(cmd.velocity), bool(cmd.valid), bool(cmd.saturated), _floats(cmd.xi), diag)
 
 
 # Checks on 3-vectors in plain floats: np.all/np.array_equal cost ~5-10 µs a call in numpy's

@@ -109,3 +109,89 @@ def lock_reference(position_t: float | None, velocity_t: float | None, period_s:
 def loop_stalled(last_tick_t: float | None, now: float, stall_s: float) -> bool:
     """The watchdog's test: no tick for stall_s (a tick that never happened is not a stall yet)."""
     return last_tick_t is not None and now - last_tick_t > stall_s
+
+
+LATE_SAMPLE_POLL_S = 0.0005
+"""How often a tick waiting for its late own-state sample looks again (asyncio makes it ~1 ms)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Wait:
+    """Do not tick yet: poll telemetry again at `until` (the own-state sample is late)."""
+
+    until: float
+
+
+@dataclass(frozen=True, slots=True)
+class Run:
+    """Tick now; first move the deadlines towards `align_to` (a new sample arrival) if it is set."""
+
+    align_to: float | None
+    waited: bool
+    """This tick waited for a late sample first."""
+
+
+class TickPlanner:
+    """What the control loop does next, from the clock and its own-state sample stamps (pure).
+
+    Phase lock (`phase_lock`, with a telemetry rate a whole multiple of the tick rate): each new
+    sample arrival moves the deadlines towards it (TickScheduler.align). A tick whose newest own
+    position or velocity is from the previous period (older than half a period) waits up to
+    `late_sample_wait_s` for the next one instead of running on the stale sample; bounded, so the
+    sampling stays near-periodic and a dead stream costs a tick at most this much until the
+    stale-state failsafe acts.
+    """
+
+    def __init__(self, period_s: float, telemetry_rate_hz: float, phase_lock: bool = True,
+                 late_sample_wait_s: float = 0.004, poll_s: float = LATE_SAMPLE_POLL_S) -> None:
+        ratio = telemetry_rate_hz * period_s
+        self.period_s = period_s
+        self.lock = phase_lock and ratio >= 1.0 and abs(ratio - round(ratio)) < 1e-6
+        self.late_sample_wait_s = late_sample_wait_s
+        self.poll_s = poll_s
+        self.waits = 0
+        """Ticks that waited for a late own-state sample."""
+        self._wait_until: float | None = None
+        self._locked_t: float | None = None
+
+    def on_previous_sample(self, now: float, position_t: float | None, velocity_t: float | None) -> bool:
+        """The newest own position or velocity sample is from the previous period (or older)."""
+        return (position_t is not None and velocity_t is not None
+                and now - min(position_t, velocity_t) > 0.5 * self.period_s)
+
+    def plan(self, now: float, position_t: float | None, velocity_t: float | None) -> Wait | Run:
+        """Call at the tick's start and after every Wait (telemetry drained in between)."""
+        waited = self._wait_until is not None
+        if (self.lock and self.late_sample_wait_s > 0
+                and self.on_previous_sample(now, position_t, velocity_t)):
+            if self._wait_until is None:
+                self._wait_until = now + self.late_sample_wait_s
+                self.waits += 1
+            if now < self._wait_until:
+                return Wait(min(now + self.poll_s, self._wait_until))
+        self._wait_until = None
+        ref = lock_reference(position_t, velocity_t, self.period_s)
+        align = ref if self.lock and ref is not None and ref != self._locked_t else None
+        if align is not None:
+            self._locked_t = align
+        return Run(align, waited)
+
+
+@dataclass
+class OverrunReport:
+    """Overruns are counted always and reported at most every `every_s` (a loaded host must not flood
+    the journal)."""
+
+    every_s: float = 5.0
+    _seen: int = 0
+    _last_t: float = -1e9
+
+    def check(self, now: float, overruns: int, missed: int) -> tuple[bool, str | None]:
+        """(the tick just ended overran, the warning to log now or None)."""
+        if overruns == self._seen:
+            return False, None
+        self._seen = overruns
+        if now - self._last_t < self.every_s:
+            return True, None
+        self._last_t = now
+        return True, f"control tick overran ({overruns} overruns, {missed} deadlines missed so far)"

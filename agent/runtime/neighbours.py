@@ -114,6 +114,10 @@ class LeaderWatch:
         self._slot = Slot(msg, recv_t, transit_s)
         return True
 
+    def slot(self) -> LeaderSlot | None:
+        """The newest leader state heard, fresh or not."""
+        return self._slot
+
     def fresh(self, now: float) -> LeaderSlot | None:
         s = self._slot
         return s if s is not None and s.age(now) <= self.timeout_s else None

@@ -73,6 +73,25 @@ class LeaderMsg:
 
 
 @dataclass(frozen=True)
+class DiagMsg:
+    """A drone's controller diagnostics for the ground station (about 10 Hz, best effort)."""
+
+    drone_id: int
+    seq: int
+    t: float
+    """Sender wall clock."""
+    phase: int
+    jitter_ms: float
+    phi: tuple[float, ...]
+    d_hat: tuple[float, ...]
+    s: tuple[float, ...]
+    u_sw: tuple[float, ...]
+    command: tuple[float, float, float]
+    link_age_ms: tuple[tuple[int, float], ...] = ()
+    """(neighbour id, age of its state at the tick in ms) for every neighbour heard."""
+
+
+@dataclass(frozen=True)
 class CommandMsg:
     seq: int
     t: float

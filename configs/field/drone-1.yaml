@@ -22,7 +22,7 @@ zenoh:
   connect:
     - tls/10.42.0.1:7447
 rate_hz: 50
-telemetry_rate_hz: 50
+timing: {telemetry_rate_hz: 50}
 timeouts:
   neighbour_s: 0.5
   own_state_s: 0.3

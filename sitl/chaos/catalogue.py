@@ -20,7 +20,8 @@ from collections.abc import Callable
 import zenoh
 
 from agent.config import ZenohSpec
-from agent.io.messages import LeaderMsg, StateMsg, encode, leader_key, state_key
+from agent.io.keys import command_key, leader_key, state_key
+from agent.io.messages import LeaderMsg, StateMsg, encode
 from agent.io.zenoh_bus import zenoh_config
 from agent.runtime.types import Phase
 from sitl.chaos.runner import COM_OF_LOSS_T, HOLD_BEFORE_LAND_S, FaultPlan, Flight, Hook
@@ -95,7 +96,7 @@ def malformed_messages(fl: Flight, seed: int = 11) -> Callable[[int], list[tuple
     """Random bytes, truncations, bit flips (bad CRC), a wrong version, oversized lengths, NaN
     positions with a valid CRC: on every swarm key."""
     rng = random.Random(seed)
-    keys = [state_key(fl.swarm, i) for i in fl.scenario.ids] + [leader_key(fl.swarm), f"{fl.swarm}/command"]
+    keys = [state_key(fl.swarm, i) for i in fl.scenario.ids] + [leader_key(fl.swarm), command_key(fl.swarm)]
     good = encode(StateMsg(1, 5, time.time(), (0, 0, -10.0), (0, 0, 0), Phase.FORMATION, 1, True, False))
 
     def nan_state() -> bytes:

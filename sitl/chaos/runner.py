@@ -33,7 +33,8 @@ from typing import Any
 import numpy as np
 
 from agent.config import SafetySpec
-from agent.io.messages import StateMsg, command_key, leader_key
+from agent.io.keys import SwarmKeys, command_key, leader_key
+from agent.io.messages import StateMsg
 from agent.io.zenoh_bus import ZenohBus
 from agent.leader import LeaderCore
 from agent.runtime.loop import TickScheduler
@@ -257,7 +258,7 @@ class ChaosFlight:
                 core.on_state(m)
                 heard[m.drone_id] = t_rx
 
-            bus.subscribe(f"{fl.swarm}/drone/*/state", on_state, accept=lambda m: isinstance(m, StateMsg))
+            bus.subscribe(SwarmKeys(fl.swarm).all_states, on_state, accept=lambda m: isinstance(m, StateMsg))
 
             def all_down(now: float) -> bool:
                 # A drone whose agent is dead reports nothing: judge only the ones still talking.

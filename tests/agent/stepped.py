@@ -14,7 +14,9 @@ import numpy as np
 
 from agent.control.law import CommandLimits
 from agent.control.trajectory import LeaderTrajectory
-from agent.runtime.core import AgentCore, CoreSettings, TickOutput
+from agent.records.publish import state_message
+from agent.records.tick import TickInputs, TickRecord
+from agent.runtime.core import AgentCore, CoreSettings
 from agent.runtime.state_machine import ActionKind, VehicleStatus
 from agent.runtime.types import CommandKind, CommandMsg, LeaderMsg, Phase, StateMsg
 from agent.scenario import Scenario
@@ -92,8 +94,10 @@ Filter = Callable[[int, StateMsg], bool]
 
 class SteppedSwarm:
     def __init__(self, scn: Scenario, traj: LeaderTrajectory | None = None, wind: np.ndarray | None = None,
-                 **settings: object) -> None:
+                 wall: Callable[[float], float] | None = None, **settings: object) -> None:
+        """`wall(now)`: the wall clock the drones stamp with at monotonic `now` (default: the same)."""
         self.scn = scn
+        self.wall = wall or (lambda now: now)
         self.dt = scn.dt
         self.now = 100.0  # monotonic clocks do not start at 0
         self.traj = traj or LeaderTrajectory(kind="hover", altitude_m=scn.leader.trajectory.altitude_m)
@@ -108,7 +112,9 @@ class SteppedSwarm:
         self.t0: float | None = None
         self._inbox: list[StateMsg] = []
         self._seq = 0
-        self.outputs: dict[int, TickOutput] = {}
+        self.outputs: dict[int, TickRecord] = {}
+        self.battery: dict[int, float | None] = {i: None for i in self.cores}
+        """Each drone's battery report (None: none), handed to its tick."""
 
     # -- swarm-level controls ---------------------------------------------------------------
     def command(self, kind: CommandKind, offsets: dict[int, tuple[float, float, float]] | None = None) -> None:
@@ -150,17 +156,22 @@ class SteppedSwarm:
                 p = np.full(3, np.nan) if i in self.nan_position else v.p.copy()
                 c.on_position(p, self.now)
                 c.on_velocity(v.q.copy(), self.now)
-            c.on_vehicle(VehicleStatus(connected=True, healthy=True, armed=v.armed, in_air=v.in_air))
-            out = c.tick(self.now)
+            out = c.tick(self.inputs(i))
             self.outputs[i] = out
             if out.setpoint is not None:
-                v.setpoint = out.setpoint.copy()
+                v.setpoint = np.array(out.setpoint)
             for a in out.actions:
                 c.action_done(self.now, a.kind, v.act(a.kind, a.altitude_m), "rejected by test vehicle")
-            self._inbox.append(out.state)
+            self._inbox.append(state_message(out))
         for v in self.vehicles.values():
             v.step(self.dt, self.wind)
         self.now += self.dt
+
+    def inputs(self, drone_id: int) -> TickInputs:
+        """What drone_id's tick gets now: the clock, its vehicle's status, its battery."""
+        v = self.vehicles[drone_id]
+        status = VehicleStatus(connected=True, healthy=True, armed=v.armed, in_air=v.in_air)
+        return TickInputs(self.now, self.wall(self.now), status, battery_pct=self.battery[drone_id])
 
     def run(self, seconds: float, until: Callable[[SteppedSwarm], bool] | None = None) -> bool:
         for _ in range(round(seconds / self.dt)):

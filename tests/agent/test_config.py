@@ -98,3 +98,22 @@ def test_default_takeoff_altitude_is_the_drones_starting_slot():
         {"id": 1, "offset_m": [0, 0, 0], "start_m": [0, 0, 12.0], "sees_leader": True},
         {"id": 2, "offset_m": [0, 2, 0], "neighbours": [1]}]}, "drone_id": 1}
     assert "takeoff_altitude_m" in errors_of(deep)
+
+
+def test_timing_knobs_live_in_their_section_and_old_keys_say_where():
+    plan = parse_config({**INLINE, "timing": {"phase_lock_lead_s": 0.001, "wake_margin_s": 0.0}})
+    assert plan.config.timing.phase_lock_lead_s == 0.001 and plan.config.timing.wake_margin_s == 0.0
+    errs = errors_of({**INLINE, "phase_lock_lead_s": 0.001, "telemetry_rate_hz": 50})
+    assert "phase_lock_lead_s is now timing.phase_lock_lead_s" in " ".join(errs.values())
+    assert "telemetry_rate_hz is now timing.telemetry_rate_hz" in " ".join(errs.values())
+
+
+def test_flight_log_goes_where_the_config_or_systemd_says_and_nowhere_else(tmp_path):
+    log = parse_config(INLINE).config.flight_log
+    assert log.root({}) is None                                          # no dir, not under systemd: no log
+    assert log.root({"STATE_DIRECTORY": "/var/lib/ddsmc"}) == Path("/var/lib/ddsmc")
+    assert log.root({"DDSMC_LOG_DIR": "/tmp/x"}) is None                  # no side channel
+    spec = parse_config({**INLINE, "flight_log": {"dir": str(tmp_path)}}).config.flight_log
+    assert spec.root({"STATE_DIRECTORY": "/var/lib/ddsmc"}) == tmp_path  # the config wins
+    off = parse_config({**INLINE, "flight_log": {"dir": str(tmp_path), "enabled": False}}).config.flight_log
+    assert off.root({}) is None

@@ -209,3 +209,55 @@ def test_leaving_the_altitude_band_restarts_the_settle_clock():
     assert sm.phase is Phase.TAKEOFF
     sm.step(3.5 + HOVER_SETTLE_TIMEOUT_S, VehicleStatus(True, True, True, True, 10.2, -0.4), None, OK)
     assert sm.phase is Phase.HOVER
+
+
+# -- the tick planner ------------------------------------------------------------------------
+def test_planner_runs_at_once_on_a_fresh_sample_and_aligns_only_to_new_arrivals():
+    from agent.runtime.loop import Run, TickPlanner
+
+    p = TickPlanner(0.02, 50.0)
+    first = p.plan(10.0005, 10.0, 10.0)
+    assert isinstance(first, Run) and first.align_to == 10.0 and not first.waited
+    again = p.plan(10.0010, 10.0, 10.0)          # the same sample: nothing new to lock to
+    assert isinstance(again, Run) and again.align_to is None
+    nxt = p.plan(10.0205, 10.02, 10.021)          # the later of the two streams is the reference
+    assert isinstance(nxt, Run) and nxt.align_to == 10.021
+    assert p.waits == 0
+
+
+def test_planner_waits_for_a_late_sample_but_never_longer_than_its_bound():
+    from agent.runtime.loop import Run, TickPlanner, Wait
+
+    p = TickPlanner(0.02, 50.0, late_sample_wait_s=0.004, poll_s=0.0005)
+    now, pos_t = 10.0, 9.985                       # the newest sample is 15 ms old: the previous period's
+    w = p.plan(now, pos_t, pos_t)
+    assert isinstance(w, Wait) and w.until == pytest.approx(10.0005)
+    # The sample arrives 1.2 ms later: the tick runs on it, after a wait, locked to it.
+    r = p.plan(10.0012, 10.0011, 10.0011)
+    assert isinstance(r, Run) and r.waited and r.align_to == 10.0011 and p.waits == 1
+    # A dead stream: the wait ends at its bound, and the next tick starts a new (counted) wait.
+    t = 10.02
+    while isinstance(plan := p.plan(t, 10.0011, 10.0011), Wait):
+        assert plan.until <= 10.02 + 0.004 + 1e-12
+        t = plan.until
+    assert t == pytest.approx(10.024) and plan.waited and p.waits == 2
+
+
+def test_planner_without_phase_lock_never_waits_or_aligns():
+    from agent.runtime.loop import Run, TickPlanner
+
+    for p in (TickPlanner(0.02, 50.0, phase_lock=False), TickPlanner(0.02, 30.0)):  # off, or 30 Hz vs 50 Hz
+        r = p.plan(10.0, 9.9, 9.9)
+        assert isinstance(r, Run) and r.align_to is None and p.waits == 0
+
+
+def test_overruns_are_reported_at_most_every_five_seconds_and_gate_the_watchdog():
+    from agent.runtime.loop import OverrunReport
+
+    o = OverrunReport()
+    assert o.check(0.0, 0, 0) == (False, None)
+    overran, msg = o.check(1.0, 1, 0)
+    assert overran and msg is not None and "1 overruns" in msg
+    assert o.check(2.0, 2, 1) == (True, None)   # counted, not logged again within 5 s
+    assert o.check(3.0, 2, 1) == (False, None)  # no new overrun: the watchdog may be pinged
+    assert o.check(6.5, 3, 1)[1] is not None

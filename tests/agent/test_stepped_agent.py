@@ -74,7 +74,7 @@ def test_stale_neighbour_is_dropped_but_a_remaining_path_keeps_formation(scn):
     s.filters.append(lambda rx, m: not (rx == 5 and m.drone_id == 3))
     s.run(1.0)
     assert s.phases()[5] is Phase.FORMATION
-    assert s.outputs[5].command is not None
+    assert s.outputs[5].control is not None
     assert s.cores[5].controller.snapshot()["sources"] == ["2"]
 
 
@@ -88,9 +88,9 @@ def test_losing_every_path_to_the_leader_holds_and_recovers(scn):
     assert ph[1] is Phase.FORMATION
     assert all(ph[i] is Phase.FAILSAFE_HOLD for i in (2, 3, 4, 5)), ph
     assert s.vehicles[2].mode == "hold"
-    assert s.outputs[2].state.hops_to_leader == NO_PATH
-    assert "no path to the leader" in s.outputs[2].assessment.reason
-    assert "[1]" in s.outputs[2].assessment.reason
+    assert s.outputs[2].hops_to_leader == NO_PATH
+    assert "no path to the leader" in s.outputs[2].failsafe.reason
+    assert "[1]" in s.outputs[2].failsafe.reason
     s.filters.clear()
     assert s.run(3.0, lambda sw: all(p is Phase.FORMATION for p in sw.phases().values())), s.phases()
 
@@ -102,7 +102,7 @@ def test_leader_loss_holds_the_whole_swarm_through_hop_counts(scn):
     s.leader_on = False
     s.run(1.5)
     assert set(s.phases().values()) == {Phase.FAILSAFE_HOLD}, s.phases()
-    assert "leader stale" in s.outputs[1].assessment.reason
+    assert "leader stale" in s.outputs[1].failsafe.reason
 
 
 def test_cycle_does_not_keep_vouching_after_the_leader_is_lost():
@@ -126,7 +126,7 @@ def test_stale_own_state_holds(scn):
     s.own_state_on[4] = False
     s.run(0.5)
     assert s.phases()[4] is Phase.FAILSAFE_HOLD
-    assert "own state stale" in s.outputs[4].assessment.reason
+    assert "own state stale" in s.outputs[4].failsafe.reason
     assert s.outputs[4].setpoint is None
     s.own_state_on[4] = True
     assert s.run(2.0, lambda sw: sw.phases()[4] is Phase.FORMATION)
@@ -141,7 +141,7 @@ def test_nan_own_position_holds_and_never_reaches_the_setpoint(scn):
         sp = s.outputs[3].setpoint
         assert sp is None or np.all(np.isfinite(sp))
     assert s.phases()[3] is Phase.FAILSAFE_HOLD
-    assert "not finite" in s.outputs[3].assessment.reason
+    assert "not finite" in s.outputs[3].failsafe.reason
 
 
 def test_hold_that_does_not_recover_escalates_to_land(scn):
@@ -216,8 +216,8 @@ def test_shutdown_in_the_air_holds_or_lands(scn):
     assert s.cores[1].sm.phase is Phase.HOLD
     acts = s.cores[2].shutdown(s.now, "land")
     assert [a.kind for a in acts] == [ActionKind.LAND]
-    assert s.cores[3].tick(s.now).setpoint is not None
-    assert s.cores[1].tick(s.now).setpoint is None
+    assert s.cores[3].tick(s.inputs(3)).setpoint is not None
+    assert s.cores[1].tick(s.inputs(1)).setpoint is None
 
 
 def test_unexpected_disarm_in_flight_is_reported(scn):

@@ -10,7 +10,8 @@ import time
 import pytest
 
 from agent.config import ZenohSpec
-from agent.io.messages import Phase, StateMsg, state_key
+from agent.io.keys import state_key
+from agent.io.messages import Phase, StateMsg
 from agent.io.zenoh_bus import ZenohBus
 
 pytestmark = pytest.mark.timeout(30)
@@ -99,7 +100,8 @@ async def test_sessions_on_other_ports_do_not_cross_talk():
 
 
 async def test_polled_bus_delivers_only_on_drain_and_queues_every_command():
-    from agent.io.messages import CommandKind, CommandMsg, command_key
+    from agent.io.keys import command_key
+    from agent.io.messages import CommandKind, CommandMsg
 
     loop = asyncio.get_running_loop()
     p = free_port()

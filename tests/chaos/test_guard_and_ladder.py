@@ -139,10 +139,10 @@ def test_low_battery_lands():
     scn = load_scenario(PAPER)
     s = SteppedSwarm(scn, land_battery_pct=15.0)
     s.fly_to_formation()
-    s.cores[4].on_battery(40.0)
+    s.battery[4] = 40.0
     s.run(0.5)
     assert s.phases()[4] is Phase.FORMATION
-    s.cores[4].on_battery(12.0)
+    s.battery[4] = 12.0
     s.run(0.2)
     assert s.phases()[4] is Phase.LANDING and "battery 12 %" in s.cores[4].level_reason
 

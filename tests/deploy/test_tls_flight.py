@@ -35,6 +35,8 @@ pytest.importorskip("cryptography")
 zenoh = pytest.importorskip("zenoh")
 
 from agent.io import zenoh_security as zs  # noqa: E402 - after the importorskip guards
+from agent.io.keys import command_key, leader_key, state_key  # noqa: E402
+from agent.io.log_format import read_records, segments  # noqa: E402
 from agent.io.messages import (  # noqa: E402
     CommandKind,
     CommandMsg,
@@ -42,12 +44,10 @@ from agent.io.messages import (  # noqa: E402
     MessageError,
     Phase,
     StateMsg,
-    command_key,
     decode,
     encode,
-    leader_key,
-    state_key,
 )
+from agent.records.tick import TickRecord  # noqa: E402
 from sitl.demo import run_demo  # noqa: E402
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
@@ -180,13 +180,9 @@ def _command_lines(log_text: str) -> list[tuple[float, str]]:
     return out
 
 
-def _replay_records(flight_dir: Path, drone: int) -> list[dict[str, Any]]:
-    recs = []
-    for seg in sorted((flight_dir / f"drone-{drone}").glob("replay-*.jsonl")):
-        for line in seg.read_text().splitlines():
-            with contextlib.suppress(json.JSONDecodeError):  # a torn last line is not evidence
-                recs.append(json.loads(line))
-    return recs
+def _ticks(flight_dir: Path, drone: int) -> list[TickRecord]:
+    return [r for seg in segments(flight_dir / f"drone-{drone}") for r in read_records(seg)
+            if isinstance(r, TickRecord)]
 
 
 def _near(p: Any, q: tuple[float, float, float], tol_m: float = 50.0) -> bool:
@@ -248,16 +244,17 @@ def test_swarm_flies_over_tls_acl_and_intruders_cannot_steer_it(tmp_path):
     # saw of the leader, is in their flight logs, tick by tick.
     (flight,) = sorted((tmp_path / "flights").iterdir())
     for i in (1, 2, 3):
-        recs = _replay_records(flight, i)
-        steps = [r for r in recs if r["k"] == "step"]
-        ticks = [r for r in recs if r["k"] == "tick"]
+        ticks = _ticks(flight, i)
+        steps = [r.control for r in ticks if r.control is not None]
         assert len(steps) > 0.5 * FORMATION_S * 50 and ticks
         if i in (2, 3):  # drone 1 is their neighbour in the paper's V
             # Steps carry fresh neighbours only: a loaded tick may miss drone 1, most must not.
-            seen = [r["nb"]["1"] for r in steps if "1" in r["nb"]]
+            seen = [s.inputs.neighbours[1][0] for s in steps if 1 in s.inputs.neighbours]
             assert len(seen) > 0.8 * len(steps), (i, len(seen), len(steps))
             assert not any(_near(p, FORGED_DRONE1) for p in seen)
-        leaders = [r["leader"] for r in ticks if r.get("leader")]
-        assert leaders and all(ld["seq"] < FORGED_SEQ for ld in leaders)
-        assert not any(_near(ld["p"], FORGED_LEADER) for ld in leaders)
+            heard = [r.neighbours[1] for r in ticks if 1 in r.neighbours]
+            assert heard and all(h.seq < FORGED_SEQ for h in heard)
+        leaders = [r.leader for r in ticks if r.leader is not None]
+        assert leaders and all(ld.seq < FORGED_SEQ for ld in leaders)
+        assert not any(_near(ld.position, FORGED_LEADER) for ld in leaders)
     assert wall_s < 90, wall_s  # the budget is ~60 s; 90 leaves room for a loaded machine

@@ -27,8 +27,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from agent.config import ConfigError, parse_config
 from agent.io.chaos_bus import ChaosError, ChaosSpec
-from agent.io.flight_log import DiagError, decode_diag, read_records
-from agent.io.messages import MessageError, decode, encode
+from agent.io.log_format import LogFormatError, read_records
+from agent.io.messages import DiagError, MessageError, decode, decode_diag, encode
 from agent.runtime.types import Phase, StateMsg
 from agent.scenario import ScenarioError, parse_scenario
 from sitl.geo import DEFAULT_SWARM_ORIGIN, SwarmFrame
@@ -209,7 +209,11 @@ def test_replay_log_reader_stops_cleanly_on_torn_or_garbled_lines(tmp_path_facto
     p = tmp_path_factory.mktemp("log") / "seg.jsonl"
     text = "".join(line.replace("\n", " ") + "\n" for line in lines)
     p.write_text(text[:-1] if torn and text else text)
-    out = list(read_records(p))
+    try:
+        out = list(read_records(p))
+    except LogFormatError as exc:  # a line that parses but is no record: named, never another error
+        assert str(exc).startswith(str(p))
+        return
     assert len(out) <= len(lines)
 
 

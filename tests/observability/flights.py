@@ -1,5 +1,5 @@
 """Flights for the observability tests: the stepped agent harness (real AgentCores, simulated
-vehicles) with every controller wrapped in a RecordingController, logging into FLIGHT_DIR."""
+vehicles), every drone's tick records into its FlightLog in FLIGHT_DIR, as the agent does."""
 
 from __future__ import annotations
 
@@ -7,46 +7,52 @@ import time
 from pathlib import Path
 
 from agent.control.trajectory import LeaderTrajectory
-from agent.io.flight_log import FlightLogger, RecordingController
+from agent.io.flight_log import FlightLog
+from agent.runtime.core import AgentCore
 from agent.runtime.types import CommandKind
-from agent.scenario import load_scenario
+from agent.scenario import Scenario, load_scenario
 from tests.agent.stepped import SteppedSwarm
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = ROOT / "configs/experiments/paper-gust-7.yaml"
 WALL0 = 1_800_000_000.0
 """Fake wall clock at the harness's monotonic 100 s (the harness has no wall clock)."""
+CIRCLE = LeaderTrajectory(kind="circle", altitude_m=10, speed_mps=1.0, radius_m=20)
+
+
+def wall_of(now: float) -> float:
+    return WALL0 + (now - 100.0)
+
+
+def open_log(flight_dir: Path, core: AgentCore, flight_id: str, **kw: object) -> FlightLog:
+    """A drone's FlightLog as the agent opens it (its controller and state in the first header)."""
+    return FlightLog(flight_dir, core.s.drone_id, flight_id, core.controller_info(), core.controller_snapshot(),
+                     neighbours=core.s.neighbours, **kw)  # type: ignore[arg-type]
 
 
 class LoggedSwarm:
     def __init__(self, flight_dir: Path, flight_id: str = "test-flight", rrd: bool | None = None,
-                 traj: LeaderTrajectory | None = None, pace_s: float = 0.0, **logger_kw: object) -> None:
+                 traj: LeaderTrajectory | None = None, pace_s: float = 0.0, scn: Scenario | None = None,
+                 **logger_kw: object) -> None:
         """pace_s: wall time to sleep per step (the harness runs far faster than real time; tests of
         writer-side behaviour such as rotation need the writer to keep up as it does at 50 Hz)."""
         self.pace_s = pace_s
         self.truth: list[tuple[float, float]] = []
         """(formation time, true formation error) after every step once the trajectory started."""
-        scn = load_scenario(PAPER)
-        self.swarm = SteppedSwarm(scn, traj=traj or LeaderTrajectory(kind="circle", altitude_m=10, speed_mps=1.0,
-                                                                      radius_m=20))
-        self.loggers: dict[int, FlightLogger] = {}
-        for i, core in self.swarm.cores.items():
-            lg = FlightLogger(flight_dir, i, flight_id, rrd=rrd, neighbours=tuple(core.s.neighbours),
-                              clock=lambda: self.swarm.now, wall=lambda: self.wall(), **logger_kw)  # type: ignore[arg-type]
-            core.controller = RecordingController(core.controller, lg)
-            self.loggers[i] = lg
-
-    def wall(self, now: float | None = None) -> float:
-        return WALL0 + ((self.swarm.now if now is None else now) - 100.0)
+        self.swarm = SteppedSwarm(scn or load_scenario(PAPER), traj=traj or CIRCLE, wall=wall_of)
+        self.loggers = {i: open_log(flight_dir, core, flight_id, rrd=rrd, clock=lambda: self.swarm.now,
+                                    wall=lambda: wall_of(self.swarm.now), **logger_kw)
+                        for i, core in self.swarm.cores.items()}
 
     def step(self) -> None:
         s = self.swarm
-        now, wall = s.now, self.wall()
-        for core in s.cores.values():
-            core.controller.set_time(now, wall)  # type: ignore[attr-defined]
+        now = s.now
+        for i, lg in self.loggers.items():
+            if lg.wants_snapshot():  # between two ticks, as the agent's loop hands it over
+                lg.snapshot(now, wall_of(now), s.cores[i].controller_snapshot())
         s.step()
-        for i, core in s.cores.items():
-            self.loggers[i].log_tick(now, s.outputs[i], core, wall)
+        for i, lg in self.loggers.items():
+            lg.put(s.outputs[i])
         if s.t0 is not None:
             self.truth.append((now - s.t0, s.error()))  # vehicles as they were during tick `now`
         if self.pace_s:
@@ -69,3 +75,10 @@ class LoggedSwarm:
     def close(self) -> None:
         for lg in self.loggers.values():
             lg.close()
+
+
+def in_formation(scn: Scenario | None = None) -> SteppedSwarm:
+    """A stepped swarm already flying in formation (nothing logged on the way there)."""
+    s = SteppedSwarm(scn or load_scenario(PAPER), traj=CIRCLE, wall=wall_of)
+    s.fly_to_formation()
+    return s

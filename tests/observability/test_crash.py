@@ -12,9 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agent.io.flight_log import read_records, segments
+from agent.io.log_format import read_records, segments
 from agent.observability.replay import load_drone, verify_drone
 from agent.observability.rrd import read_rrd, series
+from agent.records.tick import TickRecord
 
 ROOT = Path(__file__).resolve().parents[2]
 RATE_HZ = 50
@@ -38,10 +39,12 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path):
     assert p.returncode == -signal.SIGKILL
 
     d = tmp_path / "drone-2"
-    steps = [r for s in segments(d) for r in read_records(s) if r["k"] == "step"]
+    steps = [r.control for s in segments(d) for r in read_records(s) if isinstance(r, TickRecord) and r.control]
+    walls = [r.wall for s in segments(d) for r in read_records(s) if isinstance(r, TickRecord) and r.control]
     # Up to the last second: at least every tick older than 1 s before the kill is on disk.
     assert len(steps) >= last - RATE_HZ, (len(steps), last)
-    assert [r["n"] for r in steps] == list(range(1, len(steps) + 1))  # no hole, torn line skipped
+    n0 = steps[0].n
+    assert [s.n for s in steps] == list(range(n0, n0 + len(steps)))  # no hole, torn line skipped
     r = verify_drone(load_drone(d))
     assert r.ok and r.verified == len(steps) and r.max_abs_diff == 0.0
 
@@ -49,8 +52,8 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path):
     ent = read_rrd(d / "flight-00000.rrd")
     t, cmd = series(ent, "/series/command/2")
     assert len(t) >= last - 2 * RATE_HZ, (len(t), last)
-    w = np.array([s["w"] for s in steps])
+    w = np.array(walls)
     k = len(t) // 2
     j = int(np.argmin(np.abs(w - t[k])))  # the timeline keeps ns: match the step by nearest time
     assert abs(w[j] - t[k]) < 1e-6
-    assert np.array_equal(cmd[k], steps[j]["v"])
+    assert np.array_equal(cmd[k], steps[j].output.velocity)

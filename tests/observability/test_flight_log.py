@@ -14,28 +14,22 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from agent.control.drone import DroneController
-from agent.io.flight_log import (
-    DiagError,
-    DiagMsg,
-    FlightLogger,
-    RecordingController,
-    decode_diag,
-    decode_value,
-    encode_diag,
-    encode_value,
-    read_records,
-    segments,
-)
+from agent.io.log_format import GapRecord, SegmentHeader, decode_value, encode_value, read_records, segments
+from agent.io.messages import DiagError, DiagMsg, decode_diag, encode_diag
 from agent.observability.replay import load_drone, verify_drone, verify_flight
 from agent.observability.rrd import read_rrd, recording_ids, series
-from tests.observability.flights import LoggedSwarm
+from agent.records.tick import TickRecord
+from tests.observability.flights import LoggedSwarm, in_formation, open_log
 
 pytestmark = pytest.mark.timeout(60)
 
 
-def records(d: Path, kind: str) -> list[dict]:
-    return [r for s in segments(d) for r in read_records(s) if r["k"] == kind]
+def ticks(d: Path) -> list[TickRecord]:
+    return [r for s in segments(d) for r in read_records(s) if isinstance(r, TickRecord)]
+
+
+def steps(d: Path) -> list[TickRecord]:
+    return [r for r in ticks(d) if r.control is not None]
 
 
 def test_every_drone_logs_every_tick_and_step(flight):
@@ -43,26 +37,27 @@ def test_every_drone_logs_every_tick_and_step(flight):
     for i, lg in f.loggers.items():
         assert lg.dropped == 0 and lg.write_errors == 0
         dd = d / f"drone-{i}"
-        ticks, steps = records(dd, "tick"), records(dd, "step")
-        assert len(ticks) == round((f.swarm.now - 100.0) / f.swarm.dt)
-        assert len(steps) == sum(t["phase"] == "FORMATION" for t in ticks) > 250
+        tk = ticks(dd)
+        assert len(tk) == round((f.swarm.now - 100.0) / f.swarm.dt)
+        assert len(steps(dd)) == sum(t.phase.name == "FORMATION" for t in tk) > 250
         header = next(read_records(segments(dd)[0]))
-        assert header["flight_id"] == "test-flight" and header["drone_id"] == i
+        assert isinstance(header, SegmentHeader) and header.flight_id == "test-flight" and header.drone_id == i
         # The transitions the state machine made are in the log, in order.
-        tr = [(r["src"], r["dst"]) for r in records(dd, "transition")]
+        tr = [(x.source.name, x.target.name) for t in tk for x in t.transitions]
         assert ("HOVER", "FORMATION") in tr and tr[0][0] == "CONNECTING"
 
 
-def test_step_record_holds_inputs_outputs_and_internals(flight):
+def test_tick_record_holds_inputs_outputs_and_internals(flight):
     d, _f = flight
-    s = records(d / "drone-5", "step")[-1]
-    assert set(s["nb"]) == {"2", "3"}  # drone 5 listens to 2 and 3 in the paper graph
-    assert s["leader"] is None  # and does not see the leader
-    assert set(s["diag"]) >= {"phi", "d_hat", "s", "u_sw"} and all(len(v) == 6 for v in s["diag"].values())
-    t = records(d / "drone-5", "tick")[-1]
-    assert set(t["nb_age"]) == {"2", "3"} and all(0 <= a <= 0.05 for a in t["nb_age"].values())
+    s = steps(d / "drone-5")[-1]
+    assert s.control is not None
+    assert set(s.control.inputs.neighbours) == {2, 3}  # drone 5 listens to 2 and 3 in the paper graph
+    assert s.control.inputs.leader is None  # and does not see the leader
+    diag = s.control.output.diagnostics
+    assert all(v is not None and len(v) == 6 for v in (diag.phi, diag.d_hat, diag.s, diag.u_sw))
+    assert set(s.neighbours) == {2, 3} and all(0 <= h.age_s <= 0.05 and h.fresh for h in s.neighbours.values())
     # What the core sent is logged next to the controller's command (a safety guard may alter it).
-    assert t["phase"] == "FORMATION" and len(t["setpoint"]) == 3 and len(s["v"]) == 3
+    assert s.phase.name == "FORMATION" and s.setpoint is not None and len(s.control.output.velocity) == 3
 
 
 def test_rrd_read_back_entities_timeline_and_values(flight):
@@ -74,13 +69,13 @@ def test_rrd_read_back_entities_timeline_and_values(flight):
         for path in (f"/world/drones/{i}", f"/series/velocity/{i}", f"/series/phi/{i}", f"/series/d_hat/{i}",
                      f"/series/s/{i}", f"/series/u_sw/{i}", f"/series/command/{i}", "/log"):
             assert path in ent, path
-        ticks = records(d / f"drone-{i}", "tick")
+        tk = ticks(d / f"drone-{i}")
         t, v = series(ent, f"/series/velocity/{i}")
-        assert np.allclose(t, [r["w"] for r in ticks], atol=1e-6)  # "wall" timeline, ns resolution
-        assert np.array_equal(v, np.array([r["q"] for r in ticks]))  # float64 series: exact
-        steps = records(d / f"drone-{i}", "step")
+        assert np.allclose(t, [r.wall for r in tk], atol=1e-6)  # "wall" timeline, ns resolution
+        assert np.array_equal(v, np.array([r.report[1] for r in tk]))  # float64 series: exact
         _, phi = series(ent, f"/series/phi/{i}")
-        assert np.array_equal(phi, np.array([r["diag"]["phi"] for r in steps]))
+        assert np.array_equal(phi, np.array([r.control.output.diagnostics.phi for r in steps(d / f"drone-{i}")
+                                             if r.control is not None]))
         text = [x for row in ent["/log"]["TextLog:text"] for x in row]  # component columns are lists per row
         assert any(f"drone {i}: HOVER -> FORMATION" in x for x in text)
 
@@ -98,8 +93,8 @@ def _rewrite(path: Path, edit) -> None:
     out, done = [], False
     for line in lines:
         r = json.loads(line)
-        if not done and r["k"] == "step" and r["n"] == 200:
-            edit(r)
+        if not done and r["k"] == "tick" and r["control"] is not None and r["control"]["n"] == 200:
+            edit(r["control"])
             done = True
         out.append(json.dumps(r, separators=(",", ":")))
     assert done
@@ -109,24 +104,37 @@ def _rewrite(path: Path, edit) -> None:
 def test_verify_fails_when_a_logged_output_is_tampered(flight_copy):
     seg = segments(flight_copy / "drone-3")[0]
 
-    def edit(r):
-        r["v"][0] += 1e-9
+    def edit(c):
+        c["output"]["velocity"][0] += 1e-9
 
     _rewrite(seg, edit)
     r = verify_drone(load_drone(flight_copy / "drone-3"))
     assert not r.ok and r.mismatches == 1
     assert r.max_abs_diff == pytest.approx(1e-9, rel=1e-3)
-    assert r.first_mismatch is not None and "call 200" in r.first_mismatch and "velocity" in r.first_mismatch
+    assert r.first_mismatch is not None and "step 200" in r.first_mismatch and "velocity" in r.first_mismatch
     assert all(v.ok for i, v in verify_flight(flight_copy).items() if i != 3)
 
 
 def test_verify_fails_when_a_logged_input_is_tampered(flight_copy):
-    def edit(r):
-        r["own"][0] += 0.01  # a different position in: the recomputed command differs from the logged one
+    def edit(c):
+        c["inputs"]["own"][0][0] += 0.01  # a different position in: the recomputed command differs from the logged one
 
     _rewrite(segments(flight_copy / "drone-4")[0], edit)
     r = verify_drone(load_drone(flight_copy / "drone-4"))
     assert not r.ok and r.mismatches >= 1 and r.max_abs_diff > 1e-6
+
+
+def test_a_record_of_the_wrong_type_is_refused_by_field(flight_copy):
+    seg = segments(flight_copy / "drone-1")[0]
+
+    def edit(c):
+        c["output"]["valid"] = "yes"
+
+    _rewrite(seg, edit)
+    from agent.observability.replay import ReplayError
+
+    with pytest.raises(ReplayError, match=r"TickRecord\.control\.output\.valid: expected bool, got str"):
+        load_drone(flight_copy / "drone-1")
 
 
 def test_rotation_segments_each_replay_on_their_own(tmp_path):
@@ -137,17 +145,19 @@ def test_rotation_segments_each_replay_on_their_own(tmp_path):
     assert len(segs) >= 4
     for s in segs[1:]:
         h = next(read_records(s))
-        assert h["k"] == "header" and h["snapshot"] is not None and h["controller"]["drone_id"] == 2
-    # Takeoff and hover have ticks but no controller steps: rotation happened there too (log_tick
-    # hands over the snapshot), so a drone hovering for hours does not grow one segment forever.
-    first_step_t = next(r["t"] for s in segs for r in read_records(s) if r["k"] == "step")
-    assert any(next(read_records(s))["t"] < first_step_t for s in segs[1:])
+        assert isinstance(h, SegmentHeader) and h.snapshot and h.controller["drone_id"] == 2
+    # Takeoff and hover have ticks but no controller steps: rotation happened there too (the loop
+    # hands over the snapshot between any two ticks), so a drone hovering for hours does not grow
+    # one segment forever.
+    first_step_t = next(r.t for s in segs for r in read_records(s) if isinstance(r, TickRecord) and r.control)
+    assert any(next(read_records(s)).t < first_step_t for s in segs[1:])
     full = verify_drone(load_drone(tmp_path / "rot" / "drone-2"))
     assert full.ok and full.verified == full.steps
     # Rotation for disk space: the oldest segments gone, up to the first with steps in it (the
     # takeoff and hover before formation flight fill the first ones), and the rest still verifies
     # from its snapshot.
-    first = next(i for i, s in enumerate(segs) if any(r["k"] == "step" for r in read_records(s)))
+    first = next(i for i, s in enumerate(segs) if any(isinstance(r, TickRecord) and r.control
+                                                      for r in read_records(s)))
     assert first + 1 < len(segs)
     for s in segs[:first + 1]:
         s.unlink()
@@ -157,35 +167,41 @@ def test_rotation_segments_each_replay_on_their_own(tmp_path):
 
 
 def test_full_queue_drops_counts_and_marks_a_gap(tmp_path):
-    lg = FlightLogger(tmp_path, 1, "gap", rrd=False, queue_size=3)
-    ctrl = RecordingController(DroneController(1, "ddsmc", {}, 0.02), lg)
-    off = {1: np.zeros(3), 2: np.ones(3)}
-    for k in range(60):  # faster than the writer's 50 ms poll: the 3-slot queue overflows
-        ctrl.step((np.zeros(3) + k * 1e-3, np.zeros(3)), {2: (np.ones(3), np.zeros(3))}, None, off)
-    for k in range(3):  # then slowly enough to be written: these follow the gap
+    swarm = in_formation()
+    lg = open_log(tmp_path, swarm.cores[1], "gap", rrd=False, queue_size=3)
+    for _ in range(60):  # faster than the writer's 50 ms poll: the 3-slot queue overflows
+        swarm.step()
+        lg.put(swarm.outputs[1])
+    for _ in range(3):  # then slowly enough to be written: these follow the gap
         time.sleep(0.12)
-        ctrl.step((np.full(3, 0.5 + k), np.zeros(3)), {2: (np.ones(3), np.zeros(3))}, None, off)
+        swarm.step()
+        lg.put(swarm.outputs[1])
     lg.close()
     assert lg.dropped > 0
-    gaps = records(tmp_path / "drone-1", "gap")
-    assert gaps and sum(g["dropped"] for g in gaps) == lg.dropped
+    gaps = [r for s in segments(tmp_path / "drone-1") for r in read_records(s) if isinstance(r, GapRecord)]
+    assert gaps and sum(g.dropped for g in gaps) == lg.dropped
     r = verify_drone(load_drone(tmp_path / "drone-1"))
     assert r.mismatches == 0 and r.unverifiable > 0  # never a false mismatch across a gap
 
 
 def test_without_rerun_the_replay_log_still_works(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "rerun", None)  # `import rerun` now raises ImportError
-    lg = FlightLogger(tmp_path, 1, "norerun")
-    ctrl = RecordingController(DroneController(1, "baseline", {}, 0.02), lg)
-    off = {1: np.zeros(3), 2: np.ones(3)}
-    for k in range(20):
-        ctrl.step((np.full(3, 0.1 * k), np.zeros(3)), {2: (np.ones(3), np.zeros(3))}, None, off)
+    monkeypatch.delitem(sys.modules, "agent.observability.onboard_rrd", raising=False)
+    from agent.scenario import load_scenario
+    from tests.observability.flights import PAPER
+
+    swarm = in_formation(load_scenario(PAPER).with_controller("baseline"))
+    lg = open_log(tmp_path, swarm.cores[1], "norerun")
+    for _ in range(20):
+        swarm.step()
+        lg.put(swarm.outputs[1])
     lg.close()
     assert not list((tmp_path / "drone-1").glob("*.rrd"))
-    assert next(read_records(segments(tmp_path / "drone-1")[0]))["rrd"] is False
+    header = next(read_records(segments(tmp_path / "drone-1")[0]))
+    assert isinstance(header, SegmentHeader) and header.rrd is False and header.controller["kind"] == "baseline"
     assert verify_drone(load_drone(tmp_path / "drone-1")).ok
     with pytest.raises(ImportError):
-        FlightLogger(tmp_path / "x", 1, "norerun", rrd=True)
+        open_log(tmp_path / "x", swarm.cores[1], "norerun", rrd=True)
 
 
 @settings(max_examples=60, deadline=None)

@@ -13,7 +13,7 @@ import typer
 from typer.testing import CliRunner
 
 from agent.commands import observe
-from agent.io.flight_log import segments
+from agent.io.log_format import segments
 from agent.io.messages import encode
 from agent.observability.dashboard import Dashboard, DashboardOptions, run_dashboard
 from agent.observability.rrd import new_stream, read_rrd, recording_ids, series
@@ -24,8 +24,10 @@ pytestmark = pytest.mark.timeout(90)
 
 @pytest.fixture(scope="module")
 def cli() -> typer.Typer:
+    from sitl.commands import flight_report
+
     app = typer.Typer()
-    observe.register(app)
+    observe.register(app, report=flight_report)
 
     @app.command("other")
     def other() -> None:  # two commands: typer then dispatches by name, as in agent/cli.py
@@ -45,9 +47,9 @@ def test_replay_verify_cli_passes_then_fails_on_tamper(cli, flight_copy):
     assert "bit-exact" in out
     seg = segments(flight_copy / "drone-2")[0]
     lines = seg.read_text().splitlines()
-    k = next(n for n, ln in enumerate(lines) if '"k":"step"' in ln and '"n":150,' in ln)
+    k = next(n for n, ln in enumerate(lines) if '"k":"tick"' in ln and '"control":{"n":150,' in ln)
     r = json.loads(lines[k])
-    r["diag"]["phi"][0] += 0.5
+    r["control"]["output"]["diagnostics"]["phi"][0] += 0.5
     lines[k] = json.dumps(r)
     seg.write_text("\n".join(lines) + "\n")
     code, out = run(cli, "replay", str(flight_copy), "--verify")

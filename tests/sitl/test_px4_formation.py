@@ -32,11 +32,12 @@ import numpy as np
 import pytest
 from px4_runner import px4_available, px4_instances
 
-from agent.io.flight_log import read_records
+from agent.io.log_format import read_records
 from agent.leader import LeaderCore
-from agent.scenario import load_scenario
+from agent.records.tick import TickRecord
+from agent.runtime.types import Phase
 from sitl.geo import DEFAULT_SWARM_ORIGIN, SwarmFrame
-from sitl.scenario import with_duration
+from sitl.scenario import load_scenario, with_duration
 from sitl.stack import StackFlight
 from sitl.vehicles import ExternalVehicles
 
@@ -91,12 +92,12 @@ class ErrorRecorder:
 def estimate_consistency(flight_dir: Path, drone_id: int, window: int = 150) -> list[tuple[float, float]]:
     """(angle in degrees, length ratio) of position displacement against integrated velocity, per window."""
     ticks = [r for f in sorted((flight_dir / f"drone-{drone_id}").glob("replay-*.jsonl")) for r in read_records(f)
-             if r.get("k") == "tick" and r.get("phase") == "FORMATION"]
+             if isinstance(r, TickRecord) and r.phase is Phase.FORMATION]
     if len(ticks) <= window:
         return []
-    t = np.array([r["t"] for r in ticks])
-    p = np.array([r["p"] for r in ticks])[:, :2]
-    q = np.array([r["q"] for r in ticks])[:, :2]
+    t = np.array([r.t for r in ticks])
+    p = np.array([r.report[0] for r in ticks])[:, :2]
+    q = np.array([r.report[1] for r in ticks])[:, :2]
     ip = np.concatenate([[np.zeros(2)], np.cumsum(0.5 * (q[1:] + q[:-1]) * np.diff(t)[:, None], axis=0)])
     out = []
     for a in range(0, len(t) - window, window):
