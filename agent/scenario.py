@@ -1,12 +1,17 @@
 """Scenario files: one YAML document describes a swarm flight for the batch simulator, the SITL
 launcher, the leader and the demo. Validated with pydantic; unknown keys are rejected by name and
 every error names its field (e.g. `drones.2.neighbours: drone 7 is not in the swarm`).
+
+This module is the file's format and what the agent and the leader take from it (the graph, the
+offsets, the controller, the leader's trajectory, the limits). The plant, wind and sensor sections
+are validated here too, but what they mean to a simulator (PlantParams, WindParams) is sitl's:
+sitl/scenario.py's Scenario extends this one with it, so the agent never imports the simulator.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, TypeVar
 
 import numpy as np
 import yaml
@@ -14,8 +19,6 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from agent.control.graph import FormationChange, FormationGraph, FormationSchedule, GraphError
 from agent.control.trajectory import LeaderTrajectory
-from sitl.plant import PLANT_FIELDS, PlantParams
-from sitl.wind import Gust, WindParams
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 
@@ -29,6 +32,8 @@ class _Strict(BaseModel):
 
 
 class PlantOverride(_Strict):
+    """Fields of sitl/plant.py PlantParams to change (sitl/scenario.py checks the two agree)."""
+
     velocity_time_constant_s: float | None = Field(None, gt=0)
     velocity_integral_gain: float | None = Field(None, ge=0)
     max_acceleration_mps2: float | None = Field(None, gt=0)
@@ -40,12 +45,9 @@ class PlantOverride(_Strict):
     latency_s: float | None = Field(None, ge=0, le=1.0)
     max_jerk_mps3: float | None = Field(None, gt=0)
 
-    def apply(self, base: PlantParams) -> PlantParams:
-        changes = {k: v for k, v in self.model_dump().items() if v is not None}
-        return base.updated(**changes)
-
-
-assert set(PlantOverride.model_fields) == set(PLANT_FIELDS), "PlantOverride must mirror PlantParams"
+    def changes(self) -> dict[str, float]:
+        """The fields set, by name."""
+        return {k: v for k, v in self.model_dump().items() if v is not None}
 
 
 class TrajectorySpec(_Strict):
@@ -201,30 +203,6 @@ class Scenario(_Strict):
                 return d
         raise KeyError(f"drone {drone_id} is not in scenario {self.name!r}")
 
-    def plant_for(self, drone_id: int) -> PlantParams:
-        base = self.plant.apply(PlantParams())
-        d = self.drone(drone_id)
-        return d.plant.apply(base) if d.plant else base
-
-    def plant_change_params(self, change: PlantChange, drone_id: int) -> PlantParams:
-        """The plant a drone has after `change` (applied on top of its current scenario plant)."""
-        current = self.plant_for(drone_id)
-        for c in self.plant_changes:
-            if c.t_s > change.t_s:
-                break
-            if drone_id in c.drones:
-                current = c.plant.apply(current)
-            if c is change:
-                break
-        return current
-
-    def wind_params(self) -> WindParams:
-        w = self.wind
-        return WindParams(mean_mps=w.mean_mps, max_mps=w.max_mps, direction_deg=w.direction_deg,
-                          turbulence_mps=w.turbulence_mps, length_scale_m=w.length_scale_m,
-                          gusts=tuple(Gust(g.t_s, g.duration_s, g.peak_mps, g.direction_deg)
-                                      for g in w.all_gusts()))
-
     def formation(self) -> FormationSchedule:
         base = np.array([d.offset_m for d in self.drones], float)
         changes = []
@@ -263,16 +241,20 @@ def _format_errors(exc: ValidationError) -> str:
     return "\n".join(lines)
 
 
-def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
+S = TypeVar("S", bound=Scenario)
+
+
+def parse_as(cls: type[S], data: Any, source: str = "<scenario>") -> S:
+    """`data` validated as a `cls` (Scenario, or a subclass such as sitl/scenario.py's)."""
     if not isinstance(data, dict):
         raise ScenarioError(f"{source}: a scenario is a YAML mapping, got {type(data).__name__}")
     try:
-        return Scenario.model_validate(data)
+        return cls.model_validate(data)
     except ValidationError as exc:
         raise ScenarioError(f"{source}: invalid scenario\n{_format_errors(exc)}") from None
 
 
-def load_scenario(path: str | Path) -> Scenario:
+def load_as(cls: type[S], path: str | Path) -> S:
     p = Path(path)
     try:
         text = p.read_text()
@@ -282,7 +264,15 @@ def load_scenario(path: str | Path) -> Scenario:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ScenarioError(f"{p}: not valid YAML: {exc}") from None
-    return parse_scenario(data, str(p))
+    return parse_as(cls, data, str(p))
+
+
+def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
+    return parse_as(Scenario, data, source)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    return load_as(Scenario, path)
 
 
 def leader_trajectory(scenario: Scenario) -> LeaderTrajectory:

@@ -33,10 +33,13 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from agent.runtime.types import CommandKind  # noqa: E402
-from agent.scenario import load_scenario  # noqa: E402
 from sitl.demo import DEFAULT_SCENARIO  # noqa: E402
 from sitl.link.streams import STREAM_PHASE_MODES  # noqa: E402
-from sitl.scenario import resize_scenario, with_duration  # noqa: E402
+from sitl.scenario import (  # noqa: E402
+    load_scenario,
+    resize_scenario,
+    with_duration,
+)
 from sitl.stack import StackFlight  # noqa: E402
 from sitl.vehicles import StubVehicles  # noqa: E402
 

@@ -21,8 +21,8 @@ from agent.control.errors import SwarmErrors, swarm_errors
 from agent.control.factory import make_law
 from agent.control.graph import FormationGraph
 from agent.control.law import LawInputs
-from agent.scenario import load_scenario
 from sitl.batch import simulate
+from sitl.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -23,9 +23,8 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from agent.scenario import load_scenario
 from sitl.demo import DEFAULT_SCENARIO
-from sitl.scenario import resize_scenario, with_duration
+from sitl.scenario import load_scenario, resize_scenario, with_duration
 from sitl.stack import StackFlight
 
 MAX_MISSED_RATE = 0.01

@@ -36,11 +36,10 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from agent.scenario import load_scenario  # noqa: E402
 from sitl.demo import DEFAULT_SCENARIO, stack_metrics  # noqa: E402
 from sitl.launcher import Launcher  # noqa: E402
 from sitl.link.streams import STREAM_PHASE_MODES  # noqa: E402
-from sitl.scenario import with_duration  # noqa: E402
+from sitl.scenario import load_scenario, with_duration  # noqa: E402
 from sitl.stack import StackFlight  # noqa: E402
 from sitl.truth import TruthFrame  # noqa: E402
 from sitl.vehicles import StubVehicles  # noqa: E402

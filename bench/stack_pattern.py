@@ -43,10 +43,13 @@ sys.path.insert(0, str(ROOT))
 import sitl.batch as batch  # noqa: E402
 from agent.config import dump_config  # noqa: E402
 from agent.runtime.guard import GuardSettings, guard_setpoint  # noqa: E402
-from agent.scenario import load_scenario  # noqa: E402
 from sitl.demo import DEFAULT_SCENARIO, agent_guard  # noqa: E402
 from sitl.plant import PointMassPlant  # noqa: E402
-from sitl.scenario import resize_scenario, with_duration  # noqa: E402
+from sitl.scenario import (  # noqa: E402
+    load_scenario,
+    resize_scenario,
+    with_duration,
+)
 from sitl.stack import agent_config  # noqa: E402
 
 ROWS = ("fresh", "previous", "previous-p", "previous-q", "fresh-independent", "previous-independent",

@@ -23,7 +23,7 @@ from agent.control.estimator import EstimatorGains, PseudoJacobianEstimator
 from agent.control.factory import LawFactory, make_law
 from agent.control.law import BoolArray, CommandLimits, FloatArray, FormationLaw, LawInputs, LawOutput
 from agent.control.observer import ExtendedStateObserver, ObserverGains
-from agent.scenario import Scenario
+from sitl.scenario import Scenario
 
 INF = float("inf")
 
@@ -273,8 +273,8 @@ def main(argv: list[str]) -> int:
     import json
     import sys
 
-    from agent.scenario import load_scenario
     from sitl.report import fmt, markdown_table
+    from sitl.scenario import load_scenario
 
     args = list(argv)
     extra: dict[str, Any] = {}

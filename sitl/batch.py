@@ -19,9 +19,9 @@ from agent.control.errors import SwarmErrors
 from agent.control.factory import LawFactory, make_law
 from agent.control.law import CommandLimits, LawInputs
 from agent.runtime.guard import GuardSettings, guard_setpoint
-from agent.scenario import Scenario, leader_trajectory
 from sitl.metrics import flight_metrics, formation_error
 from sitl.plant import PointMassPlant
+from sitl.scenario import Scenario, leader_trajectory
 from sitl.wind import WindBatch, WindField
 
 FloatArray = NDArray[np.float64]

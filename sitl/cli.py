@@ -31,7 +31,7 @@ def scenario_specs(path: str) -> tuple[list[VehicleSpec], WindParams]:
     at altitude, but drones power up on the ground, so each home is (leader + start_m) with z = 0.
     """
     try:
-        from agent.scenario import load_scenario
+        from sitl.scenario import load_scenario
     except ImportError as e:  # the agent package is optional for the stub itself
         raise RuntimeError(f"--scenario needs agent.scenario ({e})") from e
     scenario = load_scenario(path)

@@ -128,8 +128,8 @@ def experiment_cmd(
     """Fly a scenario (all its seeds) in the batch simulator; write metrics.json and PNG plots."""
     from rich.console import Console
 
-    from agent.scenario import ScenarioError, load_scenario
     from sitl.experiment import run_paper_suite, run_scenario
+    from sitl.scenario import ScenarioError, load_scenario
 
     console = Console()
     if paper:

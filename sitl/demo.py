@@ -28,9 +28,8 @@ import numpy as np
 from agent.config import guard_settings, load_config
 from agent.leader import LeaderCore
 from agent.runtime.guard import GuardSettings
-from agent.scenario import Scenario, load_scenario
 from sitl.metrics import ERROR_TIMES_S, flight_metrics
-from sitl.scenario import resize_scenario, with_duration
+from sitl.scenario import Scenario, load_scenario, resize_scenario, with_duration
 from sitl.stack import ROOT, StackFlight, TickHook
 from sitl.truth import FormationTruth
 

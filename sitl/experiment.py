@@ -17,10 +17,10 @@ import numpy as np
 
 from agent.control.baseline import BASELINE_I_GAINS
 from agent.control.factory import LawFactory
-from agent.scenario import Scenario, load_scenario
 from sitl.ablation import REPORT_ABLATIONS
 from sitl.batch import BatchResult, simulate
 from sitl.report import PAPER_TABLE, error_row, fmt, markdown_table, plot_error, plot_estimates, plot_trajectories
+from sitl.scenario import Scenario, load_scenario
 
 
 def _write_metrics(path: Path, metrics: dict[str, Any]) -> None:

@@ -1,10 +1,66 @@
-"""Scenario transforms the full-stack tools share: a swarm of another size, a shorter flight."""
+"""The scenario as the simulators read it: the agent's file format (agent/scenario.py) plus what its
+plant and wind sections mean (PlantParams, WindParams), and the transforms the full-stack tools share.
+
+Every simulator (the batch simulator, the experiments, the tuner, the SITL stub's scenario mode, the
+full-stack harness) loads scenarios through this module; an agent-side Scenario has no plant.
+"""
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Any
+
 import numpy as np
 
-from agent.scenario import Scenario, parse_scenario
+from agent import scenario as fmt
+from agent.scenario import PlantChange, PlantOverride, ScenarioError, leader_trajectory
+from sitl.plant import PLANT_FIELDS, PlantParams
+from sitl.wind import Gust, WindParams
+
+__all__ = ["Scenario", "ScenarioError", "leader_trajectory", "load_scenario", "parse_scenario", "resize_scenario",
+           "with_duration"]
+
+assert set(PlantOverride.model_fields) == set(PLANT_FIELDS), "agent.scenario.PlantOverride must mirror PlantParams"
+
+
+def _apply(override: PlantOverride, base: PlantParams) -> PlantParams:
+    return base.updated(**override.changes())
+
+
+class Scenario(fmt.Scenario):
+    """A scenario file with its plant and wind as the simulators model them."""
+
+    def plant_for(self, drone_id: int) -> PlantParams:
+        base = _apply(self.plant, PlantParams())
+        d = self.drone(drone_id)
+        return _apply(d.plant, base) if d.plant else base
+
+    def plant_change_params(self, change: PlantChange, drone_id: int) -> PlantParams:
+        """The plant a drone has after `change` (applied on top of its current scenario plant)."""
+        current = self.plant_for(drone_id)
+        for c in self.plant_changes:
+            if c.t_s > change.t_s:
+                break
+            if drone_id in c.drones:
+                current = _apply(c.plant, current)
+            if c is change:
+                break
+        return current
+
+    def wind_params(self) -> WindParams:
+        w = self.wind
+        return WindParams(mean_mps=w.mean_mps, max_mps=w.max_mps, direction_deg=w.direction_deg,
+                          turbulence_mps=w.turbulence_mps, length_scale_m=w.length_scale_m,
+                          gusts=tuple(Gust(g.t_s, g.duration_s, g.peak_mps, g.direction_deg)
+                                      for g in w.all_gusts()))
+
+
+def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
+    return fmt.parse_as(Scenario, data, source)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    return fmt.load_as(Scenario, path)
 
 
 def resize_scenario(scn: Scenario, n: int) -> Scenario:

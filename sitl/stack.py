@@ -39,9 +39,9 @@ from agent.config import AgentConfig, FormationSpec, MavlinkSpec, OriginSpec, Ti
 from agent.io import zenoh_security as zs
 from agent.io.log_format import new_flight_id
 from agent.leader import LeaderCore, run_leader
-from agent.scenario import Scenario
 from sitl.geo import DEFAULT_SWARM_ORIGIN
 from sitl.ports import free_port_block
+from sitl.scenario import Scenario
 from sitl.truth import FormationTruth
 from sitl.vehicles import StubVehicles, Vehicles
 

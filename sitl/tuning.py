@@ -38,8 +38,8 @@ import numpy as np
 from agent.control.baseline import BASELINE_I_GAINS, BaselineGains
 from agent.control.ddsmc import DDSMCGains
 from agent.control.factory import LawFactory
-from agent.scenario import Scenario, load_scenario
 from sitl.batch import BatchResult, simulate
+from sitl.scenario import Scenario, load_scenario
 
 
 @dataclass(frozen=True)

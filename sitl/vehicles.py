@@ -10,9 +10,9 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Protocol
 
-from agent.scenario import Scenario
 from sitl.launcher import Launcher, VehicleSpec
 from sitl.ports import free_port_block
+from sitl.scenario import Scenario
 from sitl.truth import Observer
 from sitl.wind import Gust, WindParams
 

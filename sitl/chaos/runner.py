@@ -39,11 +39,10 @@ from agent.io.zenoh_bus import ZenohBus
 from agent.leader import LeaderCore
 from agent.runtime.loop import TickScheduler
 from agent.runtime.types import CommandKind, Phase
-from agent.scenario import Scenario, load_scenario
 from sitl.demo import DEFAULT_SCENARIO
 from sitl.launcher import Launcher
 from sitl.metrics import formation_error
-from sitl.scenario import resize_scenario
+from sitl.scenario import Scenario, load_scenario, resize_scenario
 from sitl.stack import StackFlight
 from sitl.truth import LatestTruth, TruthFrame
 from sitl.vehicle import FlightMode

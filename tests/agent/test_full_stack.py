@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agent.scenario import load_scenario
 from sitl.batch import simulate
 from sitl.demo import run_demo
+from sitl.scenario import load_scenario
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 

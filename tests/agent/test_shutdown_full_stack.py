@@ -11,7 +11,7 @@ import pytest
 
 from agent.leader import LeaderCore
 from agent.runtime.types import CommandKind
-from agent.scenario import parse_scenario
+from sitl.scenario import parse_scenario
 from sitl.stack import StackFlight
 from sitl.vehicles import StubVehicles
 

@@ -120,8 +120,8 @@ def test_every_report_row_builds_and_flies_a_step() -> None:
 def test_measure_counts_the_time_estimates_sit_at_their_bounds() -> None:
     """The "bounded" check that can fail: with Eq. 17 on the velocity row too (A10), Φ̂_q sinks to its
     floor and stays there; the flying law's Φ̂ is at a bound far less often."""
-    from agent.scenario import parse_scenario
     from sitl.ablation import measure
+    from sitl.scenario import parse_scenario
     from tests.sim.test_closed_loop import SMALL
 
     sc = parse_scenario(dict(SMALL, duration_s=8, seeds=[11]))

@@ -39,8 +39,8 @@ import pytest
 
 import sitl.batch
 from agent.control.law import CommandLimits, LawInputs, LawOutput
-from agent.scenario import Scenario, parse_scenario
 from sitl.batch import BatchResult, simulate
+from sitl.scenario import Scenario, parse_scenario
 
 _DRONES = [
     {"id": 1, "offset_m": [0.0, -2.0, 0.0], "start_m": [2.2, -4.4, 0.6], "sees_leader": True},

@@ -5,8 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agent.scenario import parse_scenario
 from sitl.batch import simulate
+from sitl.scenario import parse_scenario
 
 SMALL = {
     "name": "small", "duration_s": 20, "seeds": [11, 12],

@@ -3,8 +3,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from agent.scenario import ScenarioError, load_scenario, parse_scenario
-from sitl.scenario import resize_scenario
+from sitl.scenario import ScenarioError, load_scenario, parse_scenario, resize_scenario
 
 SUITE = Path(__file__).resolve().parents[2] / "configs" / "experiments"
 BASE = {

@@ -18,7 +18,7 @@ pytest.importorskip("agent.scenario")
 
 @pytest.mark.skipif(not SCENARIO.exists(), reason="scenario file not in this checkout")
 def test_scenario_homes_are_on_the_ground_below_the_start_positions() -> None:
-    from agent.scenario import load_scenario
+    from sitl.scenario import load_scenario
 
     sc = load_scenario(SCENARIO)
     specs, wind = scenario_specs(str(SCENARIO))

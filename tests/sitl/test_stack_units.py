@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from agent.leader import LeaderCore
-from agent.scenario import parse_scenario
 from sitl.metrics import formation_error
+from sitl.scenario import parse_scenario
 from sitl.stack import AgentProcess
 from sitl.truth import FormationTruth, Observers, TruthFrame
 from sitl.vehicles import ExternalVehicles
