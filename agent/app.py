@@ -24,12 +24,10 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import gc
 import logging
 import os
 import signal
 import sys
-import threading
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
@@ -46,12 +44,13 @@ from agent.io.keys import command_key, diag_key, leader_key, state_key
 from agent.io.log_format import new_flight_id
 from agent.io.mavsdk_link import MavsdkLink, relative_takeoff_altitude
 from agent.io.messages import CommandMsg, LeaderMsg, StateMsg
+from agent.io.realtime import LoopWatchdog, freeze_startup_objects, sleep_until
 from agent.io.zenoh_bus import NodeIdentity, ZenohBus
 from agent.io.zenoh_security import drone_cn
 from agent.records.publish import state_message
 from agent.records.tick import TickInputs, TickRecord
 from agent.runtime.core import AgentCore
-from agent.runtime.loop import OverrunReport, Run, TickPlanner, TickScheduler, loop_stalled, percentile
+from agent.runtime.loop import OverrunReport, Run, TickPlanner, TickScheduler, percentile
 from agent.runtime.neighbours import is_newer, transit_time
 from agent.runtime.state_machine import Action, ActionKind, VehicleStatus
 from agent.runtime.types import Phase
@@ -60,26 +59,6 @@ log = logging.getLogger("ddsmc.agent")
 
 STATS_WINDOW = 30_000
 """Latency samples kept for the exit summary (10 min of 50 Hz ticks)."""
-
-
-async def sleep_until(deadline: float, clock: Callable[[], float], margin_s: float) -> None:
-    """Return at `deadline` (on `clock`), not up to a millisecond after it.
-
-    asyncio's selector waits in whole milliseconds, rounded up (selectors.EpollSelector), so
-    `asyncio.sleep(x)` wakes 0-1 ms late even on an idle host. The wait is awaited in the loop
-    up to `margin_s` before the deadline (other tasks run meanwhile) and the rest slept in this
-    thread: nanosleep, GIL released, no CPU spent; the loop has nothing due in that stretch but
-    the tick (Zenoh and telemetry are polled by the tick; MAVSDK's threads run on). margin_s = 0:
-    asyncio alone."""
-    remaining = deadline - clock()
-    # Always yield once: a loop that overruns every tick must still let tasks and callbacks run.
-    await asyncio.sleep(remaining - margin_s if remaining > margin_s else 0)
-    remaining = deadline - clock()
-    if remaining > 0:
-        if margin_s > 0:
-            time.sleep(remaining)
-        else:
-            await asyncio.sleep(remaining)
 
 
 class Notifier(Protocol):
@@ -138,45 +117,6 @@ class AgentStats:
         s["zenoh_p99_ms"] = percentile(self.zenoh_oneway_s, 99) * 1e3
         s["watchdog_trips"] = self.watchdog_trips
         return s
-
-
-class LoopWatchdog(threading.Thread):
-    """Zeroes the streamed setpoint when the control loop has not ticked for stall_s."""
-
-    def __init__(self, stall_s: float, link: MavsdkLink, stats: AgentStats) -> None:
-        super().__init__(name="loop-watchdog", daemon=True)
-        self.stall_s = stall_s
-        self.link = link
-        self.stats = stats
-        self.last_tick: float | None = None
-        self._halt = threading.Event()
-        self._tripped = False
-
-    def run(self) -> None:
-        while not self._halt.wait(self.stall_s / 4):
-            if loop_stalled(self.last_tick, time.monotonic(), self.stall_s):
-                if not self._tripped and self.link.zero_velocity_from_thread():
-                    self.stats.watchdog_trips += 1
-                    log.error("control loop stalled > %.2f s: setpoint zeroed by the watchdog", self.stall_s)
-                self._tripped = True
-            else:
-                self._tripped = False
-
-    def stop(self) -> None:
-        self._halt.set()
-
-
-def freeze_startup_objects() -> None:
-    """Move everything alive now out of the cyclic collector's reach (call once start-up is done).
-
-    Modules, MAVSDK/Zenoh/Rerun objects and the config live for the whole process. Otherwise the
-    first full (gen 2) collection walks all of it, and in a swarm it comes due at the same flight
-    time in every agent (same allocation rate): measured as a simultaneous ~0.5 s stall of all 9
-    agents ~14 s into formation (docs/decisions/0021). Used by the agent, the leader and the
-    full-stack harness's process.
-    """
-    gc.collect()
-    gc.freeze()
 
 
 def _state_of(drone_id: int) -> Callable[[Any], bool]:

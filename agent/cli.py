@@ -5,7 +5,8 @@ imports the simulator, the simulator builds on the agent, and the simulation com
 sitl/commands.py.
 
   agent, leader                agent/commands/flight.py   (the flight agent, the virtual leader)
-  config, certs                agent/commands/deploy.py   (field deployment)
+  config check                 agent/commands/deploy.py   (the preflight checks of agent/preflight.py)
+  certs                        agent/commands/certs.py    (the swarm CA and node certificates)
   dashboard, replay            agent/commands/observe.py  (live Rerun dashboard, flight replay)
   sitl, demo, chaos,           sitl/commands.py           (the SITL stub, the full-stack demo, the fault
   experiment, identify                                     catalogue, the batch simulator, plant fits)
@@ -16,13 +17,14 @@ from __future__ import annotations
 import typer
 
 import sitl.commands
-from agent.commands import deploy, flight, observe
+from agent.commands import certs, deploy, flight, observe
 
 app = typer.Typer(no_args_is_help=True, add_completion=False,
                   help="ddsmc-swarm: quadrotor swarm formation flight with the DDSMC controller.")
 
 flight.register(app)
 deploy.register(app)
+certs.register(app)
 observe.register(app, report=sitl.commands.flight_report)
 sitl.commands.register(app)
 

@@ -267,7 +267,7 @@ def guard_settings(safety: SafetySpec, limits: CommandLimits) -> GuardSettings:
                          max_vertical_speed_mps=limits.max_vertical_speed_mps, geofence=fence, enabled=safety.guard)
 
 
-def _zenoh_errors(z: ZenohSpec) -> list[tuple[str, str]]:
+def zenoh_errors(z: ZenohSpec) -> list[tuple[str, str]]:
     errs = []
     for name in ("listen", "connect"):
         for k, ep in enumerate(getattr(z, name)):
@@ -313,7 +313,7 @@ def resolve(cfg: AgentConfig, base_dir: Path, source: str = "<config>") -> Swarm
     errs: list[tuple[str, str]] = []
     if not _SWARM_NAME.match(cfg.swarm):
         errs.append(("swarm", f"{cfg.swarm!r} is not a valid key prefix (letters, digits, _ - /)"))
-    errs += _mavlink_errors(cfg.mavlink.url) + _zenoh_errors(cfg.zenoh)
+    errs += _mavlink_errors(cfg.mavlink.url) + zenoh_errors(cfg.zenoh)
     g = cfg.safety.geofence
     for axis in ("north_m", "east_m", "down_m"):
         b = getattr(g, axis) if g is not None else None

@@ -1,5 +1,8 @@
 """N PX4-like vehicles in one process: one thread, one select loop, one vectorised plant.
 
+Long on purpose: the real-time loop, its physics step and the thread hand-offs of the fault hooks all
+work on the loop's state (plant rows, cores, links); split apart they would read each other's privates.
+
 Why one loop: the vehicles share 2 cores with the agents, so the stub must cost little. A single
 thread waits in select() on every vehicle's socket until the next physics tick, then steps the
 shared PointMassPlant for all vehicles at once (numpy over the vehicle axis), evaluates the

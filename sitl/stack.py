@@ -34,10 +34,11 @@ from typing import IO, Any
 
 import yaml
 
-from agent.app import freeze_startup_objects
+from agent.commands.certs import swarm_common_names, write_swarm_certificates
 from agent.config import AgentConfig, FormationSpec, MavlinkSpec, OriginSpec, TimeoutsSpec, ZenohSpec, dump_config
 from agent.io import zenoh_security as zs
 from agent.io.log_format import new_flight_id
+from agent.io.realtime import freeze_startup_objects
 from agent.leader import LeaderCore, run_leader
 from sitl.geo import DEFAULT_SWARM_ORIGIN
 from sitl.ports import free_port_block
@@ -86,8 +87,8 @@ def make_certificates(tls_dir: Path, swarm: str, drone_ids: tuple[int, ...]) -> 
     from, changes every run, and a test CA must not outlive its flight. The CA key stays in tls_dir
     because the whole flight is one machine; on a real swarm it never leaves the ground station.
     """
-    hosts = {cn: [LOOPBACK] for cn in zs.swarm_common_names(drone_ids)}
-    written = zs.write_swarm_certificates(tls_dir, swarm, drone_ids, hosts=hosts, force=True)
+    hosts = {cn: [LOOPBACK] for cn in swarm_common_names(drone_ids)}
+    written = write_swarm_certificates(tls_dir, swarm, drone_ids, hosts=hosts, force=True)
     # The reference file `ddsmc certs` writes: what every node enforces, for reading or a zenohd.
     (tls_dir / "access_control.json5").write_text(zs.to_json5({"access_control": zs.access_control_config(
         swarm, drone_ids)}))

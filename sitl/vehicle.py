@@ -1,4 +1,4 @@
-"""One PX4-like vehicle: a pure mode/offboard/failsafe state machine plus a thin MAVLink shell.
+"""One PX4-like vehicle's behaviour: a pure mode/offboard/failsafe state machine.
 
 `VehicleCore` knows nothing about sockets or MAVLink framing: it takes commands, setpoints and
 the plant state (local NED tuples, sim time in seconds) and returns MAV_RESULT codes and the
@@ -6,9 +6,8 @@ velocity setpoint the shared plant (sitl/plant.py) should track. It is what test
 without any I/O, and what decides every behaviour MAVSDK can observe: modes, arming, landed
 state, offboard entry/loss, land and auto-disarm.
 
-The MAVLink 2 shell around one core is sitl/link/ (streams, encoders, parameter and command
-protocols); the launcher (sitl/launcher.py) owns the physics and steps every vehicle's plant row at
-once. Nothing outside writes a core's attributes: the shell calls its methods.
+Its MAVLink 2 shell is sitl/link/, which only calls its methods; the launcher (sitl/launcher.py) owns
+the physics and steps every vehicle's plant row at once.
 
 PX4 behaviour copied here (numbers are PX4 defaults; see docs/sitl.md for what differs):
 * heartbeat: MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4, custom_mode = (sub << 24) | (main << 16);
@@ -92,10 +91,6 @@ class OffboardSetpoint:
     position: Vec3 | None
     velocity: Vec3 | None
     t: float
-
-
-def _finite3(v: Vec3) -> bool:
-    return all(math.isfinite(c) for c in v)
 
 
 class VehicleCore:
@@ -302,7 +297,7 @@ class VehicleCore:
 
     def setpoint(self, t: float, position: Vec3 | None, velocity: Vec3 | None) -> bool:
         """An offboard setpoint (local NED). Either part may be None (ignored by type_mask)."""
-        if position is not None and not _finite3(position):
+        if position is not None and not all(math.isfinite(c) for c in position):
             position = None
         if velocity is not None:
             # PX4 treats a NaN velocity component as "not controlled"; we hold it at zero.

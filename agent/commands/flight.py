@@ -69,7 +69,7 @@ def register(app: typer.Typer) -> None:
         log_level: str = typer.Option("info", "--log-level"),
     ) -> None:
         """Virtual leader: TAKEOFF, START when all hover, trajectory + formation offsets, LAND."""
-        from agent.config import ConfigError, ZenohSpec, _zenoh_errors
+        from agent.config import ConfigError, ZenohSpec, zenoh_errors
         from agent.leader import run_leader
         from agent.scenario import ScenarioError, load_scenario
 
@@ -80,11 +80,11 @@ def register(app: typer.Typer) -> None:
             print(exc, file=sys.stderr)
             raise typer.Exit(2) from None
         spec = ZenohSpec(listen=listen or ["tcp/127.0.0.1:7450"], connect=connect or [])
-        errs = _zenoh_errors(spec)
+        errs = zenoh_errors(spec)
         if errs:
             print(ConfigError("leader", errs), file=sys.stderr)
             raise typer.Exit(2)
-        from agent.app import freeze_startup_objects
+        from agent.io.realtime import freeze_startup_objects
 
         freeze_startup_objects()  # as the agent: the 50 Hz publisher must not stall in a full GC
         summary = asyncio.run(run_leader(scn, swarm, spec, duration_s=duration))

@@ -14,21 +14,18 @@ Two layers, each doing what the other cannot:
   go forward (no replay of an old, validly signed link's traffic), staleness by receive time. Zenoh
   cannot see inside payloads, and the decoder cannot authenticate peers; neither replaces the other.
 
-Everything here is a pure function of its arguments (dicts in, dicts/bytes out) except
-``write_swarm_certificates``, which writes the PEM files. Fragments are plain dicts so they can be
-merged into the agent's Zenoh config with ``zenoh.Config.insert_json5(path, json.dumps(value))``
-(see ``zenoh_settings``), and are dumped as JSON, which is valid JSON5.
+Everything here is a pure function of its arguments (dicts in, dicts out; files only read). The
+certificates themselves are made on the ground by `ddsmc certs` (agent/commands/certs.py), never on a
+drone. Fragments are plain dicts so they can be merged into the agent's Zenoh config with
+``zenoh.Config.insert_json5(path, json.dumps(value))`` (see ``zenoh_settings``), and are dumped as JSON,
+which is valid JSON5.
 """
 
 from __future__ import annotations
 
-import datetime as dt
-import ipaddress
 import json
-import os
 import re
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -254,129 +251,3 @@ def apply_settings(config: Any, fragment: Mapping[str, Any]) -> Any:
 
 def to_json5(fragment: Mapping[str, Any]) -> str:
     return json.dumps(fragment, indent=2) + "\n"
-
-
-# -- certificates --------------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class IssuedCert:
-    common_name: str
-    cert_pem: bytes
-    key_pem: bytes
-
-
-def _crypto():  # imported lazily: only `ddsmc certs` and the tests need cryptography
-    from cryptography import x509
-    from cryptography.hazmat.primitives import hashes, serialization
-    from cryptography.hazmat.primitives.asymmetric import ec
-    from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
-    return x509, hashes, serialization, ec, ExtendedKeyUsageOID, NameOID
-
-
-def _key_pem(key: Any) -> bytes:
-    _, _, serialization, *_ = _crypto()
-    return key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
-                             serialization.NoEncryption())
-
-
-def make_ca(swarm: str, *, days: int = 3650, now: dt.datetime | None = None) -> IssuedCert:
-    """A self-signed ECDSA P-256 CA for one swarm. Its key signs every node: keep it off the drones."""
-    x509, hashes, serialization, ec, _, NameOID = _crypto()
-    check_swarm_name(swarm)
-    now = now or dt.datetime.now(dt.UTC)
-    key = ec.generate_private_key(ec.SECP256R1())
-    name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, f"ddsmc {swarm} CA"),
-                      x509.NameAttribute(NameOID.ORGANIZATION_NAME, f"ddsmc-swarm {swarm}")])
-    cert = (x509.CertificateBuilder().subject_name(name).issuer_name(name).public_key(key.public_key())
-            .serial_number(x509.random_serial_number())
-            .not_valid_before(now - dt.timedelta(minutes=5)).not_valid_after(now + dt.timedelta(days=days))
-            .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
-            .add_extension(x509.KeyUsage(digital_signature=False, content_commitment=False, key_encipherment=False,
-                                         data_encipherment=False, key_agreement=False, key_cert_sign=True,
-                                         crl_sign=True, encipher_only=False, decipher_only=False), critical=True)
-            .add_extension(x509.SubjectKeyIdentifier.from_public_key(key.public_key()), critical=False)
-            .sign(key, hashes.SHA256()))
-    return IssuedCert(f"ddsmc {swarm} CA", cert.public_bytes(serialization.Encoding.PEM), _key_pem(key))
-
-
-def issue_node_cert(ca: IssuedCert, common_name: str, *, hosts: Sequence[str] = (), days: int = 730,
-                    now: dt.datetime | None = None) -> IssuedCert:
-    """A node certificate signed by `ca`, CN = the ACL identity, usable as TLS server and client.
-
-    The subject alternative names are the CN itself (as a DNS name) plus `hosts` (DNS names or IP
-    addresses): with verify_name_on_connect, a node checks that the address it dialled is in the
-    listener's SAN list, so every name or IP used in a `tls/…` connect endpoint must be listed here.
-    """
-    x509, hashes, serialization, ec, ExtendedKeyUsageOID, NameOID = _crypto()
-    now = now or dt.datetime.now(dt.UTC)
-    ca_cert = x509.load_pem_x509_certificate(ca.cert_pem)
-    ca_key = serialization.load_pem_private_key(ca.key_pem, password=None)
-    key = ec.generate_private_key(ec.SECP256R1())
-    sans: list[Any] = [x509.DNSName(common_name)]
-    for host in dict.fromkeys(hosts):
-        try:
-            sans.append(x509.IPAddress(ipaddress.ip_address(host)))
-        except ValueError:
-            sans.append(x509.DNSName(host))
-    cert = (x509.CertificateBuilder()
-            .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, common_name)]))
-            .issuer_name(ca_cert.subject).public_key(key.public_key())
-            .serial_number(x509.random_serial_number())
-            .not_valid_before(now - dt.timedelta(minutes=5)).not_valid_after(now + dt.timedelta(days=days))
-            .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
-            .add_extension(x509.KeyUsage(digital_signature=True, content_commitment=False, key_encipherment=False,
-                                         data_encipherment=False, key_agreement=True, key_cert_sign=False,
-                                         crl_sign=False, encipher_only=False, decipher_only=False), critical=True)
-            .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]),
-                           critical=False)
-            .add_extension(x509.SubjectAlternativeName(sans), critical=False)
-            .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_cert.public_key()), critical=False)
-            .sign(ca_key, hashes.SHA256()))
-    return IssuedCert(common_name, cert.public_bytes(serialization.Encoding.PEM), _key_pem(key))
-
-
-def swarm_common_names(drone_ids: Iterable[int]) -> list[str]:
-    return [drone_cn(i) for i in sorted({int(i) for i in drone_ids})] + [LEADER_CN, GROUND_CN]
-
-
-def _write(path: Path, data: bytes, mode: int) -> None:
-    # Create with the final mode so a private key is never world-readable, even for a moment.
-    tmp = path.with_name(path.name + ".tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, mode)
-    with os.fdopen(fd, "wb") as f:
-        f.write(data)
-    os.chmod(tmp, mode)
-    os.replace(tmp, path)
-
-
-def write_swarm_certificates(out_dir: str | Path, swarm: str, drone_ids: Iterable[int], *,
-                             hosts: Mapping[str, Sequence[str]] | None = None, force: bool = False,
-                             days: int = 730) -> dict[str, Path]:
-    """Write `ca.pem`, `ca-key.pem` and `<cn>.pem`/`<cn>-key.pem` for every node into `out_dir`.
-
-    An existing CA in `out_dir` is reused (unless `force`), so adding a drone later does not invalidate
-    the certificates already installed on the others. Node certificates are always re-issued.
-    Returns {name: path} of everything written.
-    """
-    check_swarm_name(swarm)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    ca_path, ca_key_path = out / "ca.pem", out / "ca-key.pem"
-    if ca_path.exists() and ca_key_path.exists() and not force:
-        ca = IssuedCert(f"ddsmc {swarm} CA", ca_path.read_bytes(), ca_key_path.read_bytes())
-    else:
-        ca = make_ca(swarm)
-        _write(ca_key_path, ca.key_pem, 0o600)
-        _write(ca_path, ca.cert_pem, 0o644)
-    written = {"ca": ca_path, "ca-key": ca_key_path}
-    hosts = hosts or {}
-    unknown = sorted(set(hosts) - set(swarm_common_names(drone_ids)))
-    if unknown:
-        raise SecurityConfigError(f"--host given for unknown nodes {unknown}")
-    for cn in swarm_common_names(drone_ids):
-        node = issue_node_cert(ca, cn, hosts=hosts.get(cn, ()), days=days)
-        _write(out / f"{cn}-key.pem", node.key_pem, 0o600)
-        _write(out / f"{cn}.pem", node.cert_pem, 0o644)
-        written[cn] = out / f"{cn}.pem"
-        written[f"{cn}-key"] = out / f"{cn}-key.pem"
-    return written

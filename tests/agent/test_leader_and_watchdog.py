@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agent.app import AgentStats, LoopWatchdog, sleep_until
+from agent.app import AgentStats
+from agent.io.realtime import LoopWatchdog, sleep_until
 from agent.leader import LeaderCore
 from agent.runtime.types import CommandKind, Phase, StateMsg
 from agent.scenario import load_scenario, parse_scenario

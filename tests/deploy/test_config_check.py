@@ -13,7 +13,8 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from agent.cli import app
-from agent.commands.deploy import classify, min_distance_on_segment, parse_hosts, parse_ids
+from agent.commands.certs import parse_hosts, parse_ids
+from agent.preflight import classify, min_distance_on_segment
 
 REPO = Path(__file__).resolve().parents[2]
 FIELD = REPO / "configs" / "field"

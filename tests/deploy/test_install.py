@@ -30,7 +30,7 @@ def mode(p: Path) -> int:
 
 @pytest.fixture
 def tls_src(tmp_path: Path) -> Path:
-    from agent.io.zenoh_security import write_swarm_certificates
+    from agent.commands.certs import write_swarm_certificates
 
     d = tmp_path / "certs"
     write_swarm_certificates(d, "field", [1, 2, 3])

@@ -34,7 +34,8 @@ import yaml
 pytest.importorskip("cryptography")
 zenoh = pytest.importorskip("zenoh")
 
-from agent.io import zenoh_security as zs  # noqa: E402 - after the importorskip guards
+from agent.commands import certs  # noqa: E402 - after the importorskip guards
+from agent.io import zenoh_security as zs  # noqa: E402
 from agent.io.keys import command_key, leader_key, state_key  # noqa: E402
 from agent.io.log_format import read_records, segments  # noqa: E402
 from agent.io.messages import (  # noqa: E402
@@ -125,8 +126,8 @@ class Intruders:
             with contextlib.ExitStack() as stack:
                 swarm, endpoints, ids = self._endpoints()
                 tls = self.out / "tls"
-                ca = zs.IssuedCert("ca", (tls / "ca.pem").read_bytes(), (tls / "ca-key.pem").read_bytes())
-                stranger = zs.issue_node_cert(ca, "intruder", hosts=["127.0.0.1"])
+                ca = certs.IssuedCert("ca", (tls / "ca.pem").read_bytes(), (tls / "ca-key.pem").read_bytes())
+                stranger = certs.issue_node_cert(ca, "intruder", hosts=["127.0.0.1"])
                 sdir = self.out / "intruder"
                 sdir.mkdir()
                 (sdir / "intruder.pem").write_bytes(stranger.cert_pem)

@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from agent.commands import certs as minting
 from agent.io import zenoh_security as zs
 
 pytest.importorskip("cryptography")
@@ -29,18 +30,18 @@ DELIVERY_S = 0.5
 @pytest.fixture(scope="module")
 def certs(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("certs")
-    loopback = {cn: ["127.0.0.1"] for cn in zs.swarm_common_names(DRONES)}
-    zs.write_swarm_certificates(d, SWARM, DRONES, hosts=loopback)
-    ca = zs.IssuedCert("ca", (d / "ca.pem").read_bytes(), (d / "ca-key.pem").read_bytes())
+    loopback = {cn: ["127.0.0.1"] for cn in minting.swarm_common_names(DRONES)}
+    minting.write_swarm_certificates(d, SWARM, DRONES, hosts=loopback)
+    ca = minting.IssuedCert("ca", (d / "ca.pem").read_bytes(), (d / "ca-key.pem").read_bytes())
     # Signed by the swarm CA but with a CN the ACL does not know.
-    stranger = zs.issue_node_cert(ca, "intruder", hosts=["127.0.0.1"])
+    stranger = minting.issue_node_cert(ca, "intruder", hosts=["127.0.0.1"])
     (d / "intruder.pem").write_bytes(stranger.cert_pem)
     (d / "intruder-key.pem").write_bytes(stranger.key_pem)
     # A well-named certificate from a CA the swarm does not trust.
     rogue_dir = d / "rogue"
     rogue_dir.mkdir()
-    rogue_ca = zs.make_ca(SWARM)
-    rogue = zs.issue_node_cert(rogue_ca, "drone-1", hosts=["127.0.0.1"])
+    rogue_ca = minting.make_ca(SWARM)
+    rogue = minting.issue_node_cert(rogue_ca, "drone-1", hosts=["127.0.0.1"])
     (rogue_dir / "drone-1.pem").write_bytes(rogue.cert_pem)
     (rogue_dir / "drone-1-key.pem").write_bytes(rogue.key_pem)
     (rogue_dir / "ca.pem").write_bytes(rogue_ca.cert_pem)
@@ -211,11 +212,11 @@ def test_settings_insert_into_a_zenoh_config(certs):
 
 
 def test_written_keys_are_private_and_ca_reused(tmp_path):
-    out = zs.write_swarm_certificates(tmp_path, "sw", [1])
+    out = minting.write_swarm_certificates(tmp_path, "sw", [1])
     assert (out["drone-1-key"].stat().st_mode & 0o777) == 0o600
     assert (out["ca-key"].stat().st_mode & 0o777) == 0o600
     ca_before = out["ca"].read_bytes()
-    zs.write_swarm_certificates(tmp_path, "sw", [1, 2])
+    minting.write_swarm_certificates(tmp_path, "sw", [1, 2])
     assert out["ca"].read_bytes() == ca_before  # adding drone 2 keeps drone 1's chain valid
     assert (tmp_path / "drone-2.pem").exists()
 
@@ -224,8 +225,8 @@ def test_node_cert_names_and_usages(tmp_path):
     from cryptography import x509
     from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-    ca = zs.make_ca("sw")
-    node = zs.issue_node_cert(ca, "drone-7", hosts=["10.0.0.7", "drone-7.local"])
+    ca = minting.make_ca("sw")
+    node = minting.issue_node_cert(ca, "drone-7", hosts=["10.0.0.7", "drone-7.local"])
     cert = x509.load_pem_x509_certificate(node.cert_pem)
     assert cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value == "drone-7"
     san = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
@@ -254,7 +255,7 @@ def test_node_security_uses_the_installed_layout(tmp_path):
 
 def test_tls_file_problems(tmp_path):
     assert len(zs.tls_file_problems("drone-1", tmp_path)) == 3
-    zs.write_swarm_certificates(tmp_path, "sw", [1])
+    minting.write_swarm_certificates(tmp_path, "sw", [1])
     problems = zs.tls_file_problems("drone-1", tmp_path)
     assert problems == [f"{tmp_path / 'ca-key.pem'}: the CA key must not be on a node (it can mint identities)"]
     (tmp_path / "ca-key.pem").unlink()
