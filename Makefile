@@ -33,7 +33,7 @@ lint: $(STAMP)
 	$(BIN)/mypy
 
 bench: $(STAMP)
-	$(BIN)/python bench/run.py
+	$(BIN)/python -m bench.run
 
 paper: $(STAMP)
 	$(BIN)/ddsmc experiment --paper --out out/paper
@@ -43,7 +43,7 @@ tune: $(STAMP)
 
 # 9 drones for 30 minutes (not in CI): missed deadlines, memory, logs. See docs/reliability.md.
 soak: $(STAMP)
-	$(BIN)/python bench/soak.py --drones 9 --minutes 30 --out out/soak
+	$(BIN)/python -m bench.soak --drones 9 --minutes 30 --out out/soak
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .ruff_cache

@@ -12,7 +12,7 @@ Measures, during formation flight only:
   missed deadlines    summed over agents (whole flight)
 Prints a table and merges the figures into bench/results.json under the key "agent".
 
-    .venv/bin/python bench/bench_agent.py [--drones 9] [--duration 30]
+    .venv/bin/python -m bench.bench_agent [--drones 9] [--duration 30]
 """
 
 from __future__ import annotations
@@ -21,7 +21,6 @@ import argparse
 import asyncio
 import json
 import os
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -29,29 +28,17 @@ from typing import Any
 
 import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from agent.runtime.types import CommandKind  # noqa: E402
-from sitl.demo import DEFAULT_SCENARIO  # noqa: E402
-from sitl.link.streams import STREAM_PHASE_MODES  # noqa: E402
-from sitl.scenario import (  # noqa: E402
+from agent.runtime.types import CommandKind
+from bench.common import RESULTS, cpu_seconds
+from sitl.demo import DEFAULT_SCENARIO
+from sitl.link.streams import STREAM_PHASE_MODES
+from sitl.scenario import (
     load_scenario,
     resize_scenario,
     with_duration,
 )
-from sitl.stack import StackFlight  # noqa: E402
-from sitl.vehicles import StubVehicles  # noqa: E402
-
-TICKS = os.sysconf("SC_CLK_TCK")
-
-
-def cpu_s(pid: int) -> float:
-    try:
-        f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return float("nan")
-    return (int(f[11]) + int(f[12])) / TICKS
+from sitl.stack import StackFlight
+from sitl.vehicles import StubVehicles
 
 
 def main() -> int:
@@ -64,7 +51,7 @@ def main() -> int:
                     help="the stub vehicles' telemetry phases (sitl/link/streams.py stream_phase_offsets); "
                          "not the default: the result is not merged into bench/results.json")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=YAML",
-                    help="Agent config field for every agent, e.g. --set phase_lock=false (A/B runs; "
+                    help="Agent config field for every agent, e.g. --set timing.phase_lock=false (A/B runs; "
                          "the result is not merged into bench/results.json).")
     a = ap.parse_args()
     scn = with_duration(resize_scenario(load_scenario(DEFAULT_SCENARIO), a.drones), a.duration)
@@ -77,7 +64,7 @@ def main() -> int:
                      flight_log=not a.no_log, agent_config=overrides) as flight:
 
         def cpu() -> list[float]:
-            return [cpu_s(p.pid) if p.pid is not None else float("nan") for p in flight.agents.values()]
+            return [cpu_seconds(p.pid) if p.pid is not None else float("nan") for p in flight.agents.values()]
 
         def on_tick(core: Any, now: float) -> None:
             if core.mode is CommandKind.START and "t0" not in window:
@@ -125,7 +112,7 @@ def main() -> int:
     print(f"bench_agent: {res['drones']} vehicles + {res['drones']} agents + leader at {res['rate_hz']:.0f} Hz")
     for k, v in res.items():
         print(f"  {k:<{width}}  {v:.3f}" if isinstance(v, float) else f"  {k:<{width}}  {v}")
-    path = ROOT / "bench/results.json"
+    path = RESULTS
     merged = json.loads(path.read_text()) if path.exists() else {}
     if overrides or a.stream_phases != "random":
         print(f"  (overrides {overrides}, stream phases {a.stream_phases}: not written to {path})")

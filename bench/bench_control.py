@@ -7,24 +7,18 @@ several repeats.
 from __future__ import annotations
 
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import print_table, update_results
 
 from agent.control.drone import DroneController
 from agent.control.errors import SwarmErrors, swarm_errors
 from agent.control.factory import make_law
 from agent.control.graph import FormationGraph
 from agent.control.law import LawInputs
+from bench.common import ROOT, print_table, update_results
 from sitl.batch import simulate
 from sitl.scenario import load_scenario
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def per_drone_us(kind: str, steps: int = 4000, repeats: int = 5) -> float:

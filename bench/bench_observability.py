@@ -12,14 +12,13 @@
                         subscriber must not slow the senders down
 Prints a table and merges the figures into bench/results.json under the key "observability".
 
-    .venv/bin/python bench/bench_observability.py [--seconds 10]
+    .venv/bin/python -m bench.bench_observability [--seconds 10]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -28,12 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from agent.io.log_format import to_line  # noqa: E402
-from bench.common import print_table, update_results  # noqa: E402
-from tests.observability.flights import in_formation, open_log  # noqa: E402
+from agent.io.log_format import to_line
+from bench.common import ROOT, cpu_seconds, free_port, print_table, update_results
+from tests.observability.flights import in_formation, open_log
 
 DT = 0.02
 DRONE = 2
@@ -86,12 +82,6 @@ def warm_overhead(ticks: int, tmp: Path) -> dict[str, float]:
     return {"log_overhead_us_median_warm": float(np.median(o)), "log_overhead_us_p99_warm": float(np.percentile(o, 99))}
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 DASH = """
 import sys, threading
 from agent.observability.dashboard import DashboardOptions, run_dashboard
@@ -119,7 +109,7 @@ def dashboard_cpu(seconds: float, tmp: Path) -> dict[str, float]:
     from agent.config import ZenohSpec
     from agent.io.zenoh_bus import zenoh_config
 
-    port = _free_port()
+    port = free_port()
     pub = zenoh.open(zenoh_config(ZenohSpec(listen=[f"tcp/127.0.0.1:{port}"])))
     try:
         time.sleep(0.5)
@@ -130,9 +120,9 @@ def dashboard_cpu(seconds: float, tmp: Path) -> dict[str, float]:
         assert p.stdout.readline().strip() == "ready"
         time.sleep(0.8)
         pid = p.pid
-        c0, w0 = _cpu_s(pid), time.monotonic()
+        c0, w0 = cpu_seconds(pid), time.monotonic()
         j_present, sent = publisher_jitter(pub, seconds)
-        c1, w1 = _cpu_s(pid), time.monotonic()
+        c1, w1 = cpu_seconds(pid), time.monotonic()
         received, dropped, malformed = (int(x) for x in p.stdout.readline().split())
         p.wait(30)
     finally:
@@ -140,11 +130,6 @@ def dashboard_cpu(seconds: float, tmp: Path) -> dict[str, float]:
     return {"dashboard_cpu_pct": 100 * (c1 - c0) / (w1 - w0), "dashboard_received": received,
             "dashboard_dropped": dropped, "dashboard_malformed": malformed, "messages_sent": sent * (1 + 9 + 9 / 5),
             "publisher_jitter_p99_ms_absent": j_absent, "publisher_jitter_p99_ms_present": j_present}
-
-
-def _cpu_s(pid: int) -> float:
-    f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def main() -> int:

@@ -26,7 +26,6 @@ import statistics
 import subprocess
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
@@ -34,25 +33,13 @@ from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "bench"))
-
-from common import RESULTS, print_table, update_results  # noqa: E402
-
-from sitl.launcher import Launcher, line_specs  # noqa: E402
-from sitl.ports import free_port_block  # noqa: E402
-
-TICK = os.sysconf("SC_CLK_TCK")
+from bench.common import RESULTS, ROOT, cpu_seconds, print_table, update_results
+from sitl.launcher import Launcher, line_specs
+from sitl.ports import free_port_block
 
 
 def free_base(n: int) -> int:
     return free_port_block(n, 31000, 60000, udp=True)
-
-
-def cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / TICK  # utime, stime
 
 
 async def connect(url: str) -> tuple[Mavsdk, Any, float, float]:
@@ -74,7 +61,7 @@ async def connect(url: str) -> tuple[Mavsdk, Any, float, float]:
 async def cpu_bench(count: int, window_s: float, physics_hz: float) -> dict[str, Any]:
     base = free_base(count)
     proc = subprocess.Popen([sys.executable, "-m", "sitl", "--count", str(count), "--base-port", str(base),
-                             "--physics-hz", str(physics_hz), "--log-level", "WARNING"], cwd=REPO,
+                             "--physics-hz", str(physics_hz), "--log-level", "WARNING"], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     conns: list[tuple[Mavsdk, Any, float, float]] = []
     try:
@@ -228,7 +215,7 @@ def main() -> None:
     ]
     print_table("SITL stub (200 Hz physics, 50 Hz telemetry and setpoints)", rows)
     update_results("sitl", figures)
-    print(f"merged into {RESULTS.relative_to(REPO)} ['sitl']")
+    print(f"merged into {RESULTS.relative_to(ROOT)} ['sitl']")
 
 
 if __name__ == "__main__":

@@ -18,42 +18,26 @@ from pathlib import Path
 
 import yaml
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import print_table, update_results
-
-REPO = Path(__file__).resolve().parents[1]
-
-
-def _port(kind: int) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def rss_mb(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024.0
-    return float("nan")
+from bench.common import ROOT, free_port, print_table, rss_mb, update_results
 
 
 def one_run(tmp: Path) -> tuple[float, float]:
-    port = _port(socket.SOCK_DGRAM)
+    port = free_port(socket.SOCK_DGRAM)
     cfg = {"swarm": "startup", "drone_id": 1, "mavlink": {"url": f"udpin://0.0.0.0:{port}"},
-           "zenoh": {"mode": "peer", "listen": [f"tcp/127.0.0.1:{_port(socket.SOCK_STREAM)}"]},
+           "zenoh": {"mode": "peer", "listen": [f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"]},
            "formation": {"drones": [{"id": 1, "offset_m": [0, 0, 0], "sees_leader": True}]}}
     cfg_path = tmp / "drone-1.yaml"
     cfg_path.write_text(yaml.safe_dump(cfg))
     sock_path = tmp / f"notify-{port}.sock"
     sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     sock.bind(str(sock_path))
-    sitl = subprocess.Popen([sys.executable, "-m", "sitl", "--count", "1", "--base-port", str(port)], cwd=REPO,
+    sitl = subprocess.Popen([sys.executable, "-m", "sitl", "--count", "1", "--base-port", str(port)], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     time.sleep(1.5)
     env = {**os.environ, "NOTIFY_SOCKET": str(sock_path)}
     t0 = time.monotonic()
     agent = subprocess.Popen([str(Path(sys.executable).parent / "ddsmc"), "agent", "--config", str(cfg_path)],
-                             cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                             cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     ready = float("nan")
     try:
         sock.settimeout(20)

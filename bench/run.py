@@ -16,7 +16,7 @@ if __name__ == "__main__":
             continue
         print(f"== {script.name}", flush=True)
         try:
-            runpy.run_path(str(script), run_name="__main__")
+            runpy.run_module(f"bench.{script.stem}", run_name="__main__", alter_sys=True)
         except SystemExit as exc:  # a bench's own exit code must not end the others
             if exc.code not in (0, None):
                 failed.append(script.name)

@@ -1,7 +1,7 @@
 """Soak: 9 drones in formation for a long time (default 30 min), full stack, not in CI.
 
-    .venv/bin/python bench/soak.py --drones 9 --minutes 30 --out out/soak     # `make soak`
-    .venv/bin/python bench/soak.py --minutes 3                                 # the short version
+    .venv/bin/python -m bench.soak --drones 9 --minutes 30 --out out/soak     # `make soak`
+    .venv/bin/python -m bench.soak --minutes 3                                 # the short version
 
 Pass criteria (exit 1 otherwise), from each agent's --stats file, its log and /proc:
 * missed control deadlines <= MAX_MISSED_RATE of all deadlines, per agent;
@@ -16,13 +16,11 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
+from bench.common import rss_mb
 from sitl.demo import DEFAULT_SCENARIO
 from sitl.scenario import load_scenario, resize_scenario, with_duration
 from sitl.stack import StackFlight
@@ -30,16 +28,6 @@ from sitl.stack import StackFlight
 MAX_MISSED_RATE = 0.01
 """1 % of 50 Hz deadlines: 9 agents + the SITL + the leader share 2 cores here."""
 MAX_RSS_GROWTH_MB = 8.0
-
-
-def rss_mb(pid: int) -> float | None:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024
-    except OSError:
-        return None
-    return None
 
 
 def main() -> int:
@@ -63,8 +51,8 @@ def main() -> int:
                 return
             last[0] = now
             for i, p in flight.agents.items():
-                r = rss_mb(p.pid) if p.pid is not None else None
-                if r is not None:
+                r = rss_mb(p.pid) if p.pid is not None else float("nan")
+                if r == r:  # not NaN: the process is alive
                     mem.setdefault(i, []).append((now - core.t0, r))
 
         summary = asyncio.run(flight.fly(on_tick))

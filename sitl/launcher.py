@@ -351,7 +351,7 @@ class Launcher:
         self._last_publish = t
         # Vehicles served from a random start each step: in a fixed order the last vehicle's
         # telemetry always left last, and its agent (then the deepest in the paper graph) always
-        # had the longest sample-to-setpoint delay (bench/stack_delay.py: 4.9 ms mean for drone 1,
+        # had the longest sample-to-setpoint delay (bench/diagnostics/stack_delay.py: 4.9 ms mean for drone 1,
         # 7.5 ms for drone 5). Real vehicles have an autopilot each; none is always served last.
         n_links = len(self.links)
         start = int(self._order_rng.integers(n_links)) if n_links > 1 else 0

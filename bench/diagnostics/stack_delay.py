@@ -7,7 +7,7 @@ integrated it. The stub integrates each step with the setpoint it holds when the
 within one physics step of its sample, one step (5 ms at 200 Hz) when it is late for it, and so on.
 The batch simulator's formation error grows with that delay (docs/architecture.md, "Stack vs batch").
 
-    .venv/bin/python bench/stack_delay.py [--duration 30] [--set KEY=YAML ...] [--stream-phases aligned]
+    .venv/bin/python -m bench.diagnostics.stack_delay [--duration 30] [--set KEY=YAML ...] [--stream-phases aligned]
 
 Prints per drone the delay's percentiles and its split into 0 / 1 / 2+ physics steps, and the
 period of the stub's position samples on the wall clock (how regularly its physics thread ran),
@@ -24,7 +24,6 @@ import asyncio
 import bisect
 import json
 import os
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -33,16 +32,13 @@ from typing import Any
 import numpy as np
 import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from sitl.demo import DEFAULT_SCENARIO, stack_metrics  # noqa: E402
-from sitl.launcher import Launcher  # noqa: E402
-from sitl.link.streams import STREAM_PHASE_MODES  # noqa: E402
-from sitl.scenario import load_scenario, with_duration  # noqa: E402
-from sitl.stack import StackFlight  # noqa: E402
-from sitl.truth import TruthFrame  # noqa: E402
-from sitl.vehicles import StubVehicles  # noqa: E402
+from sitl.demo import DEFAULT_SCENARIO, stack_metrics
+from sitl.launcher import Launcher
+from sitl.link.streams import STREAM_PHASE_MODES
+from sitl.scenario import load_scenario, with_duration
+from sitl.stack import StackFlight
+from sitl.truth import TruthFrame
+from sitl.vehicles import StubVehicles
 
 PUBLISHED: list[tuple[float, float]] = []                       # (monotonic, sim time of the state)
 STEPPED: list[tuple[int, float, list[Any]]] = []                 # (step, monotonic, setpoint integrated per vehicle)
@@ -114,7 +110,7 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=YAML",
-                    help="Agent config field for every agent (A/B runs), e.g. --set phase_lock_lead_s=0.0005")
+                    help="Agent config field for every agent (A/B runs), e.g. --set timing.phase_lock_lead_s=0.0005")
     ap.add_argument("--stream-phases", choices=STREAM_PHASE_MODES, default="random",
                     help="the stub vehicles' telemetry phases (sitl/link/streams.py stream_phase_offsets)")
     a = ap.parse_args()

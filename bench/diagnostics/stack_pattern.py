@@ -7,7 +7,7 @@ setpoint that reaches the vehicle after its next physics step acts one step (5 m
 diagnostic replays the demo scenario in the batch with those differences switched on one by one,
 so each one's cost in formation error is measured apart from host timing:
 
-    .venv/bin/python bench/stack_pattern.py [--seeds 3,4,5] [--duration 70] [--rows all]
+    .venv/bin/python -m bench.diagnostics.stack_pattern [--seeds 3,4,5] [--duration 70] [--rows all]
 
 Rows (`--rows` picks a comma-separated subset):
 - fresh: the batch as it is (the guard against the same tick's measured states, as the demo's
@@ -19,7 +19,7 @@ Rows (`--rows` picks a comma-separated subset):
   independently of the noise the neighbour itself flew on (an agent publishes the sample it used;
   this row shows why that matters);
 - late-36: a fraction (36 %) of commands picked up one physics step late (the stack's fraction,
-  bench/stack_delay.py, 2026-12-18);
+  bench/diagnostics/stack_delay.py);
 - stack: previous + late-36 + the guard against the others' previous-tick states.
 
 Instruments sitl.batch in this process only (its SwarmErrors, PointMassPlant and guarded_commands
@@ -29,7 +29,6 @@ names); nothing is written to results.json. Per drone: mean |p_i - p_0 - d_i| ov
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,20 +36,17 @@ from typing import Any
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-import sitl.batch as batch  # noqa: E402
-from agent.config import dump_config  # noqa: E402
-from agent.runtime.guard import GuardSettings, guard_setpoint  # noqa: E402
-from sitl.demo import DEFAULT_SCENARIO, agent_guard  # noqa: E402
-from sitl.plant import PointMassPlant  # noqa: E402
-from sitl.scenario import (  # noqa: E402
+import sitl.batch as batch
+from agent.config import dump_config
+from agent.runtime.guard import GuardSettings, guard_setpoint
+from sitl.demo import DEFAULT_SCENARIO, agent_guard
+from sitl.plant import PointMassPlant
+from sitl.scenario import (
     load_scenario,
     resize_scenario,
     with_duration,
 )
-from sitl.stack import agent_config  # noqa: E402
+from sitl.stack import agent_config
 
 ROWS = ("fresh", "previous", "previous-p", "previous-q", "fresh-independent", "previous-independent",
         "late-36", "stack")
