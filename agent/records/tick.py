@@ -104,6 +104,10 @@ class LawDiagnostics:
     """The switching term."""
     u_eq: tuple[float, ...] | None = None
     """The equivalent control."""
+    phi_clamped: bool | None = None
+    """Φ̂ (position row) sits at a bound of `phi_bounds`."""
+    d_hat_clamped: bool | None = None
+    """d̂ sits at the observer's limit `eso_limit` on some channel."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -404,13 +404,21 @@ def _floats(v: np.ndarray | list[float] | tuple[float, ...]) -> tuple[float, ...
     return tuple(v.tolist() if isinstance(v, np.ndarray) else (float(x) for x in v))
 
 
-_DIAG_FIELDS = ("phi", "d_hat", "s", "u_sw", "u_eq")
+def _series(d: Mapping[str, Any], name: str) -> tuple[float, ...] | None:
+    return _floats(d[name]) if name in d else None
+
+
+def _flag(d: Mapping[str, Any], name: str) -> bool | None:
+    """A per-drone flag: a number from the per-drone law, a one-element array from the vectorised one."""
+    return bool(np.asarray(d[name]).reshape(-1)[0]) if name in d else None
 
 
 def control_output(cmd: DroneCommand) -> ControlOutput:
     """The command as plain tuples (the law may reuse its arrays on the next step)."""
     d = cmd.diagnostics
-    diag = LawDiagnostics(**{k: _floats(d[k]) for k in _DIAG_FIELDS if k in d})
+    diag = LawDiagnostics(phi=_series(d, "phi"), d_hat=_series(d, "d_hat"), s=_series(d, "s"),
+                          u_sw=_series(d, "u_sw"), u_eq=_series(d, "u_eq"),
+                          phi_clamped=_flag(d, "phi_clamped"), d_hat_clamped=_flag(d, "d_hat_clamped"))
     return ControlOutput(_tuple3(cmd.velocity), bool(cmd.valid), bool(cmd.saturated), _floats(cmd.xi), diag)
 
 

@@ -30,7 +30,8 @@ heard = st.builds(rt.HeardState, seq=st.integers(0, 2**32 - 1), sent_t=floats, r
                   phase=st.none() | st.sampled_from(Phase), hops_to_leader=st.none() | st.integers(0, 255),
                   trajectory_t=st.none() | floats)
 diag = st.builds(rt.LawDiagnostics, phi=st.none() | vec6, d_hat=st.none() | vec6, s=st.none() | vec6,
-                 u_sw=st.none() | vec6, u_eq=st.none() | vec6)
+                 u_sw=st.none() | vec6, u_eq=st.none() | vec6,
+                 phi_clamped=st.none() | st.booleans(), d_hat_clamped=st.none() | st.booleans())
 step = st.builds(rt.ControlStep, n=st.integers(1, 10**9), reset=st.booleans(),
                  inputs=st.builds(rt.ControlInputs, own=state, neighbours=st.dictionaries(ids, state, max_size=4),
                                   leader=st.none() | state, offsets=st.dictionaries(ids, vec3, max_size=6)),
