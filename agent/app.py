@@ -86,10 +86,10 @@ class NullNotifier:
 
 @dataclass
 class AgentStats:
-    """Measured while flying; printed at exit and read by bench/bench_agent.py (via --stats FILE).
+    """Measured while flying; printed at exit and read by bench.bench_agent (via --stats FILE).
 
     Bounded (the newest STATS_WINDOW samples): an unbounded list grows ~0.4 MB/min per agent, which
-    a long flight (the soak, bench/soak.py) sees as a leak."""
+    a long flight (the soak, bench.soak) sees as a leak."""
 
     latency_s: deque[float] = field(default_factory=lambda: deque(maxlen=STATS_WINDOW))
     """Own-position receipt -> setpoint handed to MAVSDK, per FORMATION tick."""

@@ -10,6 +10,9 @@ refuses to connect, let alone arm.
 The formation (graph, offsets, controller) is either inline (`formation.drones`) or a reference
 to a scenario file (`formation.scenario`, relative to the config file), so a whole swarm can share
 one definition and the batch simulator flies exactly what the drones fly.
+
+Everything an agent does is in its config, in sections (`timing:`, `flight_log:`, ...); the
+environment carries only what systemd hands a service (docs/decisions/0005).
 """
 
 from __future__ import annotations
@@ -115,11 +118,9 @@ class SafetySpec(_Strict):
     """Separation guard + geofence on every formation setpoint (agent/runtime/guard.py)."""
     min_separation_m: float = Field(1.0, ge=0)
     """The paper's V has neighbours 2.33 m apart: min + margin stays below that, so the guard does
-    not hold a healthy formation off its slots. It does act while the swarm converges (the drones
-    cross within a few metres at up to 8 m/s) and, in formation, on single-tick command spikes
-    towards a neighbour (2-6 ticks/s per follower in the 5-drone demo; steady error with / without
-    the guard 0.0067 / 0.0065 m, one run each: within run-to-run spread). docs/architecture.md,
-    "Stack vs batch", has what it costs the first seconds together with the loop delay."""
+    not hold a healthy formation off its slots. It acts while the swarm converges (the drones cross
+    within a few metres at up to 8 m/s) and on single-tick command spikes towards a neighbour; what
+    that costs the first seconds: docs/decisions/0016."""
     separation_margin_m: float = Field(0.5, ge=0)
     guard_gain_per_s: float = Field(1.5, gt=0)
     geofence: GeofenceSpec | None = None
@@ -205,7 +206,8 @@ class AgentConfig(_Strict):
     limits: LimitsConfig | None = None
     takeoff_altitude_m: float | None = Field(None, gt=0, le=500)
     """Altitude above the swarm origin to take off to and hover at before formation flight; default:
-    the scenario leader's altitude (else 10) less this drone's start_m z (NED, down), its starting slot."""
+    the scenario leader's altitude (else 10) less this drone's start_m z (NED, down), its starting slot
+(docs/decisions/0017)."""
     auto_takeoff: bool = False
     """Arm and climb as soon as healthy (else wait for a TAKEOFF or START command)."""
     on_shutdown: Literal["hold", "land"] = "hold"

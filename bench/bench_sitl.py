@@ -1,7 +1,7 @@
 """Benchmark of the MAVLink SITL stub: launcher CPU per vehicle, setpoint-to-effect latency,
 MAVSDK connect time. Prints a table and merges its figures into bench/results.json["sitl"].
 
-    .venv/bin/python bench/bench_sitl.py [--count 9] [--window 10]
+    .venv/bin/python -m bench.bench_sitl [--count 9] [--window 10]
 
 CPU: the launcher runs as its own process (`python -m sitl`, exactly as `ddsmc sitl`), with
 200 Hz physics and LOCAL_POSITION_NED / GLOBAL_POSITION_INT / ATTITUDE_QUATERNION at 50 Hz per
@@ -64,9 +64,10 @@ async def cpu_bench(count: int, window_s: float, physics_hz: float) -> dict[str,
                              "--physics-hz", str(physics_hz), "--log-level", "WARNING"], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     conns: list[tuple[Mavsdk, Any, float, float]] = []
+    assert proc.stdout is not None  # stdout=PIPE
     try:
         for _ in range(count):
-            proc.stdout.readline()  # type: ignore[union-attr]
+            proc.stdout.readline()
         await asyncio.sleep(0.5)
         c0, w0 = cpu_seconds(proc.pid), time.perf_counter()
         await asyncio.sleep(3.0)

@@ -1,4 +1,4 @@
-"""`make bench`: run every bench/bench_*.py in turn (each prints its table and updates results.json)."""
+"""`make bench`: run every bench.bench_* module in turn (each prints its table and updates results.json)."""
 
 from __future__ import annotations
 

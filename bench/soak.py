@@ -9,6 +9,7 @@ Pass criteria (exit 1 otherwise), from each agent's --stats file, its log and /p
   (the slope is printed too, so a 30 min run can be judged against a 3 min one);
 * logs complete: every agent log ends with its exit summary ("loop N ticks ...") and has no ERROR;
 * every drone came up, flew, landed, exit code 0.
+The runs: docs/decisions/0028.
 """
 
 from __future__ import annotations

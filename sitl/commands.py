@@ -1,7 +1,7 @@
 """The `ddsmc` commands that run the simulator: sitl, demo, chaos, experiment, identify.
 
 Registered by the command table (agent/cli.py), the only place that knows both packages: the agent
-never imports the simulator, the simulator builds on the agent (docs/architecture.md, "Layers").
+never imports the simulator, the simulator builds on the agent (docs/decisions/0001).
 Each command is a few lines that parse options and call the module that does the work.
 """
 

@@ -349,10 +349,9 @@ class Launcher:
         pos_l, vel_l, acc_l = pos.tolist(), vel.tolist(), plant.acceleration_command.tolist()
         dt_batt = t - self._last_publish
         self._last_publish = t
-        # Vehicles served from a random start each step: in a fixed order the last vehicle's
-        # telemetry always left last, and its agent (then the deepest in the paper graph) always
-        # had the longest sample-to-setpoint delay (bench/diagnostics/stack_delay.py: 4.9 ms mean for drone 1,
-        # 7.5 ms for drone 5). Real vehicles have an autopilot each; none is always served last.
+        # Vehicles served from a random start each step: real vehicles have an autopilot each, and
+        # none is always served last (in a fixed order the last one's agent always has the longest
+        # sample-to-setpoint delay; docs/decisions/0022).
         n_links = len(self.links)
         start = int(self._order_rng.integers(n_links)) if n_links > 1 else 0
         for i in (*range(start, n_links), *range(start)):

@@ -16,6 +16,7 @@ code `ddsmc certs` uses. Truth reaches the flight only through the backend's obs
 
 A flight leaves everything under OUT: configs/ (scenario.yaml, drone-<id>.yaml), logs/agent-<id>.log,
 flights/<flight id>/ (the agents' flight logs), tls/, stats-<id>.json (stats=True), chaos-<id>.json.
+Why one harness, and why truth only through observers: docs/decisions/0003.
 """
 
 from __future__ import annotations

@@ -108,8 +108,8 @@ class FormationTruth:
 
     Register `observe` with the vehicles; call `sample(core)` every leader tick. Each sample compares
     the newest true state with the leader's reference *at the instant that state is of* (the frame's
-    stamp), not at the moment the tick reads it, and uses the one definition of the error
-    (sitl/metrics.py formation_error)."""
+    stamp), not at the moment the tick reads it (docs/decisions/0018), and uses the one definition
+    of the error (sitl/metrics.py formation_error)."""
 
     def __init__(self, scenario: Scenario) -> None:
         self.ids = scenario.ids

@@ -6,9 +6,10 @@
                                                               the diag message (agent/io/diag.py)
 
 The control thread only appends a reference to an immutable record to a bounded deque (no copy, no
-I/O, never blocks). When the deque is full the record is dropped and counted; the writer then writes
-a gap record so replay knows it cannot verify across it. The writer flushes and fsyncs every
-`flush_interval_s` (0.5 s), so a crash (SIGKILL, power) loses at most that much.
+I/O, never blocks; what it costs: docs/decisions/0031). When the deque is full the record is
+dropped and counted; the writer then writes a gap record so replay knows it cannot verify across it.
+The writer flushes and fsyncs every `flush_interval_s` (0.5 s), so a crash (SIGKILL, power) loses at
+most that much.
 
 Segments rotate by size. Every segment starts with a header holding the controller's configuration
 and its state, which the control thread hands over between two ticks (`wants_snapshot()` ->
@@ -219,7 +220,8 @@ class FlightLog:
             if stopping:
                 break
             # Poll: the control thread never signals (that would cost it a lock); 50 ms keeps the
-            # crash window at flush_interval_s + 50 ms.
+            # crash window at flush_interval_s + 50 ms. Draining in a quiet window instead made 9
+            # phase-locked agents' writers wake together (docs/decisions/0032).
             self._stop.wait(0.05)
         self._finish()
 

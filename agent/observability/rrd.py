@@ -64,7 +64,7 @@ def file_sink(path: str | Path, footer: bool = False) -> Any:
 
     The footer (rerun-sdk 0.41) is an index of every chunk written, which the sink keeps in memory
     until the file is closed: ~285 B per chunk, measured, i.e. +0.5 MB/min for one drone's onboard
-    log (26 chunks a second) and the cause of the 30 min soak's memory growth (docs/reliability.md).
+    log (26 chunks a second) and the cause of the 30 min soak's memory growth (docs/decisions/0030).
     A footer-less file reads by scanning, exactly like the file of a writer that was killed (which
     never gets a footer either); short-lived writers (replay) may keep it for faster opening."""
     import rerun as rr

@@ -8,7 +8,7 @@ the flight log, whose writer draws it into the .rrd; replay re-runs the controll
 Every field is immutable and typed (tuples of floats, not arrays): a record can be kept, queued to
 another thread and logged without a copy, and agent/records/codec.py writes and reads it by field
 name and type. A new field is a new attribute with a default here; older logs then read with the
-default, and every consumer that does not use it is untouched.
+default, and every consumer that does not use it is untouched. Why one record: docs/decisions/0002.
 """
 
 from __future__ import annotations

@@ -423,7 +423,7 @@ def control_output(cmd: DroneCommand) -> ControlOutput:
 
 
 # Checks on 3-vectors in plain floats: np.all/np.array_equal cost ~5-10 µs a call in numpy's
-# dispatch, several times per tick (the tick's profile, docs/architecture.md "Stack vs batch").
+# dispatch, several times per tick (the tick's profile, docs/decisions/0020).
 def _finite3(v: np.ndarray) -> bool:
     if v.shape != (3,):
         return bool(np.all(np.isfinite(v)))

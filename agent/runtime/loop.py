@@ -7,10 +7,10 @@ catch-up ticks (a burst would send several setpoints computed from the same stal
 
 `align()` phase-locks the deadlines to a periodic input (the vehicle's position stream): without
 it the tick and the telemetry run at the same rate with an arbitrary phase, so every setpoint is
-computed from a sample up to one period old (10 ms on average at 50 Hz: measured p50 14 ms
-telemetry-to-setpoint). Locked, each tick starts `lead_s` after the sample it uses. The lock is a
-first-order phase loop with a bounded step, so the tick rate never moves by more than
-`max_step` of a period per tick and a jittery or missing input only nudges it.
+computed from a sample up to one period old (10 ms on average at 50 Hz). Locked, each tick
+starts `lead_s` after the sample it uses. The lock is a first-order phase loop with a bounded
+step, so the tick rate never moves by more than `max_step` of a period per tick and a jittery or
+missing input only nudges it.
 """
 
 from __future__ import annotations
@@ -139,7 +139,8 @@ class TickPlanner:
     position or velocity is from the previous period (older than half a period) waits up to
     `late_sample_wait_s` for the next one instead of running on the stale sample; bounded, so the
     sampling stays near-periodic and a dead stream costs a tick at most this much until the
-    stale-state failsafe acts.
+    stale-state failsafe acts. The tick starts at its phase-locked deadline, not on the sample's
+    arrival (docs/decisions/0019).
     """
 
     def __init__(self, period_s: float, telemetry_rate_hz: float, phase_lock: bool = True,

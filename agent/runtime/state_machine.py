@@ -23,10 +23,10 @@ from agent.runtime.types import AIRBORNE, CommandKind, Phase
 
 ALTITUDE_TOLERANCE_M = 0.3
 HOVER_CLIMB_RATE_MPS = 0.15
-"""HOVER means holding: within the altitude tolerance *and* no longer climbing faster than this. At
-0.3 m below the target the takeoff still climbed at 0.4-0.5 m/s, so formation flight (START comes
-as soon as every drone hovers) began from a different geometry than the batch simulator's; 0.15
-is ~7 sigma of the simulated 2 cm/s velocity noise, and PX4's takeoff slows below it on arrival."""
+"""HOVER means holding: within the altitude tolerance *and* no longer climbing faster than this, so
+formation flight (START comes as soon as every drone hovers) starts from the batch simulator's
+geometry (docs/decisions/0017). 0.15 is ~7 sigma of the simulated 2 cm/s velocity noise, and PX4's
+takeoff slows below it on arrival."""
 HOVER_SETTLE_TIMEOUT_S = 3.0
 """Within the altitude tolerance this long, HOVER even if the climb rate never settles."""
 RETRY_S = 1.0

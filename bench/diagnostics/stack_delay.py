@@ -5,7 +5,7 @@ For every FORMATION setpoint an agent logged, find (a) the telemetry sample it w
 integrated it. The stub integrates each step with the setpoint it holds when the step runs, so
 (b) - (a) in sim time is the delay the batch simulator does not have: 0 when the setpoint is back
 within one physics step of its sample, one step (5 ms at 200 Hz) when it is late for it, and so on.
-The batch simulator's formation error grows with that delay (docs/architecture.md, "Stack vs batch").
+The batch simulator's formation error grows with that delay (docs/decisions/0010).
 
     .venv/bin/python -m bench.diagnostics.stack_delay [--duration 30] [--set KEY=YAML ...] [--stream-phases aligned]
 

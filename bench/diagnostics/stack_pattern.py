@@ -19,7 +19,7 @@ Rows (`--rows` picks a comma-separated subset):
   independently of the noise the neighbour itself flew on (an agent publishes the sample it used;
   this row shows why that matters);
 - late-36: a fraction (36 %) of commands picked up one physics step late (the stack's fraction,
-  bench/diagnostics/stack_delay.py);
+  bench.diagnostics.stack_delay);
 - stack: previous + late-36 + the guard against the others' previous-tick states.
 
 Instruments sitl.batch in this process only (its SwarmErrors, PointMassPlant and guarded_commands
@@ -151,6 +151,8 @@ def fly(pattern: Pattern, seed: int, duration_s: float) -> tuple[float, np.ndarr
     guard = _demo_guard(scn)
     STATE = _State(pattern, seed, scn.dt, (scn.sensors.position_noise_m, scn.sensors.velocity_noise_mps))
     saved = batch.SwarmErrors, batch.PointMassPlant, batch.guarded_commands
+    # The diagnostic's whole method: the batch's own loop with instrumented building blocks swapped
+    # in for one flight and restored after (why it lives in bench/diagnostics, not in a benchmark).
     batch.SwarmErrors, batch.PointMassPlant, batch.guarded_commands = _Errors, _Plant, _guarded  # type: ignore[assignment,misc]
     try:
         r = batch.simulate(scn, seeds=[seed], record=True, guard=guard)

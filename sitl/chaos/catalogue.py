@@ -6,6 +6,7 @@ without (it also hears 2), so "neighbour killed" shows the DEGRADED layer and no
 Bounds: a stale input is detected within its timeout (own state 0.3 s, neighbour/leader 0.5 s) and
 the drone is safe (zero setpoint or PX4 Hold) one or two ticks later; a dead agent is caught by PX4's
 COM_OF_LOSS_T (1.0 s). The `safe_within_s` values below add 0.3-0.5 s of slack for 2 shared cores.
+The runs and what they fixed: docs/decisions/0025.
 """
 
 from __future__ import annotations

@@ -5,6 +5,8 @@
     encoders.py  one function per telemetry message, as PX4 fills it
     commands.py  COMMAND_LONG/INT: the link's own commands, the rest to the core
     params.py    the parameter protocol over the vehicle's ParamStore
+
+The core stays pure and the shell mutates no class attribute (docs/decisions/0004).
 """
 
 from sitl.link.encoders import PlantView

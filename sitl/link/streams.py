@@ -40,9 +40,9 @@ def next_on_grid(t: float, interval_s: float, phase_s: float = 0.0) -> float:
     Every stream is sent on its own rate's grid anchored at the vehicle's phase (the same for all its
     streams; stream_phase_offsets below), not from the moment its rate was requested:
     then streams of one rate go out in the same physics step (PX4 fills GLOBAL_POSITION_INT and
-    LOCAL_POSITION_NED from the same estimator output). Anchored at the request instead, MAVSDK's
-    two back-to-back rate requests landed in different steps on about half the vehicles, and an
-    agent's velocity then lagged its position by one physics step (5 ms) at every sample.
+    LOCAL_POSITION_NED from the same estimator output). Anchored at the request, MAVSDK's two
+    back-to-back rate requests can land in different steps, and an agent's velocity would lag its
+    position by a physics step at every sample (docs/decisions/0015).
     """
     return phase_s + math.ceil((t - phase_s) / interval_s - GRID_EPS_S / interval_s) * interval_s
 
