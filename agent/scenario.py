@@ -1,12 +1,17 @@
 """Scenario files: one YAML document describes a swarm flight for the batch simulator, the SITL
 launcher, the leader and the demo. Validated with pydantic; unknown keys are rejected by name and
 every error names its field (e.g. `drones.2.neighbours: drone 7 is not in the swarm`).
+
+This module is the file's format and what the agent and the leader take from it (the graph, the
+offsets, the controller, the leader's trajectory, the limits). The plant, wind and sensor sections
+are validated here too, but what they mean to a simulator (PlantParams, WindParams) is sitl's:
+sitl/scenario.py's Scenario extends this one with it, so the agent never imports the simulator.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, Self, TypeVar
 
 import numpy as np
 import yaml
@@ -14,11 +19,6 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from agent.control.graph import FormationChange, FormationGraph, FormationSchedule, GraphError
 from agent.control.trajectory import LeaderTrajectory
-from sitl.estimate import ESTIMATE_FIELDS, EstimateParams
-from sitl.estimate import PRESETS as ESTIMATE_PRESETS
-from sitl.plant import PLANT_FIELDS, PlantParams
-from sitl.plant import PRESETS as PLANT_PRESETS
-from sitl.wind import Gust, WindParams
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 
@@ -31,10 +31,15 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-class PlantOverride(_Strict):
-    """A plant: a named preset (default PX4, `sitl.plant.PRESETS`) with any field changed."""
+PLANT_PRESET_NAMES = ("px4", "stiff")
+ESTIMATE_PRESET_NAMES = ("px4-sih", "gnss", "rtk", "white", "perfect")
 
-    preset: Literal["px4", "stiff"] | None = None
+
+class PlantOverride(_Strict):
+    """A plant: a named preset (default PX4; sitl/plant.py PRESETS) with fields of PlantParams changed
+    (sitl/scenario.py checks the two agree and says what they mean)."""
+
+    preset: Literal["px4", "stiff"] | None = None  # PLANT_PRESET_NAMES
     velocity_time_constant_s: float | None = Field(None, gt=0, le=10)
     velocity_integral_gain: float | None = Field(None, ge=0, le=20)
     velocity_derivative_gain: float | None = Field(None, ge=0, le=5)
@@ -53,24 +58,20 @@ class PlantOverride(_Strict):
     anti_windup: Literal["tracking", "conditional"] | None = None
     max_jerk_mps3: float | None = Field(None, gt=0, le=1e4)
 
-    def apply(self, base: PlantParams) -> PlantParams:
-        """This override on top of `base` (or on top of its preset, when it names one)."""
-        start = PLANT_PRESETS[self.preset] if self.preset is not None else base
-        changes = {k: v for k, v in self.model_dump().items() if v is not None and k != "preset"}
-        return start.updated(**changes)
-
-
-assert set(PlantOverride.model_fields) - {"preset"} == set(PLANT_FIELDS), "PlantOverride must mirror PlantParams"
+    def changes(self) -> dict[str, float | str]:
+        """The fields set, by name (not the preset)."""
+        return {k: v for k, v in self.model_dump().items() if v is not None and k != "preset"}
 
 
 Axes3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 
 
 class EstimateSpec(_Strict):
-    """What the drones' autopilots report against the truth: a preset (`sitl.estimate.PRESETS`,
-    default PX4 SITL's EKF2 on SIH) with any field changed. Units and meaning in sitl/estimate.py."""
+    """What the drones' autopilots report against the truth: a preset (sitl/estimate.py PRESETS,
+    default PX4 SITL's EKF2 on SIH) with fields of EstimateParams changed (their units and meaning
+    are sitl/estimate.py's; sitl/scenario.py checks the two agree)."""
 
-    preset: Literal["px4-sih", "gnss", "rtk", "white", "perfect"] = "px4-sih"
+    preset: Literal["px4-sih", "gnss", "rtk", "white", "perfect"] = "px4-sih"  # ESTIMATE_PRESET_NAMES
     position_sigma_m: Axes3 | None = None
     position_time_s: float | None = Field(None, gt=0, le=3600)
     position_smoothing_s: float | None = Field(None, ge=0, le=60)
@@ -83,16 +84,10 @@ class EstimateSpec(_Strict):
     white_position_m: float | None = Field(None, ge=0, le=100)
     white_velocity_mps: float | None = Field(None, ge=0, le=100)
 
-    def params(self) -> EstimateParams:
-        changes = {k: (tuple(v) if isinstance(v, list) else v) for k, v in self.model_dump().items()
-                   if v is not None and k != "preset"}
-        try:
-            return ESTIMATE_PRESETS[self.preset].updated(**changes)
-        except ValueError as exc:
-            raise ValueError(f"estimate: {exc}") from None
-
-
-assert set(EstimateSpec.model_fields) - {"preset"} == set(ESTIMATE_FIELDS), "EstimateSpec must mirror EstimateParams"
+    def changes(self) -> dict[str, float | tuple[float, ...]]:
+        """The fields set, by name (not the preset), sequences as tuples."""
+        return {k: (tuple(v) if isinstance(v, list) else v) for k, v in self.model_dump().items()
+                if v is not None and k != "preset"}
 
 
 class TrajectorySpec(_Strict):
@@ -229,7 +224,6 @@ class Scenario(_Strict):
                 raise ValueError(f"formation_changes.{k}.offsets: {sorted(set(fc.offsets) - ids)} not in the swarm")
         if [c.t_s for c in self.formation_changes] != sorted(c.t_s for c in self.formation_changes):
             raise ValueError("formation_changes must be in time order")
-        self.estimate.params()
         try:
             self.graph()
         except GraphError as exc:
@@ -262,33 +256,6 @@ class Scenario(_Strict):
                 return d
         raise KeyError(f"drone {drone_id} is not in scenario {self.name!r}")
 
-    def plant_for(self, drone_id: int) -> PlantParams:
-        base = self.plant.apply(PlantParams())
-        d = self.drone(drone_id)
-        return d.plant.apply(base) if d.plant else base
-
-    def plant_change_params(self, change: PlantChange, drone_id: int) -> PlantParams:
-        """The plant a drone has after `change` (applied on top of its current scenario plant)."""
-        current = self.plant_for(drone_id)
-        for c in self.plant_changes:
-            if c.t_s > change.t_s:
-                break
-            if drone_id in c.drones:
-                current = c.plant.apply(current)
-            if c is change:
-                break
-        return current
-
-    def estimate_params(self) -> EstimateParams:
-        return self.estimate.params()
-
-    def wind_params(self) -> WindParams:
-        w = self.wind
-        return WindParams(mean_mps=w.mean_mps, max_mps=w.max_mps, direction_deg=w.direction_deg,
-                          turbulence_mps=w.turbulence_mps, length_scale_m=w.length_scale_m,
-                          gusts=tuple(Gust(g.t_s, g.duration_s, g.peak_mps, g.direction_deg)
-                                      for g in w.all_gusts()))
-
     def formation(self) -> FormationSchedule:
         base = np.array([d.offset_m for d in self.drones], float)
         changes = []
@@ -312,7 +279,7 @@ class Scenario(_Strict):
         times += [c.t_s for c in self.plant_changes] + [c.t_s for c in self.formation_changes]
         return sorted(times)
 
-    def for_seed(self, seed: int) -> Scenario:
+    def for_seed(self, seed: int) -> Self:
         """This scenario as seed `seed` flies it: starts and gust times varied by `variation`."""
         v = self.variation
         if v.start_m == 0 and v.gust_time_s == 0:
@@ -348,16 +315,20 @@ def _format_errors(exc: ValidationError) -> str:
     return "\n".join(lines)
 
 
-def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
+S = TypeVar("S", bound=Scenario)
+
+
+def parse_as(cls: type[S], data: Any, source: str = "<scenario>") -> S:
+    """`data` validated as a `cls` (Scenario, or a subclass such as sitl/scenario.py's)."""
     if not isinstance(data, dict):
         raise ScenarioError(f"{source}: a scenario is a YAML mapping, got {type(data).__name__}")
     try:
-        return Scenario.model_validate(data)
+        return cls.model_validate(data)
     except ValidationError as exc:
         raise ScenarioError(f"{source}: invalid scenario\n{_format_errors(exc)}") from None
 
 
-def load_scenario(path: str | Path) -> Scenario:
+def load_as(cls: type[S], path: str | Path) -> S:
     p = Path(path)
     try:
         text = p.read_text()
@@ -367,7 +338,15 @@ def load_scenario(path: str | Path) -> Scenario:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ScenarioError(f"{p}: not valid YAML: {exc}") from None
-    return parse_scenario(data, str(p))
+    return parse_as(cls, data, str(p))
+
+
+def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
+    return parse_as(Scenario, data, source)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    return load_as(Scenario, path)
 
 
 def leader_trajectory(scenario: Scenario) -> LeaderTrajectory:

@@ -7,24 +7,18 @@ several repeats.
 from __future__ import annotations
 
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import print_table, update_results
 
 from agent.control.drone import DroneController
 from agent.control.errors import SwarmErrors, swarm_errors
 from agent.control.factory import make_law
 from agent.control.graph import FormationGraph
 from agent.control.law import LawInputs
-from agent.scenario import load_scenario
+from bench.common import ROOT, print_table, update_results
 from sitl.batch import simulate
-
-ROOT = Path(__file__).resolve().parents[1]
+from sitl.scenario import load_scenario
 
 
 def per_drone_us(kind: str, steps: int = 4000, repeats: int = 5) -> float:

@@ -1,7 +1,7 @@
 """Benchmark of the MAVLink SITL stub: launcher CPU per vehicle, setpoint-to-effect latency,
 MAVSDK connect time. Prints a table and merges its figures into bench/results.json["sitl"].
 
-    .venv/bin/python bench/bench_sitl.py [--count 9] [--window 10]
+    .venv/bin/python -m bench.bench_sitl [--count 9] [--window 10]
 
 CPU: the launcher runs as its own process (`python -m sitl`, exactly as `ddsmc sitl`), with
 200 Hz physics and LOCAL_POSITION_NED / GLOBAL_POSITION_INT / ATTITUDE_QUATERNION at 50 Hz per
@@ -26,7 +26,6 @@ import statistics
 import subprocess
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
@@ -34,25 +33,13 @@ from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "bench"))
-
-from common import RESULTS, print_table, update_results  # noqa: E402
-
-from sitl.launcher import Launcher, line_specs  # noqa: E402
-from sitl.ports import free_port_block  # noqa: E402
-
-TICK = os.sysconf("SC_CLK_TCK")
+from bench.common import RESULTS, ROOT, cpu_seconds, print_table, update_results
+from sitl.launcher import Launcher, line_specs
+from sitl.ports import free_port_block
 
 
 def free_base(n: int) -> int:
     return free_port_block(n, 31000, 60000, udp=True)
-
-
-def cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / TICK  # utime, stime
 
 
 async def connect(url: str) -> tuple[Mavsdk, Any, float, float]:
@@ -74,12 +61,13 @@ async def connect(url: str) -> tuple[Mavsdk, Any, float, float]:
 async def cpu_bench(count: int, window_s: float, physics_hz: float) -> dict[str, Any]:
     base = free_base(count)
     proc = subprocess.Popen([sys.executable, "-m", "sitl", "--count", str(count), "--base-port", str(base),
-                             "--physics-hz", str(physics_hz), "--log-level", "WARNING"], cwd=REPO,
+                             "--physics-hz", str(physics_hz), "--log-level", "WARNING"], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     conns: list[tuple[Mavsdk, Any, float, float]] = []
+    assert proc.stdout is not None  # stdout=PIPE
     try:
         for _ in range(count):
-            proc.stdout.readline()  # type: ignore[union-attr]
+            proc.stdout.readline()
         await asyncio.sleep(0.5)
         c0, w0 = cpu_seconds(proc.pid), time.perf_counter()
         await asyncio.sleep(3.0)
@@ -228,7 +216,7 @@ def main() -> None:
     ]
     print_table("SITL stub (200 Hz physics, 50 Hz telemetry and setpoints)", rows)
     update_results("sitl", figures)
-    print(f"merged into {RESULTS.relative_to(REPO)} ['sitl']")
+    print(f"merged into {RESULTS.relative_to(ROOT)} ['sitl']")
 
 
 if __name__ == "__main__":

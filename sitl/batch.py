@@ -25,10 +25,10 @@ from agent.control.factory import LawFactory, make_law
 from agent.control.law import CommandLimits, LawInputs
 from agent.runtime.guard import GuardSettings, clamp, guard_setpoint
 from agent.runtime.velocity_consistency import VelocityConsistency
-from agent.scenario import Scenario, leader_trajectory
 from sitl.estimate import EstimateErrors
 from sitl.metrics import flight_metrics, formation_error
 from sitl.plant import PointMassPlant
+from sitl.scenario import Scenario, leader_trajectory
 from sitl.wind import WindBatch, WindField
 
 FloatArray = NDArray[np.float64]

@@ -1,7 +1,7 @@
 """The `ddsmc` commands that run the simulator: sitl, demo, chaos, experiment, identify.
 
 Registered by the command table (agent/cli.py), the only place that knows both packages: the agent
-never imports the simulator, the simulator builds on the agent (docs/architecture.md, "Layers").
+never imports the simulator, the simulator builds on the agent (docs/decisions/0001).
 Each command is a few lines that parse options and call the module that does the work.
 """
 
@@ -11,6 +11,7 @@ import json
 import logging
 import time
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -29,6 +30,13 @@ def register(app: typer.Typer) -> None:
     app.command("chaos")(chaos_cmd)
     app.command("experiment")(experiment_cmd)
     app.command("identify")(identify_cmd)
+
+
+def flight_report(flight_dir: Path, report_dir: Path | None, scenario: Any) -> dict[str, Any]:
+    """`ddsmc replay --report`'s writer (sitl/flight_report.py), imported when used: matplotlib is slow."""
+    from sitl.flight_report import write_report
+
+    return write_report(flight_dir, report_dir, scenario)
 
 
 def sitl_cmd(
@@ -123,9 +131,9 @@ def experiment_cmd(
     """Fly a scenario (all its seeds) in the batch simulator; write metrics.json and PNG plots."""
     from rich.console import Console
 
-    from agent.scenario import ScenarioError, load_scenario
     from sitl.experiment import run_scenario
     from sitl.paper_suite import run_paper_suite
+    from sitl.scenario import ScenarioError, load_scenario
 
     console = Console()
     if paper:

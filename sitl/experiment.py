@@ -9,9 +9,9 @@ from typing import Any
 import numpy as np
 
 from agent.control.factory import LawFactory
-from agent.scenario import Scenario
 from sitl.batch import BatchResult, simulate
 from sitl.report import PAPER_TABLE, plot_error, plot_estimates, plot_trajectories
+from sitl.scenario import Scenario
 
 
 def write_metrics(path: Path, metrics: dict[str, Any]) -> None:

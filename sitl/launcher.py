@@ -1,5 +1,8 @@
 """N PX4-like vehicles in one process: one thread, one select loop, one vectorised plant.
 
+Long on purpose: the real-time loop, its physics step and the thread hand-offs of the fault hooks all
+work on the loop's state (plant rows, cores, links); split apart they would read each other's privates.
+
 Why one loop: the vehicles share 2 cores with the agents, so the stub must cost little. A single
 thread waits in select() on every vehicle's socket until the next physics tick, then steps the
 shared PointMassPlant for all vehicles at once (numpy over the vehicle axis), evaluates the
@@ -347,10 +350,9 @@ class Launcher:
         pos_l, vel_l, acc_l = pos.tolist(), vel.tolist(), plant.acceleration_command.tolist()
         dt_batt = t - self._last_publish
         self._last_publish = t
-        # Vehicles served from a random start each step: in a fixed order the last vehicle's
-        # telemetry always left last, and its agent (then the deepest in the paper graph) always
-        # had the longest sample-to-setpoint delay (bench/stack_delay.py: 4.9 ms mean for drone 1,
-        # 7.5 ms for drone 5). Real vehicles have an autopilot each; none is always served last.
+        # Vehicles served from a random start each step: real vehicles have an autopilot each, and
+        # none is always served last (in a fixed order the last one's agent always has the longest
+        # sample-to-setpoint delay; docs/decisions/0022).
         n_links = len(self.links)
         start = int(self._order_rng.integers(n_links)) if n_links > 1 else 0
         for i in (*range(start, n_links), *range(start)):

@@ -29,13 +29,13 @@ from typing import Any
 
 from agent.control.baseline import BASELINE_I_GAINS
 from agent.control.factory import LawFactory
-from agent.scenario import Scenario, load_scenario
 from sitl.ablation import REPORT_ABLATIONS
 from sitl.batch import BatchResult
 from sitl.experiment import simulate_with_progress, write_metrics, write_plots
 from sitl.metrics import ERROR_TIMES_S
 from sitl.plant import G, PlantParams
 from sitl.report import PAPER_TABLE, fmt, markdown_table
+from sitl.scenario import Scenario, load_scenario
 
 CHECK_TIMES_S = (10, 30, 50, 70)
 """The paper's table at t >= 10 s: the times its claim ("below 0.1 m after 15 s") is about."""

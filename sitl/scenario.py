@@ -1,10 +1,91 @@
-"""Scenario transforms the full-stack tools share: a swarm of another size, a shorter flight."""
+"""The scenario as the simulators read it: the agent's file format (agent/scenario.py) plus what its
+plant and wind sections mean (PlantParams, WindParams), and the transforms the full-stack tools share.
+
+Every simulator (the batch simulator, the experiments, the tuner, the SITL stub's scenario mode, the
+full-stack harness) loads scenarios through this module; an agent-side Scenario has no plant.
+"""
 
 from __future__ import annotations
 
-import numpy as np
+from pathlib import Path
+from typing import Any
 
-from agent.scenario import Scenario, parse_scenario
+import numpy as np
+from pydantic import model_validator
+
+from agent import scenario as fmt
+from agent.scenario import EstimateSpec, PlantChange, PlantOverride, ScenarioError, leader_trajectory
+from sitl.estimate import ESTIMATE_FIELDS, EstimateParams
+from sitl.estimate import PRESETS as ESTIMATE_PRESETS
+from sitl.plant import PLANT_FIELDS, PlantParams
+from sitl.plant import PRESETS as PLANT_PRESETS
+from sitl.wind import Gust, WindParams
+
+__all__ = ["Scenario", "ScenarioError", "leader_trajectory", "load_scenario", "parse_scenario", "resize_scenario",
+           "with_duration"]
+
+assert set(PlantOverride.model_fields) - {"preset"} == set(PLANT_FIELDS), \
+    "agent.scenario.PlantOverride must mirror PlantParams"
+assert set(EstimateSpec.model_fields) - {"preset"} == set(ESTIMATE_FIELDS), \
+    "agent.scenario.EstimateSpec must mirror EstimateParams"
+assert set(fmt.PLANT_PRESET_NAMES) == set(PLANT_PRESETS) and set(fmt.ESTIMATE_PRESET_NAMES) == set(ESTIMATE_PRESETS)
+
+
+def _apply(override: PlantOverride, base: PlantParams) -> PlantParams:
+    """The override on top of `base`, or on top of its preset when it names one."""
+    start = PLANT_PRESETS[override.preset] if override.preset is not None else base
+    return start.updated(**override.changes())
+
+
+def estimate_of(spec: EstimateSpec) -> EstimateParams:
+    try:
+        return ESTIMATE_PRESETS[spec.preset].updated(**spec.changes())
+    except ValueError as exc:
+        raise ValueError(f"estimate: {exc}") from None
+
+
+class Scenario(fmt.Scenario):
+    """A scenario file with its plant, estimate and wind as the simulators model them."""
+
+    @model_validator(mode="after")
+    def _estimate_is_valid(self) -> Scenario:
+        estimate_of(self.estimate)
+        return self
+
+    def estimate_params(self) -> EstimateParams:
+        return estimate_of(self.estimate)
+
+    def plant_for(self, drone_id: int) -> PlantParams:
+        base = _apply(self.plant, PlantParams())
+        d = self.drone(drone_id)
+        return _apply(d.plant, base) if d.plant else base
+
+    def plant_change_params(self, change: PlantChange, drone_id: int) -> PlantParams:
+        """The plant a drone has after `change` (applied on top of its current scenario plant)."""
+        current = self.plant_for(drone_id)
+        for c in self.plant_changes:
+            if c.t_s > change.t_s:
+                break
+            if drone_id in c.drones:
+                current = _apply(c.plant, current)
+            if c is change:
+                break
+        return current
+
+    def wind_params(self) -> WindParams:
+        w = self.wind
+        return WindParams(mean_mps=w.mean_mps, max_mps=w.max_mps, direction_deg=w.direction_deg,
+                          turbulence_mps=w.turbulence_mps, length_scale_m=w.length_scale_m,
+                          gusts=tuple(Gust(g.t_s, g.duration_s, g.peak_mps, g.direction_deg)
+                                      for g in w.all_gusts()))
+
+
+def parse_scenario(data: Any, source: str = "<scenario>") -> Scenario:
+    return fmt.parse_as(Scenario, data, source)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    return fmt.load_as(Scenario, path)
 
 
 def resize_scenario(scn: Scenario, n: int) -> Scenario:

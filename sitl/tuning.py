@@ -44,9 +44,9 @@ import numpy as np
 from agent.control.baseline import BASELINE_I_GAINS, BaselineGains
 from agent.control.ddsmc import DDSMCGains
 from agent.control.factory import LawFactory
-from agent.scenario import Scenario, load_scenario
 from sitl.batch import BatchResult, simulate
 from sitl.metrics import GUST_WINDOW_S, SETTLE_THRESHOLD_M, stays_below_from
+from sitl.scenario import Scenario, load_scenario
 
 
 @dataclass(frozen=True)

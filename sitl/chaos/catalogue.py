@@ -6,6 +6,7 @@ without (it also hears 2), so "neighbour killed" shows the DEGRADED layer and no
 Bounds: a stale input is detected within its timeout (own state 0.3 s, neighbour/leader 0.5 s) and
 the drone is safe (zero setpoint or PX4 Hold) one or two ticks later; a dead agent is caught by PX4's
 COM_OF_LOSS_T (1.0 s). The `safe_within_s` values below add 0.3-0.5 s of slack for 2 shared cores.
+The runs and what they fixed: docs/decisions/0025.
 """
 
 from __future__ import annotations
@@ -20,7 +21,8 @@ from collections.abc import Callable
 import zenoh
 
 from agent.config import ZenohSpec
-from agent.io.messages import LeaderMsg, StateMsg, encode, leader_key, state_key
+from agent.io.keys import command_key, leader_key, state_key
+from agent.io.messages import LeaderMsg, StateMsg, encode
 from agent.io.zenoh_bus import zenoh_config
 from agent.runtime.types import Phase
 from sitl.chaos.runner import COM_OF_LOSS_T, HOLD_BEFORE_LAND_S, FaultPlan, Flight, Hook
@@ -95,7 +97,7 @@ def malformed_messages(fl: Flight, seed: int = 11) -> Callable[[int], list[tuple
     """Random bytes, truncations, bit flips (bad CRC), a wrong version, oversized lengths, NaN
     positions with a valid CRC: on every swarm key."""
     rng = random.Random(seed)
-    keys = [state_key(fl.swarm, i) for i in fl.scenario.ids] + [leader_key(fl.swarm), f"{fl.swarm}/command"]
+    keys = [state_key(fl.swarm, i) for i in fl.scenario.ids] + [leader_key(fl.swarm), command_key(fl.swarm)]
     good = encode(StateMsg(1, 5, time.time(), (0, 0, -10.0), (0, 0, 0), Phase.FORMATION, 1, True, False))
 
     def nan_state() -> bytes:

@@ -33,16 +33,16 @@ from typing import Any
 import numpy as np
 
 from agent.config import SafetySpec
-from agent.io.messages import StateMsg, command_key, leader_key
+from agent.io.keys import SwarmKeys, command_key, leader_key
+from agent.io.messages import StateMsg
 from agent.io.zenoh_bus import ZenohBus
 from agent.leader import LeaderCore
 from agent.runtime.loop import TickScheduler
 from agent.runtime.types import CommandKind, Phase
-from agent.scenario import Scenario, load_scenario
 from sitl.demo import DEFAULT_SCENARIO
 from sitl.launcher import Launcher
 from sitl.metrics import formation_error
-from sitl.scenario import resize_scenario
+from sitl.scenario import Scenario, load_scenario, resize_scenario
 from sitl.stack import StackFlight
 from sitl.truth import LatestTruth, TruthFrame
 from sitl.vehicle import FlightMode
@@ -257,7 +257,7 @@ class ChaosFlight:
                 core.on_state(m)
                 heard[m.drone_id] = t_rx
 
-            bus.subscribe(f"{fl.swarm}/drone/*/state", on_state, accept=lambda m: isinstance(m, StateMsg))
+            bus.subscribe(SwarmKeys(fl.swarm).all_states, on_state, accept=lambda m: isinstance(m, StateMsg))
 
             def all_down(now: float) -> bool:
                 # A drone whose agent is dead reports nothing: judge only the ones still talking.

@@ -124,8 +124,8 @@ def test_measure_counts_the_time_estimates_sit_at_their_bounds() -> None:
 
     import yaml
 
-    from agent.scenario import parse_scenario
     from sitl.ablation import measure
+    from sitl.scenario import parse_scenario
 
     # The tuning flight (PX4's plant and estimate, wind and gust), its first 20 s, one tuning seed.
     data = yaml.safe_load((Path(__file__).resolve().parents[2] / "configs/experiments/tuning.yaml").read_text())
