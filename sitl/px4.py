@@ -250,7 +250,9 @@ class GroundTruth:
             if msg is None:
                 continue
             kind = msg.get_type()
-            if kind == "HEARTBEAT" and now - requested_at > 5.0 and self.latest is None:
+            # The link streams HIL_STATE_QUATERNION at 25 Hz by itself, the estimate not at all: ask on
+            # the first heartbeat, and again every 5 s until the estimate arrives.
+            if kind == "HEARTBEAT" and now - requested_at > 5.0 and self.latest_reported is None:
                 self._request_streams()
                 requested_at = now
             elif kind == "HIL_STATE_QUATERNION":

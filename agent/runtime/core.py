@@ -38,9 +38,9 @@ from agent.records.tick import (
 from agent.runtime.failsafe import Assessment, Level, Verdict, assess_inputs, battery_verdict, escalate
 from agent.runtime.guard import GuardSettings, guard_setpoint
 from agent.runtime.neighbours import LeaderWatch, NeighbourTable, PeerSlot, Slot, hops_to_leader, is_newer
+from agent.runtime.own_state import OwnState
 from agent.runtime.state_machine import Action, ActionKind, FlightStateMachine, VehicleStatus
 from agent.runtime.types import AIRBORNE, NO_PATH, CommandKind, CommandMsg, LeaderMsg, Phase, StateMsg
-from agent.runtime.velocity_consistency import VelocityConsistency
 
 log = logging.getLogger("ddsmc.agent")
 
@@ -81,16 +81,6 @@ class CoreSettings:
     """The filter's bias is added to every formation setpoint (docs/decisions/0042)."""
 
 
-@dataclass
-class _Own:
-    p: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
-    q: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
-    p_t: float | None = None
-    q_t: float | None = None
-    changed_t: float | None = None
-    """Last receive time at which position or velocity differed from the sample before."""
-
-
 class AgentCore:
     def __init__(self, s: CoreSettings) -> None:
         self.s = s
@@ -104,8 +94,7 @@ class AgentCore:
         self._set_offsets(s.offsets)
         self.vehicle = VehicleStatus()
         self.mode: CommandKind | None = None
-        self._own = _Own()
-        self._velocity = VelocityConsistency(s.velocity_consistency_s)
+        self._own = OwnState(s.velocity_consistency_s)
         self._cmd_seq: int | None = None
         self._seq = 0
         self._bad_since: float | None = None
@@ -128,18 +117,10 @@ class AgentCore:
     # -- inputs -------------------------------------------------------------------------------
     def on_position(self, p: np.ndarray, t: float) -> None:
         """Own position in the swarm frame (from GPS), received at monotonic time t."""
-        p = np.asarray(p, float)
-        if self._own.changed_t is None or not _same3(p, self._own.p):
-            self._own.changed_t = t
-        if self._own.p_t is not None:
-            self._velocity.update(p, self._own.q, t - self._own.p_t)
-        self._own.p, self._own.p_t = p, t
+        self._own.on_position(p, t)
 
     def on_velocity(self, q: np.ndarray, t: float) -> None:
-        q = np.asarray(q, float)
-        if self._own.changed_t is None or not _same3(q, self._own.q):
-            self._own.changed_t = t
-        self._own.q, self._own.q_t = q, t
+        self._own.on_velocity(q, t)
 
     @property
     def position_t(self) -> float | None:
@@ -207,27 +188,17 @@ class AgentCore:
 
     # -- derived --------------------------------------------------------------------------------
     def own_state(self, now: float) -> tuple[np.ndarray, np.ndarray, float | None]:
-        """(p, q, age): position carried forward to `now` by its age; age of the older stream. q is the
-        autopilot's velocity made consistent with its position (agent/runtime/velocity_consistency.py)."""
-        o = self._own
-        age = self.own_age(now)
-        q = o.q - self._velocity.bias[0]
-        if age is None or o.p_t is None:
-            return o.p, q, None
-        return o.p + q * max(0.0, now - o.p_t), q, age
+        """(p, q, age) of the own state (agent/runtime/own_state.py)."""
+        return self._own.state(now)
 
     def own_age(self, now: float) -> float | None:
-        """Age of the older of the own position and velocity samples (None before both exist)."""
-        o = self._own
-        return None if o.p_t is None or o.q_t is None else now - min(o.p_t, o.q_t)
+        return self._own.age(now)
 
     def altitude(self) -> float | None:
-        z = float(self._own.p[2])
-        return -z if math.isfinite(z) else None
+        return self._own.altitude()
 
     def climb_rate(self) -> float | None:
-        vz = float(self._own.q[2])
-        return -vz if math.isfinite(vz) else None
+        return self._own.climb_rate()
 
     # -- the tick -------------------------------------------------------------------------------
     def tick(self, inputs: TickInputs) -> TickRecord:
@@ -331,7 +302,7 @@ class AgentCore:
         if self._controller_ok and self.s.velocity_feedforward:
             # PX4 flies its velocity estimate, ahead of the reported position's motion by the filter's
             # bias: law + bias moves the reported position as the law asked (docs/decisions/0042).
-            setpoint = setpoint + self._velocity.bias[0]
+            setpoint = setpoint + self._own.bias
         guarded = guard_setpoint(setpoint, p, self._proximity_states(now), self.s.guard)
         self.guard_active_ticks += guarded.separation_active
         self._steps += 1
@@ -444,12 +415,3 @@ def _finite3(v: np.ndarray) -> bool:
         return bool(np.all(np.isfinite(v)))
     x, y, z = v.tolist()
     return math.isfinite(x) and math.isfinite(y) and math.isfinite(z)
-
-
-def _same3(a: np.ndarray, b: np.ndarray) -> bool:
-    """np.array_equal for two 3-vectors: equal element by element (NaN is never equal)."""
-    if a.shape != (3,) or b.shape != (3,):
-        return bool(np.array_equal(a, b))
-    x, y, z = a.tolist()
-    u, v, w = b.tolist()
-    return bool(x == u and y == v and z == w)

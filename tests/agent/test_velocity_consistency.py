@@ -55,3 +55,16 @@ def test_non_finite_samples_pass_through_without_touching_the_state() -> None:
     assert not np.array_equal(f.bias[1], before[1])
     with pytest.raises(ValueError):
         VelocityConsistency(float("inf"))
+
+
+def test_own_state_flies_the_consistent_velocity_and_carries_the_position_forward() -> None:
+    from agent.runtime.own_state import OwnState
+
+    own = OwnState(0.25)
+    for k in range(200):  # moving 1 m/s north; the autopilot says 1.3 m/s
+        own.on_velocity(np.array([1.3, 0.0, 0.0]), k * DT)
+        own.on_position(np.array([k * DT, 0.0, 0.0]), k * DT)
+    p, q, age = own.state(199 * DT + 0.01)
+    assert q[0] == pytest.approx(1.0, abs=0.01) and own.bias[0] == pytest.approx(0.3, abs=0.01)
+    assert p[0] == pytest.approx(199 * DT + 0.01 * q[0]) and age == pytest.approx(0.01)
+    assert OwnState(0.25).state(1.0)[2] is None
