@@ -15,9 +15,10 @@
 Exit code 0 only if every drone came up, flew and landed, no agent failed, nothing diverged, the
 formation held (mean error on the estimates over t >= 15 s below HELD_LIMIT_M) and, with the batch
 comparison, the stack flew what the batch simulator predicts for the same seed: its mean error over
-t >= 10 s on the estimates within AGREEMENT of the batch's (+ 1 cm). On PX4's plant and PX4 SITL's
-estimate the paper's 0.1 m is not a bar the stack can be held to by itself: the batch's own figure
-for the scenario is the reference (the paper suite says where it stands against the paper).
+t >= 10 s (the second half of a shorter flight) on the estimates within AGREEMENT of the batch's
+(+ 1 cm). On PX4's plant and PX4 SITL's estimate the paper's 0.1 m is not a bar the stack can be
+held to by itself: the batch's own figure for the scenario is the reference
+(the paper suite says where it stands against the paper).
 """
 
 from __future__ import annotations
@@ -48,7 +49,16 @@ HELD_LIMIT_M = 0.3
 """The demo fails if the mean formation error on the estimates over t >= 15 s is not below this (a
 formation held off its slots, e.g. by forged states; healthy: about a decimetre)."""
 AGREEMENT = 0.2
-"""... or if the stack's mean error over t >= 10 s is not within 20 % (+ 1 cm) of the batch's."""
+"""... or if the stack's mean error over the agreement window is not within 20 % (+ 1 cm) of the
+batch's."""
+AGREEMENT_FROM_S = 10.0
+"""The agreement window: t >= 10 s, or the flight's second half if that is shorter (a 2 s window of
+a 12 s flight is mostly noise)."""
+
+
+def agreement_from(duration_s: float) -> float:
+    """Formation time from which the stack's and the batch's mean errors are compared."""
+    return min(AGREEMENT_FROM_S, duration_s / 2.0)
 PAPER_GUST_7 = {"2": 1.842, "5": 0.760, "10": 0.098, "30": 0.089, "50": 0.085, "70": 0.082}
 """The paper's formation-error row for the 7 m/s gust (its table, metres)."""
 
@@ -89,7 +99,7 @@ def agent_guard(config_path: Path) -> GuardSettings:
 def verdict(summary: dict[str, Any], codes: dict[int, int], metrics: dict[str, Any],
             agreement: tuple[float, float] | None = None) -> list[str]:
     """Why the flight failed (empty: it succeeded). `agreement`: (stack, batch) mean estimate error
-    over t >= 10 s."""
+    over the agreement window."""
     reasons = []
     if summary.get("t0") is None:
         reasons.append("the swarm never came up")
@@ -106,7 +116,7 @@ def verdict(summary: dict[str, Any], codes: dict[int, int], metrics: dict[str, A
     if agreement is not None:
         st, ba = agreement
         if not abs(st - ba) <= AGREEMENT * ba + 0.01:
-            reasons.append(f"the stack's error over t >= 10 s, {st:.3f} m, is not within {AGREEMENT:.0%} of the "
+            reasons.append(f"the stack's mean error, {st:.3f} m, is not within {AGREEMENT:.0%} of the "
                            f"batch's {ba:.3f} m")
     return reasons
 
@@ -165,11 +175,13 @@ def run_demo(drones: int = 5, scenario: str | Path | None = None, out: str | Pat
         bm = bres.metrics
         t = np.array(flight.truth.t)
         est = np.array(flight.truth.errors_estimate)
-        if bres.errors_estimate is not None and t.size and np.isfinite(est).all() and (t >= 10.0).any():
-            agreement = (float(est[t >= 10.0].mean()),
-                         float(bres.errors_estimate.mean(axis=0)[bres.t >= 10.0].mean()))
+        t_from = agreement_from(scn.duration_s)
+        if bres.errors_estimate is not None and t.size and np.isfinite(est).all() and (t >= t_from).any():
+            agreement = (float(est[t >= t_from].mean()),
+                         float(bres.errors_estimate.mean(axis=0)[bres.t >= t_from].mean()))
     if agreement is not None:
-        metrics["mean_estimate_error_t10_m"] = {"stack": agreement[0], "batch": agreement[1]}
+        metrics["mean_estimate_error_window_m"] = {"from_s": agreement_from(scn.duration_s),
+                                                   "stack": agreement[0], "batch": agreement[1]}
     reasons = verdict(summary, codes, metrics, agreement)
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
@@ -183,7 +195,8 @@ def run_demo(drones: int = 5, scenario: str | Path | None = None, out: str | Pat
         console.print(f"flight logs: {fdir}\n  replay:  ddsmc replay {fdir} --verify\n"
                       f"  report:  ddsmc replay {fdir} --report\n  view:    ddsmc replay {fdir} --spawn")
     if agreement is not None:
-        console.print(f"mean error on the estimates over t >= 10 s: stack {agreement[0]:.3f} m, batch "
+        console.print(f"mean error on the estimates over t >= {agreement_from(scn.duration_s):.0f} s: "
+                      f"stack {agreement[0]:.3f} m, batch "
                       f"{agreement[1]:.3f} m ({agreement[0] / agreement[1]:.2f}x)")
     ok = not reasons
     console.print("[green]flight succeeded[/]" if ok else f"[red]flight FAILED[/]: {'; '.join(reasons)}")

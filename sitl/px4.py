@@ -331,7 +331,8 @@ class SwarmTruth:
                 t=t, sim_t=t, ids=self.ids, position=np.array([x.position for x in samples]),
                 velocity=np.array([x.velocity for x in samples]), modes=("UNKNOWN",) * n, armed=(False,) * n,
                 setpoint_velocity=(None,) * n, setpoint_age_s=(math.inf,) * n,
-                reported_position=None if any(r is None for r in rep) else np.array([r[1] for r in rep if r]))
+                reported_position=None if any(r is None for r in rep) else np.array([r[1] for r in rep if r]),
+                reported_age_s=None if any(r is None for r in rep) else np.array([t - r[0] for r in rep if r]))
         self._observers.emit(frame)
 
     def add(self, fn: Observer) -> Callable[[], None]:

@@ -54,6 +54,9 @@ class TruthFrame:
     reported_position: FloatArray | None = None
     """(n, 3) swarm-frame NED: what each vehicle's estimator reports at that instant (what its agent
     flies on); None where the backend does not know it."""
+    reported_age_s: FloatArray | None = None
+    """(n,) seconds from each reported position's receipt to `t` (None: the backend reports the
+    estimate of the same instant, or does not know it)."""
 
     def rows(self, ids: tuple[int, ...] | list[int]) -> list[int]:
         """Row index of each id in `ids` (KeyError for an id the backend does not fly)."""
@@ -126,6 +129,10 @@ class FormationTruth:
         """The same error on the positions the vehicles report (NaN where the backend cannot say)."""
         self.deviations: list[FloatArray] = []
         """Per sample, (n, 3): p_i - p0 - d_i of every drone (truth.npz `deviation`)."""
+        self.deviations_estimate: list[FloatArray] = []
+        """The same on the reported positions (NaN where unknown; truth.npz `deviation_estimate`)."""
+        self.reported_ages: list[FloatArray] = []
+        """Per sample, (n,): age of each reported position (0 where the backend has none)."""
         self.leader_velocity: list[FloatArray] = []
         self._rows: list[int] | None = None
 
@@ -150,20 +157,25 @@ class FormationTruth:
         rep = frame.reported_position
         self.errors_estimate.append(math.nan if rep is None else float(formation_error(rep[self._rows], p0, d)))
         self.deviations.append(p - p0 - d)
+        self.deviations_estimate.append(np.full_like(p, math.nan) if rep is None else rep[self._rows] - p0 - d)
+        age = frame.reported_age_s
+        self.reported_ages.append(np.zeros(len(self.ids)) if age is None else np.asarray(age, float)[self._rows])
         self.leader_velocity.append(np.asarray(q0, float))
 
     def current(self) -> float | None:
         return self.errors[-1] if self.errors else None
 
     def arrays(self) -> dict[str, FloatArray]:
-        """What truth.npz holds: t, error, ids, per-drone deviation (N, n, 3), leader velocity (N, 3)."""
+        """What truth.npz holds: t, error, error_estimate, ids, per-drone deviation and deviation_estimate
+        (N, n, 3), reported_age (N, n), leader velocity (N, 3)."""
         return {"t": np.array(self.t), "error": np.array(self.errors),
                 "error_estimate": np.array(self.errors_estimate), "ids": np.array(self.ids),
                 "deviation": np.array(self.deviations).reshape(-1, len(self.ids), 3),
+                "deviation_estimate": np.array(self.deviations_estimate).reshape(-1, len(self.ids), 3),
+                "reported_age": np.array(self.reported_ages).reshape(-1, len(self.ids)),
                 "leader_velocity": np.array(self.leader_velocity).reshape(-1, 3)}
 
     def save(self, path: Path) -> None:
         """truth.npz: the arrays above, by name."""
         a = self.arrays()
-        np.savez(path, t=a["t"], error=a["error"], error_estimate=a["error_estimate"], ids=a["ids"],
-                 deviation=a["deviation"], leader_velocity=a["leader_velocity"])
+        np.savez(path, **a)
