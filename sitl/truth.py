@@ -178,4 +178,6 @@ class FormationTruth:
     def save(self, path: Path) -> None:
         """truth.npz: the arrays above, by name."""
         a = self.arrays()
-        np.savez(path, **a)
+        np.savez(path, t=a["t"], error=a["error"], error_estimate=a["error_estimate"], ids=a["ids"],
+                 deviation=a["deviation"], deviation_estimate=a["deviation_estimate"],
+                 reported_age=a["reported_age"], leader_velocity=a["leader_velocity"])
