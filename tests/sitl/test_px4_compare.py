@@ -144,10 +144,11 @@ def test_velocity_response_shape(records: dict[str, Record]) -> None:
 
     x4_stub, x4_px4 = at(s, 4.0)[0], at(p, 4.0)[0]
     assert x4_stub == pytest.approx(expected_4s, abs=0.12)  # the stub is the plant
-    # PX4 is acceleration/jerk-limited and converges slowly: always well behind the stub's plant,
-    # by an amount that varies run to run (2.2-3.2 m after 4 s seen; the stub: 3.7 m).
-    assert 1.8 <= x4_px4 <= x4_stub - 0.1  # 3.23 m seen once under full CPU load
-    # 3 s after the zero setpoint the stub has stopped; PX4 SIH still creeps (0.02-0.17 m/s seen).
+    # The default plant is PX4's (sitl/plant.py, fit on SIH): after 4 s of 1 m/s the stub is where
+    # PX4 is, within PX4's own run-to-run spread (2.2-3.2 m seen; the plant: 2.65 m). The stiff
+    # plant it replaced was 3.7 m, outside this.
+    assert x4_px4 == pytest.approx(x4_stub, abs=0.6)
+    # Both brake after the zero setpoint; PX4 SIH still creeps (0.02-0.17 m/s seen).
     for r, creep in ((s, 0.05), (p, 0.3)):
         xs = [x for t, x, _ in r.step if 0.5 <= t <= 4.0]
         assert all(b >= a - 0.02 for a, b in itertools.pairwise(xs))  # monotone while commanded
