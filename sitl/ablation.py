@@ -206,7 +206,7 @@ class _Counting:
     def __init__(self, inner: FormationLaw) -> None:
         self.inner = inner
         self.m, self.dt = inner.m, inner.dt
-        self.samples = 0
+        self.phi_samples = self.d_samples = 0
         self.phi_at = 0.0
         self.d_at = 0.0
         self.delta_d: list[FloatArray] = []
@@ -230,8 +230,10 @@ class _Counting:
         out = self.inner.step(inputs)
         d = out.diagnostics
         if "phi_clamped" in d:
-            self.samples += 1
+            self.phi_samples += 1
             self.phi_at += float(d["phi_clamped"].mean())
+        if "d_hat_clamped" in d:
+            self.d_samples += 1
             self.d_at += float(d["d_hat_clamped"].mean())
         if self._obs is not None and self._w is not None:
             w = self._obs.w
@@ -260,10 +262,9 @@ def measure(scenario: Scenario, ablation: Ablation) -> dict[str, Any]:
     res = simulate(scenario, ablation.kind, law_factory=counted)
     law = box[-1]
     dd = np.concatenate(law.delta_d) if law.delta_d else np.array([np.nan])
-    n = max(law.samples, 1)
     return {"J": objective_of(res), "steady_m": res.metrics["steady_error_m"], "settle_s": res.metrics["settle_time_s"],
-            "gust_peak_m": res.metrics["peak_gust_error_m"], "phi_at_bound": law.phi_at / n,
-            "d_hat_at_limit": law.d_at / n, "delta_d_p50": float(np.percentile(dd, 50)),
+            "gust_peak_m": res.metrics["peak_gust_error_m"], "phi_at_bound": law.phi_at / max(law.phi_samples, 1),
+            "d_hat_at_limit": law.d_at / max(law.d_samples, 1), "delta_d_p50": float(np.percentile(dd, 50)),
             "delta_d_p95": float(np.percentile(dd, 95))}
 
 

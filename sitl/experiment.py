@@ -161,8 +161,11 @@ def run_paper_suite(suite: Path, out: Path, console: Any = None, quick: bool = F
     md += ["## 4. Comparison with the model-based baseline and the standard MFAC estimator", "",
            "All controllers keep the gains tuned on the nominal plant (`tuning.yaml`, seeds 1–2, same "
            "procedure and budget). *baseline* is the model-based consensus PD (with the nominal model's "
-           "acceleration feed-forward); *baseline+I* adds integral action (same tuning) and is shown for "
-           "honesty: it tells how much of DDSMC's advantage any integrator would give.", ""]
+           "acceleration feed-forward); *baseline+I* is that PD with DDSMC's own integral path (its "
+           "disturbance observer with the same learning gate, saturation freeze and input-lag model, "
+           "same tuning): what is left between it and DDSMC is what DDSMC's own parts (Φ̂, the λ term, "
+           "K2) buy. *mfac* keeps DDSMC's controller and replaces its estimator by the standard one "
+           "(agent/control/mfac.py), tuned likewise.", ""]
     comp_rows = []
     for name in ("paper-gust-7", "uncertainty-heterogeneous", "uncertainty-plant-change", "uncertainty-offnominal"):
         r = {c: run(name, c if c != "baseline+I" else "baseline", BASELINE_I_GAINS if c == "baseline+I" else None)

@@ -38,6 +38,7 @@ import numpy as np
 from agent.control.baseline import BASELINE_I_GAINS, BaselineGains
 from agent.control.ddsmc import DDSMCGains
 from agent.control.factory import LawFactory
+from agent.control.mfac import MFAC_DEFAULTS
 from sitl.batch import BatchResult, simulate
 from sitl.scenario import Scenario, load_scenario
 
@@ -179,15 +180,20 @@ SEARCH_SPACES: dict[str, tuple[list[FreeGain], dict[str, Any]]] = {
                FreeGain("lam", 1.0, 0.1, 30.0), FreeGain("learn_gate_m", 0.5, 0.05, 2.0),
                FreeGain("k2p", 0.1, 0.01, 10.0), FreeGain("k2q", 0.05, 0.005, 2.0)], {}),
     "baseline": ([FreeGain("kp", 2.0, 0.5, 30.0), FreeGain("kv", 0.5, 0.05, 10.0)], {}),
+    # baseline+I's integral path is DDSMC's observer (agent/control/baseline.py): its gain and gate
+    # span DDSMC's h_p and learn_gate_m ranges (the integrator it replaced had ki over [0.01, 30],
+    # whose floor was an integral time of ~1300 s against the observer's 4 s).
     "baseline+I": ([FreeGain("kp", 2.0, 0.5, 30.0), FreeGain("kv", 0.5, 0.05, 10.0),
-                    FreeGain("ki", 0.5, 0.01, 30.0)], {}),
+                    FreeGain("h_i", 0.02, 0.005, 0.5), FreeGain("i_gate_m", 0.5, 0.05, 2.0)], {}),
 }
+# The standard-MFAC comparator keeps DDSMC's controller, so it searches DDSMC's gains.
+SEARCH_SPACES["mfac"] = SEARCH_SPACES["ddsmc"]
 BUDGET = 96
 
 
 # Stage 1 tunes the gains every law shares in meaning (the proportional rate and the velocity
 # feedback: linearised, DDSMC *is* a consensus PD), stage 2 everything from there.
-CORE_GAINS = {"ddsmc": ("k1p", "k1q"), "baseline": ("kp", "kv"), "baseline+I": ("kp", "kv")}
+CORE_GAINS = {"ddsmc": ("k1p", "k1q"), "mfac": ("k1p", "k1q"), "baseline": ("kp", "kv"), "baseline+I": ("kp", "kv")}
 
 
 def tune(scenario: Scenario, name: str, budget: int = BUDGET) -> TuningResult:
@@ -223,6 +229,8 @@ def current_defaults(name: str) -> dict[str, Any]:
     free, _ = SEARCH_SPACES[name]
     if name == "ddsmc":
         base: dict[str, Any] = DDSMCGains().to_dict()
+    elif name == "mfac":
+        base = DDSMCGains.from_mapping(MFAC_DEFAULTS).to_dict()
     else:
         base = BaselineGains().to_dict()
         if name == "baseline+I":
@@ -241,7 +249,7 @@ def main(argv: list[str]) -> int:
         out = Path(args[i + 1])
         del args[i:i + 2]
     path = args[0] if args else "configs/experiments/tuning.yaml"
-    names = args[1:] or ["ddsmc", "baseline", "baseline+I"]
+    names = args[1:] or ["ddsmc", "baseline", "baseline+I", "mfac"]
     scenario = load_scenario(path)
     previous = json.loads(out.read_text()).get("results", {}) if out.exists() else {}
     results = dict(previous)

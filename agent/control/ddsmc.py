@@ -130,15 +130,19 @@ value of each that the flying law has."""
 
 
 class JacobianEstimator(Protocol):
-    """The estimator seam: PseudoJacobianEstimator or a comparator (agent/control/mfac.py)."""
+    """The estimator seam: PseudoJacobianEstimator or a comparator (agent/control/mfac.py).
+
+    `update` gets the output increment y with the data model's feed-forward (Eq. 7 as read here) and,
+    if `uses_raw_output`, y_raw, the formation error's own increment Δ(ξ + ξ_d) (else y again), both
+    over Φ0, and the data model's input at k-1."""
 
     phi: FloatArray
-    needs_increments: bool
+    uses_raw_output: bool
 
     def reset(self) -> None: ...
 
-    def update(self, y_norm: FloatArray, u_prev: FloatArray, dxi_norm: FloatArray, du_prev: FloatArray,
-               mask: BoolArray | None) -> FloatArray: ...
+    def update(self, y_norm: FloatArray, u_prev: FloatArray, y_raw: FloatArray, mask: BoolArray | None
+               ) -> FloatArray: ...
 
     def clamped(self) -> FloatArray:
         """Per drone, 1.0 where an adapted channel's Φ̂ sits at a bound of its projection, else 0.0."""
@@ -206,9 +210,7 @@ class DDSMC:
         self._eps_f = np.zeros((m, 3))
         self._prev_deg = np.zeros(m)
         self._u_prev = np.zeros((m, 6))
-        self._u_prev2 = np.zeros((m, 6))
         self._delay.reset()
-        self._xi_prev = np.zeros((m, 6))
         self._phi_prev = np.ones((m, 6))
         self._sat_prev = np.zeros((m, 1), dtype=bool)
         self._sync_flags()
@@ -329,12 +331,8 @@ class DDSMC:
                 gate = None if inside.all() else self._widen(inside)
             sat = self._widen(self._sat_prev[:, 0]) if self._sat_any else None
             est_mask, obs_mask, lag_mask = self.learning_masks(hist, gate, sat)
-            if self.estimator.needs_increments:
-                dxi_n = (xi - self._xi_prev) / phi0
-                du = self._u_prev - self._u_prev2
-            else:
-                dxi_n = du = y_n
-            self.estimator.update(y_n, self._u_prev, dxi_n, du, est_mask)
+            y_raw = (motion - self._prev_motion) / phi0 if self.estimator.uses_raw_output else y_n
+            self.estimator.update(y_n, self._u_prev, y_raw, est_mask)
             self.observer.update(y_n, self._u_prev, self._phi_prev, obs_mask, lag_mask)
         phi = self.estimator.phi
         d_hat = self.observer.d_hat
@@ -385,9 +383,7 @@ class DDSMC:
             self._prev_ff = ff
             self._eps_f = eps_f
             self._prev_deg = deg.copy()
-            self._u_prev2 = self._u_prev
             self._u_prev = self._delay.push(u_model, None if have else (True if have is False else ~self._have_prev))
-            self._xi_prev = xi
             self._phi_prev = phi
             valid = np.ones(m, dtype=bool)
             self._sat_prev = sat_c
@@ -403,9 +399,7 @@ class DDSMC:
             self._prev_ff = np.where(okc, ff, self._prev_ff)
             self._eps_f = np.where(okc, eps_f, self._eps_f)
             self._prev_deg = np.where(ok, deg, self._prev_deg)
-            self._u_prev2 = np.where(okc, self._u_prev, self._u_prev2)
             self._u_prev = np.where(okc, self._delay.push(u_model, okc & ~self._have_prev), self._u_prev)
-            self._xi_prev = np.where(okc, xi, self._xi_prev)
             self._phi_prev = np.where(okc, phi, self._phi_prev)
             valid = ok
             self._sat_prev = sat_c
@@ -455,5 +449,4 @@ class DDSMC:
         self._sync_flags()
 
 
-_HISTORY = ("_have_prev", "_prev_motion", "_prev_ff", "_eps_f", "_prev_deg", "_u_prev", "_u_prev2",
-            "_xi_prev", "_phi_prev", "_sat_prev")
+_HISTORY = ("_have_prev", "_prev_motion", "_prev_ff", "_eps_f", "_prev_deg", "_u_prev", "_phi_prev", "_sat_prev")

@@ -53,10 +53,10 @@ class EstimatorGains:
 class PseudoJacobianEstimator:
     """Diagonal PJM estimator on the data model y(k) = Φ u(k-1) + d (Eq. 17), for m drones.
 
-    `needs_increments` is False: it regresses the model output y on the input level u (the
-    law's comparator estimators may ask for the raw increments instead, agent/control/mfac.py)."""
+    `uses_raw_output` is False: it regresses the model output y, feed-forward included, on the input
+    level u (the standard-MFAC comparator regresses the raw increment instead, agent/control/mfac.py)."""
 
-    needs_increments = False
+    uses_raw_output = False
 
     def __init__(self, gains: EstimatorGains, m: int, dt: float) -> None:
         self.gains = gains
@@ -78,12 +78,12 @@ class PseudoJacobianEstimator:
         self._u_f = np.zeros((self.m, 6))
         self._u_lag = np.zeros((self.m, 6))
 
-    def update(self, y_norm: FloatArray, u_prev: FloatArray, dxi_norm: FloatArray, du_prev: FloatArray,
-               mask: BoolArray | None) -> FloatArray:
+    def update(self, y_norm: FloatArray, u_prev: FloatArray, y_raw: FloatArray, mask: BoolArray | None
+               ) -> FloatArray:
         """One update from the normalised output increment y/Φ0 and the previous input u(k-1).
 
         Only drones where `mask` (m, 6, every column of a row alike) is true change; None: every
-        drone. dxi_norm and du_prev are unused here (the signature is the law's estimator seam).
+        drone. y_raw is unused here (the signature is the law's estimator seam).
         Φ̂ is a fresh array each call (the law keeps the previous one and hands it out); the filter
         states, which only this object holds, are updated in place.
         """

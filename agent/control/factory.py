@@ -25,7 +25,7 @@ def make_law(kind: str, gains: dict[str, Any] | None, m: int, dt: float,
         g = dict(gains or {})
         if g.get("estimator", "mfac") == "mfac":
             g.pop("estimator", None)  # what an older config or flight log of this law names
-        return standard_mfac(DDSMCGains.from_mapping(g), m, dt, limits)
+        return standard_mfac(g, m, dt, limits)
     if kind == "baseline":
         return ConsensusPD(BaselineGains.from_mapping(gains), m, dt, limits)
     raise ValueError(f"unknown controller type {kind!r}; choose one of {CONTROLLER_TYPES}")

@@ -33,9 +33,13 @@ DDSMC_VARIANTS: list[dict[str, Any]] = [
     {"model_delay_s": 0.2, "eso_lag_s": 0.0, "learn_gate_m": None},
 ]
 
-BASELINE_VARIANTS: list[dict[str, Any]] = [{}, {"accel_filter_s": 0.0}, {"ki": 0.01}, {"ki": 0.5, "i_limit": 0.1}]
+BASELINE_VARIANTS: list[dict[str, Any]] = [
+    {}, {"accel_filter_s": 0.0},
+    {"h_i": 0.32},                                               # baseline+I: DDSMC's integral path
+    {"h_i": 0.5, "i_limit": 0.1, "i_gate_m": None, "i_delay_s": 0.06, "i_lag_s": 0.0},
+]
 
-MFAC_VARIANTS: list[dict[str, Any]] = [{}, {"eta": 0.0}]
+MFAC_VARIANTS: list[dict[str, Any]] = [{}, {"eta": 0.0}, {"eta": 1.0, "phi_bounds": (0.2, 5.0), "learn_gate_m": None}]
 
 
 def variant_id(v: dict[str, Any]) -> str:

@@ -16,7 +16,7 @@ def paper_gains(**kw: object) -> EstimatorGains:
 
 
 def update(est: PseudoJacobianEstimator, y: np.ndarray, u: np.ndarray, mask: np.ndarray | None = ALL) -> np.ndarray:
-    return est.update(y, u, y, u, mask)
+    return est.update(y, u, y, mask)
 
 
 def test_eq17_one_step_by_hand() -> None:
@@ -62,14 +62,16 @@ def test_eta_zero_freezes_the_estimate_even_on_non_finite_data() -> None:
     assert np.allclose(update(est, np.full((1, 6), np.inf), np.ones((1, 6))), 1.0)
 
 
-def test_standard_mfac_uses_increments_and_vector_norm() -> None:
-    est = StandardMFACEstimator(eta=0.5, mu=0.1, reset_threshold=0.05, m=1)
-    du = np.array([[1.0, 0, 0, 0, 0, 1.0]])
-    dxi = np.array([[0.5, 0, 0, 0, 0, 0.5]])
-    phi = est.update(np.zeros((1, 6)), np.zeros((1, 6)), dxi, du, None)
-    # Φ̂ = 1 + 0.5·Δu (Δξ - Δu) / (0.1 + ||Δu||²) on the channels with Δu = 1; unchanged elsewhere
-    assert phi[0, 0] == pytest.approx(1 + 0.5 * (0.5 - 1.0) / 2.1)
-    assert phi[0, 1] == pytest.approx(1.0)
-    # a sign flip resets to the initial value
-    phi = est.update(np.zeros((1, 6)), np.zeros((1, 6)), np.full((1, 6), -50.0), np.ones((1, 6)), None)
-    assert np.allclose(phi, 1.0)
+def test_standard_mfac_regresses_the_raw_increment_on_the_level_with_the_row_norm() -> None:
+    est = StandardMFACEstimator(eta=0.5, mu=0.1, reset_threshold=0.05, bounds=(0.1, 5.0), m=1)
+    u = np.array([[1.0, 2.0, 0, 7.0, 7.0, 7.0]])
+    raw = np.array([[0.5, 3.0, 0, 0, 0, 0]])
+    phi = est.update(np.full((1, 6), 99.0), u, raw, None)  # the paper's y (first argument) is not used
+    # Φ̂_ll = 1 + 0.5 u_l (Δξ_l - u_l) / (0.1 + ||u_p||²), ||u_p||² = 5; the velocity row is not adapted
+    assert phi[0, :3] == pytest.approx([1 + 0.5 * (0.5 - 1.0) / 5.1, 1 + 0.5 * 2 * (3.0 - 2.0) / 5.1, 1.0])
+    assert np.array_equal(phi[0, 3:], np.ones(3))
+    # a sign flip resets to the initial value; the projection bounds it
+    phi = est.update(np.zeros((1, 6)), np.ones((1, 6)), np.full((1, 6), -50.0), None)
+    assert np.allclose(phi[0, :3], 1.0)
+    phi = est.update(np.zeros((1, 6)), np.full((1, 6), 0.1), np.full((1, 6), 50.0), None)
+    assert np.allclose(phi[0, :3], 5.0) and np.array_equal(est.clamped(), [1.0])

@@ -279,9 +279,8 @@ ERRORS_REFERENCE: dict[str, str] = {
 """Produced by the code before SwarmErrors (commit 96445f9's agent/control): every host kind seen."""
 
 LAW_REFERENCE: list[dict[str, str]] = [
-    {  # host B (AMD EPYC, NumPy 2.4 dispatch X86_V3, no AVX-512), made by the law of the commit that
-        # last changed its numbers (λ_s = 0 by default, Eq. 17 over ||u_p||², no feed-forward kick after
-        # a history reset; the behaviour-preserving restructuring before it reproduced 41b2c87's set)
+    {  # host B (AMD EPYC, NumPy 2.4 dispatch X86_V3, no AVX-512), made by the laws of the commit that
+        # last changed their numbers (baseline+I and mfac re-specified; ddsmc and the PD unchanged by it)
         "ddsmc0 m=1 good": "2effc005b096c1e7",
         "ddsmc0 m=1 bad": "0afa6e7855f9faf1",
         "ddsmc0 m=7 good": "555157a1a6a80a27",
@@ -362,22 +361,26 @@ LAW_REFERENCE: list[dict[str, str]] = [
         "baseline1 m=1 bad": "856c512af232af76",
         "baseline1 m=7 good": "82de340c266323a5",
         "baseline1 m=7 bad": "b8b1ace64b5b5cd9",
-        "baseline2 m=1 good": "1297563f6bdbbead",
-        "baseline2 m=1 bad": "fd8731a700122cbc",
-        "baseline2 m=7 good": "b622066dda7124b2",
-        "baseline2 m=7 bad": "994450dedf36e744",
-        "baseline3 m=1 good": "b526b724d4d4d793",
-        "baseline3 m=1 bad": "26764028845c6a2d",
-        "baseline3 m=7 good": "e4fec3cd07c7660e",
-        "baseline3 m=7 bad": "986f67725fdbd224",
-        "mfac0 m=1 good": "85e276636243ad48",
-        "mfac0 m=1 bad": "f93d5000c9bf2aef",
-        "mfac0 m=7 good": "1461c3865d948787",
-        "mfac0 m=7 bad": "703d6ec08837dc09",
-        "mfac1 m=1 good": "075cba08bda4bfc3",
-        "mfac1 m=1 bad": "681554a5b862b633",
-        "mfac1 m=7 good": "5f4a5f0f13dc065a",
-        "mfac1 m=7 bad": "e75e82a6cb0d403c",
+        "baseline2 m=1 good": "96aad24a7b99e757",
+        "baseline2 m=1 bad": "9a2b3f8e5a7e981b",
+        "baseline2 m=7 good": "be8c87f5a90a03f2",
+        "baseline2 m=7 bad": "7e97c669374ca356",
+        "baseline3 m=1 good": "b317e2c1fb1a3ee9",
+        "baseline3 m=1 bad": "ac6a38f339d7aca9",
+        "baseline3 m=7 good": "6d1560bae10c5ddb",
+        "baseline3 m=7 bad": "aa518d4aee4f5a97",
+        "mfac0 m=1 good": "13a3c8333fb39d5d",
+        "mfac0 m=1 bad": "74823a25450d9ccb",
+        "mfac0 m=7 good": "c3df5ef97e24982b",
+        "mfac0 m=7 bad": "131b1b8eb5016625",
+        "mfac1 m=1 good": "8af88a7ab20d54f3",
+        "mfac1 m=1 bad": "aef503a95e3fab75",
+        "mfac1 m=7 good": "645f3d07915b6035",
+        "mfac1 m=7 bad": "9f8192e9de2f00b8",
+        "mfac2 m=1 good": "02c4e05189edb09f",
+        "mfac2 m=1 bad": "833d9c14c63b243d",
+        "mfac2 m=7 good": "c00ccaaec3eda7fc",
+        "mfac2 m=7 bad": "dad6628a6dc5eda6",
     },
 ]
 """One set per host kind, produced by the code named in each comment."""

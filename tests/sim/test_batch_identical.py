@@ -181,13 +181,13 @@ LAW_DIGESTS: list[dict[str, str]] = [
     {  # B
         "gusty/ddsmc": "05f1d0047212976f12d6cf37",
         "gusty/baseline": "1914d852c70598a68a627b4f",
-        "gusty/mfac": "9758f40b29ea9466b4bf0fdc",
+        "gusty/mfac": "74aa1c234be8659254d8e3f5",
         "changes/ddsmc": "a710a57d6c0d4c0b970424cc",
         "changes/baseline": "105f8dbe60c775c567d711df",
-        "changes/mfac": "8f5e74178c0ae1956329df5a",
+        "changes/mfac": "ff8db257ecec2d5845738e93",
         "hover/ddsmc": "07e80be2209d85ed3ddc3ef5",
         "hover/baseline": "3bf442af745c66be2eff4f63",
-        "hover/mfac": "eadbfef251b36575dbcd8dea",
+        "hover/mfac": "5dc8005e620dc90797e10bd7",
     },
 ]
 

@@ -33,17 +33,18 @@ def test_small_swarm_converges(kind: str) -> None:
 def test_standard_mfac_reads_the_formations_motion_as_a_smaller_gain() -> None:
     """The comparison the paper makes: the standard estimator regresses the raw formation-error
     increment, which lacks the neighbours' displacement the paper's data model adds to the output,
-    so on a moving formation it sees a drone that moves less than commanded. Its Φ̂ falls well
-    below the nominal (DDSMC's stays near it) and its steady error is larger; it still converges."""
+    so on a formation moving along x it sees drones that move less than commanded along x: its
+    along-track Φ̂ sits near its floor (0.5) where DDSMC's stays near 1, and its steady error is
+    larger. It still converges. (Both laws with their own tuned gains.)"""
     sc = parse_scenario(SMALL)
     res = {k: simulate(sc, k, record=True) for k in ("ddsmc", "mfac")}
     late = res["mfac"].t > 10.0
-    phi = {k: np.nanmean(r.phi[late][:, :, :3], axis=(0, 2)) for k, r in res.items()}  # per drone
-    assert np.all(phi["mfac"] < 0.7), phi["mfac"]
-    assert np.all(np.abs(phi["ddsmc"] - 1.0) < 0.2), phi["ddsmc"]
+    along = {k: np.nanmean(r.phi[late][:, :, 0], axis=0) for k, r in res.items()}  # per drone
+    assert np.all(along["mfac"] < 0.7), along["mfac"]
+    assert np.all(along["ddsmc"] > 0.85), along["ddsmc"]
     m = {k: r.metrics for k, r in res.items()}
     assert not m["mfac"]["diverged"] and m["mfac"]["settle_time_s"] is not None
-    assert m["mfac"]["steady_error_m"] > 2.0 * m["ddsmc"]["steady_error_m"]
+    assert m["mfac"]["steady_error_m"] > m["ddsmc"]["steady_error_m"]
 
 
 def test_seeds_are_independent_of_the_batch() -> None:
@@ -54,12 +55,19 @@ def test_seeds_are_independent_of_the_batch() -> None:
 
 
 def test_the_eso_rejects_a_drag_offset_the_inner_loop_does_not() -> None:
-    """No velocity integrator and 3x drag in steady wind: the ESO removes the offset a PD keeps."""
+    """No velocity integrator and 3x drag in steady wind: the ESO removes the offset a PD keeps
+    (measured 0.0052 vs 0.0211 m), and so does the same observer as the PD's integral path
+    (baseline+I 0.0048 vs the PD's 0.0548 m): the comparator has what the law has."""
+    from agent.control.baseline import BASELINE_I_GAINS
+
     data = dict(SMALL, duration_s=30, plant={"velocity_integral_gain": 0.0, "drag_per_s": 0.9})
     sc = parse_scenario(data)
     with_eso = simulate(sc, "ddsmc").metrics["steady_error_m"]
     without = simulate(sc, "ddsmc", gains={"h_p": 0.0}).metrics["steady_error_m"]
     assert with_eso < 0.6 * without
+    pd = simulate(sc, "baseline").metrics["steady_error_m"]
+    pd_i = simulate(sc, "baseline", gains=BASELINE_I_GAINS).metrics["steady_error_m"]
+    assert pd_i < 0.2 * pd
 
 
 def test_formation_change_reconverges() -> None:

@@ -25,3 +25,21 @@ def test_search_is_deterministic_and_keeps_fixed_values() -> None:
     r1 = coordinate_search(f, free, {"fixed": 7}, 20, "x")
     r2 = coordinate_search(f, free, {"fixed": 7}, 20, "x")
     assert r1.gains == r2.gains and r1.history == r2.history and r1.gains["fixed"] == 7
+
+
+def test_every_law_has_a_search_space_its_defaults_fill_and_its_law_accepts() -> None:
+    """Each tuned law's free gains exist in its gains class, its current defaults lie in its box,
+    and the comparators search what DDSMC searches (mfac) or DDSMC's observer range (baseline+I)."""
+    from agent.control.factory import make_law
+    from sitl.tuning import CORE_GAINS, SEARCH_SPACES, current_defaults
+
+    for name, (free, fixed) in SEARCH_SPACES.items():
+        defaults = current_defaults(name)
+        assert set(defaults) == {g.name for g in free}
+        for g in free:
+            assert g.lo <= defaults[g.name] <= g.hi, (name, g.name)
+        assert set(CORE_GAINS[name]) <= set(defaults)
+        make_law("baseline" if name.startswith("baseline") else name, {**fixed, **defaults}, 1, 0.02)
+    assert SEARCH_SPACES["mfac"] == SEARCH_SPACES["ddsmc"]
+    h = {g.name: (g.lo, g.hi) for g in SEARCH_SPACES["ddsmc"][0]}["h_p"]
+    assert {g.name: (g.lo, g.hi) for g in SEARCH_SPACES["baseline+I"][0]}["h_i"] == h
