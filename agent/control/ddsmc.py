@@ -14,14 +14,15 @@ IntegralSlidingSurface with its switching law (Eqs. 21-24). In short:
   is taken out of the increment so a formation change is an error step, not a fake motion).
 * Velocity row: Y_q = ξ_q + (λ/l̄) ε_f(k-1), Φ_q = l̄, with ε_f a low-pass of ε.
 * Equivalent control Φ̂^-1 [ΔY^d(k+1) + K1 e(k) + K2 sig(e)^γ1 - d̂] (the printed Eq. 22 rewritten
-  with Y^d(k) - Y(k) = e(k)); switching control (Φ̂ + δ)^-1 (λ_s sat(s/φ_b) + B1 s + B2 sig(s)^γ2).
+  with Y^d(k) - Y(k) = e(k)); switching control (Φ̂ + δ)^-1 (λ_s sat(s/φ_b) + B1 s + B2 sig(s)^γ2),
+  off by default (λ_s = B1 = B2 = 0: docs/controller.md, "What the law is").
 * The 3-D setpoint is v = u_p + u_q, clamped to the limits.
 * Position-row gains are rates (per second; per-step K1p = k1p·Ts), velocity-row gains per step.
 
 Research variants (the paper's literal forms, decided ablations) are not gains: sitl/ablation.py
 builds them through the seams below, which the flying law uses with their defaults:
 the `estimator` and `observer` arguments (any object with the components' methods), and the
-methods `learning_masks`, `model_input` and `equivalent_denominator`.
+methods `learning_masks`, `model_input`, `position_feedforward` and `equivalent_denominator`.
 """
 
 from __future__ import annotations
