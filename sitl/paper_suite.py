@@ -87,6 +87,17 @@ def continuous(sc: Scenario, wind_mps: float) -> Scenario:
     return sc.model_copy(update={"wind": w, "name": f"{sc.name}-continuous"})
 
 
+SENSING = ("rtk", "perfect")
+"""Besides PX4 SITL's estimate, the gust reading is flown on an RTK-grade estimate and on the true
+state (what the paper's simulation gives its controller): the same gains, another sensor."""
+
+
+def with_sensing(sc: Scenario, preset: str) -> Scenario:
+    """The scenario with the drones flying on another estimate preset (sitl/estimate.py)."""
+    return sc.model_copy(update={"estimate": sc.estimate.model_copy(update={"preset": preset}),
+                                 "name": f"{sc.name}-{preset}"})
+
+
 class Suite:
     """One run of the suite: scenarios flown, markdown and checks collected."""
 
@@ -147,13 +158,26 @@ class Suite:
                 ok = all(o is not None and o <= p for o, p in pairs)
                 if reading == "gust" or feasible:
                     self.check(f"{reading} reading, {g} m/s: estimate error at t = 10/30/50/70 s ≤ paper", ok, detail)
+                if reading == "gust":
+                    for preset in SENSING:
+                        r2 = self.fly(with_sensing(sc, preset), save=f"{sc.name}-{preset}")
+                        e2 = r2.metrics["estimate"]
+                        o2 = at_times(e2)
+                        rows.append([f"{g} m/s gust, {preset} state: estimate", *o2, spread(e2, "steady_error_m"),
+                                     spread(e2, "settle_time_s", 2), spread(e2, "peak_gust_error_m"), ""])
+                        p2 = [(o2[ERROR_TIMES_S.index(t)], paper[ERROR_TIMES_S.index(t)]) for t in CHECK_TIMES_S]
+                        self.check(f"gust reading, {g} m/s, {preset} state: error at t = 10/30/50/70 s ≤ paper",
+                                   all(o is not None and o <= q for o, q in p2),
+                                   " ".join(f"{fmt(o)}≤{q}" for o, q in p2))
                 if reading == "gust" and g == 7:
                     st = est["settle_time_s"]
                     # The paper: "converged to within 0.1 m after 15 seconds".
                     self.check("gust 7 m/s: settles below 0.1 m within 15 s (estimates)",
                                st is not None and st <= 15.0, f"settle {fmt(st, 2)} s")
         self.md += ["## 1. Formation error under wind (the paper's table, both readings)", "",
-                    "Rows: DDSMC on the estimates, the same flights on the truth, and the paper. Steady = mean "
+                    "Rows: DDSMC on the estimates (PX4 SITL's EKF2 errors), the same flights on the truth, the "
+                    "same gust flights on an RTK-grade estimate and on the true state (the paper's simulation "
+                    "gives its controller the true state), and the paper. Steady = mean "
                     "over t ≥ 15 s; ± is the standard deviation over seeds. *Holding station* is the acceleration "
                     "the drag of that wind takes, against the tilt limit; in the continuous reading a row whose "
                     f"need exceeds {CONTINUOUS_MARGIN:.0%} of the limit is reported and not checked: no controller "
@@ -187,42 +211,54 @@ class Suite:
         laws: list[tuple[str, str, dict[str, Any] | None]] = [
             ("ddsmc", "ddsmc", None), ("baseline", "baseline", None), ("baseline+I", "baseline", BASELINE_I_GAINS),
             ("mfac", "mfac", None)]
+        # The comparators the targets are against: the PD with DDSMC's own integral path and
+        # protections, and the standard MFAC estimator inside DDSMC's controller.
+        rivals = ("baseline+I", "mfac")
         rows: list[list[Any]] = []
         for name in ("paper-gust-7", "uncertainty-heterogeneous", "uncertainty-plant-change", "uncertainty-offnominal"):
             sc = self.scenario(name)
             m = {label: self.fly(sc, kind, gains).metrics for label, kind, gains in laws}
             est = {k: v["estimate"] for k, v in m.items()}
-            d, b = est["ddsmc"], est["baseline"]
-            sd, sb = d["steady_error_m"], b["steady_error_m"]
-            red = 1.0 - sd / sb if sb else None
+            d = est["ddsmc"]
+            sd = d["steady_error_m"]
             for label, _, _ in laws:
                 e = est[label]
+                se = e["steady_error_m"]
+                red = 1.0 - sd / se if se and label != "ddsmc" else None
                 rows.append([name if label == "ddsmc" else "", label, spread(e, "steady_error_m"),
                              spread(e, "settle_time_s", 2), spread(e, "peak_gust_error_m"),
-                             spread(m[label], "steady_error_m"),
-                             f"{100 * red:.0f} %" if label == "ddsmc" and red is not None else ""])
-            within = _within_spread(d, b, "steady_error_m")
-            note = " (inside the seed spread)" if within else ""
-            if name == "paper-gust-7":
-                self.check("PX4 plant: DDSMC steady error no worse than the equally tuned PD (estimates)",
-                           sd <= sb + 1e-4, f"{fmt(sd, 4)} vs {fmt(sb, 4)} m{note}")
-                continue
-            self.check(f"{name}: DDSMC steady error ≥ 41 % lower than the PD (estimates)",
-                       red is not None and red >= 0.41, f"{fmt(sd, 4)} vs {fmt(sb, 4)} m "
-                       f"({fmt(100 * (red or 0), 0)} % lower){note}")
-            gd, gb = d["peak_gust_error_m"], b["peak_gust_error_m"]
-            self.check(f"{name}: DDSMC gust peak no larger than the PD's", gd is not None and gb is not None
-                       and gd <= gb + 1e-4, f"{fmt(gd)} vs {fmt(gb)} m")
-            td, tb = d["settle_time_s"], b["settle_time_s"]
-            self.check(f"{name}: DDSMC settles no slower than the PD",
-                       td is not None and (tb is None or td <= tb + 1e-9), f"{fmt(td, 2)} vs {fmt(tb, 2)} s")
-        self.md += ["## 4. Comparison with the model-based PD, the PD with integral action and standard MFAC", "",
+                             spread(m[label], "steady_error_m"), "" if red is None else f"{100 * red:.0f} %"])
+            for rival in rivals:
+                b = est[rival]
+                sb = b["steady_error_m"]
+                red = 1.0 - sd / sb if sb else None
+                note = " (inside the seed spread)" if _within_spread(d, b, "steady_error_m") else ""
+                if name == "paper-gust-7":
+                    self.check(f"PX4 plant: DDSMC steady error no worse than {rival} (estimates)",
+                               sd is not None and sb is not None and sd <= sb + 1e-4,
+                               f"{fmt(sd, 4)} vs {fmt(sb, 4)} m{note}")
+                    continue
+                self.check(f"{name}: DDSMC steady error ≥ 41 % lower than {rival} (estimates)",
+                           red is not None and red >= 0.41, f"{fmt(sd, 4)} vs {fmt(sb, 4)} m "
+                           f"({fmt(100 * (red or 0), 0)} % lower){note}")
+                gd, gb = d["peak_gust_error_m"], b["peak_gust_error_m"]
+                self.check(f"{name}: DDSMC gust peak no larger than {rival}'s", gd is not None and gb is not None
+                           and gd <= gb + 1e-4, f"{fmt(gd)} vs {fmt(gb)} m")
+                td, tb = d["settle_time_s"], b["settle_time_s"]
+                self.check(f"{name}: DDSMC settles no slower than {rival}",
+                           td is not None and (tb is None or td <= tb + 1e-9), f"{fmt(td, 2)} vs {fmt(tb, 2)} s")
+        self.md += ["## 4. Comparison with the PD, the equally protected PD and standard MFAC", "",
                     "Every law with the gains the same tuner and budget found on `tuning.yaml` (PX4's default plant, "
-                    "seeds 1–2) and the same protections (sitl/tuning.py, docs/controller.md). *paper-gust-7* is the "
-                    "plant they were tuned on; the uncertainty scenarios are PX4-like airframes none was tuned on. "
-                    "Values on the estimates, mean ± std over seeds; the truth's steady error beside.", "",
+                    "PX4 SITL's estimate errors, seeds 1–2). *baseline* is the model-based consensus PD; "
+                    "*baseline+I* is that PD with DDSMC's own integral path (its disturbance observer with the "
+                    "same learning gate, saturation freeze, input-lag and dead-time model); *mfac* keeps DDSMC's "
+                    "controller and replaces its estimator by the standard one (agent/control/mfac.py). The targets "
+                    "are against baseline+I and mfac: what is left between them and DDSMC is what DDSMC's own "
+                    "parts buy. *paper-gust-7* is the plant they were tuned on; the uncertainty scenarios are "
+                    "PX4-like airframes none was tuned on. Values on the estimates, mean ± std over seeds; the "
+                    "truth's steady error beside.", "",
                     markdown_table(["scenario", "law", "steady (m)", "settle (s)", "gust peak (m)", "steady, truth (m)",
-                                    "steady error below the PD"], rows), ""]
+                                    "DDSMC's steady error below it"], rows), ""]
 
     # -- 5 -----------------------------------------------------------------------------------------
     def ablations(self) -> None:

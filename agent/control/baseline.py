@@ -47,8 +47,8 @@ class BaselineGains:
     # integral path (0: the pure PD): DDSMC's observer, gate, freeze and input model
     h_i: float = 0.0            # per-step observer gain (DDSMC's h_p)
     i_gate_m: float | None = 1.0  # m: learns only while |ξ_p|/l̄ is below this (None: always)
-    i_lag_s: float = 0.3        # s, input lag of its data model (DDSMC's eso_lag_s)
-    i_delay_s: float = 0.0      # s, dead time of its data model (DDSMC's model_delay_s)
+    i_lag_s: float = 0.55       # s, input lag of its data model (DDSMC's eso_lag_s)
+    i_delay_s: float = 0.16     # s, dead time of its data model (DDSMC's model_delay_s)
     i_limit: float = 5.0        # m/s, bound on |d̂| (DDSMC's eso_limit)
 
     @classmethod
@@ -71,7 +71,7 @@ class BaselineGains:
 
 
 # "baseline+I": the same law with the integral path, tuned by the same procedure (bench/tuning.json).
-BASELINE_I_GAINS: dict[str, float] = {"kp": 11.8499, "kv": 4.3569, "h_i": 0.2263, "i_gate_m": 1.4142}
+BASELINE_I_GAINS: dict[str, float] = {"kp": 6.4612, "kv": 3.6637, "h_i": 0.01, "i_gate_m": 0.3536}
 
 
 class ConsensusPD:

@@ -29,8 +29,8 @@ from agent.control.law import BoolArray, CommandLimits, FloatArray
 
 # The comparator's own tuned gains (on configs/experiments/tuning.yaml by `python -m sitl.tuning ...
 # mfac`, same objective, search and budget as DDSMC; bench/tuning.json), on top of DDSMC's defaults.
-MFAC_DEFAULTS: dict[str, Any] = {"k1p": 14.092, "k1q": 6.1616, "h_p": 0.08, "eta": 0.2, "lam": 0.1,
-                                 "learn_gate_m": 0.7071, "k2p": 0.1, "k2q": 0.05}
+MFAC_DEFAULTS: dict[str, Any] = {"k1p": 3.5355, "k1q": 3.5676, "h_p": 0.04, "eta": 0.025, "lam": 0.1,
+                                 "learn_gate_m": 2.0, "k2p": 0.01, "k2q": 0.2}
 
 
 class StandardMFACEstimator:
