@@ -39,6 +39,12 @@ DEFAULT_PARAMS: dict[str, tuple[float, int]] = {
     "SYS_AUTOSTART": (10040.0, PARAM_INT32),
 }
 
+FIELD_PARAMS: dict[str, float] = {"COM_OBL_RC_ACT": 5.0}
+"""What docs/operations.md has an operator set on every swarm vehicle: on offboard loss Hold (5),
+not PX4's default (Position mode, which without RC becomes Return and flies a dead agent's drone
+home through the formation). The demo and the chaos runner set it on their stub vehicles as an
+operator sets it on real ones; the stub's own defaults stay PX4's."""
+
 
 class ParamStore:
     """Name -> (value, MAV_PARAM_TYPE). Values are floats; an INT32 parameter holds whole numbers only."""

@@ -11,6 +11,7 @@ from collections.abc import Callable, Mapping
 from typing import Protocol
 
 from sitl.launcher import Launcher, VehicleSpec
+from sitl.params import FIELD_PARAMS
 from sitl.ports import free_port_block
 from sitl.scenario import Scenario
 from sitl.truth import Observer
@@ -55,9 +56,10 @@ class StubVehicles:
 
     Calm air until formation_started, then (`wind`) the scenario's wind with its gusts at their
     formation times. With `sensor_noise` the scenario's noise is on what the vehicles report, as the
-    batch simulator draws it; truth stays noise-free. `params`: PX4 parameters of every vehicle (e.g.
-    {"COM_OF_LOSS_T": 1.0}). `launcher` is public for fault hooks (set_fault, kill, set_wind) and its
-    trace (record=True).
+    batch simulator draws it; truth stays noise-free. Every vehicle carries FIELD_PARAMS, the PX4
+    settings docs/operations.md has an operator put on a swarm vehicle (offboard loss: Hold), and
+    `params` on top (e.g. {"COM_OF_LOSS_T": 1.0}). `launcher` is public for fault hooks (set_fault,
+    kill, set_wind) and its trace (record=True).
     """
 
     def __init__(self, scenario: Scenario, seed: int, *, stream_phases: str = "random",
@@ -67,8 +69,9 @@ class StubVehicles:
         self.wind = wind
         noise = (scenario.sensors.position_noise_m, scenario.sensors.velocity_noise_mps) if sensor_noise else (0.0, 0.0)
         base = free_port_block(max(scenario.ids), udp=True)
-        self.launcher = Launcher(scenario_specs(scenario, params), base_port=base, physics_hz=scenario.physics_hz,
-                                 seed=seed, record=record, sensor_noise=noise, stream_phases=stream_phases)
+        specs = scenario_specs(scenario, {**FIELD_PARAMS, **(params or {})})
+        self.launcher = Launcher(specs, base_port=base, physics_hz=scenario.physics_hz, seed=seed, record=record,
+                                 sensor_noise=noise, stream_phases=stream_phases)
 
     def url_of(self, drone_id: int) -> str:
         return self.launcher.url_of(drone_id)

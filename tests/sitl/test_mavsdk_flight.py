@@ -76,6 +76,9 @@ async def test_full_flight_takeoff_offboard_velocity_hold_land(make_launcher) ->
 @pytest.mark.timeout(90)
 async def test_offboard_loss_failsafe_when_agent_dies(make_launcher) -> None:
     launcher = make_launcher(1, specs=None)
+    # The field setting (docs/sitl.md): a dead agent leaves its drone hovering where it was, instead
+    # of PX4's default Return flying it home through the swarm.
+    launcher.set_param(1, "COM_OBL_RC_ACT", 5)
     async with mavsdk_vehicle(launcher.urls[0]) as drone:
         action, offboard, tel = ActionAsync(drone), OffboardAsync(drone), TelemetryAsync(drone)
         await wait_healthy(tel)
