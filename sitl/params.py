@@ -16,24 +16,35 @@ PARAM_REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 
 DEFAULT_PARAMS: dict[str, tuple[float, int]] = {
     # name: (default, MAV_PARAM_TYPE). Only parameters the stub honours, plus identity ones MAVSDK
-    # or agents may read. Values are PX4's defaults.
+    # or agents may read. Values are PX4's multicopter defaults (PX4 SITL's parameter metadata and
+    # rc.mc_defaults, which sets RTL_RETURN_ALT 30).
     "MIS_TAKEOFF_ALT": (2.5, PARAM_REAL32),
+    "COM_SPOOLUP_TIME": (1.0, PARAM_REAL32),
     "MPC_TKO_SPEED": (1.5, PARAM_REAL32),
     "MPC_TKO_RAMP_T": (3.0, PARAM_REAL32),
     "MPC_LAND_SPEED": (0.7, PARAM_REAL32),
+    "MPC_LAND_CRWL": (0.3, PARAM_REAL32),
     "MPC_LAND_ALT1": (10.0, PARAM_REAL32),
     "MPC_LAND_ALT2": (5.0, PARAM_REAL32),
+    "MPC_LAND_ALT3": (1.0, PARAM_REAL32),
     "MPC_Z_VEL_MAX_DN": (1.5, PARAM_REAL32),
     "MPC_Z_VEL_MAX_UP": (3.0, PARAM_REAL32),
+    "MPC_Z_V_AUTO_DN": (1.5, PARAM_REAL32),
+    "MPC_ACC_UP_MAX": (4.0, PARAM_REAL32),
+    "MPC_ACC_DOWN_MAX": (3.0, PARAM_REAL32),
+    "MPC_JERK_AUTO": (4.0, PARAM_REAL32),
     "MPC_XY_CRUISE": (5.0, PARAM_REAL32),
     "MPC_XY_P": (0.95, PARAM_REAL32),
     "MPC_Z_P": (1.0, PARAM_REAL32),
+    "NAV_MC_ALT_RAD": (0.8, PARAM_REAL32),
     "COM_OF_LOSS_T": (1.0, PARAM_REAL32),
     "COM_OBL_RC_ACT": (0.0, PARAM_INT32),
+    "NAV_RCL_ACT": (2.0, PARAM_INT32),
     "COM_DISARM_LAND": (2.0, PARAM_REAL32),
     "COM_DISARM_PRFLT": (10.0, PARAM_REAL32),
     "NAV_DLL_ACT": (0.0, PARAM_INT32),
     "RTL_RETURN_ALT": (30.0, PARAM_REAL32),
+    "RTL_MIN_DIST": (10.0, PARAM_REAL32),
     "MAV_SYS_ID": (1.0, PARAM_INT32),
     "MAV_TYPE": (2.0, PARAM_INT32),
     "SYS_AUTOSTART": (10040.0, PARAM_INT32),

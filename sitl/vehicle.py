@@ -9,15 +9,17 @@ state, offboard entry/loss, land and auto-disarm.
 Its MAVLink 2 shell is sitl/link/, which only calls its methods; the launcher (sitl/launcher.py) owns
 the physics and steps every vehicle's plant row at once.
 
-PX4 behaviour copied here (numbers are PX4 defaults; see docs/sitl.md for what differs):
+PX4 behaviour copied here (numbers are PX4 defaults, measured on PX4 SITL + SIH; docs/sitl.md says
+what differs):
 * heartbeat: MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4, custom_mode = (sub << 24) | (main << 16);
-  on the ground and disarmed PX4 reports AUTO/LOITER ("Hold"), so do we.
-* takeoff climbs to MIS_TAKEOFF_ALT (or param7 AMSL) at MPC_TKO_SPEED, then AUTO/LOITER.
-* land descends with PX4's altitude-dependent speed (MPC_Z_VEL_MAX_DN above MPC_LAND_ALT1,
-  MPC_LAND_SPEED below MPC_LAND_ALT2), detects touchdown, disarms after COM_DISARM_LAND.
+  on the ground and disarmed PX4 reports AUTO/LOITER ("Hold"), so do we. After a disarm the mode
+  is the last one the user chose that allows arming (Hold or Offboard), as PX4's.
+* takeoff and land follow PX4's vertical profiles (sitl/profiles.py): spool-up, thrust ramp,
+  smoothed climb to MIS_TAKEOFF_ALT (or param7 AMSL), Hold within NAV_MC_ALT_RAD; a descent
+  interpolated over MPC_LAND_ALT1/2/3; "landed" ~2 s after touchdown; disarm after COM_DISARM_LAND.
 * offboard needs a live setpoint stream (newer than COM_OF_LOSS_T) to be entered; when the
-  stream stops for COM_OF_LOSS_T the vehicle falls back to Hold and says so (STATUSTEXT), so a
-  dead agent never leaves a drone flying at its last velocity.
+  stream stops for COM_OF_LOSS_T the vehicle runs COM_OBL_RC_ACT at once (no COM_FAIL_ACT_T
+  delay for this failsafe), and says so (STATUSTEXT). Without RC, 0-2 run NAV_RCL_ACT (Return).
 * an armed vehicle that never takes off disarms after COM_DISARM_PRFLT.
 """
 
@@ -26,65 +28,25 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
-from enum import Enum, IntEnum
-from typing import ClassVar
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from sitl.modes import (
+    AUTO_MODES,
+    FORCE_DISARM_MAGIC,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+    MAV_RESULT_UNSUPPORTED,
+    FlightMode,
+    LandedState,
+    offboard_loss_action,
+)
 from sitl.params import ParamStore
+from sitl.profiles import LandingProfile, ReturnProfile, TakeoffProfile, Vec3, track_position
 
 log = logging.getLogger("sitl.vehicle")
 
-Vec3 = tuple[float, float, float]
-
-# -- MAVLink constants we use by name (values from the common dialect) -------------------------
-MAV_RESULT_ACCEPTED: int = mavlink.MAV_RESULT_ACCEPTED
-MAV_RESULT_TEMPORARILY_REJECTED: int = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-MAV_RESULT_DENIED: int = mavlink.MAV_RESULT_DENIED
-MAV_RESULT_UNSUPPORTED: int = mavlink.MAV_RESULT_UNSUPPORTED
-MAV_RESULT_FAILED: int = mavlink.MAV_RESULT_FAILED
-
-FORCE_DISARM_MAGIC = 21196.0
-"""param2 of MAV_CMD_COMPONENT_ARM_DISARM that forces a disarm in the air (PX4, MAVSDK kill())."""
-
-
-class LandedState(IntEnum):
-    UNDEFINED = 0
-    ON_GROUND = 1
-    IN_AIR = 2
-    TAKEOFF = 3
-    LANDING = 4
-
-
-class FlightMode(Enum):
-    """PX4 (main mode, sub mode) pairs; custom_mode packs them as (sub << 24) | (main << 16)."""
-
-    MANUAL = (1, 0)
-    ALTCTL = (2, 0)
-    POSCTL = (3, 0)
-    TAKEOFF = (4, 2)
-    HOLD = (4, 3)  # AUTO_LOITER
-    MISSION = (4, 4)
-    RTL = (4, 5)
-    LAND = (4, 6)
-    OFFBOARD = (6, 0)
-
-    @property
-    def custom_mode(self) -> int:
-        main, sub = self.value
-        return (sub << 24) | (main << 16)
-
-    @classmethod
-    def from_main_sub(cls, main: int, sub: int) -> FlightMode | None:
-        for m in cls:
-            if m.value == (main, sub):
-                return m
-        # PX4 accepts DO_SET_MODE with sub 0 for non-AUTO main modes only.
-        return None
-
-
-AUTO_MODES = frozenset({FlightMode.TAKEOFF, FlightMode.HOLD, FlightMode.MISSION, FlightMode.RTL,
-                        FlightMode.LAND})
 
 @dataclass
 class OffboardSetpoint:
@@ -102,9 +64,10 @@ class VehicleCore:
 
     LIFTOFF_HEIGHT_M = 0.15
     TOUCHDOWN_HEIGHT_M = 0.05
-    TOUCHDOWN_CONFIRM_S = 0.3
-    """PX4's land detector needs its conditions to hold for a while before declaring 'landed'."""
-    ACCEPTANCE_RADIUS_M = 0.15
+    TOUCHDOWN_CONFIRM_S = 2.0
+    """PX4's land detector (ground contact, maybe landed, landed, with the thrust winding down in
+    between) reports 'landed' 1.7-3.5 s after touchdown on SIH, median 2.1 s (11 landings; once
+    7.8 s, while EKF2's height estimate still sank after touchdown)."""
 
     def __init__(self, sysid: int = 1, params: dict[str, float] | None = None, home_alt_m: float = 0.0) -> None:
         self.sysid = sysid
@@ -114,22 +77,32 @@ class VehicleCore:
         self.armed = False
         self.mode = FlightMode.HOLD
         self.landed = True
+        """PX4's land detector: what EXTENDED_SYS_STATE reports (ON_GROUND while True)."""
         self.failsafe = False
         self.failsafe_t: float | None = None
         """Sim time the last offboard-loss failsafe fired (what MAVSDK learns a HEARTBEAT later)."""
+        self.terminated = False
+        """Flight termination (COM_OBL_RC_ACT 6): motors off for good, latched as PX4 latches it."""
         self.position_valid = True
         """False when the estimator has no position (fault hook): arming is then refused."""
         self.target: Vec3 | None = None
         """Position target of HOLD/TAKEOFF/LAND/RTL (local NED)."""
         self.offboard_sp: OffboardSetpoint | None = None
         self.events: list[tuple[int, str]] = []
+        self._t = 0.0
         self._armed_at = 0.0
+        self._airborne = False
+        """Left the ground (height above LIFTOFF_HEIGHT_M) since the last landing."""
         self._has_flown = False
         self._ground_since: float | None = None
         self._landed_since: float | None = None
-        self._rtl_phase = 0
+        self._return: ReturnProfile | None = None
         self._hold_speed = math.inf
         self._takeoff_t = 0.0
+        self._takeoff: TakeoffProfile | None = None
+        self._landing: LandingProfile | None = None
+        self._mode_after_disarm = FlightMode.HOLD
+        """PX4's user-intended mode after a disarm: the last mode the user chose that allows arming."""
 
     # -- parameters --------------------------------------------------------------------------
     def p(self, name: str) -> float:
@@ -145,7 +118,8 @@ class VehicleCore:
             return LandedState.ON_GROUND
         if self.mode is FlightMode.TAKEOFF:
             return LandedState.TAKEOFF
-        if self.mode is FlightMode.LAND or (self.mode is FlightMode.RTL and self._rtl_phase == 2):
+        if self.mode is FlightMode.LAND or (self.mode is FlightMode.RTL and self._return is not None
+                                            and self._return.landing):
             return LandedState.LANDING
         return LandedState.IN_AIR
 
@@ -164,10 +138,21 @@ class VehicleCore:
         return bm
 
     @property
+    def armable(self) -> bool:
+        """PX4's pre-flight checks pass: a position, no latched termination, and a mode that can
+        run (Offboard needs its setpoint stream)."""
+        return (self.position_valid and not self.terminated
+                and not (self.mode is FlightMode.OFFBOARD and not self.offboard_signal_ok(self._t)))
+
+    @property
     def system_status(self) -> int:
-        if self.failsafe and self.armed:
-            return mavlink.MAV_STATE_CRITICAL
-        return mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
+        if self.terminated:
+            return mavlink.MAV_STATE_FLIGHT_TERMINATION
+        if self.armed:
+            return mavlink.MAV_STATE_CRITICAL if self.failsafe else mavlink.MAV_STATE_ACTIVE
+        # PX4 reports STANDBY only while its pre-flight checks pass, UNINIT otherwise (e.g.
+        # disarmed in Offboard after an offboard-loss landing).
+        return mavlink.MAV_STATE_STANDBY if self.armable else mavlink.MAV_STATE_UNINIT
 
     def _say(self, severity: int, text: str) -> None:
         self.events.append((severity, text))
@@ -191,10 +176,17 @@ class VehicleCore:
         self.mode = mode
         self.target = pos if target is None else target
         self._hold_speed = math.inf
-        if mode is FlightMode.RTL:
-            self._rtl_phase = 0
+        self._takeoff = None
+        self._landing = None
+        self._return = None
         if mode is not FlightMode.OFFBOARD:
             self.failsafe = self.failsafe and mode in (FlightMode.HOLD, FlightMode.RTL, FlightMode.LAND)
+
+    def _choose(self, mode: FlightMode, pos: Vec3, target: Vec3 | None = None) -> None:
+        """A mode the user asked for: PX4 returns to it after a disarm if it allows arming."""
+        self._enter(mode, pos, target)
+        if mode in (FlightMode.HOLD, FlightMode.OFFBOARD):
+            self._mode_after_disarm = mode
 
     def offboard_signal_ok(self, t: float) -> bool:
         sp = self.offboard_sp
@@ -205,6 +197,8 @@ class VehicleCore:
         """Execute one COMMAND_LONG/INT (params p1..p7); returns the MAV_RESULT to ACK."""
         if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             return self._arm_disarm(t, p[0], p[1], pos)
+        if self.terminated:
+            return MAV_RESULT_DENIED  # PX4 never leaves flight termination
         if cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
             alt_amsl = p[6]
             # param7 is AMSL; NaN means "use MIS_TAKEOFF_ALT above home" (what MAVSDK sends).
@@ -218,10 +212,10 @@ class VehicleCore:
             self._enter(FlightMode.LAND, pos)
             return MAV_RESULT_ACCEPTED
         if cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            self._enter(FlightMode.RTL, pos)
+            self._enter_rtl(pos)
             return MAV_RESULT_ACCEPTED
         if cmd == mavlink.MAV_CMD_NAV_LOITER_UNLIM:
-            self._enter(FlightMode.HOLD, pos)
+            self._choose(FlightMode.HOLD, pos)
             return MAV_RESULT_ACCEPTED
         if cmd == mavlink.MAV_CMD_DO_SET_MODE:
             return self._set_mode(t, p, pos)
@@ -229,9 +223,9 @@ class VehicleCore:
 
     def reposition(self, target: Vec3, speed: float) -> int:
         """DO_REPOSITION (MAVSDK goto_location): PX4 switches to Hold with a new target."""
-        if not self.armed or self.landed:
+        if not self.armed or self.landed or self.terminated:
             return MAV_RESULT_DENIED
-        self._enter(FlightMode.HOLD, target, target)
+        self._choose(FlightMode.HOLD, target, target)
         self._hold_speed = speed if speed > 0 else self.p("MPC_XY_CRUISE")
         return MAV_RESULT_ACCEPTED
 
@@ -239,6 +233,9 @@ class VehicleCore:
         if p1 == 1.0:
             if self.armed:
                 return MAV_RESULT_ACCEPTED
+            if self.terminated:
+                self._say(mavlink.MAV_SEVERITY_CRITICAL, "Preflight Fail: Flight termination active")
+                return MAV_RESULT_DENIED
             if not self.position_valid:
                 self._say(mavlink.MAV_SEVERITY_CRITICAL, "Arming denied: no valid position")
                 return MAV_RESULT_DENIED
@@ -251,6 +248,7 @@ class VehicleCore:
             self._armed_at = t
             self._has_flown = False
             self.failsafe = False
+            self._takeoff = None
             self._say(mavlink.MAV_SEVERITY_INFO, "Armed by external command")
             return MAV_RESULT_ACCEPTED
         if p1 == 0.0:
@@ -265,9 +263,9 @@ class VehicleCore:
 
     def _disarm(self, why: str, pos: Vec3) -> None:
         self.armed = False
+        self.failsafe = False
         self._say(mavlink.MAV_SEVERITY_INFO, why)
-        if self.mode is FlightMode.OFFBOARD:
-            self._enter(FlightMode.HOLD, pos)
+        self._enter(self._mode_after_disarm, pos)
 
     def _set_mode(self, t: float, p: tuple[float, ...], pos: Vec3) -> int:
         if not all(math.isfinite(x) and abs(x) < 2**31 for x in p[:3]):
@@ -278,13 +276,15 @@ class VehicleCore:
         if mode is None:
             return MAV_RESULT_UNSUPPORTED
         if mode is self.mode:
+            if mode in (FlightMode.HOLD, FlightMode.OFFBOARD):
+                self._mode_after_disarm = mode
             return MAV_RESULT_ACCEPTED
         if mode is FlightMode.OFFBOARD:
             if not self.offboard_signal_ok(t):
                 self._say(mavlink.MAV_SEVERITY_CRITICAL, "Switching to Offboard is currently not available")
                 return MAV_RESULT_TEMPORARILY_REJECTED
             self.failsafe = False
-            self._enter(FlightMode.OFFBOARD, pos)
+            self._choose(FlightMode.OFFBOARD, pos)
             return MAV_RESULT_ACCEPTED
         if mode in (FlightMode.MANUAL, FlightMode.ALTCTL, FlightMode.POSCTL, FlightMode.MISSION):
             # No RC and no mission in the stub: PX4 without RC refuses manual modes as well.
@@ -292,7 +292,10 @@ class VehicleCore:
             return MAV_RESULT_TEMPORARILY_REJECTED
         if mode is FlightMode.TAKEOFF:
             return self.command(t, mavlink.MAV_CMD_NAV_TAKEOFF, (math.nan,) * 7, pos)
-        self._enter(mode, pos)
+        if mode is FlightMode.RTL:
+            self._enter_rtl(pos)
+        else:
+            self._choose(mode, pos)
         return MAV_RESULT_ACCEPTED
 
     def setpoint(self, t: float, position: Vec3 | None, velocity: Vec3 | None) -> bool:
@@ -311,26 +314,29 @@ class VehicleCore:
     # -- per physics step --------------------------------------------------------------------
     def update(self, t: float, pos: Vec3, vel: Vec3) -> None:
         """Land detection, failsafes and timers; call once per physics step before control()."""
+        self._t = t
         height = -pos[2]
-        if self.landed:
-            if self.armed and height > self.LIFTOFF_HEIGHT_M:
-                self.landed = False
-                self._has_flown = True
-                self._landed_since = None
-        else:
-            touching = height < self.TOUCHDOWN_HEIGHT_M and abs(vel[2]) < 0.3
-            if touching:
-                if self._ground_since is None:
-                    self._ground_since = t
-                elif t - self._ground_since >= self.TOUCHDOWN_CONFIRM_S:
-                    self.landed = True
-                    self._landed_since = t
-                    self._ground_since = None
-                    self._say(mavlink.MAV_SEVERITY_INFO, "Landing detected")
-            else:
+        if self.armed and not self._airborne and height > self.LIFTOFF_HEIGHT_M:
+            self._airborne = True
+            self._has_flown = True
+            self._ground_since = None
+            if self.landed:
+                self._takeoff_detected()
+        if self.landed or self.terminated or (self.mode is FlightMode.TAKEOFF and not self._airborne):
+            pass  # on the ground by PX4's land detector, latched, or sitting out the takeoff ramp
+        elif height < self.TOUCHDOWN_HEIGHT_M and abs(vel[2]) < 0.3:
+            if self._ground_since is None:
+                self._ground_since = t
+            elif t - self._ground_since >= self.TOUCHDOWN_CONFIRM_S:
+                self.landed = True
+                self._airborne = False
+                self._landed_since = t
                 self._ground_since = None
+                self._say(mavlink.MAV_SEVERITY_INFO, "Landing detected")
+        else:
+            self._ground_since = None
 
-        if self.armed and self.landed:
+        if self.armed and self.landed and not self.terminated:
             if self._has_flown:
                 if self._landed_since is not None and t - self._landed_since >= self.p("COM_DISARM_LAND"):
                     self._disarm("Disarmed by landing", pos)
@@ -338,36 +344,56 @@ class VehicleCore:
                     and self.p("COM_DISARM_PRFLT") > 0:
                 self._disarm("Disarmed by auto preflight disarming", pos)
 
-        if self.mode is FlightMode.OFFBOARD and not self.offboard_signal_ok(t):
+        if self.mode is FlightMode.OFFBOARD and self.armed and not self.terminated and not self.offboard_signal_ok(t):
             self._offboard_lost(t, pos)
 
-        if self.mode is FlightMode.TAKEOFF and self.target is not None \
-                and abs(pos[2] - self.target[2]) < self.ACCEPTANCE_RADIUS_M and self.armed:
-            self._enter(FlightMode.HOLD, pos, self.target)
+        if self.mode is FlightMode.TAKEOFF and self.target is not None and self.armed and not self.landed \
+                and abs(pos[2] - self.target[2]) < self.p("NAV_MC_ALT_RAD"):
+            self._enter(FlightMode.HOLD, pos, self.target)  # PX4's navigator: takeoff done
 
-    OBL_ACTIONS: ClassVar[dict[int, FlightMode]] = {3: FlightMode.RTL, 4: FlightMode.LAND, 5: FlightMode.HOLD}
+    def _takeoff_detected(self) -> None:
+        self.landed = False
+        self._landed_since = None
+        self._say(mavlink.MAV_SEVERITY_INFO, "Takeoff detected")
 
     def _offboard_lost(self, t: float, pos: Vec3) -> None:
-        """COM_OF_LOSS_T elapsed without setpoints: PX4's offboard-loss failsafe (COM_OBL_RC_ACT).
-
-        3 Return, 4 Land, 5 Hold as PX4. 0..2 (Position/Altitude/Manual, the default 0) need RC;
-        real PX4 without RC then returns (RTL). The stub holds instead (docs/sitl.md): a dead
-        agent must leave the drone parked where it was, not flying home through the swarm.
-        """
-        action = self.OBL_ACTIONS.get(int(self.p("COM_OBL_RC_ACT")), FlightMode.HOLD)
-        if not self.armed or self.landed:
-            self._enter(FlightMode.HOLD, pos)
+        """COM_OF_LOSS_T elapsed without setpoints: PX4's offboard-loss failsafe, at once (PX4 does
+        not apply COM_FAIL_ACT_T's Hold delay to it). The user's mode stays Offboard: PX4 shows
+        it again after the disarm."""
+        if self.landed:
+            self._enter(FlightMode.HOLD, pos)  # armed on the ground: nothing to fly
             return
-        self._enter(action, pos)
+        action = offboard_loss_action(int(self.p("COM_OBL_RC_ACT")), int(self.p("NAV_RCL_ACT")))
         self.failsafe = True
         self.failsafe_t = t
-        self._say(mavlink.MAV_SEVERITY_CRITICAL, f"Failsafe activated: offboard signal lost, {action.name}")
+        self._say(mavlink.MAV_SEVERITY_CRITICAL, f"Failsafe activated: offboard signal lost, {action}")
+        if action == "RTL":
+            self._enter_rtl(pos)
+        elif action == "LAND":
+            self._enter(FlightMode.LAND, pos)
+        elif action == "HOLD":
+            self._enter(FlightMode.HOLD, pos)
+        elif action == "DISARM":
+            self._disarm("Disarmed by failsafe", pos)
+        else:  # TERMINATE: motors off, mode left as it was (PX4 keeps reporting it), latched
+            self.terminated = True
+
+    def _enter_rtl(self, pos: Vec3) -> None:
+        self._enter(FlightMode.RTL, pos)
+        self._return = ReturnProfile(self.p, pos, on_ground=self.landed)
+        self._say_return()
+
+    def _say_return(self) -> None:
+        if self._return is not None and self._return.events:
+            for text in self._return.events:
+                self._say(mavlink.MAV_SEVERITY_INFO, text)
+            self._return.events.clear()
 
     def control(self, t: float, pos: Vec3, vel: Vec3) -> Vec3 | None:
         """Velocity setpoint (local NED) for the plant, or None: inert (on the ground, idle)."""
-        if not self.armed:
-            if self.landed:
-                return None
+        if not self.armed or self.terminated:
+            if (self.landed and not self.terminated) or pos[2] >= 0.0:
+                return None  # on the ground (the launcher clamps z at 0): lies still
             # Motors off in the air: the stub's stand-in for free fall is a maximal descent.
             return (0.0, 0.0, 1e3)
         mode = self.mode
@@ -376,7 +402,7 @@ class VehicleCore:
             if sp is None:
                 v: Vec3 = (0.0, 0.0, 0.0)
             elif sp.position is not None:
-                v = self._track(pos, sp.position, math.inf)
+                v = track_position(self.p, pos, sp.position, math.inf)
                 if sp.velocity is not None:
                     v = (v[0] + sp.velocity[0], v[1] + sp.velocity[1], v[2] + sp.velocity[2])
             elif sp.velocity is not None:
@@ -384,64 +410,37 @@ class VehicleCore:
             else:  # setpoint() never stores one without either part
                 v = (0.0, 0.0, 0.0)
         elif mode is FlightMode.TAKEOFF:
-            tgt = self.target or pos
-            v = self._track(pos, tgt, self.p("MPC_XY_CRUISE"))
-            # PX4 ramps the climb-rate limit up over MPC_TKO_RAMP_T for a smooth liftoff. The
-            # ramp clock starts when the vehicle is armed and told to take off, whichever is later.
-            ramp_t = self.p("MPC_TKO_RAMP_T")
-            since = t - max(self._takeoff_t, self._armed_at)
-            ramp = 1.0 if ramp_t <= 0 else min(1.0, max(0.1, since / ramp_t))
-            v = (v[0], v[1], max(v[2], -self.p("MPC_TKO_SPEED") * ramp))
+            return self._takeoff_velocity(t, pos, vel)
         elif mode is FlightMode.LAND:
-            v = self._land_velocity(pos)
-        elif mode is FlightMode.RTL:
-            v = self._rtl_velocity(pos)
+            v = self._land_velocity(t, pos, vel)
+        elif mode is FlightMode.RTL and self._return is not None:
+            v = self._return.step(t, pos, vel)
+            self._say_return()
         else:  # HOLD (also the fallback of unsupported modes)
-            v = self._track(pos, self.target or pos, self._hold_speed)
+            v = track_position(self.p, pos, self.target or pos, self._hold_speed)
         if self.landed and v[2] >= -0.1:
             return None
         return v
 
     # -- controllers -------------------------------------------------------------------------
-    def _track(self, pos: Vec3, tgt: Vec3, max_h: float) -> Vec3:
-        """PX4's position P loop: velocity = gain * error, horizontally capped at max_h."""
-        kxy, kz = self.p("MPC_XY_P"), self.p("MPC_Z_P")
-        vx, vy = kxy * (tgt[0] - pos[0]), kxy * (tgt[1] - pos[1])
-        h = math.hypot(vx, vy)
-        if h > max_h:
-            vx, vy = vx * max_h / h, vy * max_h / h
-        vz = kz * (tgt[2] - pos[2])
-        vz = min(max(vz, -self.p("MPC_Z_VEL_MAX_UP")), self.p("MPC_Z_VEL_MAX_DN"))
-        return (vx, vy, vz)
-
-    def _land_velocity(self, pos: Vec3) -> Vec3:
+    def _takeoff_velocity(self, t: float, pos: Vec3, vel: Vec3) -> Vec3 | None:
         tgt = self.target or pos
-        v = self._track(pos, (tgt[0], tgt[1], pos[2]), self.p("MPC_XY_CRUISE"))
-        height = -pos[2]
-        alt1, alt2 = self.p("MPC_LAND_ALT1"), self.p("MPC_LAND_ALT2")
-        slow, fast = self.p("MPC_LAND_SPEED"), self.p("MPC_Z_VEL_MAX_DN")
-        if height >= alt1:
-            vz = fast
-        elif height <= alt2 or alt1 <= alt2:
-            vz = slow
-        else:
-            vz = slow + (fast - slow) * (height - alt2) / (alt1 - alt2)
+        if self._takeoff is None:
+            # The ramp clock starts when the vehicle is armed, spooled up and told to take off.
+            ready = max(self._takeoff_t, self._armed_at + self.p("COM_SPOOLUP_TIME")) if self.landed else t
+            self._takeoff = TakeoffProfile(self.p, ready, pos[2], vel[2], tgt[2], on_ground=self.landed)
+        profile = self._takeoff
+        vz = profile.step(t, pos[2])
+        if self.landed and profile.detected:
+            self._takeoff_detected()
+        if vz is None:
+            return None
+        v = track_position(self.p, pos, tgt, self.p("MPC_XY_CRUISE"))
         return (v[0], v[1], vz)
 
-    def _rtl_velocity(self, pos: Vec3) -> Vec3:
-        # Phases: 0 climb to RTL_RETURN_ALT, 1 fly home at that altitude, 2 land at home.
-        rtl_z = min(pos[2], -self.p("RTL_RETURN_ALT")) if self._rtl_phase == 0 else None
-        if self._rtl_phase == 0:
-            if self.target is None or self.target[2] > (rtl_z or 0.0):
-                self.target = (pos[0], pos[1], rtl_z if rtl_z is not None else pos[2])
-            if abs(pos[2] - self.target[2]) < 0.5:
-                self._rtl_phase = 1
-                self.target = (0.0, 0.0, self.target[2])
-            return self._track(pos, self.target, self.p("MPC_XY_CRUISE"))
-        if self._rtl_phase == 1:
-            tgt = self.target or (0.0, 0.0, pos[2])
-            if math.hypot(pos[0] - tgt[0], pos[1] - tgt[1]) < 1.0:
-                self._rtl_phase = 2
-                self.target = (0.0, 0.0, pos[2])
-            return self._track(pos, tgt, self.p("MPC_XY_CRUISE"))
-        return self._land_velocity(pos)
+    def _land_velocity(self, t: float, pos: Vec3, vel: Vec3) -> Vec3:
+        tgt = self.target or pos
+        if self._landing is None:
+            self._landing = LandingProfile(self.p, pos[2], vel[2])
+        v = track_position(self.p, pos, (tgt[0], tgt[1], pos[2]), self.p("MPC_XY_CRUISE"))
+        return (v[0], v[1], self._landing.step(t, pos[2]))

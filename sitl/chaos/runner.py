@@ -42,10 +42,10 @@ from agent.runtime.types import CommandKind, Phase
 from sitl.demo import DEFAULT_SCENARIO
 from sitl.launcher import Launcher
 from sitl.metrics import formation_error
+from sitl.modes import FlightMode
 from sitl.scenario import Scenario, load_scenario, resize_scenario
 from sitl.stack import StackFlight
 from sitl.truth import LatestTruth, TruthFrame
-from sitl.vehicle import FlightMode
 from sitl.vehicles import StubVehicles
 
 log = logging.getLogger("ddsmc.chaos")

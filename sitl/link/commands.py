@@ -15,7 +15,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl.geo import Geodetic, TangentPlane
 from sitl.link.encoders import ENCODERS, PlantView, TelemetrySource, autopilot_version
 from sitl.link.streams import DEFAULT_STREAM_HZ, StreamSchedule
-from sitl.vehicle import MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_FAILED, VehicleCore
+from sitl.modes import MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_FAILED
+from sitl.vehicle import VehicleCore
 
 
 class CommandTarget(TelemetrySource, Protocol):

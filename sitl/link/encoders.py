@@ -85,6 +85,8 @@ def sys_status(src: TelemetrySource) -> None:
     health = SYS_STATUS_HEALTH
     if src.faults.nan_position or not src.core.position_valid:
         health &= ~(mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_PREARM_CHECK)
+    elif not src.core.armable:  # PX4's pre-flight checks fail (e.g. Offboard without setpoints)
+        health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
     b = src.battery
     src.mav.sys_status_send(SYS_STATUS_PRESENT, SYS_STATUS_ENABLED, health, 100, b.voltage_mv, -1,
                             int(b.remaining_pct), 0, 0, 0, 0, 0, 0, 0, 0, 1)

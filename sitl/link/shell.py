@@ -26,7 +26,8 @@ from sitl.link import commands
 from sitl.link.encoders import ENCODERS, PlantView
 from sitl.link.params import ParamServer
 from sitl.link.streams import StreamSchedule
-from sitl.vehicle import MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, VehicleCore
+from sitl.modes import MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED
+from sitl.vehicle import VehicleCore
 
 log = logging.getLogger("sitl.vehicle")
 

@@ -120,7 +120,8 @@ async def test_offboard_loss_when_setpoints_dropped_is_reported_to_mavsdk(make_l
         launcher.set_fault(1, "drop_setpoints")
         loop = asyncio.get_running_loop()
         t0, sim0 = loop.time(), launcher.state(1)["t"]
-        await first(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 3.0)
+        # PX4's default COM_OBL_RC_ACT (0, Position mode) needs RC; without it PX4 returns.
+        await first(tel.subscribe_flight_mode(), lambda m: m == FlightMode.RETURN_TO_LAUNCH, 3.0)
         seen = loop.time() - t0
         st = launcher.state(1)
         assert st["failsafe"]

@@ -23,8 +23,8 @@ from px4_runner import px4_available, px4_instances
 from px4_scenario import Record, fly
 
 from sitl.launcher import Launcher, line_specs
+from sitl.modes import FlightMode
 from sitl.plant import PlantParams, PointMassPlant
-from sitl.vehicle import FlightMode
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -365,7 +365,9 @@ def test_truth_frames_hold_the_state_of_the_step_they_are_stamped_with() -> None
 
         assert launcher._call(lambda: cmd(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)) == mavlink.MAV_RESULT_ACCEPTED
         assert launcher._call(lambda: cmd(mavlink.MAV_CMD_NAV_TAKEOFF)) == mavlink.MAV_RESULT_ACCEPTED
-        time.sleep(0.5)
+        climbing = time.monotonic() + 8.0  # PX4's spool-up and thrust ramp: liftoff ~4 s after arming
+        while launcher.state(1)["velocity_ned"][2] > -0.3 and time.monotonic() < climbing:
+            time.sleep(0.05)
         snaps = []
         t_end = time.monotonic() + 1.0
         while time.monotonic() < t_end:

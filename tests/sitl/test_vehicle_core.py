@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl.launcher import Launcher, line_specs
-from sitl.vehicle import FORCE_DISARM_MAGIC, FlightMode, LandedState, VehicleCore
+from sitl.modes import FORCE_DISARM_MAGIC, FlightMode, LandedState
+from sitl.vehicle import VehicleCore
 from sitl.wind import WindParams
 
 ACC, TMP, DEN, UNS = (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_TEMPORARILY_REJECTED,
@@ -71,29 +72,79 @@ def test_arming_rules() -> None:
     assert core.command(0.0, SET_MODE, (1, 3, 0, 0, 0, 0, 0), ORIGIN) == TMP  # POSCTL: no RC
 
 
-def test_takeoff_to_mis_takeoff_alt_then_hold(sim: Launcher) -> None:
+def run_until(sim: Launcher, done, limit_s: float, step_s: float = 0.01) -> float:
+    """Advance in steps until done() (True) or limit_s; the sim time then."""
+    end = sim.sim_time + limit_s
+    while not done() and sim.sim_time < end:
+        sim.advance(step_s)
+    return sim.sim_time
+
+
+def fly_to(sim: Launcher, alt_m: float) -> None:
+    """Arm, take off to alt_m above home and settle in Hold."""
     core = sim.cores[0]
+    sim.set_param(1, "MIS_TAKEOFF_ALT", alt_m)
+    assert cmd(sim, ARM, 1) == ACC and cmd(sim, TAKEOFF, *NAN7) == ACC
+    run_until(sim, lambda: core.mode is FlightMode.HOLD, 30.0)
+    sim.advance(3.0)
+    assert sim.plant.position[0, 2] == pytest.approx(-alt_m, abs=0.05)
+
+
+# PX4 SITL + SIH, arm and takeoff to 8 m, 11 flights (docs/sitl.md): liftoff 3.6-4.4 s after the arm
+# command, 1 m at 5.2-6.2 s, "landed" cleared at 1.75-2.0 s, Hold (within NAV_MC_ALT_RAD) at 10.3-11.1 s.
+PX4_LIFTOFF_S = (3.6, 4.4)
+PX4_ONE_METRE_S = (5.2, 6.2)
+PX4_HOLD_8M_S = (10.3, 11.1)
+
+
+def test_takeoff_spools_up_ramps_and_climbs_like_px4(sim: Launcher) -> None:
+    core = sim.cores[0]
+    sim.set_param(1, "MIS_TAKEOFF_ALT", 8.0)
     assert cmd(sim, ARM, 1) == ACC
     assert cmd(sim, TAKEOFF, *NAN7) == ACC
-    sim.advance(1.5)  # MPC_TKO_RAMP_T: the climb rate ramps up over 3 s
-    assert core.landed_state is LandedState.TAKEOFF
-    sim.advance(6.0)
-    assert core.mode is FlightMode.HOLD and core.landed_state is LandedState.IN_AIR
-    assert sim.plant.position[0, 2] == pytest.approx(-2.5, abs=0.2)  # PX4 MIS_TAKEOFF_ALT
-    sim.advance(3.0)
-    assert sim.plant.position[0, 2] == pytest.approx(-2.5, abs=0.03)
-    # Absolute (AMSL) takeoff altitude in param7, as MAVLink defines it.
-    assert cmd(sim, TAKEOFF, *NAN7[:6], sim.homes[0].alt_m + 6.0) == ACC
+    sim.advance(1.0)  # COM_SPOOLUP_TIME: motors idle
+    assert core.landed_state is LandedState.ON_GROUND and core.mode is FlightMode.TAKEOFF
+    t_lift = run_until(sim, lambda: sim.plant.velocity[0, 2] < -0.05, 10.0)
+    assert core.landed_state is LandedState.TAKEOFF  # PX4's land detector saw the thrust first
+    assert PX4_LIFTOFF_S[0] <= t_lift <= PX4_LIFTOFF_S[1]
+    t_1m = run_until(sim, lambda: sim.plant.position[0, 2] < -1.0, 10.0)
+    assert PX4_ONE_METRE_S[0] <= t_1m <= PX4_ONE_METRE_S[1]
+    assert -sim.plant.velocity[0, 2] < 1.5  # still accelerating at MPC_TKO_SPEED / MPC_TKO_RAMP_T
+    t_hold = run_until(sim, lambda: core.mode is FlightMode.HOLD, 15.0)
+    assert PX4_HOLD_8M_S[0] - 0.3 <= t_hold <= PX4_HOLD_8M_S[1]
+    assert -sim.plant.position[0, 2] == pytest.approx(8.0 - 0.8, abs=0.05)  # NAV_MC_ALT_RAD
+    assert core.landed_state is LandedState.IN_AIR
+    heights = []
+    for _ in range(400):  # 4 s of Hold
+        sim.advance(0.01)
+        heights.append(-sim.plant.position[0, 2])
+    assert max(heights) < 8.05 and heights[-1] == pytest.approx(8.0, abs=0.03)  # no overshoot
+    # Absolute (AMSL) takeoff altitude in param7, as MAVLink defines it; in the air: no spool-up.
+    assert cmd(sim, TAKEOFF, *NAN7[:6], sim.homes[0].alt_m + 11.0) == ACC
+    sim.advance(0.5)
+    assert sim.plant.velocity[0, 2] < -0.1
     sim.advance(8.0)
-    assert sim.plant.position[0, 2] == pytest.approx(-6.0, abs=0.05)
+    assert sim.plant.position[0, 2] == pytest.approx(-11.0, abs=0.05)
 
 
-def test_offboard_loss_falls_back_to_hold_and_says_so(sim: Launcher) -> None:
+def test_takeoff_waits_for_the_spool_up_after_a_late_arm(sim: Launcher) -> None:
+    core = sim.cores[0]
+    assert cmd(sim, TAKEOFF, *NAN7) == ACC  # told first, armed later: the clock starts at arming
+    sim.advance(5.0)
+    assert cmd(sim, ARM, 1) == ACC
+    t0 = sim.sim_time
+    t_lift = run_until(sim, lambda: sim.plant.velocity[0, 2] < -0.05, 10.0)
+    assert PX4_LIFTOFF_S[0] <= t_lift - t0 <= PX4_LIFTOFF_S[1]
+    run_until(sim, lambda: core.mode is FlightMode.HOLD, 15.0)
+    sim.advance(3.0)
+    assert sim.plant.position[0, 2] == pytest.approx(-2.5, abs=0.03)  # PX4 MIS_TAKEOFF_ALT
+
+
+def test_offboard_loss_with_hold_configured_stops_the_drone_and_says_so(sim: Launcher) -> None:
     core = sim.cores[0]
     sim.set_param(1, "COM_OF_LOSS_T", 0.5)
-    cmd(sim, ARM, 1)
-    cmd(sim, TAKEOFF, *NAN7)
-    sim.advance(8.0)
+    sim.set_param(1, "COM_OBL_RC_ACT", 5)  # Hold: the field setting (docs/sitl.md)
+    fly_to(sim, 2.5)
     for _ in range(40):  # 2 s of 20 Hz velocity setpoints, then the agent falls silent
         core.setpoint(sim.sim_time, None, (0.0, 2.0, 0.0))
         if core.mode is not FlightMode.OFFBOARD:
@@ -107,7 +158,7 @@ def test_offboard_loss_falls_back_to_hold_and_says_so(sim: Launcher) -> None:
     sim.advance(0.1)
     assert core.mode is FlightMode.HOLD and core.failsafe
     assert core.system_status == mavlink.MAV_STATE_CRITICAL
-    sim.advance(4.0)
+    sim.advance(6.0)  # PX4's velocity loop brakes in seconds, not at once
     assert abs(sim.plant.velocity[0, 1]) < 0.05  # stopped instead of flying on at 2 m/s
     # Setpoints coming back do not re-enter offboard by themselves (PX4 neither).
     core.setpoint(sim.sim_time, None, (0.0, 2.0, 0.0))
@@ -115,25 +166,36 @@ def test_offboard_loss_falls_back_to_hold_and_says_so(sim: Launcher) -> None:
     assert core.mode is FlightMode.HOLD
 
 
-def test_land_touchdown_then_auto_disarm_after_com_disarm_land(sim: Launcher) -> None:
+def test_land_descends_like_px4_touches_down_then_disarms(sim: Launcher) -> None:
     core = sim.cores[0]
-    cmd(sim, ARM, 1)
-    cmd(sim, TAKEOFF, *NAN7)
-    sim.advance(8.0)
+    fly_to(sim, 10.0)
     assert cmd(sim, LAND) == ACC
-    sim.advance(1.0)
-    assert core.landed_state is LandedState.LANDING
-    vz = sim.plant.velocity[0, 2]
-    assert vz == pytest.approx(0.7, abs=0.1)  # MPC_LAND_SPEED below MPC_LAND_ALT2
-    t = 0.0
-    while not core.landed and t < 10:
-        sim.advance(0.05)
-        t += 0.05
+    t0 = sim.sim_time
+    rows = []  # (height, descent rate)
+    while not core.landed and sim.sim_time < t0 + 30:
+        sim.advance(0.02)
+        rows.append((-sim.plant.position[0, 2], sim.plant.velocity[0, 2]))
+        if len(rows) == 50:
+            assert core.landed_state is LandedState.LANDING
+    h, vz = np.array(rows).T
+
+    def band(lo: float, hi: float) -> float:
+        return float(np.median(vz[(h >= lo) & (h < hi)]))
+
+    # PX4 SIH from 10 m (truth): 1.2-1.5 m/s above 7 m, 0.8 at 5-6 m, 0.55-0.75 at 1-5 m, crawl
+    # 0.3 below 0.8 m (MPC_LAND_ALT3 with SIH's range finder).
+    assert 1.0 < band(7.0, 9.0) < 1.5
+    assert band(5.0, 6.0) == pytest.approx(0.78, abs=0.1)
+    assert band(1.2, 4.5) == pytest.approx(0.7, abs=0.03)  # MPC_LAND_SPEED below MPC_LAND_ALT2
+    assert band(0.1, 0.8) == pytest.approx(0.3, abs=0.05)  # MPC_LAND_CRWL below MPC_LAND_ALT3
+    touchdown = t0 + 0.02 * int(np.argmax(h < 0.01))
     assert core.landed and core.armed and sim.plant.position[0, 2] == pytest.approx(0.0, abs=1e-6)
+    assert sim.sim_time - touchdown == pytest.approx(VehicleCore.TOUCHDOWN_CONFIRM_S, abs=0.1)
+    assert 14.5 <= sim.sim_time - t0 <= 16.5  # PX4 SIH: ON_GROUND 15.5 s after LAND from 10 m
     sim.advance(1.9)
     assert core.armed  # COM_DISARM_LAND = 2 s
     sim.advance(0.2)
-    assert not core.armed
+    assert not core.armed and core.mode is FlightMode.HOLD  # PX4 shows Hold again once disarmed
 
 
 def test_preflight_auto_disarm(sim: Launcher) -> None:
@@ -198,26 +260,115 @@ def test_any_command_sequence_keeps_the_state_sane(seq: list) -> None:
         sim.close()
 
 
-@pytest.mark.parametrize(("action", "mode"), [(0, FlightMode.HOLD), (3, FlightMode.RTL), (4, FlightMode.LAND),
-                                              (5, FlightMode.HOLD)])
-def test_offboard_loss_action_follows_com_obl_rc_act(sim: Launcher, action: int, mode: FlightMode) -> None:
+def lose_offboard(sim: Launcher, velocity: tuple[float, float, float] = (0.0, 0.5, 0.0)) -> float:
+    """Fly offboard for 2 s at `velocity` (20 Hz setpoints), then go silent; the last setpoint's time."""
     core = sim.cores[0]
-    sim.set_param(1, "COM_OBL_RC_ACT", action)
-    cmd(sim, ARM, 1)
-    cmd(sim, TAKEOFF, *NAN7)
-    sim.advance(8.0)
-    core.setpoint(sim.sim_time, None, (0.0, 0.0, 0.0))
-    assert cmd(sim, SET_MODE, *OFFBOARD[:3]) == ACC
-    sim.advance(1.2)
-    assert core.mode is mode and core.failsafe
+    for _ in range(40):
+        core.setpoint(sim.sim_time, None, velocity)
+        if core.mode is not FlightMode.OFFBOARD:
+            assert cmd(sim, SET_MODE, *OFFBOARD[:3]) == ACC
+        sim.advance(0.05)
+    assert core.mode is FlightMode.OFFBOARD
+    return core.offboard_sp.t
+
+
+# PX4 SITL + SIH without RC, each value flown: 0-2 (Position/Altitude/Stabilized need RC) and 3 run
+# Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm, 0.97-1.02 s after the last setpoint, with no Hold
+# first (COM_FAIL_ACT_T does not delay this failsafe).
+OBL_OUTCOMES = {0: FlightMode.RTL, 1: FlightMode.RTL, 2: FlightMode.RTL, 3: FlightMode.RTL, 4: FlightMode.LAND,
+                5: FlightMode.HOLD, 6: "terminated", 7: "disarmed"}
+
+
+@pytest.mark.parametrize("action", sorted(OBL_OUTCOMES))
+def test_offboard_loss_runs_com_obl_rc_act_at_once(sim: Launcher, action: int) -> None:
+    core = sim.cores[0]
+    if action != 0:  # 0 is PX4's default: the test also pins that the default is PX4's
+        sim.set_param(1, "COM_OBL_RC_ACT", action)
+    fly_to(sim, 8.0)
+    t_last = lose_offboard(sim)
+    seen = []
+    while sim.sim_time < t_last + 1.5:
+        sim.advance(sim.dt)
+        state = "terminated" if core.terminated else "disarmed" if not core.armed else core.mode
+        if not seen or seen[-1][1] != state:
+            seen.append((sim.sim_time, state))
+    # One switch, straight from Offboard to the action, in the first step after COM_OF_LOSS_T.
+    assert [st for _, st in seen] == [FlightMode.OFFBOARD, OBL_OUTCOMES[action]], seen
+    assert 1.0 < core.failsafe_t - t_last <= 1.0 + sim.dt + 1e-9  # COM_OF_LOSS_T, checked every step
+    assert seen[1][0] == pytest.approx(core.failsafe_t + sim.dt)  # the step that switched
+    if action == 6:
+        assert core.armed and core.system_status == mavlink.MAV_STATE_FLIGHT_TERMINATION
+        assert core.mode is FlightMode.OFFBOARD  # PX4 keeps reporting the mode it was in
+    elif action == 7:
+        assert core.mode is FlightMode.OFFBOARD and core.system_status == mavlink.MAV_STATE_UNINIT
+    else:
+        assert core.failsafe and core.system_status == mavlink.MAV_STATE_CRITICAL
+
+
+@pytest.mark.parametrize(("rcl", "mode"), [(1, FlightMode.HOLD), (3, FlightMode.LAND), (7, FlightMode.HOLD)])
+def test_offboard_loss_in_a_manual_setting_runs_the_rc_loss_action(sim: Launcher, rcl: int, mode: FlightMode) -> None:
+    sim.set_param(1, "COM_OBL_RC_ACT", 1)  # Altitude mode: needs RC, which the stub never has
+    sim.set_param(1, "NAV_RCL_ACT", rcl)
+    fly_to(sim, 5.0)
+    t_last = lose_offboard(sim)
+    run_until(sim, lambda: sim.cores[0].mode is not FlightMode.OFFBOARD, 3.0, sim.dt)
+    assert sim.cores[0].mode is mode and 1.0 < sim.cores[0].failsafe_t - t_last <= 1.0 + sim.dt + 1e-9
+
+
+def test_default_offboard_loss_near_home_lands_at_home_without_climbing(sim: Launcher) -> None:
+    core = sim.cores[0]
+    fly_to(sim, 8.0)
+    lose_offboard(sim, (0.0, 2.0, 0.0))  # ~4 m east of home: inside RTL_MIN_DIST (10 m)
+    run_until(sim, lambda: core.mode is FlightMode.RTL, 3.0)
+    assert core.landed_state is LandedState.LANDING  # PX4: "RTL: land at destination" at once
+    top = -sim.plant.position[0, 2]
+    highest = top
+    while core.armed and sim.sim_time < 60:
+        sim.advance(0.05)
+        highest = max(highest, -sim.plant.position[0, 2])
+    assert highest < top + 0.3  # no climb to RTL_RETURN_ALT
+    assert not core.armed and np.hypot(*sim.plant.position[0, :2]) < 0.5  # landed at home
+
+
+def test_after_an_offboard_loss_landing_px4_needs_a_mode_change_to_arm(sim: Launcher) -> None:
+    core = sim.cores[0]
+    sim.set_param(1, "COM_OBL_RC_ACT", 4)  # Land
+    fly_to(sim, 3.0)
+    lose_offboard(sim)
+    run_until(sim, lambda: not core.armed, 30.0)
+    # PX4 returns to the user's last mode that allows arming: Offboard, which cannot run without
+    # setpoints: not armable, heartbeat UNINIT, until the user picks another mode.
+    assert not core.armed and core.mode is FlightMode.OFFBOARD
+    assert not core.armable and core.system_status == mavlink.MAV_STATE_UNINIT
+    assert cmd(sim, ARM, 1) == DEN
+    assert cmd(sim, SET_MODE, *HOLD[:3]) == ACC
+    assert core.armable and core.system_status == mavlink.MAV_STATE_STANDBY
+    assert cmd(sim, ARM, 1) == ACC
+
+
+def test_flight_termination_is_latched(sim: Launcher) -> None:
+    core = sim.cores[0]
+    sim.set_param(1, "COM_OBL_RC_ACT", 6)
+    fly_to(sim, 5.0)
+    lose_offboard(sim)
+    run_until(sim, lambda: core.terminated, 3.0)
+    run_until(sim, lambda: sim.plant.position[0, 2] > -0.01, 20.0)  # motors off: it falls
+    sim.advance(5.0)
+    assert core.armed and core.system_status == mavlink.MAV_STATE_FLIGHT_TERMINATION
+    assert sim.plant.position[0, 2] == pytest.approx(0.0, abs=1e-6)
+    for c, p in ((TAKEOFF, NAN7), (LAND, ()), (SET_MODE, HOLD[:3]), (mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, ())):
+        assert cmd(sim, c, *p) == DEN
+    core.setpoint(sim.sim_time, None, (0.0, 0.0, -2.0))
+    sim.advance(1.0)
+    assert sim.plant.position[0, 2] == pytest.approx(0.0, abs=1e-6)  # nothing makes it fly again
+    assert cmd(sim, ARM, 0, FORCE_DISARM_MAGIC) == ACC and not core.armed
+    assert cmd(sim, ARM, 1) == DEN  # PX4: "Flight termination active" until reboot
 
 
 def test_return_to_launch_climbs_flies_home_lands_and_disarms(sim: Launcher) -> None:
     core = sim.cores[0]
     sim.set_param(1, "RTL_RETURN_ALT", 8.0)
-    cmd(sim, ARM, 1)
-    cmd(sim, TAKEOFF, *NAN7)
-    sim.advance(8.0)
+    fly_to(sim, 2.5)
     core.setpoint(sim.sim_time, (20.0, -10.0, -4.0), None)
     cmd(sim, SET_MODE, *OFFBOARD[:3])
     for _ in range(150):  # a 10 Hz position setpoint stream (offboard needs it to stay alive)
