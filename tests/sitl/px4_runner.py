@@ -13,6 +13,7 @@ import shutil
 import signal
 import socket
 import subprocess
+import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager, suppress
@@ -43,7 +44,7 @@ def free_instances(n: int) -> list[int]:
     """n PX4 instance numbers (1..9: PX4 maps > 9 onto one shared port) nobody else is using."""
     found = []
     for i in range(9, 0, -1):
-        ports = (14540 + i, 14580 + i, 18570 + i, 19450 + i, 14280 + i, 13030 + i)
+        ports = (14540 + i, 14580 + i, 18570 + i, 19450 + i, 19410 + i, 14280 + i, 13030 + i)
         if not Path(f"/tmp/px4_lock-{i}").exists() and all(_port_free(p) for p in ports):
             found.append(i)
             if len(found) == n:
@@ -63,6 +64,11 @@ class Px4Instance:
     @property
     def url(self) -> str:
         return f"udpin://0.0.0.0:{self.port}"
+
+    @property
+    def truth_port(self) -> int:
+        """SIH's display link (PX4 sends to 127.0.0.1:19410+i), which streams its ground truth."""
+        return 19410 + self.instance
 
 
 def _bin_dir(root: Path) -> Path:
@@ -127,3 +133,36 @@ def px4_instances(root: Path, homes: list[tuple[float, float, float] | None]) ->
         for inst in insts:
             for leftover in (f"/tmp/px4-sock-{inst}", f"/tmp/px4_lock-{inst}"):
                 Path(leftover).unlink(missing_ok=True)
+
+
+class SihTruth:
+    """SIH's ground truth of one instance, from HIL_STATE_QUATERNION on its display link (a thread):
+    `samples` holds (time.monotonic(), altitude AMSL m, vertical velocity m/s NED) at ~50 Hz."""
+
+    def __init__(self, instance: Px4Instance) -> None:
+        from pymavlink import mavutil
+
+        self.samples: list[tuple[float, float, float]] = []
+        self._conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{instance.truth_port}", source_system=250)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"sih-truth-{instance.instance}", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        asked = False
+        while not self._stop.is_set():
+            m = self._conn.recv_match(blocking=True, timeout=0.2)
+            if m is None:
+                continue
+            if m.get_type() == "HEARTBEAT" and not asked:  # HIL_STATE_QUATERNION at 50 Hz, actuators off
+                for msg_id, interval_us in ((115, 20_000), (93, -1)):
+                    self._conn.mav.command_long_send(self._conn.target_system or 1, self._conn.target_component or 1,
+                                                     511, 0, msg_id, interval_us, 0, 0, 0, 0, 0)
+                asked = True
+            elif m.get_type() == "HIL_STATE_QUATERNION":
+                self.samples.append((time.monotonic(), m.alt * 1e-3, m.vz * 1e-2))
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        self._conn.close()

@@ -2,9 +2,11 @@
 
 Runs only where the real PX4 SITL exists beside the repository checkout (shared/px4-sitl);
 skipped elsewhere. Both vehicles fly at once (one PX4 instance, one stub vehicle), so the suite
-costs one flight (~60 s). Every known, accepted difference is listed in KNOWN_DIFFERENCES and in
-docs/sitl.md; the tests assert those differences are still exactly what is documented, so a PX4
-or stub change that adds or removes one fails here instead of silently drifting.
+costs one scenario (~110 s: two takeoffs, two offboard losses, two landings). Every known,
+accepted difference is listed in KNOWN_DIFFERENCES and in docs/sitl.md; the tests assert those
+differences are still exactly what is documented, so a PX4 or stub change that adds or removes
+one fails here instead of silently drifting. `out/sitl-px4-compare.json` keeps both records,
+`out/sitl-px4-compare.txt` the timings side by side.
 """
 
 from __future__ import annotations
@@ -19,12 +21,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import free_port_block
-from px4_runner import px4_available, px4_instances
-from px4_scenario import Record, fly
+from px4_runner import Px4Instance, SihTruth, px4_available, px4_instances
+from px4_scenario import Record, figures, fly, truth_timings
 
 from sitl.launcher import Launcher, line_specs
 from sitl.modes import FlightMode
 from sitl.plant import PlantParams, PointMassPlant
+from sitl.truth import TruthFrame
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -39,38 +42,46 @@ KNOWN_DIFFERENCES = {
     # failsafe state machine; the stub has no manual modes and refuses them up front.
     "set_mode_posctl": (1, 0),
 }
-KNOWN_MODE_DIFFERENCES = {
-    # After the auto-disarm that ends a landing, PX4 reports the mode the user last asked for
-    # before the failsafe (here OFFBOARD, from before the offboard loss); the stub stays in LAND.
-    "after_disarm": ("LAND", "OFFBOARD"),
-}
+KNOWN_MODE_DIFFERENCES: dict[str, tuple[str, str]] = {}
+"""None left: after a disarm both show the user's last mode that allows arming (Offboard here)."""
 
 
 @pytest.fixture(scope="module")
-def px4(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, int]]:
-    """One real PX4 SITL+SIH instance at PX4's default home; yields (MAVSDK url, udp port)."""
+def px4(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Px4Instance]:
+    """One real PX4 SITL+SIH instance at PX4's default home."""
     try:
         with px4_instances(tmp_path_factory.mktemp("px4"), [None]) as (inst,):
-            yield inst.url, inst.port
+            yield inst
     except LookupError as e:
         pytest.skip(str(e))
 
 
 @pytest.fixture(scope="module")
-def records(px4: tuple[str, int]) -> Iterator[dict[str, Record]]:
+def records(px4: Px4Instance) -> Iterator[dict[str, Record]]:
     base = free_port_block(1)
     launcher = Launcher(line_specs(1), base_port=base).start()
+    stub_truth: list[tuple[float, float, float]] = []  # vehicle 1's home is the swarm origin
+
+    def observe(f: TruthFrame) -> None:
+        if f.t is not None:
+            stub_truth.append((f.t, -float(f.position[0, 2]), float(f.velocity[0, 2])))
+
+    launcher.add_observer(observe)
+    sih = SihTruth(px4)
     try:
         async def both() -> list[Record]:
-            return await asyncio.gather(fly(launcher.urls[0], base), fly(*px4))
+            return await asyncio.gather(fly(launcher.urls[0], base), fly(px4.url, px4.port))
 
-        stub, real = asyncio.run(asyncio.wait_for(both(), 140))
+        stub, real = asyncio.run(asyncio.wait_for(both(), 260))
     finally:
         launcher.stop()
+        sih.close()
+    stub.truth, real.truth = truth_timings(stub, stub_truth), truth_timings(real, sih.samples)
     out = REPO / "out"
     out.mkdir(exist_ok=True)
     (out / "sitl-px4-compare.json").write_text(json.dumps({"stub": asdict(stub), "px4": asdict(real)},
                                                           indent=1, default=str))
+    (out / "sitl-px4-compare.txt").write_text(figures(stub, real) + "\n")
     yield {"stub": stub, "px4": real}
 
 
@@ -80,7 +91,7 @@ def _mode_name(custom_mode_hex: str) -> str:
     return m.name if m else custom_mode_hex
 
 
-@pytest.mark.timeout(200)
+@pytest.mark.timeout(320)
 def test_discovery_and_health(records: dict[str, Record]) -> None:
     s, p = records["stub"], records["px4"]
     assert not s.errors and not p.errors
@@ -90,10 +101,11 @@ def test_discovery_and_health(records: dict[str, Record]) -> None:
     assert s.raw["sys_status"] == p.raw["sys_status"]
     assert s.raw["landed_state"] == p.raw["landed_state"] == 1
     assert s.raw["MIS_TAKEOFF_ALT"] == pytest.approx(p.raw["MIS_TAKEOFF_ALT"])
+    assert s.raw["COM_OBL_RC_ACT_default"] == p.raw["COM_OBL_RC_ACT_default"] == 0
     assert s.raw["COM_OBL_RC_ACT"] == p.raw["COM_OBL_RC_ACT"] == 5  # INT32 param set, bytewise
 
 
-@pytest.mark.timeout(200)
+@pytest.mark.timeout(320)
 def test_modes_reported(records: dict[str, Record]) -> None:
     s, p = records["stub"], records["px4"]
     differing = {k: (s.modes.get(k), p.modes[k]) for k in p.modes if s.modes.get(k) != p.modes[k]}
@@ -101,25 +113,50 @@ def test_modes_reported(records: dict[str, Record]) -> None:
     assert s.landed == p.landed
 
 
-@pytest.mark.timeout(200)
+@pytest.mark.timeout(320)
 def test_ack_results(records: dict[str, Record]) -> None:
     s, p = records["stub"], records["px4"]
     differing = {k: (s.acks[k], p.acks[k]) for k in p.acks if s.acks.get(k) != p.acks[k]}
     assert differing == KNOWN_DIFFERENCES
 
 
-@pytest.mark.timeout(200)
-def test_offboard_loss_behaviour(records: dict[str, Record]) -> None:
+def _switches(r: Record, key: str) -> list[tuple[float, str]]:
+    return [(t, _mode_name(c)) for t, c in r.loss[key]["modes"]]
+
+
+@pytest.mark.timeout(320)
+@pytest.mark.parametrize(("key", "action"), [("loss", "HOLD"), ("default", "RTL")])
+def test_offboard_loss_behaviour(records: dict[str, Record], key: str, action: str) -> None:
+    """COM_OBL_RC_ACT 5 (Hold), then PX4's default 0 (no RC: Return); modes polled at ~10 Hz."""
+    when = {}
+    for name, r in records.items():
+        modes = _switches(r, key)
+        # Straight from Offboard to the action: PX4 puts no Hold (COM_FAIL_ACT_T) in front of it.
+        assert [m for _, m in modes] == ["OFFBOARD", action], (name, modes)
+        when[name] = modes[1][0]
+        # COM_OF_LOSS_T = 1 s after the agent died (the stub's loop, on 2 busy cores, was once 0.4 s late).
+        assert 0.8 <= when[name] <= 1.8, (name, modes)
+        assert any("ailsafe" in t for t in r.loss[key]["texts"]), r.loss[key]["texts"]
+    assert abs(when["stub"] - when["px4"]) < 0.6, when
+    if action == "HOLD":
+        # Stopped, not drifting on at 0.5 m/s ~5 s later. PX4's reported velocity wanders by tenths
+        # of a m/s against its truth (0.2-0.54 m/s seen here), the stub's is the plant's.
+        assert records["stub"].loss["speed_after"] < 0.05 and records["px4"].loss["speed_after"] < 0.8
+    else:  # near home (inside RTL_MIN_DIST) Return lands at once ("RTL: land at destination", not always received)
+        for r in records.values():
+            assert r.landed["after_default_loss"] == "LANDING" and r.modes["after_default_loss"] == "RETURN_TO_LAUNCH"
+            assert any("RTL: start return" in t for t in r.loss[key]["texts"]), r.loss[key]["texts"]
+
+
+@pytest.mark.timeout(320)
+def test_rearm_after_a_failsafe_landing_needs_a_mode_change(records: dict[str, Record]) -> None:
     for r in records.values():
-        modes = [(t, _mode_name(c)) for t, c in r.loss["modes"]]
-        hold = [t for t, m in modes if m == "HOLD"]
-        assert modes[0][1] == "OFFBOARD" and hold, modes
-        assert 0.8 <= hold[0] <= 2.6, modes  # COM_OF_LOSS_T = 1 s (+ PX4's detection delay)
-        assert any("ailsafe" in t for t in r.loss["texts"]), r.loss["texts"]
-        assert r.loss["speed_after"] < 0.45  # braking or stopped, not drifting on at 0.5 m/s (PX4 brakes gently)
+        assert r.modes["after_disarm"] == "OFFBOARD" and not r.raw["armable_after_disarm"]
+        assert r.modes["armable_again_in"] == "HOLD"
+        assert r.modes["after_default_disarm"] == "OFFBOARD"
 
 
-@pytest.mark.timeout(200)
+@pytest.mark.timeout(320)
 def test_telemetry_rates(records: dict[str, Record]) -> None:
     s, p = records["stub"], records["px4"]
     for msg in ("SYS_STATUS", "EXTENDED_SYS_STATE", "GLOBAL_POSITION_INT", "ATTITUDE_QUATERNION", "GPS_RAW_INT"):
@@ -130,7 +167,7 @@ def test_telemetry_rates(records: dict[str, Record]) -> None:
             assert r.rates[key] == pytest.approx(hz, rel=0.15), (key, r.rates)
 
 
-@pytest.mark.timeout(200)
+@pytest.mark.timeout(320)
 def test_velocity_response_shape(records: dict[str, Record]) -> None:
     s, p = records["stub"], records["px4"]
     plant = PointMassPlant([PlantParams()], 1 / 200)
@@ -156,12 +193,27 @@ def test_velocity_response_shape(records: dict[str, Record]) -> None:
         assert 0.7 <= at(r, 4.0)[1] <= 1.05  # most of the commanded speed by 4 s
 
 
-@pytest.mark.timeout(200)
+@pytest.mark.timeout(320)
 def test_takeoff_land_disarm_timing(records: dict[str, Record]) -> None:
+    """On each vehicle's ground truth (SIH's HIL_STATE_QUATERNION; the stub's plant): liftoff, climb,
+    descent, touchdown and the land detector. What MAVSDK reports is compared only as a whole: just
+    after boot PX4's height estimate wanders by metres (it crossed 1 m on the ground 1.9-2.8 s after
+    arming in three of five runs and read 4.5-8.4 m hovering at 5 m)."""
     s, p = records["stub"], records["px4"]
+    st, pt = s.truth, p.truth
+    for key, tol in (("liftoff", 0.7), ("climb_1m", 0.9), ("climb_4m", 1.2), ("liftoff2", 0.7), ("climb_4m2", 1.2)):
+        assert st[key] == pytest.approx(pt[key], abs=tol), (key, st[key], pt[key])
+    # Descending, PX4 flies MPC_LAND_SPEED (0.7 m/s) on EKF2's vertical velocity, which runs biased
+    # then: on its truth it sank at 0.45-0.72 m/s below 5 m (8 landings), the stub at 0.7.
+    assert 0.6 * pt["land_4m_to_2m"] <= st["land_4m_to_2m"] <= 1.1 * pt["land_4m_to_2m"], (st, pt)
+    for key in ("touchdown", "return_touchdown"):  # LAND from 5 m: PX4 8.7-13.3 s, the stub 9.0
+        assert pt[key] - 5.0 <= st[key] <= pt[key] + 1.5, (key, st[key], pt[key])
+    # PX4's land detector waits for its height estimate: 1.7-4.0 s after touchdown, once 7.8 s. The
+    # stub's is 2 s of sim time; MAVSDK sees it up to ~0.8 s later when the loop stalls (full suite).
+    assert 1.8 <= st["landed_after_touchdown"] <= 3.0, st
+    assert 1.4 <= pt["landed_after_touchdown"] <= 8.5, pt
     for r in (s, p):
         assert r.t["disarm_after_touchdown"] == pytest.approx(2.0, abs=0.8)  # COM_DISARM_LAND
-    # Same order of magnitude; the exact numbers (docs/sitl.md) differ: PX4 ramps its takeoff and
-    # its land detector takes longer to confirm touchdown.
-    assert 0.3 < s.t["takeoff"] / p.t["takeoff"] < 1.5
-    assert 0.3 < s.t["land"] / p.t["land"] < 1.5
+    assert s.t["takeoff"] == pytest.approx(p.t["takeoff"], rel=0.25)  # arm -> reported 4.7 m (8.6-11.1 s)
+    for key in ("land", "default_loss_to_ground"):  # what MAVSDK sees: "landed" up to 8 s later on PX4
+        assert p.t[key] - 8.0 <= s.t[key] <= p.t[key] + 1.5, (key, s.t[key], p.t[key])
