@@ -11,6 +11,7 @@ from collections.abc import Callable, Mapping
 from typing import Protocol
 
 from sitl.launcher import Launcher, VehicleSpec
+from sitl.params import FIELD_PARAMS
 from sitl.ports import free_port_block
 from sitl.scenario import Scenario
 from sitl.truth import Observer
@@ -57,9 +58,9 @@ class StubVehicles:
     formation times. With `estimate` the vehicles report, and fly their velocity loop on, the
     scenario's estimate (sitl/estimate.py), restarted at formation t = 0 from the flight's seed so the
     stack flies the very estimate errors the batch simulator draws for that seed; truth stays exact.
-    `params`: PX4 parameters of every vehicle (e.g.
-    {"COM_OF_LOSS_T": 1.0}). `launcher` is public for fault hooks (set_fault, kill, set_wind) and its
-    trace (record=True).
+    Every vehicle carries FIELD_PARAMS, the PX4 settings docs/operations.md has an operator put on a
+    swarm vehicle (offboard loss: Hold), and `params` on top (e.g. {"COM_OF_LOSS_T": 1.0}).
+    `launcher` is public for fault hooks (set_fault, kill, set_wind) and its trace (record=True).
     """
 
     def __init__(self, scenario: Scenario, seed: int, *, stream_phases: str = "random",
@@ -68,8 +69,9 @@ class StubVehicles:
         self.scenario = scenario
         self.wind = wind
         base = free_port_block(max(scenario.ids), udp=True)
-        self.launcher = Launcher(scenario_specs(scenario, params), base_port=base, physics_hz=scenario.physics_hz,
-                                 seed=seed, record=record, estimate=scenario.estimate_params() if estimate else None,
+        specs = scenario_specs(scenario, {**FIELD_PARAMS, **(params or {})})
+        self.launcher = Launcher(specs, base_port=base, physics_hz=scenario.physics_hz, seed=seed, record=record,
+                                 estimate=scenario.estimate_params() if estimate else None,
                                  estimate_hz=scenario.rate_hz, stream_phases=stream_phases)
 
     def url_of(self, drone_id: int) -> str:

@@ -78,6 +78,9 @@ async def test_full_flight_takeoff_offboard_velocity_hold_land(make_launcher) ->
 @pytest.mark.timeout(90)
 async def test_offboard_loss_failsafe_when_agent_dies(make_launcher) -> None:
     launcher = make_launcher(1, specs=None)
+    # The field setting (docs/sitl.md): a dead agent leaves its drone hovering where it was, instead
+    # of PX4's default Return flying it home through the swarm.
+    launcher.set_param(1, "COM_OBL_RC_ACT", 5)
     async with mavsdk_vehicle(launcher.urls[0]) as drone:
         action, offboard, tel = ActionAsync(drone), OffboardAsync(drone), TelemetryAsync(drone)
         await wait_healthy(tel)
@@ -119,7 +122,8 @@ async def test_offboard_loss_when_setpoints_dropped_is_reported_to_mavsdk(make_l
         launcher.set_fault(1, "drop_setpoints")
         loop = asyncio.get_running_loop()
         t0, sim0 = loop.time(), launcher.state(1)["t"]
-        await first(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 3.0)
+        # PX4's default COM_OBL_RC_ACT (0, Position mode) needs RC; without it PX4 returns.
+        await first(tel.subscribe_flight_mode(), lambda m: m == FlightMode.RETURN_TO_LAUNCH, 3.0)
         seen = loop.time() - t0
         st = launcher.state(1)
         assert st["failsafe"]
