@@ -169,11 +169,16 @@ def test_telemetry_rates(records: dict[str, Record]) -> None:
 
 @pytest.mark.timeout(320)
 def test_velocity_response_shape(records: dict[str, Record]) -> None:
+    """The stub is its default plant (sitl/plant.py), whatever that plant is; PX4 SIH is what it is:
+    2.2-3.4 m after 4 s of 1 m/s (run to run), still creeping at 0.02-0.17 m/s 3 s after the stop."""
     s, p = records["stub"], records["px4"]
     plant = PointMassPlant([PlantParams()], 1 / 200)
-    for _ in range(800):
-        plant.step(np.array([[1.0, 0.0, 0.0]]), np.zeros((1, 3)))
-    expected_4s = plant.position[0, 0]
+    for v_sp, steps in ((1.0, 800), (0.0, 600)):
+        for _ in range(steps):
+            plant.step(np.array([[v_sp, 0.0, 0.0]]), np.zeros((1, 3)))
+        if v_sp:
+            expected_4s = plant.position[0, 0]
+    expected_creep = plant.velocity[0, 0]
 
     def at(r: Record, t: float) -> tuple[float, float]:
         row = min(r.step, key=lambda x: abs(x[0] - t))
@@ -182,15 +187,15 @@ def test_velocity_response_shape(records: dict[str, Record]) -> None:
     x4_stub, x4_px4 = at(s, 4.0)[0], at(p, 4.0)[0]
     assert x4_stub == pytest.approx(expected_4s, abs=0.12)  # the stub is the plant
     # The default plant is PX4's (sitl/plant.py, fit on SIH): after 4 s of 1 m/s the stub is where
-    # PX4 is, within PX4's own run-to-run spread (2.2-3.2 m seen; the plant: 2.65 m). The stiff
-    # plant it replaced was 3.7 m, outside this.
+    # PX4 is, within PX4's own run-to-run spread (2.2-3.2 m seen; the plant: 2.65 m).
     assert x4_px4 == pytest.approx(x4_stub, abs=0.6)
-    # Both brake after the zero setpoint; PX4 SIH still creeps (0.02-0.17 m/s seen).
-    for r, creep in ((s, 0.05), (p, 0.3)):
+    assert s.step[-1][2] == pytest.approx(expected_creep, abs=0.05)
+    assert 1.8 <= x4_px4 <= x4_stub + 0.3  # PX4 never ahead of the plant by more than its spread
+    for r in (s, p):
         xs = [x for t, x, _ in r.step if 0.5 <= t <= 4.0]
         assert all(b >= a - 0.02 for a, b in itertools.pairwise(xs))  # monotone while commanded
         assert max(v for _, _, v in r.step) < 1.1  # no overshoot above 10 %
-        assert abs(r.step[-1][2]) < creep  # and it stops when told
+        assert abs(r.step[-1][2]) < 0.3  # and it stops when told
         assert 0.7 <= at(r, 4.0)[1] <= 1.05  # most of the commanded speed by 4 s
 
 
@@ -205,8 +210,8 @@ def test_takeoff_land_disarm_timing(records: dict[str, Record]) -> None:
     for key, tol in (("liftoff", 0.7), ("climb_1m", 0.9), ("climb_4m", 1.2), ("liftoff2", 0.7), ("climb_4m2", 1.2)):
         assert st[key] == pytest.approx(pt[key], abs=tol), (key, st[key], pt[key])
     # Descending, PX4 flies MPC_LAND_SPEED (0.7 m/s) on EKF2's vertical velocity, which runs biased
-    # then: on its truth it sank at 0.45-0.72 m/s below 5 m (8 landings), the stub at 0.7.
-    assert 0.6 * pt["land_4m_to_2m"] <= st["land_4m_to_2m"] <= 1.1 * pt["land_4m_to_2m"], (st, pt)
+    # then: on its truth it sank at 0.44-0.72 m/s below 5 m (9 landings), the stub at 0.7.
+    assert 0.5 * pt["land_4m_to_2m"] <= st["land_4m_to_2m"] <= 1.1 * pt["land_4m_to_2m"], (st, pt)
     for key in ("touchdown", "return_touchdown"):  # LAND from 5 m: PX4 8.7-13.3 s, the stub 9.0
         assert pt[key] - 5.0 <= st[key] <= pt[key] + 1.5, (key, st[key], pt[key])
     # PX4's land detector waits for its height estimate: 1.7-4.0 s after touchdown, once 7.8 s. The

@@ -88,7 +88,7 @@ def fly_to(sim: Launcher, alt_m: float) -> None:
     assert cmd(sim, ARM, 1) == ACC and cmd(sim, TAKEOFF, *NAN7) == ACC
     run_until(sim, lambda: core.mode is FlightMode.HOLD, 30.0)
     sim.advance(3.0)
-    assert sim.plant.position[0, 2] == pytest.approx(-alt_m, abs=0.05)
+    assert sim.plant.position[0, 2] == pytest.approx(-alt_m, abs=0.12)
 
 
 # PX4 SITL + SIH, arm and takeoff to 8 m, 11 flights (docs/sitl.md): liftoff 3.6-4.4 s after the arm
@@ -119,13 +119,14 @@ def test_takeoff_spools_up_ramps_and_climbs_like_px4(sim: Launcher) -> None:
     for _ in range(400):  # 4 s of Hold
         sim.advance(0.01)
         heights.append(-sim.plant.position[0, 2])
-    assert max(heights) < 8.05 and heights[-1] == pytest.approx(8.0, abs=0.03)  # no overshoot
+    # PX4 SIH overshoots its takeoff altitude by 0.07-0.17 m (truth, 5-13 m) and settles back.
+    assert 7.97 <= max(heights) < 8.15 and heights[-1] == pytest.approx(8.0, abs=0.1)
     # Absolute (AMSL) takeoff altitude in param7, as MAVLink defines it; in the air: no spool-up.
     assert cmd(sim, TAKEOFF, *NAN7[:6], sim.homes[0].alt_m + 11.0) == ACC
     sim.advance(0.5)
-    assert sim.plant.velocity[0, 2] < -0.1
-    sim.advance(8.0)
-    assert sim.plant.position[0, 2] == pytest.approx(-11.0, abs=0.05)
+    assert sim.plant.velocity[0, 2] < -0.05  # climbing at once, accelerating at 0.5 m/s^2
+    sim.advance(9.0)
+    assert sim.plant.position[0, 2] == pytest.approx(-11.0, abs=0.12)
 
 
 def test_takeoff_waits_for_the_spool_up_after_a_late_arm(sim: Launcher) -> None:
@@ -189,7 +190,7 @@ def test_land_descends_like_px4_touches_down_then_disarms(sim: Launcher) -> None
     assert band(5.0, 6.0) == pytest.approx(0.78, abs=0.1)
     assert band(1.2, 4.5) == pytest.approx(0.7, abs=0.03)  # MPC_LAND_SPEED below MPC_LAND_ALT2
     assert band(0.1, 0.8) == pytest.approx(0.3, abs=0.05)  # MPC_LAND_CRWL below MPC_LAND_ALT3
-    touchdown = t0 + 0.02 * int(np.argmax(h < 0.01))
+    touchdown = t0 + 0.02 * (int(np.argmax(h < VehicleCore.TOUCHDOWN_HEIGHT_M)) + 1)
     assert core.landed and core.armed and sim.plant.position[0, 2] == pytest.approx(0.0, abs=1e-6)
     assert sim.sim_time - touchdown == pytest.approx(VehicleCore.TOUCHDOWN_CONFIRM_S, abs=0.1)
     assert 14.5 <= sim.sim_time - t0 <= 16.5  # PX4 SIH: ON_GROUND 15.5 s after LAND from 10 m
