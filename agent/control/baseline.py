@@ -40,8 +40,8 @@ class BaselineGains:
     """User-facing gains (scenario `controller.gains` for `type: baseline`)."""
 
     # Defaults tuned on configs/experiments/tuning.yaml by `python -m sitl.tuning`, same budget as DDSMC.
-    kp: float = 7.046       # 1/s
-    kv: float = 3.3596      # dimensionless velocity-error feedback
+    kp: float = 4.9823      # 1/s
+    kv: float = 2.8251      # dimensionless velocity-error feedback
     tau_nominal_s: float = 0.25
     accel_filter_s: float = 0.2  # s, low-pass on the neighbours' acceleration (raw Δε/Ts is mostly sensor noise)
     # integral path (0: the pure PD): DDSMC's observer, gate, freeze and input model
@@ -71,7 +71,7 @@ class BaselineGains:
 
 
 # "baseline+I": the same law with the integral path, tuned by the same procedure (bench/tuning.json).
-BASELINE_I_GAINS: dict[str, float] = {"kp": 6.4612, "kv": 3.6637, "h_i": 0.01, "i_gate_m": 0.3536}
+BASELINE_I_GAINS: dict[str, float] = {"kp": 6.4612, "kv": 3.0808, "h_i": 0.0283, "i_gate_m": 1.2968}
 
 
 class ConsensusPD:

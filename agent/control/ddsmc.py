@@ -46,23 +46,23 @@ class DDSMCGains:
     # Defaults: tuned on configs/experiments/tuning.yaml (PX4's plant and estimate) by `python -m sitl.tuning`
     # (bench/tuning.json);
     # the paper's printed values are k1p = 2.5, k1q = 1.5, h = 2e-4.
-    k1p: float = 6.4612       # 1/s, position-row proportional rate (paper k1,p)
-    k1q: float = 4.3569       # velocity-row gain (paper k1,q), per step in name (docs/controller.md)
-    k2p: float = 0.1          # 1/s, position-row fractional-power gain (paper k2,p)
+    k1p: float = 4.2406       # 1/s, position-row proportional rate (paper k1,p)
+    k1q: float = 3.7487       # velocity-row gain (paper k1,q), per step in name (docs/controller.md)
+    k2p: float = 0.025        # 1/s, position-row fractional-power gain (paper k2,p)
     k2q: float = 0.05         # per step (paper k2,q)
     gamma1: float = 7.0 / 9.0
-    lam: float = 0.1414       # paper λ: velocity-row feed-forward of the neighbours' velocity change
+    lam: float = 0.1          # paper λ: velocity-row feed-forward of the neighbours' velocity change
     lam_filter_s: float = 0.2  # s, low-pass on ε inside the λ term (raw Δε is mostly sensor noise)
     delta: float = 1.15       # paper δ, in units of the nominal Jacobian (δ/Φ̂0 as printed)
     # estimator (Eq. 17); eta = 0 freezes Φ̂
-    eta: float = 0.2828
+    eta: float = 0.2
     mu: float = 0.1
     reset_threshold: float = 0.05
     phi_bounds: tuple[float, float] = (0.5, 2.0)
     dead_zone: float = 0.2
     filter_time_s: float = 1.0
     # observer (Eq. 20); h = 0 switches a row's observer off
-    h_p: float = 0.02
+    h_p: float = 0.0566
     h_q: float = 0.0
     eso_limit: float = 5.0
     eso_lag_s: float = 0.55   # s, velocity-loop lag used by the observer's and estimator's data model (0: one-step)

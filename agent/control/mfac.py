@@ -29,8 +29,8 @@ from agent.control.law import BoolArray, CommandLimits, FloatArray
 
 # The comparator's own tuned gains (on configs/experiments/tuning.yaml by `python -m sitl.tuning ...
 # mfac`, same objective, search and budget as DDSMC; bench/tuning.json), on top of DDSMC's defaults.
-MFAC_DEFAULTS: dict[str, Any] = {"k1p": 3.5355, "k1q": 3.5676, "h_p": 0.04, "eta": 0.025, "lam": 0.1,
-                                 "learn_gate_m": 2.0, "k2p": 0.01, "k2q": 0.2}
+MFAC_DEFAULTS: dict[str, Any] = {"k1p": 1.8047, "k1q": 2.8758, "h_p": 0.02, "eta": 0.1414, "lam": 0.1,
+                                 "learn_gate_m": 2.0, "k2p": 0.0141, "k2q": 0.05}
 
 
 class StandardMFACEstimator:

@@ -15,3 +15,7 @@ drones:
   - {id: 5, offset_m: [2.4, -6.0, 0.0],  start_m: [4.9, -7.6, 0.5],  neighbours: [3, 2]}
 wind: {mean_mps: 2, max_mps: 3, direction_deg: 45, gust: {t_s: 26, duration_s: 0.5, peak_mps: 7}}
 variation: {start_m: 0.5, gust_time_s: 2.0}   # the tuning seeds vary starts and gust times too
+# The loop the law closes through the agent: PX4's plant plus the agent's own path (a neighbour's
+# state one tick old, the sample's age, the setpoint's way to the vehicle). The full stack's error
+# is the batch's with 40 ms more latency (decision 0044); tuned here, the gains keep that margin.
+plant: {latency_s: 0.105}

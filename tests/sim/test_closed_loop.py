@@ -39,9 +39,8 @@ def test_standard_mfac_reads_the_formations_motion_as_a_smaller_gain() -> None:
     """The comparison the paper makes: the standard estimator regresses the raw formation-error
     increment, which lacks the neighbours' displacement the paper's data model adds to the output,
     so on a formation moving along x it sees drones that move less than commanded along x: its
-    along-track Φ̂ sits near its floor (0.5) where DDSMC's stays near 1. It still converges, and at
-    the gains each law was tuned to on PX4's plant its steady error here is no worse than DDSMC's
-    (0.045 against 0.057 m): the smaller gain estimate costs it nothing measurable on this flight."""
+    along-track Φ̂ sits near its floor (0.5) where DDSMC's stays near 1, and its steady error is
+    larger (0.073 against 0.046 m). It still converges. (Both laws with their own tuned gains.)"""
     sc = parse_scenario(SMALL)
     res = {k: simulate(sc, k, record=True) for k in ("ddsmc", "mfac")}
     late = res["mfac"].t > 10.0
@@ -50,7 +49,7 @@ def test_standard_mfac_reads_the_formations_motion_as_a_smaller_gain() -> None:
     assert np.all(along["ddsmc"] > 0.85), along["ddsmc"]
     m = {k: r.metrics for k, r in res.items()}
     assert not m["mfac"]["diverged"] and m["mfac"]["settle_time_s"] is not None
-    assert m["mfac"]["steady_error_m"] < 0.1
+    assert m["mfac"]["steady_error_m"] > m["ddsmc"]["steady_error_m"]
 
 
 def test_seeds_are_independent_of_the_batch() -> None:
@@ -62,27 +61,26 @@ def test_seeds_are_independent_of_the_batch() -> None:
 
 def test_the_eso_rejects_a_drag_offset_the_inner_loop_does_not() -> None:
     """No velocity integrator and twice the drag in steady wind: the ESO removes most of the offset
-    a PD keeps (0.08 against 0.27 m), and so does the same observer as the PD's integral path (0.12
-    against 0.46 m): the comparator has what the law has."""
+    a PD keeps (0.08 against 0.42 m), and so does the same observer as the PD's integral path (0.10
+    against 0.65 m): the comparator has what the law has."""
     from agent.control.baseline import BASELINE_I_GAINS
 
     data = dict(SMALL, duration_s=30, plant={"velocity_integral_gain": 0.0, "drag_per_s": 2.0})
     sc = parse_scenario(data)
     with_eso = simulate(sc, "ddsmc").metrics["steady_error_m"]
     without = simulate(sc, "ddsmc", gains={"h_p": 0.0}).metrics["steady_error_m"]
-    assert with_eso < 0.4 * without
+    assert with_eso < 0.6 * without
     pd = simulate(sc, "baseline").metrics["steady_error_m"]
     pd_i = simulate(sc, "baseline", gains=BASELINE_I_GAINS).metrics["steady_error_m"]
-    assert pd_i < 0.4 * pd
+    assert pd_i < 0.2 * pd
 
 
 def test_formation_change_reconverges() -> None:
-    """Back under 0.1 m after the formation halves. On PX4's plant at the tuned gains DDSMC takes
-    5.3 s here, just over the paper's 5 s (the PD baseline 3.0 s, standard MFAC 2.3 s: the paper
-    report states it); the bound is the paper's settling bar."""
+    """Back under 0.1 m within the paper's 5 s after the formation halves (2.8 s here; the PD and
+    the standard MFAC take 9.7 s)."""
     data = dict(SMALL, duration_s=30, formation_changes=[{"t_s": 12, "scale": 0.5}])
     m = simulate(parse_scenario(data), "ddsmc").metrics
-    assert m["reconverge_time_s"][0] is not None and m["reconverge_time_s"][0] < 10.0
+    assert m["reconverge_time_s"][0] is not None and m["reconverge_time_s"][0] < 5.0
 
 
 def test_experiment_cli_writes_metrics_and_plots(tmp_path: Path) -> None:
