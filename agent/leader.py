@@ -25,6 +25,7 @@ import numpy as np
 from agent.config import ZenohSpec
 from agent.io.keys import SwarmKeys, command_key, leader_key
 from agent.io.messages import CommandMsg, LeaderMsg, StateMsg
+from agent.io.notify import SystemdNotifier
 from agent.io.zenoh_bus import NodeIdentity, ZenohBus
 from agent.io.zenoh_security import LEADER_CN
 from agent.runtime.loop import TickScheduler
@@ -128,9 +129,14 @@ TickHook = Callable[[LeaderCore, float], None]
 async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_s: float | None = None,
                      orchestrate: bool = True, stop: asyncio.Event | None = None,
                      on_tick: TickHook | None = None, land_timeout_s: float = 60.0,
-                     up_timeout_s: float = 120.0) -> dict[str, Any]:
-    """Publish until the swarm has landed (or `stop` is set); returns a small summary."""
+                     up_timeout_s: float = 120.0, notifier: SystemdNotifier | None = None) -> dict[str, Any]:
+    """Publish until the swarm has landed (or `stop` is set); returns a small summary.
+
+    `notifier` (systemd, Type=notify): READY once Zenoh is up, WATCHDOG from every tick that kept its
+    deadline (a frozen publisher loop gets the unit killed: the drones then see the leader go stale
+    and hold), STATUS on every swarm mode change, STOPPING at the end."""
     loop = asyncio.get_running_loop()
+    notifier = notifier or SystemdNotifier({})
     core = LeaderCore(scenario, scenario.duration_s if duration_s is None else duration_s, orchestrate)
     stop = stop or asyncio.Event()
     rx: list[int] = [0]
@@ -146,6 +152,8 @@ async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_
         started = time.monotonic()
         lk, ck = leader_key(swarm), command_key(swarm)
         land_started: float | None = None
+        notifier.ready(f"leader of {swarm}: waiting for {len(scenario.ids)} drones")
+        sent_mode = core.mode
         while not stop.is_set():
             now = time.monotonic()
             sched.begin(now)
@@ -155,6 +163,9 @@ async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_
                 bus.publish(ck, c)
             if on_tick is not None:
                 on_tick(core, now)
+            if core.mode is not sent_mode:
+                sent_mode = core.mode
+                notifier.status(f"swarm {sent_mode.name if sent_mode else '-'}")
             if core.mode is CommandKind.LAND and land_started is None:
                 land_started = now
             if core.finished and now - (core.landed_at or now) > 0.5:
@@ -165,8 +176,13 @@ async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_
             if core.t0 is None and orchestrate and now - started > up_timeout_s:
                 log.error("swarm not up within %.0f s: %s", up_timeout_s, core.phases)
                 break
-            await asyncio.sleep(max(0.0, sched.end(time.monotonic()) - time.monotonic()))
+            missed = sched.missed
+            nxt = sched.end(time.monotonic())
+            if sched.missed == missed:
+                notifier.watchdog()
+            await asyncio.sleep(max(0.0, nxt - time.monotonic()))
     finally:
+        notifier.stopping()
         bus.close()
     return {"t0": core.t0, "landed": core.finished, "phases": {i: p.name for i, p in core.phases.items()},
             "ticks": sched.ticks, "missed": sched.missed, "states_received": rx[0]}

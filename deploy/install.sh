@@ -2,7 +2,8 @@
 # Install (or remove) ddsmc-swarm on a Debian/Ubuntu companion computer (arm64 or x86_64).
 #
 #   sudo deploy/install.sh [--source DIR | --wheel FILE] [--wheelhouse DIR] [--extras viz]
-#                          [--config FILE]... [--tls DIR --node CN] [--enable UNIT]... [--force]
+#                          [--config FILE]... [--tls DIR --node CN...] [--subnet CIDR]... [--enable UNIT]...
+#                          [--force]
 #   sudo deploy/install.sh --uninstall [--purge]
 #   deploy/install.sh --root STAGING --no-venv        # lay files into an image/staging tree
 #
@@ -15,6 +16,10 @@
 #   /etc/systemd/system/ddsmc-*.service the units
 #   /usr/lib/sysusers.d/ddsmc.conf      the `ddsmc` system user (no login shell, in dialout for serial)
 #   /usr/lib/tmpfiles.d/ddsmc.conf      directory ownership, re-applied at every boot
+#
+# --node is repeatable: a ground station runs two identities, `--node ground --node leader` (the dashboard
+# joins as `ground`, the leader as `leader`). --subnet CIDR (repeatable) replaces the units' default
+# IPAddressAllow (loopback + 10.42.0.0/24) with loopback + the given networks, in a drop-in.
 #
 # Idempotent: running it again upgrades the venv and units and changes nothing else.
 # --root DIR: no systemctl, no user creation on the host. The user is declared through sysusers.d, so
@@ -48,11 +53,12 @@ uninstall=0
 purge=0
 force=0
 tls_dir=""
-node_cn=""
+nodes=()
+subnets=()
 configs=()
 enables=()
 
-usage() { sed -n '2,25p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
+usage() { awk 'NR > 1 && /^#/ { sub(/^# ?/, ""); print; next } NR > 1 { exit }' "${BASH_SOURCE[0]}"; }
 die() { echo "install.sh: $*" >&2; exit 2; }
 log() { echo "ddsmc-install: $*"; }
 
@@ -70,7 +76,8 @@ while [[ $# -gt 0 ]]; do
         --force) force=1; shift ;;
         --config) configs+=("${2:?}"); shift 2 ;;
         --tls) tls_dir="${2:?}"; shift 2 ;;
-        --node) node_cn="${2:?}"; shift 2 ;;
+        --node) nodes+=("${2:?}"); shift 2 ;;
+        --subnet) subnets+=("${2:?}"); shift 2 ;;
         --enable) enables+=("${2:?}"); shift 2 ;;
         -h|--help) usage; exit 0 ;;
         *) die "unknown argument $1 (see --help)" ;;
@@ -85,9 +92,23 @@ R() { if [[ $staging -eq 1 ]]; then echo "$root$1"; else echo "$1"; fi; }
 if [[ $staging -eq 0 && $(id -u) -ne 0 ]]; then
     die "installing onto this machine needs root (or use --root DIR for a staging tree)"
 fi
-if [[ -n "$tls_dir" && -z "$node_cn" ]] || [[ -z "$tls_dir" && -n "$node_cn" ]]; then
-    die "--tls DIR and --node CN go together (e.g. --tls certs/ --node drone-1)"
+if [[ -n "$tls_dir" && ${#nodes[@]} -eq 0 ]] || [[ -z "$tls_dir" && ${#nodes[@]} -gt 0 ]]; then
+    die "--tls DIR and --node CN go together (e.g. --tls certs/ --node drone-1; a ground station: --node ground --node leader)"
 fi
+for n in ${nodes[@]+"${nodes[@]}"}; do
+    [[ "$n" =~ ^(drone-[0-9]+|leader|ground)$ ]] || die "--node $n: expected drone-N, leader or ground"
+done
+for c in ${subnets[@]+"${subnets[@]}"}; do
+    [[ "$c" =~ ^[0-9a-fA-F.:]+(/[0-9]{1,3})?$ ]] || die "--subnet $c: expected an address or CIDR (10.42.0.0/24)"
+done
+
+for u in ${enables[@]+"${enables[@]}"}; do
+    template="$u"
+    [[ "$u" == *@*.service ]] && template="${u%%@*}@.service"
+    [[ -f "$here/systemd/$template" ]] || die "--enable $u: no unit $template"
+    grep -q '^\[Install\]' "$here/systemd/$template" \
+        || die "--enable $u: $template has no [Install] section on purpose (start it deliberately, never at boot)"
+done
 
 have() { command -v "$1" >/dev/null 2>&1; }
 # systemctl only against the live host, and only when systemd is actually running it (not in a container
@@ -123,7 +144,7 @@ if [[ $uninstall -eq 1 ]]; then
         for u in "${running[@]}"; do systemctl disable --now "$u" >/dev/null 2>&1 || true; done
         for u in "${UNITS[@]}"; do systemctl disable "$u" >/dev/null 2>&1 || true; done
     fi
-    for u in "${UNITS[@]}"; do rm -f "$(R "$UNIT_DIR/$u")"; done
+    for u in "${UNITS[@]}"; do rm -f "$(R "$UNIT_DIR/$u")"; rm -rf "$(R "$UNIT_DIR/$u.d")"; done
     # Enabled instances leave symlinks in *.wants; a dangling one would make systemd warn at every boot.
     find "$(R "$UNIT_DIR")" -maxdepth 2 -type l -name 'ddsmc-*' -delete 2>/dev/null || true
     rm -rf "$(R "$PREFIX_OPT")"
@@ -189,6 +210,14 @@ fi
 
 for u in "${UNITS[@]}"; do
     install -m 0644 "$here/systemd/$u" "$(R "$UNIT_DIR/$u")"
+    dropin="$(R "$UNIT_DIR/$u.d")/10-subnets.conf"
+    if [[ ${#subnets[@]} -gt 0 ]]; then
+        install -d -m 0755 "$(dirname "$dropin")"
+        # An empty assignment resets the unit's list before the new one.
+        printf '# Written by install.sh --subnet: loopback and the swarm networks only.\n[Service]\nIPAddressAllow=\nIPAddressAllow=localhost %s\n' \
+            "${subnets[*]}" > "$dropin"
+        chmod 0644 "$dropin"
+    fi
 done
 
 # Shipped examples and docs are ours: always refreshed. Configs in /etc/ddsmc are the operator's.
@@ -216,10 +245,11 @@ for c in ${configs[@]+"${configs[@]}"}; do
 done
 if [[ -n "$tls_dir" ]]; then
     # Only what this node needs: the CA certificate (not its key!) and this node's own pair.
-    [[ "$node_cn" =~ ^(drone-[0-9]+|leader|ground)$ ]] || die "--node $node_cn: expected drone-N, leader or ground"
     install_private "$tls_dir/ca.pem" "$(R "$ETC/tls/ca.pem")" 0644
-    install_private "$tls_dir/$node_cn.pem" "$(R "$ETC/tls/$node_cn.pem")" 0644
-    install_private "$tls_dir/$node_cn-key.pem" "$(R "$ETC/tls/$node_cn-key.pem")" 0640
+    for node_cn in "${nodes[@]}"; do
+        install_private "$tls_dir/$node_cn.pem" "$(R "$ETC/tls/$node_cn.pem")" 0644
+        install_private "$tls_dir/$node_cn-key.pem" "$(R "$ETC/tls/$node_cn-key.pem")" 0640
+    done
     [[ -f "$tls_dir/ca-key.pem" ]] && log "note: $tls_dir/ca-key.pem was NOT copied: the CA key stays on the ground station"
 fi
 

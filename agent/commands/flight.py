@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import logging
 import sys
 import time
 from typing import Annotated
@@ -12,8 +11,9 @@ import typer
 
 
 def _logging(level: str) -> None:
-    logging.basicConfig(level=getattr(logging, level.upper(), logging.INFO),
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    from agent.io.journal_log import configure_logging
+
+    configure_logging(level)  # `<N>` priorities under systemd's journal, plain lines elsewhere
 
 
 def register(app: typer.Typer) -> None:
@@ -87,6 +87,8 @@ def register(app: typer.Typer) -> None:
         from agent.io.realtime import freeze_startup_objects
 
         freeze_startup_objects()  # as the agent: the 50 Hz publisher must not stall in a full GC
-        summary = asyncio.run(run_leader(scn, swarm, spec, duration_s=duration))
+        from agent.io.notify import SystemdNotifier
+
+        summary = asyncio.run(run_leader(scn, swarm, spec, duration_s=duration, notifier=SystemdNotifier()))
         print(summary)
         raise typer.Exit(0 if summary["landed"] else 1)

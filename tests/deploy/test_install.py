@@ -85,12 +85,13 @@ def test_reinstall_keeps_operator_edits_unless_forced(tmp_path: Path):
 
 def test_uninstall_keeps_data_and_purge_removes_it(tmp_path: Path):
     root = tmp_path / "root"
-    run(INSTALL, "--root", root, "--no-venv", "--enable", "ddsmc-leader.service")
+    run(INSTALL, "--root", root, "--no-venv", "--enable", "ddsmc-dashboard.service", "--subnet", "192.168.8.0/24")
     (root / "var/lib/ddsmc/flight-1.rrd").write_text("log")
     run(UNINSTALL, "--root", root)
     for u in UNITS:
         assert not (root / "etc/systemd/system" / u).exists()
-    assert not (root / "etc/systemd/system/multi-user.target.wants/ddsmc-leader.service").is_symlink()
+        assert not (root / "etc/systemd/system" / f"{u}.d").exists()
+    assert not (root / "etc/systemd/system/multi-user.target.wants/ddsmc-dashboard.service").is_symlink()
     assert not (root / "opt/ddsmc").exists()
     assert not (root / "usr/lib/sysusers.d/ddsmc.conf").exists()
     assert (root / "var/lib/ddsmc/flight-1.rrd").exists() and (root / "etc/ddsmc").is_dir()
@@ -125,6 +126,34 @@ def test_user_created_in_an_image_root(tmp_path: Path):
     assert ((root / "etc/ddsmc").stat().st_uid, (root / "etc/ddsmc").stat().st_gid) == (0, gid)
 
 
+def test_ground_station_gets_both_identities(tmp_path: Path, tls_src: Path):
+    """The leader runs as `leader` and the dashboard as `ground`: one install gives the ground node both."""
+    root = tmp_path / "root"
+    run(INSTALL, "--root", root, "--no-venv", "--config", REPO / "configs/field/swarm.yaml",
+        "--tls", tls_src, "--node", "ground", "--node", "leader", "--enable", "ddsmc-dashboard.service")
+    assert sorted(p.name for p in (root / "etc/ddsmc/tls").iterdir()) == [
+        "ca.pem", "ground-key.pem", "ground.pem", "leader-key.pem", "leader.pem"]
+    assert mode(root / "etc/ddsmc/tls/leader-key.pem") == 0o640
+    assert (root / "etc/ddsmc/tls/leader.pem").read_bytes() == (tls_src / "leader.pem").read_bytes()
+
+
+def test_leader_cannot_be_enabled_at_boot(tmp_path: Path):
+    root = tmp_path / "root"
+    res = run(INSTALL, "--root", root, "--no-venv", "--enable", "ddsmc-leader.service", check=False)
+    assert res.returncode == 2 and "no [Install]" in res.stderr
+    assert not (root / "etc/systemd/system").exists()  # refused before anything was laid down
+
+
+def test_subnet_drop_in(tmp_path: Path):
+    root = tmp_path / "root"
+    run(INSTALL, "--root", root, "--no-venv", "--subnet", "192.168.8.0/24", "--subnet", "10.9.0.0/16")
+    for u in UNITS:
+        drop = (root / "etc/systemd/system" / f"{u}.d/10-subnets.conf").read_text()
+        assert "IPAddressAllow=\nIPAddressAllow=localhost 192.168.8.0/24 10.9.0.0/16\n" in drop
+    res = run(INSTALL, "--root", root, "--no-venv", "--subnet", "10.0.0.0/8;rm", check=False)
+    assert res.returncode == 2 and "--subnet" in res.stderr
+
+
 def test_refusals(tmp_path: Path):
     res = run(INSTALL, "--root", tmp_path / "r", check=False)
     assert res.returncode == 2 and "--no-venv" in res.stderr
@@ -155,6 +184,19 @@ def test_agent_unit_contract():
     assert set(s["RestrictAddressFamilies"].split()) == {"AF_INET", "AF_INET6", "AF_UNIX", "AF_NETLINK"}
     assert u["Unit"]["StartLimitBurst"] and u["Unit"]["StartLimitIntervalSec"]
     assert "network-online.target" in u["Unit"]["After"] and "network-online.target" in u["Unit"]["Wants"]
+    assert s["RestartPreventExitStatus"] == "2"  # an invalid config (exit 2) must not crash-loop
+    assert s["ProtectProc"] == "invisible" and s["PrivateIPC"] == "yes" and s["IPAddressDeny"] == "any"
+    assert "localhost" in s["IPAddressAllow"].split()
+
+
+def test_leader_and_dashboard_unit_contract():
+    leader = _unit("ddsmc-leader.service")
+    assert "Install" not in leader.sections()  # never enabled at boot (it would start a mission)
+    s = leader["Service"]
+    assert s["Type"] == "notify" and s["NotifyAccess"] == "main" and s["WatchdogSec"] == "2s"
+    assert s["Restart"] == "no"
+    dash = _unit("ddsmc-dashboard.service")["Service"]
+    assert dash["Restart"] == "on-failure" and dash["RestartPreventExitStatus"] == "2"
 
 
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze not installed "
