@@ -4,6 +4,8 @@ publisher loop, STATUS on the swarm mode, STOPPING at the end; a frozen loop sto
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import itertools
 import socket
 import threading
 import time
@@ -36,10 +38,8 @@ def notify_socket(tmp_path: Path):
 
     def read() -> None:  # a reader as systemd is: the datagram queue is only ~10 deep
         while not done.is_set():
-            try:
+            with contextlib.suppress(TimeoutError):
                 got.append((time.monotonic(), sock.recv(4096).decode()))
-            except TimeoutError:
-                pass
 
     th = threading.Thread(target=read, daemon=True)
     th.start()
@@ -91,5 +91,5 @@ def test_leader_notifies_and_stops_pinging_when_frozen(notify_socket):
     pings = notifier.sent_pings
     # No ping while the loop was frozen: systemd would kill it after WatchdogSec.
     assert not [t for t in pings if frozen[0] < t < frozen[1]]
-    gaps = [b - a for a, b in zip(pings, pings[1:])]
+    gaps = [b - a for a, b in itertools.pairwise(pings)]
     assert max(gaps) > 0.55
