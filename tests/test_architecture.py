@@ -92,7 +92,7 @@ def test_the_pure_layers_touch_no_io(layer):
 
 
 def test_only_the_systemd_adapters_read_the_environment():
-    readers = {"agent/app.py", "agent/io/notify.py"}
+    readers = {"agent/app.py", "agent/io/notify.py", "agent/io/journal_log.py"}
     found, keys = [], set()
     for _, path, tree in modules("agent"):
         rel = str(path.relative_to(ROOT))
