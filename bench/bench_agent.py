@@ -10,15 +10,21 @@ Measures, during formation flight only:
                       ticks that ran on the previous period's sample (it arrived after the tick began)
   CPU per agent       utime + stime over the formation window / window length (% of one core)
   missed deadlines    summed over agents (whole flight)
-Prints a table and merges the figures into bench/results.json under the key "agent".
+Prints a table and merges the figures into bench/results.json under the key "agent" ("agent_no_log"
+with --no-log).
 
-    .venv/bin/python -m bench.bench_agent [--drones 9] [--duration 30]
+`--cpu-quota 0.25`: an emulated Raspberry Pi 4. Each agent process runs in a cgroup of its own limited to
+that share of one core (bench/cpu_limit.py: cgroup v2 cpu.max, or v1 cfs quota) from its start on; the
+figures go under "agent_cpu_quota" with the time each agent spent throttled.
+
+    .venv/bin/python -m bench.bench_agent [--drones 9] [--duration 30] [--no-log] [--cpu-quota 0.25]
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import os
 import tempfile
@@ -30,6 +36,7 @@ import yaml
 
 from agent.runtime.types import CommandKind
 from bench.common import RESULTS, cpu_seconds
+from bench.cpu_limit import CpuLimit
 from sitl.demo import DEFAULT_SCENARIO
 from sitl.link.streams import STREAM_PHASE_MODES
 from sitl.scenario import (
@@ -53,6 +60,8 @@ def main() -> int:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=YAML",
                     help="Agent config field for every agent, e.g. --set timing.phase_lock=false (A/B runs; "
                          "the result is not merged into bench/results.json).")
+    ap.add_argument("--cpu-quota", type=float, default=None, metavar="CORES",
+                    help="each agent in its own cgroup limited to CORES of one core (e.g. 0.25)")
     a = ap.parse_args()
     scn = with_duration(resize_scenario(load_scenario(DEFAULT_SCENARIO), a.drones), a.duration)
     out = Path(a.out or tempfile.mkdtemp(prefix="bench-agent-"))
@@ -60,8 +69,22 @@ def main() -> int:
     window: dict[str, Any] = {}
 
     vehicles = StubVehicles(scn, scn.seeds[0], stream_phases=a.stream_phases)
+    limit = CpuLimit(a.cpu_quota, "bench-agent") if a.cpu_quota else None
+    with contextlib.ExitStack() as stack:
+        if limit is not None:
+            stack.enter_context(limit)
+        res = _fly(a, scn, out, vehicles, overrides, window, limit)
+    return _report(a, res, overrides)
+
+
+def _fly(a: argparse.Namespace, scn: Any, out: Path, vehicles: StubVehicles, overrides: dict[str, Any],
+         window: dict[str, Any], limit: CpuLimit | None) -> dict[str, Any]:
     with StackFlight(scn, out, vehicles=vehicles, swarm=f"bench{os.getpid()}", stats=True,
                      flight_log=not a.no_log, agent_config=overrides) as flight:
+        if limit is not None:
+            for p in flight.agents.values():
+                if p.pid is not None:
+                    limit.add(p.pid)
 
         def cpu() -> list[float]:
             return [cpu_seconds(p.pid) if p.pid is not None else float("nan") for p in flight.agents.values()]
@@ -108,6 +131,14 @@ def main() -> int:
         "sitl_lag_s": launcher.stats.lag_s, "sitl_stalls": launcher.stats.overruns,
         "landed": summary.get("landed"), "agent_exit_codes": codes, "host_cpus": os.cpu_count(),
     }
+    if limit is not None:
+        throttled = limit.throttled_s()
+        res["cpu_quota_cores"] = limit.cores
+        res["throttled_s_max"] = max(throttled.values()) if throttled else float("nan")
+    return res
+
+
+def _report(a: argparse.Namespace, res: dict[str, Any], overrides: dict[str, Any]) -> int:
     width = max(len(k) for k in res)
     print(f"bench_agent: {res['drones']} vehicles + {res['drones']} agents + leader at {res['rate_hz']:.0f} Hz")
     for k, v in res.items():
@@ -117,9 +148,10 @@ def main() -> int:
     if overrides or a.stream_phases != "random":
         print(f"  (overrides {overrides}, stream phases {a.stream_phases}: not written to {path})")
     else:
-        merged["agent_no_log" if a.no_log else "agent"] = res
+        key = "agent_cpu_quota" if a.cpu_quota else "agent_no_log" if a.no_log else "agent"
+        merged[key] = res
         path.write_text(json.dumps(merged, indent=2, default=str) + "\n")
-    return 0 if res["landed"] and not any(codes) else 1
+    return 0 if res["landed"] and not any(res["agent_exit_codes"]) else 1
 
 
 if __name__ == "__main__":

@@ -43,17 +43,50 @@ _SCALARS = frozenset({float, int, bool, str, type(None)})
 
 def encode(obj: Any) -> Any:
     """A dataclass record (or any value inside one) as JSON-ready dicts, lists and scalars."""
-    if type(obj) in _SCALARS:
-        return obj
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: encode(getattr(obj, f.name)) for f in _fields(type(obj))}
-    if isinstance(obj, enum.Enum):
-        return obj.name
-    if isinstance(obj, tuple | list):
-        return [encode(v) for v in obj]
-    if isinstance(obj, Mapping):
-        return {str(k): encode(v) for k, v in obj.items()}
+    enc = _ENCODERS.get(type(obj))
+    if enc is None:
+        enc = _ENCODERS[type(obj)] = _encoder_for(type(obj))
+    return enc(obj)
+
+
+def _same(obj: Any) -> Any:
     return obj
+
+
+def _encode_sequence(obj: Any) -> Any:
+    # Tuples of floats are most of a tick record: scalars skip the dispatch.
+    return [v if type(v) in _SCALARS else encode(v) for v in obj]
+
+
+def _encode_mapping(obj: Any) -> Any:
+    return {str(k): v if type(v) in _SCALARS else encode(v) for k, v in obj.items()}
+
+
+def _encoder_for(cls: type) -> Callable[[Any], Any]:
+    """One encoder per runtime type, chosen once (the per-value dispatch was half of a log line's cost)."""
+    if cls in _SCALARS:
+        return _same
+    if dataclasses.is_dataclass(cls):
+        names = tuple(f.name for f in _fields(cls))
+
+        def record(obj: Any) -> Any:
+            out = {}
+            for n in names:
+                v = getattr(obj, n)
+                out[n] = v if type(v) in _SCALARS else encode(v)
+            return out
+
+        return record
+    if issubclass(cls, enum.Enum):
+        return lambda obj: obj.name
+    if issubclass(cls, tuple | list):
+        return _encode_sequence
+    if issubclass(cls, Mapping):
+        return _encode_mapping
+    return _same
+
+
+_ENCODERS: dict[type, Callable[[Any], Any]] = {}
 
 
 def decode(cls: type[T], value: Any) -> T:
