@@ -1,0 +1,230 @@
+"""Re-planning the formation graph when drones leave: who hears whom afterwards, and why.
+
+A drone leaves when it lands on a failsafe, is landed by the operator, falls silent, or is
+excluded as implausible. Its followers must not be left listening to nobody: `replan` gives every
+remaining drone a directed path from the leader again, by a rule that depends on the graph alone
+(no positions, no clocks), so the leader, a replay and a test all get the same graph from the same
+event.
+
+The rule, for each remaining drone i that heard a departed drone j:
+
+1. **Inherit**: i hears j's own sources instead of j (the drones j heard; where one of them left
+   too, that drone's sources, and so on); if any departed drone on that chain heard the leader, i
+   hears the leader. i's other sources stay. Inheriting keeps every path from the leader that ran
+   through j, shortened by j, so a graph that had a spanning tree still has one.
+2. **Fallbacks**: when the swarm file gives i a preference list (`fallbacks`), i hears the first
+   fallback that is still in the swarm and reaches the leader without going through i, in place of
+   what it would inherit. Fallbacks are applied in ascending drone id; one that would leave a
+   drone without a path (two fallbacks pointing at each other) is dropped again, highest id first,
+   until the graph is valid.
+
+Drones that did not hear a departed drone keep their sources unchanged. The result is validated
+(`FormationGraph.validate` over the remaining drones) before anyone uses it; drones still without a
+path (the graph had none before either) are listed as `cut_off`: they hold, then land, as a drone
+with no path to the leader always does (agent/runtime/failsafe.py).
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+
+from agent.control.graph import FormationGraph, GraphError
+
+
+class LeaveReason(enum.Enum):
+    FAILSAFE_LAND = "failsafe land"
+    OPERATOR_LAND = "operator land"
+    SILENT = "silent"
+    IMPLAUSIBLE = "excluded as implausible"
+    REPLACED = "replaced"
+
+
+@dataclass(frozen=True, slots=True)
+class GraphPlan:
+    """Each drone's sources: whom it hears (sorted ids) and whether it hears the leader."""
+
+    neighbours: tuple[tuple[int, tuple[int, ...]], ...]
+    """(drone id, sorted neighbour ids), by ascending drone id."""
+    sees_leader: tuple[int, ...]
+    """Sorted ids of the drones that hear the leader."""
+
+    @classmethod
+    def of(cls, neighbours: Mapping[int, Iterable[int]], sees_leader: Iterable[int]) -> GraphPlan:
+        return cls(tuple((i, tuple(sorted(set(neighbours[i])))) for i in sorted(neighbours)),
+                   tuple(sorted(set(sees_leader))))
+
+    @property
+    def ids(self) -> tuple[int, ...]:
+        return tuple(i for i, _ in self.neighbours)
+
+    def sources(self) -> dict[int, tuple[int, ...]]:
+        return dict(self.neighbours)
+
+    def graph(self) -> FormationGraph:
+        """The formation graph; GraphError if it has no directed spanning tree from the leader."""
+        return FormationGraph.from_neighbours(self.sources(), self.sees_leader)
+
+    def reachable(self, without: Iterable[int] = ()) -> set[int]:
+        """Drones with a directed path from the leader that avoids the drones `without`."""
+        avoid = set(without)
+        src = self.sources()
+        reached = {i for i in self.sees_leader if i not in avoid}
+        changed = True
+        while changed:
+            changed = False
+            for i, nbrs in src.items():
+                if i not in reached and i not in avoid and any(j in reached for j in nbrs):
+                    reached.add(i)
+                    changed = True
+        return reached
+
+
+@dataclass(frozen=True, slots=True)
+class Departure:
+    drone_id: int
+    reason: LeaveReason
+    detail: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class Reparenting:
+    """One re-planning event: what left, the graph before and after, who changed sources.
+
+    Replayable: `replan(before, [d.drone_id for d in departed], fallbacks)` gives `after` again."""
+
+    epoch: int
+    """The graph's generation after this event (the first graph is epoch 0)."""
+    t: float
+    departed: tuple[Departure, ...]
+    before: GraphPlan
+    after: GraphPlan
+    reparented: tuple[tuple[int, tuple[int, ...], bool], ...]
+    """(drone id, its new neighbours, hears the leader) for every drone whose sources changed."""
+    fallbacks_used: tuple[tuple[int, int], ...]
+    """(drone id, the fallback it took)."""
+    cut_off: tuple[int, ...]
+    """Remaining drones with no path from the leader even after re-planning."""
+
+
+@dataclass(frozen=True, slots=True)
+class Replanned:
+    plan: GraphPlan
+    reparented: tuple[tuple[int, tuple[int, ...], bool], ...]
+    fallbacks_used: tuple[tuple[int, int], ...]
+    cut_off: tuple[int, ...]
+
+
+def _inherited(j: int, src: Mapping[int, tuple[int, ...]], leader: set[int], gone: set[int],
+               seen: set[int]) -> tuple[set[int], bool]:
+    """The remaining drones departed drone j stood for, and whether the leader is among them."""
+    out: set[int] = set()
+    hears_leader = j in leader
+    seen.add(j)
+    for k in src.get(j, ()):
+        if k not in gone:
+            out.add(k)
+        elif k not in seen:
+            more, lead = _inherited(k, src, leader, gone, seen)
+            out |= more
+            hears_leader = hears_leader or lead
+    return out, hears_leader
+
+
+def replan(plan: GraphPlan, departed: Iterable[int],
+           fallbacks: Mapping[int, Sequence[int]] | None = None) -> Replanned:
+    """The graph after `departed` drones leave `plan` (module docstring: the rule)."""
+    gone = set(departed)
+    unknown = sorted(gone - set(plan.ids))
+    if unknown:
+        raise GraphError(f"drones {unknown} are not in the swarm {list(plan.ids)}")
+    src, leader = plan.sources(), set(plan.sees_leader)
+    remaining = [i for i in plan.ids if i not in gone]
+    inherited: dict[int, tuple[set[int], bool]] = {}
+    for i in remaining:
+        if not gone.intersection(src[i]):
+            continue
+        nbrs, lead = {j for j in src[i] if j not in gone}, i in leader
+        for j in sorted(gone.intersection(src[i])):
+            more, via_leader = _inherited(j, src, leader, gone, set())
+            nbrs |= more
+            lead = lead or via_leader
+        nbrs.discard(i)
+        inherited[i] = (nbrs, lead)
+
+    def build(choice: Mapping[int, tuple[set[int], bool]]) -> GraphPlan:
+        n = {i: choice[i][0] if i in choice else set(src[i]) for i in remaining}
+        s = {i for i in remaining if (choice[i][1] if i in choice else i in leader)}
+        return GraphPlan.of(n, s)
+
+    base = build(inherited)
+    used: dict[int, int] = {}
+    for i in sorted(inherited):
+        reach = base.reachable(without=[i])
+        for f in (fallbacks or {}).get(i, ()):
+            if f != i and f not in gone and f in reach:
+                used[i] = f
+                break
+    while True:
+        choice = dict(inherited)
+        for i, f in used.items():
+            choice[i] = ({j for j in src[i] if j not in gone} | {f}, i in leader)
+        out = build(choice)
+        if set(out.reachable()) >= set(base.reachable()) or not used:
+            break
+        del used[max(used)]
+    before = {i: (src[i], i in leader) for i in remaining}
+    after = out.sources()
+    changed = tuple((i, after[i], i in out.sees_leader) for i in remaining
+                    if (after[i], i in out.sees_leader) != before[i])
+    cut = tuple(sorted(set(remaining) - out.reachable()))
+    return Replanned(out, changed, tuple(sorted(used.items())), cut)
+
+
+class GraphBook:
+    """The leader's current graph and its history of re-planning events (pure: the clock is passed in)."""
+
+    def __init__(self, plan: GraphPlan, fallbacks: Mapping[int, Sequence[int]] | None = None) -> None:
+        plan.graph()  # the configured graph must be flyable to begin with
+        self.plan = plan
+        self.fallbacks = {i: tuple(f) for i, f in (fallbacks or {}).items()}
+        self.epoch = 0
+        self.departed: dict[int, Departure] = {}
+        self.events: list[Reparenting] = []
+
+    def leave(self, t: float, departures: Iterable[Departure]) -> Reparenting | None:
+        """Drones leave; the new graph and the event, or None if none of them was still in the graph."""
+        new = tuple(sorted((d for d in departures if d.drone_id in self.plan.ids and d.drone_id not in self.departed),
+                           key=lambda d: d.drone_id))
+        new = tuple({d.drone_id: d for d in new}.values())
+        if not new:
+            return None
+        if len(new) == len(self.plan.ids):
+            # Nobody is left to fly a formation: nothing to re-plan (every drone lands on its own).
+            return None
+        r = replan(self.plan, [d.drone_id for d in new], self.fallbacks)
+        flown = [i for i in r.plan.ids if i not in r.cut_off]
+        # Validated before anyone flies it: the drones that keep a path form a spanning tree.
+        GraphPlan.of({i: [j for j in dict(r.plan.neighbours)[i] if j in flown] for i in flown},
+                     [i for i in r.plan.sees_leader if i in flown]).graph()
+        self.epoch += 1
+        event = Reparenting(self.epoch, t, new, self.plan, r.plan, r.reparented, r.fallbacks_used, r.cut_off)
+        for d in new:
+            self.departed[d.drone_id] = d
+        self.plan = r.plan
+        self.events.append(event)
+        return event
+
+
+def may_hear(drone_id: int, graph: FormationGraph) -> tuple[int, ...]:
+    """Every drone `drone_id` may come to hear under the rule: its upstream (every drone with a
+    directed path to it), since re-planning only ever hands a drone sources from there."""
+    up: set[int] = set()
+    frontier = [drone_id]
+    while frontier:
+        for j in graph.neighbours_of(frontier.pop()):
+            if j not in up and j != drone_id:
+                up.add(j)
+                frontier.append(j)
+    return tuple(sorted(up))
