@@ -38,12 +38,13 @@ import numpy as np
 import zenoh
 
 from agent.config import SwarmPlan
+from agent.control.replan import may_hear
 from agent.io.chaos_bus import maybe_wrap
 from agent.io.flight_log import FlightLog
 from agent.io.keys import command_key, diag_key, leader_key, state_key
 from agent.io.log_format import new_flight_id
 from agent.io.mavsdk_link import MavsdkLink, relative_takeoff_altitude
-from agent.io.messages import CommandMsg, LeaderMsg, StateMsg
+from agent.io.messages import CommandMsg, GraphMsg, LeaderMsg, StateMsg
 from agent.io.realtime import LoopWatchdog, freeze_startup_objects, sleep_until
 from agent.io.zenoh_bus import NodeIdentity, ZenohBus
 from agent.io.zenoh_security import drone_cn
@@ -171,8 +172,11 @@ class Agent:
         if self.core.on_leader(msg, recv_t, transit_time(wall, msg.t, self.cfg.transit_compensation_max_s)):
             self.stats.zenoh_oneway_s.append(wall - msg.t)
 
-    def _on_command(self, msg: CommandMsg, recv_t: float) -> None:
-        self.core.on_command(msg, recv_t)
+    def _on_command(self, msg: CommandMsg | GraphMsg, recv_t: float) -> None:
+        if isinstance(msg, GraphMsg):
+            self.core.on_graph(msg, recv_t)
+        else:
+            self.core.on_command(msg, recv_t)
 
     async def _watch_battery(self) -> None:
         """Battery level for the land-on-low-battery layer; a missing stream just leaves it unknown."""
@@ -300,14 +304,17 @@ class Agent:
         try:
             # Polled: the control tick drains the bus (no event-loop wake-up per sample); drones
             # that are not neighbours are downsampled inside Zenoh (see agent/io/zenoh_bus.py).
-            others = [j for j in plan.ids if j != plan.drone_id and j not in plan.neighbours]
+            # Full rate from every drone this one may come to hear when others leave (agent/control/
+            # replan.py: only drones upstream of it); the rest downsampled.
+            heard = may_hear(plan.drone_id, plan.graph)
+            others = [j for j in plan.ids if j != plan.drone_id and j not in heard]
             downsample = {state_key(cfg.swarm, j): cfg.zenoh.proximity_rate_hz for j in others}
             bus = ZenohBus(cfg.zenoh, loop, NodeIdentity(cfg.swarm, drone_cn(plan.drone_id), tuple(plan.ids)),
                            polled=True, downsample=downsample)
             # Fault-injection seam for `ddsmc chaos` (agent/io/chaos_bus.py): the bus itself unless a
             # chaos file is given, and then refused for any non-loopback endpoint.
             self.bus = maybe_wrap(bus, [*cfg.zenoh.listen, *cfg.zenoh.connect], loop, self.chaos_file)
-            for j in plan.neighbours:
+            for j in heard:
                 self.bus.subscribe(state_key(cfg.swarm, j), self._on_peer, accept=_state_of(j), newer=_newer_msg)
             # Every other drone too, for the separation guard only (one subscription per key: the
             # bus keeps one latest-value slot per key, so overlapping subscriptions would race).
@@ -316,8 +323,8 @@ class Agent:
                                    newer=_newer_msg)
             self.bus.subscribe(leader_key(cfg.swarm), self._on_leader, accept=lambda m: isinstance(m, LeaderMsg),
                                newer=_newer_msg)
-            self.bus.subscribe(command_key(cfg.swarm), self._on_command, accept=lambda m: isinstance(m, CommandMsg),
-                               queue=True)
+            self.bus.subscribe(command_key(cfg.swarm), self._on_command,
+                               accept=lambda m: isinstance(m, CommandMsg | GraphMsg), queue=True)
             self._open_flight_log()
             log.info("drone %d: zenoh up (%s), connecting MAVLink %s", plan.drone_id, cfg.zenoh.mode, cfg.mavlink.url)
             await self.link.connect(cfg.mavlink.connect_timeout_s)

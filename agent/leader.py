@@ -14,6 +14,7 @@ LANDED (or gives up after a timeout).
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 import time
 from collections.abc import Callable
@@ -24,11 +25,13 @@ import numpy as np
 
 from agent.config import ZenohSpec
 from agent.io.keys import SwarmKeys, command_key, leader_key
-from agent.io.messages import CommandMsg, LeaderMsg, StateMsg
+from agent.io.messages import CommandMsg, GraphMsg, LeaderMsg, StateMsg
 from agent.io.notify import SystemdNotifier
 from agent.io.zenoh_bus import NodeIdentity, ZenohBus
 from agent.io.zenoh_security import LEADER_CN
+from agent.records.codec import encode
 from agent.runtime.loop import TickScheduler
+from agent.runtime.membership import Membership
 from agent.runtime.types import CommandKind, Phase
 from agent.scenario import Scenario, leader_trajectory
 
@@ -60,11 +63,15 @@ class LeaderCore:
         self.traj = leader_trajectory(self.scenario)
         self.formation = self.scenario.formation()
         self.ids = self.scenario.ids
+        self.membership = membership_of(self.scenario)
 
-    def on_state(self, msg: StateMsg) -> None:
+    def on_state(self, msg: StateMsg, recv_t: float | None = None) -> None:
+        """A drone's state; with its receive time (monotonic) it also counts for membership."""
         if msg.drone_id in self.ids:
             self.phases[msg.drone_id] = msg.flight_state
             self.states[msg.drone_id] = msg
+            if recv_t is not None:
+                self.membership.on_state(msg, recv_t)
 
     def trajectory_t(self, now: float) -> float:
         return -1.0 if self.t0 is None else now - self.t0
@@ -80,9 +87,9 @@ class LeaderCore:
         self._seq += 1
         return self._seq
 
-    def step(self, now: float, wall: float) -> tuple[LeaderMsg, list[CommandMsg]]:
-        """What to publish at `now`: the leader state and any commands due."""
-        out: list[CommandMsg] = []
+    def step(self, now: float, wall: float) -> tuple[LeaderMsg, list[CommandMsg | GraphMsg]]:
+        """What to publish at `now`: the leader state and any commands due (on the command key)."""
+        out: list[CommandMsg | GraphMsg] = []
         if self.orchestrate:
             mode = self.mode
             if mode is None:
@@ -108,15 +115,30 @@ class LeaderCore:
         if offs != self._last_formation or now - self._last_formation_t >= FORMATION_REPEAT_S:
             out.append(CommandMsg(self._next_seq(), wall, CommandKind.FORMATION, offs))
             self._last_formation, self._last_formation_t = offs, now
+        self._replan(now, wall, out)
         p0, q0 = self.traj.state(self.trajectory_t(now))
         state = LeaderMsg(self._next_seq(), wall, self.trajectory_t(now), _t3(p0), _t3(q0))
         return state, out
+
+    def _replan(self, now: float, wall: float, out: list[CommandMsg | GraphMsg]) -> None:
+        """Drones that left: the re-planned graph, logged as one replayable event, then broadcast."""
+        event = self.membership.step(now, self.mode)
+        if event is not None:
+            log.warning("graph epoch %d: %s left; re-parented %s; event %s", event.epoch,
+                        [f"{d.drone_id} ({d.reason.value})" for d in event.departed],
+                        {i: (list(n), lead) for i, n, lead in event.reparented}, json.dumps(encode(event)))
+        if self.membership.due(now):
+            out.append(self.membership.message(self._next_seq(), now, wall))
 
     def command(self, kind: CommandKind) -> None:
         """Operator override (e.g. from a CLI key or a test): takes over the level sent."""
         self.mode = kind
         self._last_mode_t = -1e9
         self.orchestrate = False
+
+
+def membership_of(scenario: Scenario) -> Membership:
+    return Membership({d.id: d.neighbours for d in scenario.drones}, [d.id for d in scenario.drones if d.sees_leader])
 
 
 def _t3(v: np.ndarray) -> tuple[float, float, float]:
@@ -141,9 +163,9 @@ async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_
     stop = stop or asyncio.Event()
     rx: list[int] = [0]
 
-    def on_state(msg: StateMsg, _t: float) -> None:
+    def on_state(msg: StateMsg, recv_t: float) -> None:
         rx[0] += 1
-        core.on_state(msg)
+        core.on_state(msg, recv_t)
 
     bus = ZenohBus(zenoh, loop, NodeIdentity(swarm, LEADER_CN, tuple(scenario.ids)))
     try:

@@ -1,6 +1,6 @@
 """The swarm's wire format: small versioned binary schemas, struct-packed, with strict decoders.
 
-STATE, LEADER and COMMAND (what flies the swarm) share one frame:
+STATE, LEADER, COMMAND and GRAPH (what flies the swarm) share one frame:
     header | payload | crc32
     header  = magic b"DS" (2) | version u8 | type u8 | payload length u16      (little-endian)
     crc32   = zlib.crc32 over header + payload, u32
@@ -23,7 +23,7 @@ import struct
 import zlib
 from enum import IntEnum
 
-from agent.runtime.types import NO_PATH, CommandKind, CommandMsg, DiagMsg, LeaderMsg, Phase, StateMsg
+from agent.runtime.types import NO_PATH, CommandKind, CommandMsg, DiagMsg, GraphMsg, LeaderMsg, Phase, StateMsg
 
 __all__ = [
     "NO_PATH",
@@ -32,6 +32,7 @@ __all__ = [
     "DiagError",
     "DiagMsg",
     "FlightState",
+    "GraphMsg",
     "LeaderMsg",
     "Message",
     "MessageError",
@@ -59,17 +60,21 @@ class MsgType(IntEnum):
     STATE = 1
     LEADER = 2
     COMMAND = 3
+    GRAPH = 4
 
 
 FlightState = Phase
 """The reported flight state is the runtime's Phase (same values on the wire)."""
 
-Message = StateMsg | LeaderMsg | CommandMsg
+Message = StateMsg | LeaderMsg | CommandMsg | GraphMsg
 
 _STATE = struct.Struct("<HId3d3dBBB")
 _LEADER = struct.Struct("<Idd3d3d")
 _COMMAND = struct.Struct("<IdBB")
 _OFFSET = struct.Struct("<H3d")
+_GRAPH = struct.Struct("<IdIB")
+_GRAPH_ROW = struct.Struct("<HBB")
+_GRAPH_ID = struct.Struct("<H")
 _STATE_FLAGS_OK, _STATE_FLAGS_SAT = 1, 2
 
 
@@ -93,6 +98,11 @@ def encode(msg: Message) -> bytes:
         payload = _COMMAND.pack(msg.seq, msg.t, int(msg.kind), len(msg.offsets))
         payload += b"".join(_OFFSET.pack(i, *d) for i, d in msg.offsets)
         return _frame(MsgType.COMMAND, payload)
+    if isinstance(msg, GraphMsg):
+        payload = _GRAPH.pack(msg.seq, msg.t, msg.epoch, len(msg.sources))
+        for i, lead, nbrs in msg.sources:
+            payload += _GRAPH_ROW.pack(i, int(lead), len(nbrs)) + b"".join(_GRAPH_ID.pack(j) for j in nbrs)
+        return _frame(MsgType.GRAPH, payload)
     raise TypeError(f"cannot encode {type(msg).__name__}")
 
 
@@ -127,6 +137,8 @@ def decode(buf: bytes | bytearray | memoryview) -> Message:
         return _decode_state(payload)
     if kind is MsgType.LEADER:
         return _decode_leader(payload)
+    if kind is MsgType.GRAPH:
+        return _decode_graph(payload)
     return _decode_command(payload)
 
 
@@ -184,6 +196,42 @@ def _decode_command(payload: bytes) -> CommandMsg:
     if kind is CommandKind.FORMATION and not offsets:
         raise MessageError("command: FORMATION without offsets")
     return CommandMsg(seq, t, kind, tuple(offsets))
+
+
+def _decode_graph(payload: bytes) -> GraphMsg:
+    if len(payload) < _GRAPH.size:
+        raise MessageError(f"graph payload is {len(payload)} bytes, expected >= {_GRAPH.size}")
+    seq, t, epoch, count = _GRAPH.unpack_from(payload)
+    _finite((t,), "graph")
+    if count == 0:
+        raise MessageError("graph: no drones")
+    at, rows = _GRAPH.size, []
+    for _ in range(count):
+        if len(payload) < at + _GRAPH_ROW.size:
+            raise MessageError("graph: truncated row")
+        i, lead, m = _GRAPH_ROW.unpack_from(payload, at)
+        at += _GRAPH_ROW.size
+        if len(payload) < at + m * _GRAPH_ID.size:
+            raise MessageError(f"graph: drone {i}'s {m} neighbours do not fit")
+        nbrs = tuple(_GRAPH_ID.unpack_from(payload, at + k * _GRAPH_ID.size)[0] for k in range(m))
+        at += m * _GRAPH_ID.size
+        if i == 0 or 0 in nbrs:
+            raise MessageError("graph: drone id 0")
+        if lead not in (0, 1):
+            raise MessageError(f"graph: drone {i}: leader flag {lead}")
+        if i in nbrs or list(nbrs) != sorted(set(nbrs)):
+            raise MessageError(f"graph: drone {i}: neighbours {list(nbrs)} not sorted, unique, without itself")
+        rows.append((i, bool(lead), nbrs))
+    if at != len(payload):
+        raise MessageError(f"graph: {len(payload) - at} bytes after the last row")
+    ids = [i for i, _, _ in rows]
+    if ids != sorted(set(ids)):
+        raise MessageError("graph: drone ids not sorted and unique")
+    known = set(ids)
+    for i, _, nbrs in rows:
+        if not known.issuperset(nbrs):
+            raise MessageError(f"graph: drone {i} hears drones outside the graph")
+    return GraphMsg(seq, t, epoch, tuple(rows))
 
 
 # -- controller diagnostics -------------------------------------------------------------------

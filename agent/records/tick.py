@@ -186,3 +186,5 @@ class TickRecord:
     transitions: tuple[Transition, ...] = ()
     actions: tuple[Action, ...] = ()
     battery_pct: float | None = None
+    graph_epoch: int = 0
+    """The formation graph flown (0: the configured one; the leader's re-planned ones count up)."""

@@ -7,6 +7,10 @@ and at the control rate calls `tick(TickInputs)`, which returns the tick's whole
 TickRecord (agent/records/tick.py): the setpoint (FORMATION only), actions for the autopilot,
 what to publish, the failsafe verdict and the controller's inputs and outputs. Tests drive the
 same object with a simulated vehicle and hand-delivered messages (tests/agent/stepped.py).
+
+Long on purpose: every input a tick judges (own state, neighbours, leader, commands, the graph
+epoch) lands in this one object, and the plain-float helpers the tick's profile asked for sit
+beside it (docs/decisions/0020).
 """
 
 from __future__ import annotations
@@ -39,7 +43,7 @@ from agent.runtime.failsafe import Assessment, Level, Verdict, assess_inputs, ba
 from agent.runtime.guard import GuardSettings, guard_setpoint
 from agent.runtime.neighbours import LeaderWatch, NeighbourTable, PeerSlot, Slot, hops_to_leader, is_newer
 from agent.runtime.state_machine import Action, ActionKind, FlightStateMachine, VehicleStatus
-from agent.runtime.types import AIRBORNE, NO_PATH, CommandKind, CommandMsg, LeaderMsg, Phase, StateMsg
+from agent.runtime.types import AIRBORNE, NO_PATH, CommandKind, CommandMsg, GraphMsg, LeaderMsg, Phase, StateMsg
 
 log = logging.getLogger("ddsmc.agent")
 
@@ -89,6 +93,8 @@ class AgentCore:
     def __init__(self, s: CoreSettings) -> None:
         self.s = s
         self.neighbours = NeighbourTable(s.neighbours, s.neighbour_timeout_s)
+        self.sees_leader = s.sees_leader
+        self.graph_epoch = 0
         self.leader = LeaderWatch(s.leader_timeout_s)
         self.sm = FlightStateMachine(takeoff_altitude_m=s.takeoff_altitude_m, auto_takeoff=s.auto_takeoff,
                                      healthy_timeout_s=s.healthy_timeout_s, recover_s=s.recover_s)
@@ -179,6 +185,21 @@ class AgentCore:
         self.mode = msg.kind
         return True
 
+    def on_graph(self, msg: GraphMsg, recv_t: float) -> bool:
+        """The leader's re-planned graph (agent/runtime/membership.py): fly this drone's row from now on.
+        Older epochs and repeats change nothing; a graph without this drone (it has left the
+        formation, as far as the leader can tell) only moves the epoch on."""
+        if msg.epoch <= self.graph_epoch:
+            return False
+        self.graph_epoch, row = msg.epoch, msg.row(self.s.drone_id)
+        if row is not None:
+            self.sees_leader, nbrs = row
+            self.neighbours.rewatch([j for j in nbrs if j in self.s.ids], self.proximity)
+        log.warning("drone %d: graph epoch %d: hears %s%s", self.s.drone_id, msg.epoch,
+                    "nothing (left out)" if row is None else sorted(self.neighbours.watched),
+                    " and the leader" if row is not None and self.sees_leader else "")
+        return True
+
     def action_done(self, now: float, kind: ActionKind, ok: bool, detail: str = "") -> None:
         self.sm.action_done(now, kind, ok, detail)
 
@@ -230,15 +251,15 @@ class AgentCore:
         # neither a formation reference nor a path to the leader.
         fresh = {i: sl for i, sl in self.neighbours.fresh(now).items() if sl.msg.flight_state in AIRBORNE}
         lead = self.leader.fresh(now)
-        hops = hops_to_leader(self.s.sees_leader, lead is not None,
+        hops = hops_to_leader(self.sees_leader, lead is not None,
                               {i: sl.msg.hops_to_leader for i, sl in fresh.items()}, len(self.s.ids))
         if self.sm.phase is not Phase.FORMATION:
             # Re-judged on the next formation entry; otherwise an invalid output would latch the hold.
             self._controller_ok = True
-        stale = set(self.s.neighbours) - set(fresh)
+        stale = set(self.neighbours.watched) - set(fresh)
         frozen = self._frozen_for(now)
         inputs_ok = assess_inputs(age, [*p, *q], self.s.own_timeout_s, hops, stale,
-                                  lead is not None, self.s.sees_leader, self._controller_ok, frozen)
+                                  lead is not None, self.sees_leader, self._controller_ok, frozen)
         low = battery_verdict(self.battery_pct, self.s.land_battery_pct)
         flying = self.sm.phase in (Phase.FORMATION, Phase.FAILSAFE_HOLD)
         if inputs_ok.ok or not flying:
@@ -288,7 +309,8 @@ class AgentCore:
             failsafe=Failsafe(verdict.verdict, verdict.reason, self.level, self.level_reason, previous),
             control=step, setpoint=None if setpoint is None else _tuple3(setpoint), guard=guard,
             report=(_finite_tuple3(p), _finite_tuple3(q)), controller_ok=self._controller_ok, saturated=self._saturated,
-            transitions=tuple(transitions), actions=tuple(actions), battery_pct=self.battery_pct)
+            transitions=tuple(transitions), actions=tuple(actions), battery_pct=self.battery_pct,
+            graph_epoch=self.graph_epoch)
 
     def _frozen_for(self, now: float) -> float | None:
         """How long own telemetry has repeated bit-identical values while the drone was commanded to
@@ -312,7 +334,7 @@ class AgentCore:
                  lead: Slot[LeaderMsg] | None) -> tuple[np.ndarray, ControlStep, GuardOutcome]:
         """The law's step and the guard: the setpoint sent, the step's record, what the guard did."""
         neighbours = {i: sl.extrapolated(now) for i, sl in fresh.items()}
-        leader = lead.extrapolated(now) if (lead is not None and self.s.sees_leader) else None
+        leader = lead.extrapolated(now) if (lead is not None and self.sees_leader) else None
         cmd = self.controller.step((p, q), neighbours, leader, self.offsets)
         self._controller_ok = cmd.valid and _finite3(cmd.velocity)
         self._saturated = cmd.saturated

@@ -94,6 +94,15 @@ class NeighbourTable:
     def slot(self, drone_id: int) -> PeerSlot | None:
         return self._slots.get(drone_id)
 
+    def rewatch(self, watched: Iterable[int], seed: Mapping[int, PeerSlot]) -> None:
+        """Watch another set of neighbours (a re-planned graph): slots of the ones kept stay; a new one
+        starts from `seed` (its latest state heard for separation), judged by its receive time as usual."""
+        self.watched = frozenset(watched)
+        self._slots = {i: s for i, s in self._slots.items() if i in self.watched}
+        for i in self.watched - set(self._slots):
+            if i in seed:
+                self._slots[i] = seed[i]
+
     def fresh(self, now: float) -> dict[int, PeerSlot]:
         return {i: s for i, s in self._slots.items() if s.age(now) <= self.timeout_s}
 

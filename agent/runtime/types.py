@@ -101,3 +101,23 @@ class CommandMsg:
 
     def offsets_dict(self) -> dict[int, Vec3]:
         return dict(self.offsets)
+
+
+@dataclass(frozen=True)
+class GraphMsg:
+    """The formation graph in force from this epoch on (the leader re-plans it when drones leave,
+    agent/control/replan.py), re-sent like a level. Only the drones named fly it; a drone left out
+    has left the formation."""
+
+    seq: int
+    t: float
+    epoch: int
+    """Generation of the graph; an agent adopts a graph only with an epoch above the one it flies."""
+    sources: tuple[tuple[int, bool, tuple[int, ...]], ...]
+    """(drone id, hears the leader, sorted ids it hears) for every drone of the formation, by id."""
+
+    def row(self, drone_id: int) -> tuple[bool, tuple[int, ...]] | None:
+        for i, lead, nbrs in self.sources:
+            if i == drone_id:
+                return lead, nbrs
+        return None

@@ -24,6 +24,7 @@ from agent.config import ZenohSpec
 from agent.io.keys import command_key, leader_key, state_key
 from agent.io.messages import LeaderMsg, StateMsg, encode
 from agent.io.zenoh_bus import zenoh_config
+from agent.runtime.membership import SILENT_S
 from agent.runtime.types import Phase
 from sitl.chaos.runner import COM_OF_LOSS_T, HOLD_BEFORE_LAND_S, FaultPlan, Flight, Hook
 from sitl.wind import WindParams
@@ -136,7 +137,7 @@ def chaos_on(ids: tuple[int, ...], **spec: float) -> Hook:
 def catalogue(drones: int = 5) -> list[FaultPlan]:
     """The full catalogue on the 5-drone V (`ddsmc chaos`); each fault flies its own flight."""
     ids = tuple(range(1, drones + 1))
-    leaf, relay, dependant = 4, 3, 5
+    leaf, relay, dependant, mid = 4, 3, 5, 2
 
     def chaos_all(**spec: float) -> Hook:
         return chaos_on(ids, **spec)
@@ -156,10 +157,18 @@ def catalogue(drones: int = 5) -> list[FaultPlan]:
 
     return [
         FaultPlan("neighbour agent killed", f"drone {relay}'s vehicle: PX4 offboard loss -> Hold within "
-                  f"{COM_OF_LOSS_T:.0f} s; drone {dependant}: DEGRADED (drops {relay}), keeps formation via 2; "
-                  "others fly on around the parked drone",
+                  f"{COM_OF_LOSS_T:.0f} s; the leader re-plans: drone {dependant} hears 1 and 2 in place of "
+                  f"{relay}, no failsafe; others fly on around the parked drone",
                   lambda fl: fl.kill_agent(relay), target=relay, duration_s=10.0, after_s=0.0,
-                  safe=(relay,), safe_within_s=COM_OF_LOSS_T + 0.4, final_phase={dependant: FORMATION}),
+                  safe=(relay,), safe_within_s=COM_OF_LOSS_T + 0.4, final_phase={dependant: FORMATION},
+                  reparented=(dependant,), reparent_within_s=1.0),
+        FaultPlan("mid-formation drone killed", f"drone {mid}'s vehicle: PX4 Hold within {COM_OF_LOSS_T:.0f} s; "
+                  f"the leader re-plans after {SILENT_S:.1f} s of silence: drone {leaf} (heard only {mid}) hears 1, "
+                  f"drone {dependant} hears 1 and 3; re-parented within 1 s, no failsafe; the others' error "
+                  "back under 0.1 m within 5 s, no separation violation",
+                  lambda fl: fl.kill_agent(mid), target=mid, duration_s=8.0, after_s=0.0, safe=(mid,),
+                  safe_within_s=COM_OF_LOSS_T + 0.4, final_phase={leaf: FORMATION, dependant: FORMATION},
+                  reparented=(leaf, dependant), reparent_within_s=1.0, recover_below_m=0.1, recover_within_s=5.0),
         FaultPlan("leader publisher killed", "every drone: no path to the leader -> HOLD within ~0.5 s, "
                   f"then LAND after {HOLD_BEFORE_LAND_S:.0f} s of hold",
                   Flight.silence_leader, duration_s=HOLD_BEFORE_LAND_S + 6.0,

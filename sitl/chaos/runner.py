@@ -144,6 +144,14 @@ class FaultPlan:
     """Drones whose formation error is reported (None: all but the target; (): none, e.g. leader lost)."""
     ends_flight: bool = False
     """The swarm lands by itself (leader gone): the runner waits for LANDED instead of sending LAND."""
+    reparented: tuple[int, ...] = ()
+    """Drones that must fly a re-planned graph (agent log "graph epoch N: hears ...") ..."""
+    reparent_within_s: float | None = None
+    """... this soon after the fault starts."""
+    recover_below_m: float | None = None
+    """The healthy drones' formation error must be back below this (and stay there) ..."""
+    recover_within_s: float | None = None
+    """... this soon after the fault starts."""
 
 
 @dataclass
@@ -159,15 +167,47 @@ class FaultResult:
     max_stale_setpoint_s: float
     passed: bool
     reasons: list[str]
+    reparent_s: float | None = None
+    """Fault start -> the last of the `reparented` drones flies its re-planned graph."""
+    recover_s: float | None = None
+    """Fault start -> the healthy drones' error is below recover_below_m for the rest of the window."""
 
     def row(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in ("name", "expected", "observed", "detect_s", "safe_s",
                                                "healthy_error_mean_m", "healthy_error_max_m", "min_separation_m",
-                                               "max_stale_setpoint_s", "passed", "reasons")}
+                                               "max_stale_setpoint_s", "passed", "reasons", "reparent_s",
+                                               "recover_s")}
 
 
 _LEVEL_LINE = re.compile(r"^(\S+ \S+) WARNING ddsmc\.agent: drone (\d+): failsafe (\w+) -> (\w+) \((.*)\)$")
 _PHASE_LINE = re.compile(r"^(\S+ \S+) INFO ddsmc\.agent: drone (\d+): (\w+) -> (\w+) \((.*)\)$")
+_GRAPH_LINE = re.compile(r"^(\S+ \S+) WARNING ddsmc\.agent: drone (\d+): graph epoch (\d+): hears (.*)$")
+
+
+def _log_time(stamp: str) -> float:
+    return dt.datetime.strptime(stamp, "%Y-%m-%d %H:%M:%S,%f").timestamp()
+
+
+def graph_events(out: Path) -> list[tuple[float, int, int, str]]:
+    """(wall time, drone, epoch, what it hears now) of every re-planned graph an agent adopted."""
+    ev = []
+    for f in sorted((out / "logs").glob("agent-*.log")):
+        for line in f.read_text(errors="replace").splitlines():
+            m = _GRAPH_LINE.match(line)
+            if m:
+                ev.append((_log_time(m.group(1)), int(m.group(2)), int(m.group(3)), m.group(4)))
+    return sorted(ev)
+
+
+def recovered_after(ts: list[float], errs: list[float], below_m: float) -> float | None:
+    """The first t from which every error is below `below_m` (None: never, or not at the end)."""
+    at = None
+    for t, e in zip(ts, errs, strict=True):
+        if e >= below_m:
+            at = None
+        elif at is None:
+            at = t
+    return at
 
 
 def level_events(out: Path) -> list[tuple[float, int, str, str, str]]:
@@ -177,7 +217,7 @@ def level_events(out: Path) -> list[tuple[float, int, str, str, str]]:
         for line in f.read_text(errors="replace").splitlines():
             m = _LEVEL_LINE.match(line) or _PHASE_LINE.match(line)
             if m:
-                ts = dt.datetime.strptime(m.group(1), "%Y-%m-%d %H:%M:%S,%f").timestamp()
+                ts = _log_time(m.group(1))
                 ev.append((ts, int(m.group(2)), m.group(3), m.group(4), m.group(5)))
     return sorted(ev)
 
@@ -254,7 +294,7 @@ class ChaosFlight:
             heard: dict[int, float] = {}
 
             def on_state(m: StateMsg, t_rx: float) -> None:
-                core.on_state(m)
+                core.on_state(m, t_rx)
                 heard[m.drone_id] = t_rx
 
             bus.subscribe(SwarmKeys(fl.swarm).all_states, on_state, accept=lambda m: isinstance(m, StateMsg))
@@ -324,6 +364,7 @@ class ChaosFlight:
     def judge(self, summary: dict[str, Any]) -> list[FaultResult]:
         ids = list(self.scn.ids)
         events = level_events(self.out)
+        graphs = graph_events(self.out)
         results = []
         if summary.get("t0") is None or not self.samples:
             return [FaultResult(f.name, f.expected, "swarm never came up", None, None, None, None, np.nan, np.nan,
@@ -367,10 +408,35 @@ class ChaosFlight:
                 if got not in want:
                     reasons.append(f"drone {i} ended the window in {got.name if got else None}, "
                                    f"expected {'/'.join(sorted(p.name for p in want))}")
+            reparent_s = self._reparented(f, graphs, w0, w1, reasons)
+            recover_s = None
+            if f.recover_below_m is not None and healthy:
+                after = [s for s in win if s.t >= s0]
+                recover_s = recovered_after([s.t - s0 for s in after], [
+                    float(formation_error(s.p[healthy], s.p0, s.d[healthy])) for s in after], f.recover_below_m)
+                if recover_s is None:
+                    reasons.append(f"healthy-drone error not back below {f.recover_below_m:.2f} m")
+                elif f.recover_within_s is not None and recover_s > f.recover_within_s:
+                    reasons.append(f"healthy-drone error below {f.recover_below_m:.2f} m only after {recover_s:.2f} s")
             observed = self._observed(f, events, w0, win, ids)
             results.append(FaultResult(f.name, f.expected, observed, detect, safe_s, emean, emax, min_sep,
-                                       stale_max, not reasons, reasons))
+                                       stale_max, not reasons, reasons, reparent_s, recover_s))
         return results
+
+    @staticmethod
+    def _reparented(f: FaultPlan, graphs: list[tuple[float, int, int, str]], w0: float, w1: float,
+                    reasons: list[str]) -> float | None:
+        if not f.reparented:
+            return None
+        first = {d: ts - w0 for ts, d, _e, _h in reversed(graphs) if w0 - 0.05 <= ts <= w1}
+        missing = [d for d in f.reparented if d not in first]
+        if missing:
+            reasons.append(f"drones {missing} never flew a re-planned graph")
+            return None
+        worst = max(first[d] for d in f.reparented)
+        if f.reparent_within_s is not None and worst > f.reparent_within_s:
+            reasons.append(f"re-parented after {worst:.2f} s > {f.reparent_within_s:.2f} s")
+        return worst
 
     @staticmethod
     def _separation_and_staleness(win: list[Sample]) -> tuple[float, float]:
@@ -426,11 +492,12 @@ def print_results(results: list[FaultResult]) -> None:
 
     tab = Table(title=f"fault catalogue (min separation {MIN_SEPARATION_M:.1f} m, stale setpoint <= COM_OF_LOSS_T)",
                 show_lines=True)
-    for col in ("fault", "expected", "observed", "detect (s)", "safe (s)", "healthy err mean/max (m)",
-                "min sep (m)", "max sp age (s)", "result"):
+    for col in ("fault", "expected", "observed", "detect (s)", "safe (s)", "re-parented / recovered (s)",
+                "healthy err mean/max (m)", "min sep (m)", "max sp age (s)", "result"):
         tab.add_column(col, overflow="fold")
     for r in results:
         tab.add_row(r.name, r.expected, r.observed, _f(r.detect_s), _f(r.safe_s),
+                    f"{_f(r.reparent_s)} / {_f(r.recover_s)}",
                     f"{_f(r.healthy_error_mean_m)} / {_f(r.healthy_error_max_m)}", _f(r.min_separation_m),
                     _f(r.max_stale_setpoint_s),
                     "[green]pass[/]" if r.passed else f"[red]FAIL[/]: {'; '.join(r.reasons)}")

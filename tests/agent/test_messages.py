@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from agent.io.messages import (
     CommandKind,
     CommandMsg,
+    GraphMsg,
     LeaderMsg,
     MessageError,
     Phase,
@@ -34,7 +35,17 @@ mode_cmds = st.builds(CommandMsg, seq=st.integers(0, 2**32 - 1), t=finite,
 formation_cmds = st.builds(
     CommandMsg, seq=st.integers(0, 2**32 - 1), t=finite, kind=st.just(CommandKind.FORMATION),
     offsets=st.dictionaries(st.integers(1, 65535), vec, min_size=1, max_size=20).map(lambda d: tuple(d.items())))
-messages = st.one_of(states, leaders, mode_cmds, formation_cmds)
+
+
+@st.composite
+def graph_msgs(draw: st.DrawFn) -> GraphMsg:
+    ids = sorted(draw(st.sets(st.integers(1, 65535), min_size=1, max_size=16)))
+    rows = tuple((i, draw(st.booleans()), tuple(sorted(draw(st.sets(st.sampled_from(ids), max_size=4)) - {i})))
+                 for i in ids)
+    return GraphMsg(draw(st.integers(0, 2**32 - 1)), draw(finite), draw(st.integers(0, 2**32 - 1)), rows)
+
+
+messages = st.one_of(states, leaders, mode_cmds, formation_cmds, graph_msgs())
 
 
 @given(messages)
@@ -104,3 +115,13 @@ def test_checks_name_what_failed():
 def test_encoder_refuses_offsets_on_a_mode_command():
     with pytest.raises(ValueError):
         encode(CommandMsg(1, 0.0, CommandKind.START, ((1, (0.0, 0.0, 0.0)),)))
+
+
+def test_graph_rows_must_name_drones_of_the_graph():
+    bad = GraphMsg(1, 0.0, 1, ((2, True, ()), (3, False, (9,))))
+    with pytest.raises(MessageError, match="outside the graph"):
+        decode(encode(bad))
+    with pytest.raises(MessageError, match="not sorted"):
+        decode(encode(GraphMsg(1, 0.0, 1, ((2, True, (3, 3)), (3, True, ())))))
+    with pytest.raises(MessageError, match="no drones"):
+        decode(encode(GraphMsg(1, 0.0, 1, ())))

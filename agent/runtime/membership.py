@@ -1,0 +1,99 @@
+"""Who flies the formation, as the leader sees it, and the graph it broadcasts when that changes.
+
+The leader hears every drone's state. While the swarm flies (mode START or HOLD), a drone that has
+been up (HOVER or later) leaves the formation when it
+
+* reports LANDING, LANDED or ABORTED on its own (a failsafe landing, or landed by its operator),
+* falls silent: no state for `silent_s` (its agent died, its link is gone), or
+* is excluded by a caller (`exclude`: the operator, or a plausibility check that no longer trusts it).
+
+Departures go to the `GraphBook` (agent/control/replan.py): the graph is re-planned, validated and
+becomes a new epoch, logged as one `Reparenting` event. From the first change on, `due` says when to
+(re-)send the graph (on change, then every `repeat_s`, like the mode level), and `message` builds it.
+A departed drone stays departed for this flight (a spare joins under its own id).
+
+Pure: the receive times and `now` are passed in.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+
+from agent.control.replan import Departure, GraphBook, GraphPlan, LeaveReason, Reparenting
+from agent.runtime.types import CommandKind, GraphMsg, Phase, StateMsg
+
+FLYING_MODES = frozenset({CommandKind.START, CommandKind.HOLD})
+BEEN_UP = frozenset({Phase.HOVER, Phase.FORMATION, Phase.FAILSAFE_HOLD, Phase.HOLD})
+DOWN = frozenset({Phase.LANDING, Phase.LANDED, Phase.ABORTED})
+SILENT_S = 0.4
+"""Below a follower's neighbour timeout (0.5 s): its new sources arrive before it would find the old
+one stale and, with no other path, hold."""
+GRAPH_REPEAT_S = 1.0
+
+
+class Membership:
+    def __init__(self, neighbours: Mapping[int, Iterable[int]], sees_leader: Iterable[int], *,
+                 fallbacks: Mapping[int, Sequence[int]] | None = None, silent_s: float = SILENT_S,
+                 repeat_s: float = GRAPH_REPEAT_S) -> None:
+        self.book = GraphBook(GraphPlan.of(neighbours, sees_leader), fallbacks)
+        self.silent_s = silent_s
+        self.repeat_s = repeat_s
+        self.heard: dict[int, float] = {}
+        self.phase: dict[int, Phase] = {}
+        self.up: set[int] = set()
+        self._excluded: list[Departure] = []
+        self._sent_epoch = 0
+        self._sent_t = -1e9
+
+    @property
+    def epoch(self) -> int:
+        return self.book.epoch
+
+    @property
+    def plan(self) -> GraphPlan:
+        return self.book.plan
+
+    def on_state(self, msg: StateMsg, recv_t: float) -> None:
+        i = msg.drone_id
+        if i not in self.book.plan.ids and i not in self.book.departed:
+            return
+        self.heard[i] = recv_t
+        self.phase[i] = msg.flight_state
+        if msg.flight_state in BEEN_UP:
+            self.up.add(i)
+
+    def exclude(self, drone_id: int, reason: LeaveReason, detail: str = "") -> None:
+        """Take a drone out at the next step (operator, plausibility), whatever it reports."""
+        self._excluded.append(Departure(drone_id, reason, detail))
+
+    def departures(self, now: float) -> list[Departure]:
+        out = list(self._excluded)
+        for i in self.book.plan.ids:
+            if i not in self.up:
+                continue
+            phase = self.phase.get(i)
+            if phase in DOWN:
+                out.append(Departure(i, LeaveReason.FAILSAFE_LAND, f"reports {phase.name}"))
+            elif now - self.heard.get(i, now) > self.silent_s:
+                out.append(Departure(i, LeaveReason.SILENT, f"no state for {now - self.heard[i]:.2f} s"))
+        return out
+
+    def step(self, now: float, mode: CommandKind | None) -> Reparenting | None:
+        """The re-planning event of this tick, if a drone left; only while the swarm flies."""
+        if mode not in FLYING_MODES:
+            return None
+        found = self.departures(now)
+        self._excluded.clear()
+        return self.book.leave(now, found) if found else None
+
+    def due(self, now: float) -> bool:
+        """A graph to send now: a new epoch, or the current one's repeat (nothing before the first change)."""
+        if self.book.epoch == 0:
+            return False
+        return self.book.epoch != self._sent_epoch or now - self._sent_t >= self.repeat_s
+
+    def message(self, seq: int, now: float, wall: float) -> GraphMsg:
+        self._sent_epoch, self._sent_t = self.book.epoch, now
+        plan = self.book.plan
+        lead = set(plan.sees_leader)
+        return GraphMsg(seq, wall, self.book.epoch, tuple((i, i in lead, nbrs) for i, nbrs in plan.neighbours))
