@@ -34,6 +34,8 @@ from agent.control.graph import FormationGraph, GraphError
 
 
 class LeaveReason(enum.Enum):
+    """Why a drone left the formation (written by name in the event)."""
+
     FAILSAFE_LAND = "failsafe land"
     OPERATOR_LAND = "operator land"
     SILENT = "silent"
@@ -83,6 +85,8 @@ class GraphPlan:
 
 @dataclass(frozen=True, slots=True)
 class Departure:
+    """One drone leaving, why, and what was seen (e.g. how long it was silent)."""
+
     drone_id: int
     reason: LeaveReason
     detail: str = ""
@@ -110,6 +114,8 @@ class Reparenting:
 
 @dataclass(frozen=True, slots=True)
 class Replanned:
+    """`replan`'s answer: the new plan and what changed."""
+
     plan: GraphPlan
     reparented: tuple[tuple[int, tuple[int, ...], bool], ...]
     fallbacks_used: tuple[tuple[int, int], ...]
