@@ -19,11 +19,9 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import datetime as dt
 import json
 import logging
 import os
-import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -39,6 +37,7 @@ from agent.io.zenoh_bus import ZenohBus
 from agent.leader import LeaderCore
 from agent.runtime.loop import TickScheduler
 from agent.runtime.types import CommandKind, Phase
+from sitl.chaos.logs import graph_events, level_events, recovered_after, reparented_after
 from sitl.demo import DEFAULT_SCENARIO
 from sitl.launcher import Launcher
 from sitl.metrics import formation_error
@@ -145,13 +144,11 @@ class FaultPlan:
     ends_flight: bool = False
     """The swarm lands by itself (leader gone): the runner waits for LANDED instead of sending LAND."""
     reparented: tuple[int, ...] = ()
-    """Drones that must fly a re-planned graph (agent log "graph epoch N: hears ...") ..."""
     reparent_within_s: float | None = None
-    """... this soon after the fault starts."""
+    """Drones that must fly a re-planned graph (their log's "graph epoch N") this soon after the fault starts."""
     recover_below_m: float | None = None
-    """The healthy drones' formation error must be back below this (and stay there) ..."""
     recover_within_s: float | None = None
-    """... this soon after the fault starts."""
+    """The healthy drones' error must be below recover_below_m, for good, this soon after the fault starts."""
 
 
 @dataclass
@@ -168,58 +165,14 @@ class FaultResult:
     passed: bool
     reasons: list[str]
     reparent_s: float | None = None
-    """Fault start -> the last of the `reparented` drones flies its re-planned graph."""
     recover_s: float | None = None
-    """Fault start -> the healthy drones' error is below recover_below_m for the rest of the window."""
+    """Fault start -> the last `reparented` drone flies its new graph; -> the error is below recover_below_m."""
 
     def row(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in ("name", "expected", "observed", "detect_s", "safe_s",
                                                "healthy_error_mean_m", "healthy_error_max_m", "min_separation_m",
                                                "max_stale_setpoint_s", "passed", "reasons", "reparent_s",
                                                "recover_s")}
-
-
-_LEVEL_LINE = re.compile(r"^(\S+ \S+) WARNING ddsmc\.agent: drone (\d+): failsafe (\w+) -> (\w+) \((.*)\)$")
-_PHASE_LINE = re.compile(r"^(\S+ \S+) INFO ddsmc\.agent: drone (\d+): (\w+) -> (\w+) \((.*)\)$")
-_GRAPH_LINE = re.compile(r"^(\S+ \S+) WARNING ddsmc\.agent: drone (\d+): graph epoch (\d+): hears (.*)$")
-
-
-def _log_time(stamp: str) -> float:
-    return dt.datetime.strptime(stamp, "%Y-%m-%d %H:%M:%S,%f").timestamp()
-
-
-def graph_events(out: Path) -> list[tuple[float, int, int, str]]:
-    """(wall time, drone, epoch, what it hears now) of every re-planned graph an agent adopted."""
-    ev = []
-    for f in sorted((out / "logs").glob("agent-*.log")):
-        for line in f.read_text(errors="replace").splitlines():
-            m = _GRAPH_LINE.match(line)
-            if m:
-                ev.append((_log_time(m.group(1)), int(m.group(2)), int(m.group(3)), m.group(4)))
-    return sorted(ev)
-
-
-def recovered_after(ts: list[float], errs: list[float], below_m: float) -> float | None:
-    """The first t from which every error is below `below_m` (None: never, or not at the end)."""
-    at = None
-    for t, e in zip(ts, errs, strict=True):
-        if e >= below_m:
-            at = None
-        elif at is None:
-            at = t
-    return at
-
-
-def level_events(out: Path) -> list[tuple[float, int, str, str, str]]:
-    """(wall time, drone, from, to, reason) of every failsafe-level and phase change in the agent logs."""
-    ev = []
-    for f in sorted((out / "logs").glob("agent-*.log")):
-        for line in f.read_text(errors="replace").splitlines():
-            m = _LEVEL_LINE.match(line) or _PHASE_LINE.match(line)
-            if m:
-                ts = _log_time(m.group(1))
-                ev.append((ts, int(m.group(2)), m.group(3), m.group(4), m.group(5)))
-    return sorted(ev)
 
 
 def _safe(mode: FlightMode, sp: tuple[float, float, float] | None) -> bool:
@@ -409,15 +362,12 @@ class ChaosFlight:
                     reasons.append(f"drone {i} ended the window in {got.name if got else None}, "
                                    f"expected {'/'.join(sorted(p.name for p in want))}")
             reparent_s = self._reparented(f, graphs, w0, w1, reasons)
-            recover_s = None
-            if f.recover_below_m is not None and healthy:
-                after = [s for s in win if s.t >= s0]
-                recover_s = recovered_after([s.t - s0 for s in after], [
-                    float(formation_error(s.p[healthy], s.p0, s.d[healthy])) for s in after], f.recover_below_m)
-                if recover_s is None:
-                    reasons.append(f"healthy-drone error not back below {f.recover_below_m:.2f} m")
-                elif f.recover_within_s is not None and recover_s > f.recover_within_s:
-                    reasons.append(f"healthy-drone error below {f.recover_below_m:.2f} m only after {recover_s:.2f} s")
+            after = [s for s in win if s.t >= s0]
+            recover_s = None if f.recover_below_m is None or not healthy else recovered_after(
+                [s.t - s0 for s in after], [float(formation_error(s.p[healthy], s.p0, s.d[healthy])) for s in after],
+                f.recover_below_m)
+            if f.recover_below_m is not None and (recover_s is None or recover_s > (f.recover_within_s or np.inf)):
+                reasons.append(f"healthy-drone error below {f.recover_below_m:.2f} m only after {_f(recover_s)} s")
             observed = self._observed(f, events, w0, win, ids)
             results.append(FaultResult(f.name, f.expected, observed, detect, safe_s, emean, emax, min_sep,
                                        stale_max, not reasons, reasons, reparent_s, recover_s))
@@ -426,15 +376,10 @@ class ChaosFlight:
     @staticmethod
     def _reparented(f: FaultPlan, graphs: list[tuple[float, int, int, str]], w0: float, w1: float,
                     reasons: list[str]) -> float | None:
-        if not f.reparented:
-            return None
-        first = {d: ts - w0 for ts, d, _e, _h in reversed(graphs) if w0 - 0.05 <= ts <= w1}
-        missing = [d for d in f.reparented if d not in first]
+        worst, missing = reparented_after(graphs, f.reparented, w0, w1)
         if missing:
             reasons.append(f"drones {missing} never flew a re-planned graph")
-            return None
-        worst = max(first[d] for d in f.reparented)
-        if f.reparent_within_s is not None and worst > f.reparent_within_s:
+        elif worst is not None and f.reparent_within_s is not None and worst > f.reparent_within_s:
             reasons.append(f"re-parented after {worst:.2f} s > {f.reparent_within_s:.2f} s")
         return worst
 
