@@ -14,6 +14,7 @@ LANDED (or gives up after a timeout).
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 import time
 from collections.abc import Callable
@@ -24,10 +25,13 @@ import numpy as np
 
 from agent.config import ZenohSpec
 from agent.io.keys import SwarmKeys, command_key, leader_key
-from agent.io.messages import CommandMsg, LeaderMsg, StateMsg
+from agent.io.messages import CommandMsg, GraphMsg, LeaderMsg, StateMsg
+from agent.io.notify import SystemdNotifier
 from agent.io.zenoh_bus import NodeIdentity, ZenohBus
 from agent.io.zenoh_security import LEADER_CN
+from agent.records.codec import encode
 from agent.runtime.loop import TickScheduler
+from agent.runtime.membership import Membership
 from agent.runtime.types import CommandKind, Phase
 from agent.scenario import Scenario, leader_trajectory
 
@@ -59,11 +63,15 @@ class LeaderCore:
         self.traj = leader_trajectory(self.scenario)
         self.formation = self.scenario.formation()
         self.ids = self.scenario.ids
+        self.membership = membership_of(self.scenario)
 
-    def on_state(self, msg: StateMsg) -> None:
+    def on_state(self, msg: StateMsg, recv_t: float | None = None) -> None:
+        """A drone's state; with its receive time (monotonic) it also counts for membership."""
         if msg.drone_id in self.ids:
             self.phases[msg.drone_id] = msg.flight_state
             self.states[msg.drone_id] = msg
+            if recv_t is not None:
+                self.membership.on_state(msg, recv_t)
 
     def trajectory_t(self, now: float) -> float:
         return -1.0 if self.t0 is None else now - self.t0
@@ -79,9 +87,9 @@ class LeaderCore:
         self._seq += 1
         return self._seq
 
-    def step(self, now: float, wall: float) -> tuple[LeaderMsg, list[CommandMsg]]:
-        """What to publish at `now`: the leader state and any commands due."""
-        out: list[CommandMsg] = []
+    def step(self, now: float, wall: float) -> tuple[LeaderMsg, list[CommandMsg | GraphMsg]]:
+        """What to publish at `now`: the leader state and any commands due (on the command key)."""
+        out: list[CommandMsg | GraphMsg] = []
         if self.orchestrate:
             mode = self.mode
             if mode is None:
@@ -107,15 +115,30 @@ class LeaderCore:
         if offs != self._last_formation or now - self._last_formation_t >= FORMATION_REPEAT_S:
             out.append(CommandMsg(self._next_seq(), wall, CommandKind.FORMATION, offs))
             self._last_formation, self._last_formation_t = offs, now
+        self._replan(now, wall, out)
         p0, q0 = self.traj.state(self.trajectory_t(now))
         state = LeaderMsg(self._next_seq(), wall, self.trajectory_t(now), _t3(p0), _t3(q0))
         return state, out
+
+    def _replan(self, now: float, wall: float, out: list[CommandMsg | GraphMsg]) -> None:
+        """Drones that left: the re-planned graph, logged as one replayable event, then broadcast."""
+        event = self.membership.step(now, self.mode)
+        if event is not None:
+            log.warning("graph epoch %d: %s left; re-parented %s; event %s", event.epoch,
+                        [f"{d.drone_id} ({d.reason.value})" for d in event.departed],
+                        {i: (list(n), lead) for i, n, lead in event.reparented}, json.dumps(encode(event)))
+        if self.membership.due(now):
+            out.append(self.membership.message(self._next_seq(), now, wall))
 
     def command(self, kind: CommandKind) -> None:
         """Operator override (e.g. from a CLI key or a test): takes over the level sent."""
         self.mode = kind
         self._last_mode_t = -1e9
         self.orchestrate = False
+
+
+def membership_of(scenario: Scenario) -> Membership:
+    return Membership({d.id: d.neighbours for d in scenario.drones}, [d.id for d in scenario.drones if d.sees_leader])
 
 
 def _t3(v: np.ndarray) -> tuple[float, float, float]:
@@ -128,16 +151,21 @@ TickHook = Callable[[LeaderCore, float], None]
 async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_s: float | None = None,
                      orchestrate: bool = True, stop: asyncio.Event | None = None,
                      on_tick: TickHook | None = None, land_timeout_s: float = 60.0,
-                     up_timeout_s: float = 120.0) -> dict[str, Any]:
-    """Publish until the swarm has landed (or `stop` is set); returns a small summary."""
+                     up_timeout_s: float = 120.0, notifier: SystemdNotifier | None = None) -> dict[str, Any]:
+    """Publish until the swarm has landed (or `stop` is set); returns a small summary.
+
+    `notifier` (systemd, Type=notify): READY once Zenoh is up, WATCHDOG from every tick that kept its
+    deadline (a frozen publisher loop gets the unit killed: the drones then see the leader go stale
+    and hold), STATUS on every swarm mode change, STOPPING at the end."""
     loop = asyncio.get_running_loop()
+    notifier = notifier or SystemdNotifier({})
     core = LeaderCore(scenario, scenario.duration_s if duration_s is None else duration_s, orchestrate)
     stop = stop or asyncio.Event()
     rx: list[int] = [0]
 
-    def on_state(msg: StateMsg, _t: float) -> None:
+    def on_state(msg: StateMsg, recv_t: float) -> None:
         rx[0] += 1
-        core.on_state(msg)
+        core.on_state(msg, recv_t)
 
     bus = ZenohBus(zenoh, loop, NodeIdentity(swarm, LEADER_CN, tuple(scenario.ids)))
     try:
@@ -146,6 +174,8 @@ async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_
         started = time.monotonic()
         lk, ck = leader_key(swarm), command_key(swarm)
         land_started: float | None = None
+        notifier.ready(f"leader of {swarm}: waiting for {len(scenario.ids)} drones")
+        sent_mode = core.mode
         while not stop.is_set():
             now = time.monotonic()
             sched.begin(now)
@@ -155,6 +185,9 @@ async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_
                 bus.publish(ck, c)
             if on_tick is not None:
                 on_tick(core, now)
+            if core.mode is not sent_mode:
+                sent_mode = core.mode
+                notifier.status(f"swarm {sent_mode.name if sent_mode else '-'}")
             if core.mode is CommandKind.LAND and land_started is None:
                 land_started = now
             if core.finished and now - (core.landed_at or now) > 0.5:
@@ -165,8 +198,13 @@ async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_
             if core.t0 is None and orchestrate and now - started > up_timeout_s:
                 log.error("swarm not up within %.0f s: %s", up_timeout_s, core.phases)
                 break
-            await asyncio.sleep(max(0.0, sched.end(time.monotonic()) - time.monotonic()))
+            missed = sched.missed
+            nxt = sched.end(time.monotonic())
+            if sched.missed == missed:
+                notifier.watchdog()
+            await asyncio.sleep(max(0.0, nxt - time.monotonic()))
     finally:
+        notifier.stopping()
         bus.close()
     return {"t0": core.t0, "landed": core.finished, "phases": {i: p.name for i, p in core.phases.items()},
             "ticks": sched.ticks, "missed": sched.missed, "states_received": rx[0]}

@@ -19,11 +19,9 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import datetime as dt
 import json
 import logging
 import os
-import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -39,6 +37,7 @@ from agent.io.zenoh_bus import ZenohBus
 from agent.leader import LeaderCore
 from agent.runtime.loop import TickScheduler
 from agent.runtime.types import CommandKind, Phase
+from sitl.chaos.logs import graph_events, level_events, recovered_after, reparented_after
 from sitl.demo import DEFAULT_SCENARIO
 from sitl.launcher import Launcher
 from sitl.metrics import formation_error
@@ -144,6 +143,12 @@ class FaultPlan:
     """Drones whose formation error is reported (None: all but the target; (): none, e.g. leader lost)."""
     ends_flight: bool = False
     """The swarm lands by itself (leader gone): the runner waits for LANDED instead of sending LAND."""
+    reparented: tuple[int, ...] = ()
+    reparent_within_s: float | None = None
+    """Drones that must fly a re-planned graph (their log's "graph epoch N") this soon after the fault starts."""
+    recover_below_m: float | None = None
+    recover_within_s: float | None = None
+    """The healthy drones' error must be below recover_below_m, for good, this soon after the fault starts."""
 
 
 @dataclass
@@ -159,27 +164,15 @@ class FaultResult:
     max_stale_setpoint_s: float
     passed: bool
     reasons: list[str]
+    reparent_s: float | None = None
+    recover_s: float | None = None
+    """Fault start -> the last `reparented` drone flies its new graph; -> the error is below recover_below_m."""
 
     def row(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in ("name", "expected", "observed", "detect_s", "safe_s",
                                                "healthy_error_mean_m", "healthy_error_max_m", "min_separation_m",
-                                               "max_stale_setpoint_s", "passed", "reasons")}
-
-
-_LEVEL_LINE = re.compile(r"^(\S+ \S+) WARNING ddsmc\.agent: drone (\d+): failsafe (\w+) -> (\w+) \((.*)\)$")
-_PHASE_LINE = re.compile(r"^(\S+ \S+) INFO ddsmc\.agent: drone (\d+): (\w+) -> (\w+) \((.*)\)$")
-
-
-def level_events(out: Path) -> list[tuple[float, int, str, str, str]]:
-    """(wall time, drone, from, to, reason) of every failsafe-level and phase change in the agent logs."""
-    ev = []
-    for f in sorted((out / "logs").glob("agent-*.log")):
-        for line in f.read_text(errors="replace").splitlines():
-            m = _LEVEL_LINE.match(line) or _PHASE_LINE.match(line)
-            if m:
-                ts = dt.datetime.strptime(m.group(1), "%Y-%m-%d %H:%M:%S,%f").timestamp()
-                ev.append((ts, int(m.group(2)), m.group(3), m.group(4), m.group(5)))
-    return sorted(ev)
+                                               "max_stale_setpoint_s", "passed", "reasons", "reparent_s",
+                                               "recover_s")}
 
 
 def _safe(mode: FlightMode, sp: tuple[float, float, float] | None) -> bool:
@@ -254,7 +247,7 @@ class ChaosFlight:
             heard: dict[int, float] = {}
 
             def on_state(m: StateMsg, t_rx: float) -> None:
-                core.on_state(m)
+                core.on_state(m, t_rx)
                 heard[m.drone_id] = t_rx
 
             bus.subscribe(SwarmKeys(fl.swarm).all_states, on_state, accept=lambda m: isinstance(m, StateMsg))
@@ -324,6 +317,7 @@ class ChaosFlight:
     def judge(self, summary: dict[str, Any]) -> list[FaultResult]:
         ids = list(self.scn.ids)
         events = level_events(self.out)
+        graphs = graph_events(self.out)
         results = []
         if summary.get("t0") is None or not self.samples:
             return [FaultResult(f.name, f.expected, "swarm never came up", None, None, None, None, np.nan, np.nan,
@@ -367,10 +361,27 @@ class ChaosFlight:
                 if got not in want:
                     reasons.append(f"drone {i} ended the window in {got.name if got else None}, "
                                    f"expected {'/'.join(sorted(p.name for p in want))}")
+            reparent_s = self._reparented(f, graphs, w0, w1, reasons)
+            after = [s for s in win if s.t >= s0]
+            recover_s = None if f.recover_below_m is None or not healthy else recovered_after(
+                [s.t - s0 for s in after], [float(formation_error(s.p[healthy], s.p0, s.d[healthy])) for s in after],
+                f.recover_below_m)
+            if f.recover_below_m is not None and (recover_s is None or recover_s > (f.recover_within_s or np.inf)):
+                reasons.append(f"healthy-drone error below {f.recover_below_m:.2f} m only after {_f(recover_s)} s")
             observed = self._observed(f, events, w0, win, ids)
             results.append(FaultResult(f.name, f.expected, observed, detect, safe_s, emean, emax, min_sep,
-                                       stale_max, not reasons, reasons))
+                                       stale_max, not reasons, reasons, reparent_s, recover_s))
         return results
+
+    @staticmethod
+    def _reparented(f: FaultPlan, graphs: list[tuple[float, int, int, str]], w0: float, w1: float,
+                    reasons: list[str]) -> float | None:
+        worst, missing = reparented_after(graphs, f.reparented, w0, w1)
+        if missing:
+            reasons.append(f"drones {missing} never flew a re-planned graph")
+        elif worst is not None and f.reparent_within_s is not None and worst > f.reparent_within_s:
+            reasons.append(f"re-parented after {worst:.2f} s > {f.reparent_within_s:.2f} s")
+        return worst
 
     @staticmethod
     def _separation_and_staleness(win: list[Sample]) -> tuple[float, float]:
@@ -426,11 +437,12 @@ def print_results(results: list[FaultResult]) -> None:
 
     tab = Table(title=f"fault catalogue (min separation {MIN_SEPARATION_M:.1f} m, stale setpoint <= COM_OF_LOSS_T)",
                 show_lines=True)
-    for col in ("fault", "expected", "observed", "detect (s)", "safe (s)", "healthy err mean/max (m)",
-                "min sep (m)", "max sp age (s)", "result"):
+    for col in ("fault", "expected", "observed", "detect (s)", "safe (s)", "re-parented / recovered (s)",
+                "healthy err mean/max (m)", "min sep (m)", "max sp age (s)", "result"):
         tab.add_column(col, overflow="fold")
     for r in results:
         tab.add_row(r.name, r.expected, r.observed, _f(r.detect_s), _f(r.safe_s),
+                    f"{_f(r.reparent_s)} / {_f(r.recover_s)}",
                     f"{_f(r.healthy_error_mean_m)} / {_f(r.healthy_error_max_m)}", _f(r.min_separation_m),
                     _f(r.max_stale_setpoint_s),
                     "[green]pass[/]" if r.passed else f"[red]FAIL[/]: {'; '.join(r.reasons)}")
