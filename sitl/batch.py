@@ -97,7 +97,7 @@ def simulate(scenario: Scenario, controller: str | None = None, gains: dict[str,
 
     changes = sorted(scenario.plant_changes, key=lambda c: c.t_s)
     next_change = 0
-    t_arr = np.arange(N) * dt
+    t_arr = np.arange(N, dtype=np.float64) * dt
     errors = np.empty((S, N))
     errors_est = np.empty((S, N))
     rec = record

@@ -128,7 +128,7 @@ class EstimateErrors:
     """
 
     def __init__(self, params: Sequence[EstimateParams], dt: float, seeds: Sequence[int],
-                 groups: Sequence[int] | None = None) -> None:
+                 groups: Sequence[int] | np.ndarray | None = None) -> None:
         if not dt > 0:
             raise ValueError("dt must be > 0")
         self.params = list(params)

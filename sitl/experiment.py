@@ -38,10 +38,10 @@ def write_plots(res: BatchResult, out: Path) -> None:
     curves["mean (truth)"] = res.errors.mean(axis=0)
     plot_error(out / "error.png", res.t, curves, f"{sc.name}: formation error ({res.controller})", paper,
                events=sorted(set(gust + sc.event_times())))
-    if res.positions is not None:
+    if res.positions is not None and res.leader is not None and res.offsets is not None:
         plot_trajectories(out / "trajectories.png", res.positions, res.leader, res.offsets, sc.ids,
                           f"{sc.name}: seed {res.metrics['seeds'][0]}")
-        if res.phi is not None and np.isfinite(res.phi).any():
+        if res.phi is not None and res.d_hat is not None and np.isfinite(res.phi).any():
             plot_estimates(out / "estimates.png", res.t, res.phi, res.d_hat, sc.ids, f"{sc.name}: Φ̂ and d̂")
 
 

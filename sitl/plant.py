@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -104,8 +104,8 @@ class PlantParams:
         if self.max_jerk_mps3 is not None and not (math.isfinite(self.max_jerk_mps3) and self.max_jerk_mps3 > 0):
             raise ValueError("max_jerk_mps3 must be finite and > 0, or None")
 
-    def updated(self, **changes: float | str | None) -> PlantParams:
-        """A copy with some fields changed (unknown names raise TypeError)."""
+    def updated(self, **changes: Any) -> PlantParams:
+        """A copy with some fields changed (unknown names raise TypeError; __post_init__ checks values)."""
         return replace(self, **changes)
 
 

@@ -107,7 +107,7 @@ def test_only_the_systemd_adapters_read_the_environment():
     assert keys <= SYSTEMD_ENV, sorted(keys - SYSTEMD_ENV)
 
 
-PENDING_LONG = {"agent/control/ddsmc.py": "the law stream's module; its owner splits it or says why"}
+PENDING_LONG: dict[str, str] = {}
 """Modules past the size without a reason yet, each with who resolves it; delete the entry then."""
 
 

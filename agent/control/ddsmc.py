@@ -23,6 +23,10 @@ Research variants (the paper's literal forms, decided ablations) are not gains: 
 builds them through the seams below, which the flying law uses with their defaults:
 the `estimator` and `observer` arguments (any object with the components' methods), and the
 methods `learning_masks`, `model_input`, `position_feedforward` and `equivalent_denominator`.
+
+Long on purpose: the gains (one documented field each, with its default's provenance), the masked
+step and the seams are one law written once; the equations' components already live in their own
+modules, and splitting what is left would scatter one step's data flow over files.
 """
 
 from __future__ import annotations
