@@ -109,6 +109,18 @@ class PlantParams:
         return replace(self, **changes)
 
 
+def clip_horizontal_vertical(x: FloatArray, xy_max: FloatArray | float, z_min: FloatArray | float,
+                             z_max: FloatArray | float) -> FloatArray:
+    """Rows of x (n, 3) with the horizontal norm scaled down to xy_max and z clipped to [z_min, z_max]."""
+    h = np.hypot(x[:, 0], x[:, 1])
+    scale = np.minimum(1.0, xy_max / np.maximum(h, 1e-12))
+    out = np.empty_like(x)
+    out[:, 0] = x[:, 0] * scale
+    out[:, 1] = x[:, 1] * scale
+    out[:, 2] = np.minimum(np.maximum(x[:, 2], z_min), z_max)
+    return out
+
+
 PLANT_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(PlantParams))
 
 PRESETS: dict[str, PlantParams] = {
@@ -210,13 +222,7 @@ class PointMassPlant:
     def limit_setpoint(self, v_sp: FloatArray) -> FloatArray:
         """PX4's setpoint limits: horizontal speed norm, climb and descent speed; NaN -> hold (0)."""
         v = np.where(np.isfinite(v_sp), v_sp, 0.0)
-        h = np.hypot(v[:, 0], v[:, 1])
-        scale = np.minimum(1.0, self._v_xy / np.maximum(h, 1e-12))
-        out = np.empty_like(v)
-        out[:, 0] = v[:, 0] * scale
-        out[:, 1] = v[:, 1] * scale
-        out[:, 2] = np.minimum(np.maximum(v[:, 2], -self._v_up), self._v_dn)
-        return out
+        return clip_horizontal_vertical(v, self._v_xy, -self._v_up, self._v_dn)
 
     def step(self, velocity_setpoint: FloatArray, wind: FloatArray, substeps: int = 1,
              velocity_error: FloatArray | None = None) -> None:
@@ -264,13 +270,7 @@ class PointMassPlant:
 
     def _limit_acceleration(self, a: FloatArray) -> FloatArray:
         """Tilt limit on the horizontal norm, thrust limit on the vertical."""
-        h = np.hypot(a[:, 0], a[:, 1])
-        scale = np.minimum(1.0, self._a_xy / np.maximum(h, 1e-12))
-        out = np.empty_like(a)
-        out[:, 0] = a[:, 0] * scale
-        out[:, 1] = a[:, 1] * scale
-        out[:, 2] = np.minimum(np.maximum(a[:, 2], -self._a_z), self._a_z)
-        return out
+        return clip_horizontal_vertical(a, self._a_xy, -self._a_z, self._a_z)
 
     def reset_integrators(self, indices: Sequence[int] | None = None) -> None:
         """What PX4 does on a mode switch into a velocity-controlled mode."""
