@@ -23,10 +23,11 @@ import numpy as np
 import yaml
 
 from agent.config import ConfigError, SwarmPlan, parse_config
+from agent.groundstation import is_ground_config, parse_ground_config
 from agent.io import zenoh_security as zs
 from agent.scenario import LimitsSpec, Scenario, ScenarioError, parse_scenario
 
-Kind = Literal["drone", "scenario", "unknown"]
+Kind = Literal["drone", "scenario", "ground", "unknown"]
 DEFAULT_MIN_SEPARATION_M = LimitsSpec().min_separation_m
 
 
@@ -62,6 +63,8 @@ def classify(data: Any) -> Kind:
         return "unknown"
     if "drone_id" in data:
         return "drone"
+    if is_ground_config(data):
+        return "ground"
     if "drones" in data and ("duration_s" in data or "name" in data):
         return "scenario"
     return "unknown"
@@ -171,6 +174,24 @@ def check_drone(data: Any, source: str, base_dir: Path, tls_dir: Path | None = N
     return report
 
 
+def check_ground(data: Any, source: str, base_dir: Path, tls_dir: Path | None = None) -> FileReport:
+    """The ground node's config (agent/groundstation.py); with --tls-dir, the `ground` identity's files."""
+    report = FileReport(source, "ground")
+    try:
+        plan = parse_ground_config(data, base_dir, source)
+    except ConfigError as exc:
+        report.findings += [Finding(source, loc, msg) for loc, msg in exc.errors]
+        return report
+    report.scenario = plan.scenario
+    z = plan.config.zenoh
+    endpoints = [*z.listen, *z.connect]
+    if zs.uses_tls(endpoints):
+        report.findings += [Finding(source, "zenoh", p) for p in zs.check_tls_endpoints(endpoints)]
+        if tls_dir is not None:
+            report.findings += [Finding(source, "tls", p) for p in zs.tls_file_problems(zs.GROUND_CN, tls_dir)]
+    return report
+
+
 def check_swarm(reports: list[FileReport]) -> list[Finding]:
     """Cross-file checks over the valid drone configs given together."""
     drones = [(r.source, r.plan) for r in reports if r.kind == "drone" and r.plan is not None]
@@ -225,6 +246,8 @@ def check_files(paths: list[Path], tls_dir: Path | None = None) -> list[FileRepo
             reports.append(check_drone(data, src, p.parent, tls_dir))
         elif kind == "scenario":
             reports.append(check_scenario(data, src))
+        elif kind == "ground":
+            reports.append(check_ground(data, src, p.parent, tls_dir))
         else:
             msg = "neither a drone config (drone_id) nor a scenario (name, duration_s, drones)"
             reports.append(FileReport(src, "unknown", [Finding(src, "(top level)", msg)]))

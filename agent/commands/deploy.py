@@ -26,8 +26,8 @@ def config_check(
     findings = [f for r in reports for f in r.findings] + check_swarm(reports)
     for r in reports:
         if r.ok:
-            what = f"drone {r.plan.drone_id}" if r.plan is not None else f"scenario {r.scenario.name!r}" \
-                if r.scenario is not None else r.kind
+            what = f"drone {r.plan.drone_id}" if r.plan is not None else "ground node" if r.kind == "ground" \
+                else f"scenario {r.scenario.name!r}" if r.scenario is not None else r.kind
             typer.echo(f"ok    {r.source} ({what})")
     for f in findings:
         typer.echo(f"error {f}", err=True)

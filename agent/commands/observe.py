@@ -26,21 +26,55 @@ def _scenario_layout(path: str | None) -> tuple[dict[int, Any], dict[int, list[i
     return ({d.id: tuple(d.offset_m) for d in scn.drones}, {d.id: list(d.neighbours) for d in scn.drones})
 
 
+def _dashboard_options(config: Path | None, scenario: str | None) -> dict[str, Any]:
+    """DashboardOptions fields from the ground config (if any) and a formation file; exit 2 if invalid."""
+    from agent.config import ConfigError
+
+    opts: dict[str, Any] = {}
+    drone_ids: tuple[int, ...] = ()
+    if config is not None:
+        from agent.groundstation import load_ground_config
+
+        try:
+            plan = load_ground_config(config)
+        except ConfigError as exc:
+            print(exc, file=sys.stderr)
+            raise typer.Exit(2) from None
+        g, d = plan.config, plan.config.dashboard
+        opts.update(swarm=g.swarm, listen=list(g.zenoh.listen), connect=list(g.zenoh.connect),
+                    tls_dir=g.zenoh.tls_dir, bind=d.bind, advertise=d.advertise, web=d.web, web_port=d.web_port,
+                    grpc_port=d.grpc_port, save=d.save)
+        if plan.scenario is not None and scenario is None:
+            scenario = str(Path(config).parent / str(g.scenario))
+    offsets, graph = _scenario_layout(scenario)
+    drone_ids = tuple(sorted(offsets))
+    opts.update(offsets=offsets, graph=graph, drone_ids=drone_ids)
+    return opts
+
+
 def register(app: typer.Typer, report: ReportWriter | None = None) -> None:
     """Add `dashboard` and `replay` to `app`; `report` writes `replay --report` (none: the flag is refused)."""
     write_report = report
 
     @app.command("dashboard")
     def dashboard_cmd(
-        swarm: str = typer.Option(..., "--swarm", help="Key prefix of the swarm (the agents' `swarm:`)."),
+        config: Path | None = typer.Option(None, "--config", help="The ground node's config (ground.yaml): swarm, "
+                                           "Zenoh endpoints, TLS directory, formation, web viewer; the "
+                                           "options below override it."),
+        swarm: str | None = typer.Option(None, "--swarm", help="Key prefix of the swarm (the agents' `swarm:`)."),
         connect: Annotated[list[str] | None, typer.Option("--connect", help="Zenoh endpoint to connect to.")] = None,
         listen: Annotated[list[str] | None, typer.Option("--listen", help="Zenoh endpoint to listen on.")] = None,
+        tls_dir: str | None = typer.Option(None, "--tls-dir", help="ca.pem, ground.pem, ground-key.pem (tls/ "
+                                           "endpoints: joins as `ground`)."),
         spawn: bool = typer.Option(False, "--spawn", help="Spawn a local Rerun viewer."),
         connect_grpc: str | None = typer.Option(None, "--connect-grpc", help="Stream to a running viewer's URL "
                                                 "(rerun+http://HOST:9876/proxy)."),
-        web: bool = typer.Option(False, "--web", help="Serve the Rerun web viewer on localhost."),
-        web_port: int = typer.Option(9090, "--web-port"),
-        grpc_port: int = typer.Option(9876, "--grpc-port"),
+        web: bool = typer.Option(False, "--web", help="Serve the Rerun web viewer."),
+        bind: str | None = typer.Option(None, "--bind", help="Address the web viewer's data listens on "
+                                        "(default 127.0.0.1; 0.0.0.0 or the field address for a tablet)."),
+        advertise: str | None = typer.Option(None, "--advertise", help="Host name tablets reach this machine at."),
+        web_port: int | None = typer.Option(None, "--web-port"),
+        grpc_port: int | None = typer.Option(None, "--grpc-port"),
         save: str | None = typer.Option(None, "--save", help="Also (or only: headless) write FILE.rrd."),
         duration: float | None = typer.Option(None, "--duration", help="Stop after this many seconds."),
         flight_id: str | None = typer.Option(None, "--flight-id", help="Recording id (default: a new "
@@ -51,17 +85,27 @@ def register(app: typer.Typer, report: ReportWriter | None = None) -> None:
         from agent.io.log_format import new_flight_id
         from agent.observability.dashboard import DashboardOptions, run_dashboard, web_url
 
-        offsets, graph = _scenario_layout(scenario)
-        opts = DashboardOptions(swarm=swarm, flight_id=flight_id or new_flight_id(swarm),
-                                listen=listen or [], connect=connect or [], spawn=spawn, connect_grpc=connect_grpc,
-                                web=web, web_port=web_port, grpc_port=grpc_port, save=save, duration_s=duration,
-                                offsets=offsets, graph=graph)
-        if not (spawn or connect_grpc or web or save):
+        opts = _dashboard_options(config, scenario)
+        overrides = {"swarm": swarm, "listen": listen, "connect": connect, "tls_dir": tls_dir, "bind": bind,
+                     "advertise": advertise, "web_port": web_port, "grpc_port": grpc_port, "save": save,
+                     "connect_grpc": connect_grpc}
+        opts.update({k: v for k, v in overrides.items() if v is not None})
+        opts["web"] = opts.get("web", False) or web
+        opts["spawn"] = spawn
+        if not opts.get("swarm"):
+            print("give --swarm NAME or --config ground.yaml", file=sys.stderr)
+            raise typer.Exit(2)
+        dopts = DashboardOptions(flight_id=flight_id or new_flight_id(opts["swarm"]), duration_s=duration, **opts)
+        if not (dopts.spawn or dopts.connect_grpc or dopts.web or dopts.save):
             print("give at least one of --spawn, --connect-grpc URL, --web, --save FILE.rrd", file=sys.stderr)
             raise typer.Exit(2)
-        if web:
-            print(f"web viewer: {web_url(opts)}", flush=True)
-        dash = run_dashboard(opts)
+        if dopts.web:
+            print(f"web viewer: {web_url(dopts)}", flush=True)
+        try:
+            dash = run_dashboard(dopts)
+        except ValueError as exc:  # a TLS swarm without its formation, or TLS files Zenoh refuses
+            print(f"dashboard: {exc}", file=sys.stderr)
+            raise typer.Exit(2) from None
         print(f"{dash.received} samples ({dash.malformed} malformed, {dash.dropped} dropped)")
 
     @app.command("replay")

@@ -11,7 +11,10 @@ CongestionControl.DROP whether it runs or not, so it cannot slow a controller do
 dashboard drops its own backlog, counted in `Dashboard.dropped`).
 
 Sinks (any combination): spawn a local viewer, connect to a viewer's gRPC URL, serve gRPC + the web
-viewer on localhost, save an .rrd.
+viewer (gRPC on `bind`, so a tablet on the field network can open it), save an .rrd.
+
+On a TLS swarm (tls/ endpoints) the dashboard joins as the `ground` identity with its certificate from
+`tls_dir`; the access-control list it builds names every drone of the formation (`drone_ids`).
 """
 
 from __future__ import annotations
@@ -47,6 +50,14 @@ class DashboardOptions:
     flight_id: str
     listen: Sequence[str] = ()
     connect: Sequence[str] = ()
+    tls_dir: str = "/etc/ddsmc/tls"
+    drone_ids: Sequence[int] = ()
+    """The formation's drones: the ACL of a TLS swarm names them."""
+    bind: str = "127.0.0.1"
+    """Address the served gRPC stream listens on (0.0.0.0: every interface)."""
+    advertise: str | None = None
+    """Host the web viewer's page tells the browser to fetch data from (default: `bind`, or this host's
+    name when bound to every interface)."""
     spawn: bool = False
     connect_grpc: str | None = None
     web: bool = False
@@ -141,8 +152,8 @@ def open_stream(opts: DashboardOptions) -> tuple[Any, str | None]:
     sinks: list[Any] = []
     url = None
     if opts.web:
-        sinks.append(rr.GrpcServerSink(bind_ip="127.0.0.1", port=opts.grpc_port))
-        url = f"rerun+http://127.0.0.1:{opts.grpc_port}/proxy"
+        sinks.append(rr.GrpcServerSink(bind_ip=opts.bind, port=opts.grpc_port))
+        url = grpc_url(opts)
     if opts.spawn:
         rec.spawn(port=opts.grpc_port, connect=False, default_blueprint=dashboard_blueprint())
         sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{opts.grpc_port}/proxy"))
@@ -159,10 +170,39 @@ def open_stream(opts: DashboardOptions) -> tuple[Any, str | None]:
     return rec, url
 
 
+def check_can_listen(host: str, port: int) -> None:
+    """ValueError naming the address if a TCP server cannot listen on host:port (not this machine's, in use)."""
+    import socket
+
+    fam = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(fam, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+        except OSError as exc:
+            raise ValueError(f"cannot listen on {host}:{port} for the web viewer: {exc.strerror} "
+                             "(--bind: an address of this machine, or 0.0.0.0)") from None
+
+
+def advertised_host(opts: DashboardOptions) -> str:
+    import socket
+
+    if opts.advertise:
+        return opts.advertise
+    if opts.bind in ("0.0.0.0", "::"):
+        return socket.gethostname()
+    return f"[{opts.bind}]" if ":" in opts.bind else opts.bind
+
+
+def grpc_url(opts: DashboardOptions) -> str:
+    return f"rerun+http://{advertised_host(opts)}:{opts.grpc_port}/proxy"
+
+
 def web_url(opts: DashboardOptions) -> str:
+    """What an operator opens (the page is served on every interface; its data comes from `grpc_url`)."""
     from urllib.parse import quote
 
-    return f"http://127.0.0.1:{opts.web_port}/?url={quote(f'rerun+http://127.0.0.1:{opts.grpc_port}/proxy', safe='')}"
+    return f"http://{advertised_host(opts)}:{opts.web_port}/?url={quote(grpc_url(opts), safe='')}"
 
 
 def run_dashboard(opts: DashboardOptions, stop: threading.Event | None = None,
@@ -171,13 +211,31 @@ def run_dashboard(opts: DashboardOptions, stop: threading.Event | None = None,
     import zenoh
 
     from agent.config import ZenohSpec
-    from agent.io.zenoh_bus import zenoh_config
+    from agent.io.zenoh_bus import NodeIdentity, zenoh_config
+    from agent.io.zenoh_security import GROUND_CN, tls_file_problems, uses_tls
 
     stop = stop or threading.Event()
-    rec, _ = open_stream(opts)
+    spec = ZenohSpec(listen=list(opts.listen), connect=list(opts.connect), tls_dir=opts.tls_dir)
+    if uses_tls([*spec.listen, *spec.connect]) and not opts.drone_ids:
+        raise ValueError("a TLS swarm needs its drone ids for the access-control list (give the formation file)")
+    identity = NodeIdentity(opts.swarm, GROUND_CN, tuple(opts.drone_ids)) if opts.drone_ids else None
+    if identity is not None and uses_tls([*spec.listen, *spec.connect]):
+        # Zenoh reads them only when a link comes up, and then retries forever: say so now.
+        problems = [p for p in tls_file_problems(GROUND_CN, spec.tls_dir) if "missing" in p]
+        if problems:
+            raise ValueError("; ".join(problems))
+    if opts.web:
+        check_can_listen(opts.bind, opts.grpc_port)  # Rerun only logs a failed bind and serves nothing
+    try:  # Zenoh first: a bad TLS set-up (missing or unreadable files) must fail before any sink exists
+        session = zenoh.open(zenoh_config(spec, identity))
+    except zenoh.ZError as exc:
+        raise ValueError(f"cannot join the swarm: {exc}") from None
+    try:
+        rec, _ = open_stream(opts)
+    except BaseException:
+        session.close()
+        raise
     dash = Dashboard(rec, opts.swarm, opts.offsets, opts.graph)
-    spec = ZenohSpec(listen=list(opts.listen), connect=list(opts.connect))
-    session = zenoh.open(zenoh_config(spec))
     subs = []
     try:
         def cb(sample: Any) -> None:  # Zenoh thread: no decoding here, just hand over

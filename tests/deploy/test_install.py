@@ -197,6 +197,26 @@ def test_leader_and_dashboard_unit_contract():
     assert s["Restart"] == "no"
     dash = _unit("ddsmc-dashboard.service")["Service"]
     assert dash["Restart"] == "on-failure" and dash["RestartPreventExitStatus"] == "2"
+    # Its defaults are the ground node's config (swarm, endpoints, identity, web sink): nothing else to pass.
+    assert dash["ExecStart"].split()[:4] == ["/opt/ddsmc/venv/bin/ddsmc", "dashboard", "--config",
+                                             "/etc/ddsmc/ground.yaml"]
+    assert 'Environment="DDSMC_DASHBOARD_ARGS="\n' in (REPO / "deploy/systemd/ddsmc-dashboard.service").read_text()
+
+
+def test_dashboard_unit_defaults_start_a_web_dashboard(tmp_path: Path):
+    """The unit's own command line with the shipped ground.yaml gets past option parsing to Zenoh (main: "Missing
+    option '--swarm'", then "no sink")."""
+    from typer.testing import CliRunner
+
+    from agent.cli import app
+
+    (tmp_path / "swarm.yaml").write_text((REPO / "configs/field/swarm.yaml").read_text())
+    g = (REPO / "configs/field/ground.yaml").read_text().replace("/etc/ddsmc/tls", str(tmp_path / "tls"))
+    (tmp_path / "ground.yaml").write_text(g)
+    res = CliRunner().invoke(app, ["dashboard", "--config", str(tmp_path / "ground.yaml")])
+    # It chose the web sink on the field address, then stops with one line: no `ground` certificate here.
+    assert "web viewer: http://10.42.0.1:9090/" in res.output, res.output
+    assert res.exit_code == 2 and "ground.pem: missing" in res.output and "Missing option" not in res.output
 
 
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze not installed "

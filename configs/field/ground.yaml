@@ -1,0 +1,17 @@
+# The ground station (install as /etc/ddsmc/ground.yaml): what `ddsmc dashboard --config` joins with.
+# The leader runs on this machine (ddsmc-leader.service, listening on tls/0.0.0.0:7447); the dashboard
+# dials it as the `ground` identity (TLS files in tls_dir: ca.pem, ground.pem, ground-key.pem) and the
+# rest of the mesh is learnt by gossip. The leader's certificate must list 10.42.0.1:
+#   ddsmc certs --swarm field --drones 1-3 --host leader=10.42.0.1 --host ground=10.42.0.1 ...
+swarm: field
+scenario: swarm.yaml
+zenoh:
+  mode: peer
+  connect:
+    - tls/10.42.0.1:7447
+  tls_dir: /etc/ddsmc/tls
+dashboard:
+  # A tablet on the field network opens http://10.42.0.1:9090/ (the command prints the full URL).
+  bind: 10.42.0.1
+  web_port: 9090
+  grpc_port: 9876
