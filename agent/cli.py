@@ -22,6 +22,20 @@ from agent.commands import certs, deploy, flight, observe
 app = typer.Typer(no_args_is_help=True, add_completion=False,
                   help="ddsmc-swarm: quadrotor swarm formation flight with the DDSMC controller.")
 
+
+def _print_version(value: bool) -> None:
+    if value:
+        from agent.version import version
+
+        typer.echo(f"ddsmc {version()}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(show_version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True,
+                                             help="Print this build's version and exit.")) -> None:
+    """ddsmc-swarm: quadrotor swarm formation flight with the DDSMC controller."""
+
 flight.register(app)
 deploy.register(app)
 certs.register(app)

@@ -14,6 +14,7 @@ LANDED (or gives up after a timeout).
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import logging
 import time
@@ -25,7 +26,7 @@ import numpy as np
 
 from agent.config import ZenohSpec
 from agent.io.keys import SwarmKeys, command_key, leader_key
-from agent.io.messages import CommandMsg, GraphMsg, LeaderMsg, StateMsg
+from agent.io.messages import CommandMsg, DiagError, GraphMsg, LeaderMsg, StateMsg, decode_diag
 from agent.io.notify import SystemdNotifier
 from agent.io.zenoh_bus import NodeIdentity, ZenohBus
 from agent.io.zenoh_security import LEADER_CN
@@ -34,6 +35,7 @@ from agent.runtime.loop import TickScheduler
 from agent.runtime.membership import Membership
 from agent.runtime.types import CommandKind, Phase
 from agent.scenario import Scenario, leader_trajectory
+from agent.version import version
 
 log = logging.getLogger("ddsmc.leader")
 
@@ -54,6 +56,15 @@ class LeaderCore:
     states: dict[int, StateMsg] = field(default_factory=dict)
     """Each drone's latest state message (its own estimate): what a ground observer can see."""
     landed_at: float | None = None
+    own_version: str | None = None
+    """This build (agent/version.py); None: no version check (unit tests of the sequence)."""
+    versions: dict[int, str] = field(default_factory=dict)
+    """Each drone's build, from its diag messages."""
+    version_wait_s: float = 1.0
+    """How long TAKEOFF waits for every drone's version (drones without diagnostics are not heard)."""
+    refused: str | None = None
+    """Why the leader will not fly this swarm (mixed versions); the shell stops."""
+    _first_step: float | None = None
     _seq: int = 0
     _last_mode_t: float = -1e9
     _last_formation: tuple[tuple[int, tuple[float, float, float]], ...] | None = None
@@ -72,6 +83,31 @@ class LeaderCore:
             self.states[msg.drone_id] = msg
             if recv_t is not None:
                 self.membership.on_state(msg, recv_t)
+
+    def on_version(self, drone_id: int, version: str) -> None:
+        if drone_id in self.ids and version:
+            self.versions[drone_id] = version
+
+    def _version_gate(self, now: float) -> bool:
+        """True when TAKEOFF may go out: no drone runs another build, and every drone's build is known
+        (or version_wait_s has passed: then the unheard ones are only warned about)."""
+        if self.own_version is None:
+            return True
+        if self._first_step is None:
+            self._first_step = now
+        other = {i: v for i, v in sorted(self.versions.items()) if v != self.own_version}
+        if other:
+            self.refused = (f"mixed-version swarm: the leader runs {self.own_version}, drones "
+                            + ", ".join(f"{i} run {v}" for i, v in other.items()) + "; install one build everywhere")
+            log.error("%s", self.refused)
+            return False
+        unheard = sorted(set(self.ids) - set(self.versions))
+        if unheard and now - self._first_step < self.version_wait_s:
+            return False
+        if unheard:
+            log.warning("no version heard from drones %s (diagnostics off?): cannot check they run %s",
+                        unheard, self.own_version)
+        return True
 
     def trajectory_t(self, now: float) -> float:
         return -1.0 if self.t0 is None else now - self.t0
@@ -92,7 +128,7 @@ class LeaderCore:
         out: list[CommandMsg | GraphMsg] = []
         if self.orchestrate:
             mode = self.mode
-            if mode is None:
+            if mode is None and self._version_gate(now):
                 mode = CommandKind.TAKEOFF
             elif mode is CommandKind.TAKEOFF and self.all_in(UP):
                 mode = CommandKind.START
@@ -159,7 +195,8 @@ async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_
     and hold), STATUS on every swarm mode change, STOPPING at the end."""
     loop = asyncio.get_running_loop()
     notifier = notifier or SystemdNotifier({})
-    core = LeaderCore(scenario, scenario.duration_s if duration_s is None else duration_s, orchestrate)
+    core = LeaderCore(scenario, scenario.duration_s if duration_s is None else duration_s, orchestrate,
+                      own_version=version())
     stop = stop or asyncio.Event()
     rx: list[int] = [0]
 
@@ -168,8 +205,16 @@ async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_
         core.on_state(msg, recv_t)
 
     bus = ZenohBus(zenoh, loop, NodeIdentity(swarm, LEADER_CN, tuple(scenario.ids)))
+    diag_sub: Any = None
     try:
         bus.subscribe(SwarmKeys(swarm).all_states, on_state, accept=lambda m: isinstance(m, StateMsg))
+
+        def on_diag(sample: Any) -> None:  # Zenoh thread; the versions dict is only read on the loop
+            with contextlib.suppress(DiagError):
+                d = decode_diag(sample.payload.to_bytes())
+                loop.call_soon_threadsafe(core.on_version, d.drone_id, d.version)
+
+        diag_sub = bus.session.declare_subscriber(SwarmKeys(swarm).all_diags, on_diag)
         sched = TickScheduler(scenario.dt, time.monotonic())
         started = time.monotonic()
         lk, ck = leader_key(swarm), command_key(swarm)
@@ -192,6 +237,8 @@ async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_
                 land_started = now
             if core.finished and now - (core.landed_at or now) > 0.5:
                 break
+            if core.refused is not None:
+                break
             if land_started is not None and now - land_started > land_timeout_s:
                 log.error("swarm did not land within %.0f s: %s", land_timeout_s, core.phases)
                 break
@@ -205,6 +252,10 @@ async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_
             await asyncio.sleep(max(0.0, nxt - time.monotonic()))
     finally:
         notifier.stopping()
+        if diag_sub is not None:
+            with contextlib.suppress(Exception):  # closing goes on whatever one entity says
+                diag_sub.undeclare()
         bus.close()
-    return {"t0": core.t0, "landed": core.finished, "phases": {i: p.name for i, p in core.phases.items()},
+    return {"t0": core.t0, "landed": core.finished, "refused": core.refused, "versions": dict(core.versions),
+            "phases": {i: p.name for i, p in core.phases.items()},
             "ticks": sched.ticks, "missed": sched.missed, "states_received": rx[0]}

@@ -4,11 +4,13 @@
 #   sudo deploy/install.sh [--source DIR | --wheel FILE] [--wheelhouse DIR] [--extras viz]
 #                          [--config FILE]... [--tls DIR --node CN...] [--subnet CIDR]... [--enable UNIT]...
 #                          [--force]
+#   sudo deploy/install.sh --rollback                  # back to the previously installed version
 #   sudo deploy/install.sh --uninstall [--purge]
 #   deploy/install.sh --root STAGING --no-venv        # lay files into an image/staging tree
 #
 # Lays down:
-#   /opt/ddsmc/venv                     the project in its own venv (pip; skipped by --no-venv)
+#   /opt/ddsmc/venvs/<stamp>            each install in its own venv (pip; skipped by --no-venv), VERSION inside
+#   /opt/ddsmc/current, previous        links to the running and the previous venv; /opt/ddsmc/venv -> current
 #   /opt/ddsmc/share/{docs,configs}     operations manual and example configs (always refreshed)
 #   /etc/ddsmc, /etc/ddsmc/tls          per-drone configs and TLS material (0750 root:ddsmc; never overwritten
 #                                       unless --force, so re-running keeps operator edits)
@@ -20,6 +22,10 @@
 # --node is repeatable: a ground station runs two identities, `--node ground --node leader` (the dashboard
 # joins as `ground`, the leader as `leader`). --subnet CIDR (repeatable) replaces the units' default
 # IPAddressAllow (loopback + 10.42.0.0/24) with loopback + the given networks, in a drop-in.
+#
+# An upgrade (a new venv) is refused while any agent on this machine is airborne (its systemd Status line
+# names a flight phase); --force overrides. --rollback points `current` back at `previous` and restarts
+# nothing: restart the agent when the drone is on the ground.
 #
 # Idempotent: running it again upgrades the venv and units and changes nothing else.
 # --root DIR: no systemctl, no user creation on the host. The user is declared through sysusers.d, so
@@ -50,6 +56,7 @@ default_python=python3
 python_bin="${PYTHON:-$default_python}"
 no_venv=0
 uninstall=0
+rollback=0
 purge=0
 force=0
 tls_dir=""
@@ -72,6 +79,7 @@ while [[ $# -gt 0 ]]; do
         --python) python_bin="${2:?}"; shift 2 ;;
         --no-venv) no_venv=1; shift ;;
         --uninstall) uninstall=1; shift ;;
+        --rollback) rollback=1; shift ;;
         --purge) purge=1; shift ;;
         --force) force=1; shift ;;
         --config) configs+=("${2:?}"); shift 2 ;;
@@ -111,6 +119,8 @@ for u in ${enables[@]+"${enables[@]}"}; do
 done
 
 have() { command -v "$1" >/dev/null 2>&1; }
+# DDSMC_SYSTEMCTL: the systemctl to ask about running agents (tests point it at a stand-in).
+systemctl_cmd="${DDSMC_SYSTEMCTL:-systemctl}"
 # systemctl only against the live host, and only when systemd is actually running it (not in a container
 # or chroot image build, where systemctl would fail or act on the wrong system).
 live_systemd() { [[ $staging -eq 0 ]] && have systemctl && [[ -d /run/systemd/system ]]; }
@@ -135,6 +145,26 @@ owner_ids() {
     fi
     [[ -n "$own_uid" && -n "$own_gid" ]]
 }
+
+# Agents whose Status line (the agent's current phase, agent/app.py) says they are flying.
+airborne_agents() {
+    if ! live_systemd && [[ -z "${DDSMC_SYSTEMCTL:-}" ]]; then return 0; fi
+    "$systemctl_cmd" show --type=service --property=Id,StatusText 'ddsmc-agent@*' 2>/dev/null \
+        | awk -F= '$1=="Id" {id=$2} $1=="StatusText" && $2 ~ /^(ARMING|TAKEOFF|HOVER|FORMATION|FAILSAFE_HOLD|HOLD|LANDING)[:]/ {print id}'
+}
+
+# ------------------------------------------------------------------------------------------- rollback
+if [[ $rollback -eq 1 ]]; then
+    prev="$(R "$PREFIX_OPT/previous")"
+    [[ -L "$prev" ]] || die "no previous version to roll back to ($PREFIX_OPT/previous is not there)"
+    cur_target="$(readlink "$(R "$PREFIX_OPT/current")" || true)"
+    prev_target="$(readlink "$prev")"
+    ln -sfn "$prev_target" "$(R "$PREFIX_OPT/current.new")" && mv -T "$(R "$PREFIX_OPT/current.new")" "$(R "$PREFIX_OPT/current")"
+    [[ -n "$cur_target" ]] && { ln -sfn "$cur_target" "$(R "$PREFIX_OPT/previous.new")" && mv -T "$(R "$PREFIX_OPT/previous.new")" "$prev"; }
+    log "rolled back to $(cat "$(R "$PREFIX_OPT")/$prev_target/VERSION" 2>/dev/null || echo "$prev_target")" \
+        "(restart the agents when on the ground: systemctl restart 'ddsmc-agent@*')"
+    exit 0
+fi
 
 # ------------------------------------------------------------------------------------------- uninstall
 if [[ $uninstall -eq 1 ]]; then
@@ -161,6 +191,12 @@ if [[ $uninstall -eq 1 ]]; then
 fi
 
 # ------------------------------------------------------------------------------------------- install
+if [[ $no_venv -eq 0 ]]; then
+    flying="$(airborne_agents)"
+    if [[ -n "$flying" && $force -eq 0 ]]; then
+        die "refusing to upgrade: airborne agents: $(echo $flying) (land first, or --force)"
+    fi
+fi
 if [[ $staging -eq 1 && $no_venv -eq 0 ]]; then
     # A venv hard-codes its own absolute path in every script: one built at STAGING/opt/ddsmc/venv would
     # point into STAGING on the target. Build it inside the image (chroot) instead.
@@ -254,20 +290,20 @@ if [[ -n "$tls_dir" ]]; then
 fi
 
 if [[ $no_venv -eq 0 ]]; then
-    venv="$PREFIX_OPT/venv"
-    if [[ ! -x "$venv/bin/python" ]]; then
-        "$python_bin" -c 'import sys; sys.exit(sys.version_info < (3, 11))' \
-            || die "$python_bin is older than 3.11 (see docs/operations.md: Python on JetPack)"
-        "$python_bin" -m venv "$venv"
-    fi
+    # A new venv per install: the running agent keeps its files until restarted, and --rollback is one link.
+    stamp="$(date -u +%Y%m%dT%H%M%SZ)-$$"
+    venv="$PREFIX_OPT/venvs/$stamp"
+    install -d -m 0755 "$PREFIX_OPT/venvs"
+    "$python_bin" -c 'import sys; sys.exit(sys.version_info < (3, 11))' \
+        || die "$python_bin is older than 3.11 (see docs/operations.md: Python on JetPack)"
+    "$python_bin" -m venv "$venv"
     target="${wheel:-${source_dir:-$repo}}"
     [[ -e "$target" ]] || die "$target: no such source directory or wheel"
     [[ -n "$extras" ]] && target="$target[$extras]"
     pip_args=(--disable-pip-version-check --no-input)
     # Field machines often have no internet: a wheelhouse made on the ground (pip download) suffices.
     [[ -n "$wheelhouse" ]] && pip_args+=(--no-index --find-links "$wheelhouse")
-    "$venv/bin/pip" install "${pip_args[@]}" --upgrade "$target"
-    ln -sfn "$venv/bin/ddsmc" /usr/local/bin/ddsmc
+    "$venv/bin/pip" install "${pip_args[@]}" --upgrade "$target" || { rm -rf "$venv"; die "pip install failed"; }
     # Smoke test as the service user: a broken install, or an interpreter the user cannot reach, fails
     # here rather than at the drone's next boot.
     if have runuser && user_exists; then
@@ -277,7 +313,22 @@ if [[ $no_venv -eq 0 ]]; then
     else
         "$venv/bin/ddsmc" --help >/dev/null
     fi
-    log "installed ddsmc into $venv"
+    "$venv/bin/ddsmc" --version | awk '{print $2}' > "$venv/VERSION"
+    # Switch: previous <- current, current <- the new venv (rename over the link: atomic).
+    if [[ -L "$PREFIX_OPT/current" ]]; then
+        ln -sfn "$(readlink "$PREFIX_OPT/current")" "$PREFIX_OPT/previous.new" && mv -T "$PREFIX_OPT/previous.new" "$PREFIX_OPT/previous"
+    fi
+    ln -sfn "venvs/$stamp" "$PREFIX_OPT/current.new" && mv -T "$PREFIX_OPT/current.new" "$PREFIX_OPT/current"
+    # The units run /opt/ddsmc/venv/bin/ddsmc: a link to current (an old single venv directory is replaced).
+    [[ -d "$PREFIX_OPT/venv" && ! -L "$PREFIX_OPT/venv" ]] && rm -rf "$PREFIX_OPT/venv"
+    ln -sfn current "$PREFIX_OPT/venv.new" && mv -T "$PREFIX_OPT/venv.new" "$PREFIX_OPT/venv"
+    ln -sfn "$PREFIX_OPT/venv/bin/ddsmc" /usr/local/bin/ddsmc
+    # Keep the running one, the previous one and one more; older venvs go.
+    keep="$(readlink "$PREFIX_OPT/current") $(readlink "$PREFIX_OPT/previous" 2>/dev/null || true)"
+    ls -1d "$PREFIX_OPT"/venvs/*/ 2>/dev/null | sort | head -n -3 | while read -r old; do
+        [[ " $keep " == *" venvs/$(basename "$old") "* ]] || rm -rf "$old"
+    done
+    log "installed ddsmc $(cat "$venv/VERSION") into $venv (current; previous: $(readlink "$PREFIX_OPT/previous" 2>/dev/null || echo none))"
 fi
 
 if live_systemd; then

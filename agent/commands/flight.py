@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import logging
 import sys
 import time
 from typing import Annotated
@@ -12,8 +13,10 @@ import typer
 
 def _logging(level: str) -> None:
     from agent.io.journal_log import configure_logging
+    from agent.version import version
 
     configure_logging(level)  # `<N>` priorities under systemd's journal, plain lines elsewhere
+    logging.getLogger("ddsmc").info("ddsmc %s", version())  # which build wrote this journal
 
 
 def register(app: typer.Typer) -> None:
@@ -91,4 +94,6 @@ def register(app: typer.Typer) -> None:
 
         summary = asyncio.run(run_leader(scn, swarm, spec, duration_s=duration, notifier=SystemdNotifier()))
         print(summary)
+        if summary.get("refused"):
+            print(f"leader refused: {summary['refused']}", file=sys.stderr)
         raise typer.Exit(0 if summary["landed"] else 1)

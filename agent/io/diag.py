@@ -13,6 +13,7 @@ from agent.io.log_format import FaultRecord
 from agent.io.messages import encode_diag
 from agent.records.publish import diag_message
 from agent.records.tick import TickRecord
+from agent.version import version
 
 
 class DiagSink:
@@ -29,7 +30,7 @@ class DiagSink:
         self._last_wall = rec.wall
         self.seq += 1
         try:
-            self.publish(encode_diag(diag_message(rec, self.seq)))
+            self.publish(encode_diag(diag_message(rec, self.seq, version())))
         except Exception:  # a closed session at shutdown: the dashboard is optional
             self.errors += 1
 

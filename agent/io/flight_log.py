@@ -41,6 +41,7 @@ from agent.io.log_format import (
     to_line,
 )
 from agent.records.tick import TickRecord
+from agent.version import version
 
 log = logging.getLogger("ddsmc.flightlog")
 
@@ -203,7 +204,7 @@ class FlightLog:
     # -- writer thread --------------------------------------------------------------------------
     def _header(self, segment: int, t: float, wall: float, snapshot: Mapping[str, Any]) -> SegmentHeader:
         return SegmentHeader(FORMAT, FORMAT_VERSION, self.flight_id, self.drone_id, segment, t, wall, self.rrd,
-                             self.neighbours, self.controller, snapshot)
+                             self.neighbours, self.controller, snapshot, version())
 
     def _run(self) -> None:
         last_flush = time.monotonic()

@@ -58,6 +58,8 @@ class SegmentHeader:
     """What rebuilds an identical controller (AgentCore.controller_info)."""
     snapshot: Mapping[str, Any]
     """The controller's state when the segment starts, as `encode_value` writes it."""
+    agent_version: str = ""
+    """The build that wrote the segment (agent/version.py); empty in logs from before it was recorded."""
 
 
 @dataclass(frozen=True, slots=True)

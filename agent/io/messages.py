@@ -236,7 +236,9 @@ def _decode_graph(payload: bytes) -> GraphMsg:
 
 # -- controller diagnostics -------------------------------------------------------------------
 DIAG_MAGIC = b"DG"
-DIAG_VERSION = 1
+DIAG_VERSION = 2
+"""2: the sender's build version (u8 length + UTF-8) after the link ages."""
+MAX_VERSION_BYTES = 64
 _DIAG = struct.Struct("<2sBHIdBd24d3dB")
 _DIAG_LINK = struct.Struct("<Hd")
 
@@ -249,6 +251,8 @@ def encode_diag(m: DiagMsg) -> bytes:
     body = _DIAG.pack(DIAG_MAGIC, DIAG_VERSION, m.drone_id, m.seq, m.t, m.phase, m.jitter_ms, *m.phi, *m.d_hat,
                       *m.s, *m.u_sw, *m.command, len(m.link_age_ms))
     body += b"".join(_DIAG_LINK.pack(j, a) for j, a in m.link_age_ms)
+    ver = m.version.encode()[:MAX_VERSION_BYTES]
+    body += bytes([len(ver)]) + ver
     return body + _CRC.pack(zlib.crc32(body))
 
 
@@ -260,12 +264,20 @@ def decode_diag(buf: bytes | bytearray | memoryview) -> DiagMsg:
     if f[0] != DIAG_MAGIC or f[1] != DIAG_VERSION:
         raise DiagError("bad magic or version")
     n = f[-1]
-    if len(data) != _DIAG.size + n * _DIAG_LINK.size + _CRC.size:
+    links_end = _DIAG.size + n * _DIAG_LINK.size
+    if len(data) < links_end + 1 + _CRC.size:
         raise DiagError("length does not match link count")
+    nv = data[links_end]
+    if nv > MAX_VERSION_BYTES or len(data) != links_end + 1 + nv + _CRC.size:
+        raise DiagError("length does not match link count and version")
     (crc,) = _CRC.unpack_from(data, len(data) - _CRC.size)
     if crc != zlib.crc32(data[:-_CRC.size]):
         raise DiagError("checksum mismatch")
     links = tuple(_DIAG_LINK.unpack_from(data, _DIAG.size + k * _DIAG_LINK.size) for k in range(n))
+    try:
+        ver = data[links_end + 1:links_end + 1 + nv].decode()
+    except UnicodeDecodeError:
+        raise DiagError("version is not UTF-8") from None
     v = f[7:34]
     return DiagMsg(f[2], f[3], f[4], f[5], f[6], tuple(v[0:6]), tuple(v[6:12]), tuple(v[12:18]), tuple(v[18:24]),
-                   (v[24], v[25], v[26]), tuple((int(j), float(a)) for j, a in links))
+                   (v[24], v[25], v[26]), tuple((int(j), float(a)) for j, a in links), ver)

@@ -92,6 +92,7 @@ class Dashboard:
         self._mode: CommandKind | None = None
         self._offsets: dict[int, tuple[float, float, float]] | None = None
         self._prefix = f"{swarm}/"
+        self._versions: dict[int, str] = {}
 
     def on_sample(self, key: str, payload: bytes) -> None:
         if len(self._inbox) >= self.backlog:
@@ -117,6 +118,9 @@ class Dashboard:
         try:
             if key.endswith("/diag"):
                 d = decode_diag(payload)
+                if d.version and self._versions.get(d.drone_id) != d.version:
+                    self._versions[d.drone_id] = d.version
+                    self.scene.text(d.t, f"drone {d.drone_id}: agent {d.version}")
                 self.scene.controller(d.drone_id, d.t, d.command, None,
                                       {"phi": d.phi, "d_hat": d.d_hat, "s": d.s, "u_sw": d.u_sw})
                 self.scene.timing(d.drone_id, d.t, d.jitter_ms, dict(d.link_age_ms))

@@ -89,6 +89,8 @@ class DiagMsg:
     command: tuple[float, float, float]
     link_age_ms: tuple[tuple[int, float], ...] = ()
     """(neighbour id, age of its state at the tick in ms) for every neighbour heard."""
+    version: str = ""
+    """The sender's build (agent/version.py): the dashboard shows it, the leader compares them."""
 
 
 @dataclass(frozen=True)

@@ -131,3 +131,43 @@ def test_sleep_until_never_returns_early_and_lets_the_loop_run(margin: float) ->
     assert min(late) >= 0.0
     assert ran >= 20          # the other task ran while the ticks waited
     assert yielded
+
+
+def test_leader_refuses_a_mixed_version_swarm_before_takeoff():
+    scn = load_scenario(ROOT / "configs/field/swarm.yaml")
+    core = LeaderCore(scn, 10.0, own_version="1.0+gaaa")
+    _, cmds = core.step(0.0, 0.0)
+    assert CommandKind.TAKEOFF not in kinds(cmds)  # waits for the drones' versions
+    core.on_version(1, "1.0+gaaa")
+    core.on_version(2, "1.0+gaaa")
+    core.on_version(3, "0.9")
+    _, cmds = core.step(0.1, 0.1)
+    assert CommandKind.TAKEOFF not in kinds(cmds)
+    assert core.refused is not None and "3 run 0.9" in core.refused
+
+
+def test_leader_takes_off_when_versions_agree_or_after_the_wait():
+    scn = load_scenario(ROOT / "configs/field/swarm.yaml")
+    core = LeaderCore(scn, 10.0, own_version="1.0")
+    for i in (1, 2, 3):
+        core.on_version(i, "1.0")
+    _, cmds = core.step(0.0, 0.0)
+    assert CommandKind.TAKEOFF in kinds(cmds) and core.refused is None
+    quiet = LeaderCore(scn, 10.0, own_version="1.0")  # drones without diagnostics: warned, not refused
+    assert CommandKind.TAKEOFF not in kinds(quiet.step(0.0, 0.0)[1])
+    assert CommandKind.TAKEOFF in kinds(quiet.step(1.1, 1.1)[1])
+
+
+def test_version_cli_and_where_it_is_carried():
+    from typer.testing import CliRunner
+
+    from agent.cli import app
+    from agent.io.messages import DiagMsg, decode_diag, encode_diag
+    from agent.version import version
+
+    res = CliRunner().invoke(app, ["--version"])
+    assert res.exit_code == 0 and res.output.strip() == f"ddsmc {version()}"
+    assert version().startswith("0.") or version()[0].isdigit()
+    m = DiagMsg(3, 7, 1.8e9, 6, 0.25, (1.0,) * 6, (0.1,) * 6, (-1.0,) * 6, (0.0,) * 6, (1.0, 2.0, 3.0),
+                ((1, 20.0),), version())
+    assert decode_diag(encode_diag(m)) == m

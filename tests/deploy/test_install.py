@@ -253,3 +253,43 @@ def test_verify_would_catch_a_broken_unit(tmp_path: Path):
     res = subprocess.run(["systemd-analyze", "verify", "--man=no", "--generators=no", f"--root={root}",
                           "ddsmc-leader.service"], capture_output=True, text=True, timeout=60)
     assert "WatchdogSecs" in res.stderr
+
+
+def _fake_systemctl(tmp_path: Path, status: str) -> dict[str, str]:
+    fake = tmp_path / "systemctl"
+    fake.write_text("#!/bin/sh\nprintf 'Id=ddsmc-agent@1.service\\nStatusText=READY: vehicle healthy\\n\\n"
+                    f"Id=ddsmc-agent@2.service\\nStatusText={status}\\n'\n")
+    fake.chmod(0o755)
+    return {**os.environ, "DDSMC_SYSTEMCTL": str(fake)}
+
+
+def test_upgrade_refused_while_an_agent_is_airborne(tmp_path: Path):
+    env = _fake_systemctl(tmp_path, "FORMATION: all neighbours fresh")
+    res = subprocess.run(["bash", str(INSTALL), "--root", str(tmp_path / "r")], capture_output=True, text=True,
+                         env=env, timeout=60)
+    assert res.returncode == 2 and "airborne agents: ddsmc-agent@2.service" in res.stderr
+    env = _fake_systemctl(tmp_path, "LANDED: on the ground")
+    res = subprocess.run(["bash", str(INSTALL), "--root", str(tmp_path / "r")], capture_output=True, text=True,
+                         env=env, timeout=60)
+    assert "airborne" not in res.stderr  # past the check (then refused for building a venv in a staging root)
+    assert res.returncode == 2 and "--no-venv" in res.stderr
+
+
+def test_rollback_switches_current_and_previous(tmp_path: Path):
+    root = tmp_path / "r"
+    opt = root / "opt/ddsmc"
+    for name, ver in (("20260101T000000Z-1", "0.1.0"), ("20260201T000000Z-2", "0.2.0")):
+        (opt / "venvs" / name / "bin").mkdir(parents=True)
+        (opt / "venvs" / name / "VERSION").write_text(ver + "\n")
+    os.symlink("venvs/20260201T000000Z-2", opt / "current")
+    os.symlink("venvs/20260101T000000Z-1", opt / "previous")
+    os.symlink("current", opt / "venv")
+    res = run(INSTALL, "--root", root, "--rollback")
+    assert "rolled back to 0.1.0" in res.stdout
+    assert os.readlink(opt / "current") == "venvs/20260101T000000Z-1"
+    assert os.readlink(opt / "previous") == "venvs/20260201T000000Z-2"  # a second rollback undoes the first
+    assert (opt / "venv" / "VERSION").read_text() == "0.1.0\n"
+    run(INSTALL, "--root", root, "--rollback")
+    assert os.readlink(opt / "current") == "venvs/20260201T000000Z-2"
+    res = run(INSTALL, "--root", tmp_path / "empty", "--rollback", check=False)
+    assert res.returncode == 2 and "no previous version" in res.stderr

@@ -19,6 +19,7 @@ from agent.io.messages import DiagError, DiagMsg, decode_diag, encode_diag
 from agent.observability.replay import load_drone, verify_drone, verify_flight
 from agent.observability.rrd import read_rrd, recording_ids, series
 from agent.records.tick import TickRecord
+from agent.version import version
 from tests.observability.flights import LoggedSwarm, in_formation, open_log
 
 pytestmark = pytest.mark.timeout(60)
@@ -42,6 +43,7 @@ def test_every_drone_logs_every_tick_and_step(flight):
         assert len(steps(dd)) == sum(t.phase.name == "FORMATION" for t in tk) > 250
         header = next(read_records(segments(dd)[0]))
         assert isinstance(header, SegmentHeader) and header.flight_id == "test-flight" and header.drone_id == i
+        assert header.agent_version == version()  # which build wrote it
         # The transitions the state machine made are in the log, in order.
         tr = [(x.source.name, x.target.name) for t in tk for x in t.transitions]
         assert ("HOVER", "FORMATION") in tr and tr[0][0] == "CONNECTING"
