@@ -29,6 +29,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from agent.control.graph import FormationGraph, GraphError
 from agent.control.law import CommandLimits
+from agent.io.zenoh_endpoints import endpoint_problem
 from agent.runtime.core import CoreSettings
 from agent.runtime.guard import Geofence, GuardSettings
 from agent.scenario import ControllerSpec, DroneSpec, Scenario, ScenarioError, load_scenario
@@ -37,9 +38,10 @@ DEFAULT_ORIGIN = (47.397742, 8.545594, 488.0)
 """PX4 SITL's default home; the SITL stub uses it too (sitl.geo.DEFAULT_SWARM_ORIGIN)."""
 
 _HOST = r"(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9.\-]*[A-Za-z0-9])?)"
-_ZENOH_ENDPOINT = re.compile(rf"^(tcp|udp|tls|quic|ws)/{_HOST}:(\d{{1,5}})$")
 _MAVLINK_NET = re.compile(rf"^(udpin|udpout|udp|tcpin|tcpout|tcp)://{_HOST}:(\d{{1,5}})$")
 _MAVLINK_SERIAL = re.compile(r"^serial://(/[^:]+)(?::(\d+))?$")
+SERIAL_BAUDS = frozenset({9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 921600, 1000000, 1500000,
+                          2000000, 3000000})
 _SWARM_NAME = re.compile(r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$")
 
 
@@ -277,9 +279,9 @@ def zenoh_errors(z: ZenohSpec) -> list[tuple[str, str]]:
     errs = []
     for name in ("listen", "connect"):
         for k, ep in enumerate(getattr(z, name)):
-            m = _ZENOH_ENDPOINT.match(ep)
-            if not m or not 0 < int(m.group(3)) < 65536:
-                errs.append((f"zenoh.{name}.{k}", f"bad endpoint {ep!r} (expected e.g. tcp/127.0.0.1:7447)"))
+            problem = endpoint_problem(ep)  # Zenoh's own parser (agent/io/zenoh_endpoints.py)
+            if problem is not None:
+                errs.append((f"zenoh.{name}.{k}", f"bad endpoint {ep!r}: {problem} (e.g. tcp/127.0.0.1:7447)"))
     if z.mode == "client" and not z.connect:
         errs.append(("zenoh.connect", "client mode needs at least one router endpoint"))
     if z.mode == "peer" and not (z.listen or z.connect or z.multicast):
@@ -293,7 +295,10 @@ def _mavlink_errors(url: str) -> list[tuple[str, str]]:
         if not 0 < int(m.group(3)) < 65536:
             return [("mavlink.url", f"port out of range in {url!r}")]
         return []
-    if _MAVLINK_SERIAL.match(url):
+    m = _MAVLINK_SERIAL.match(url)
+    if m:
+        if m.group(2) is not None and int(m.group(2)) not in SERIAL_BAUDS:
+            return [("mavlink.url", f"baud {m.group(2)} in {url!r} is not a serial rate (57600, 115200, 921600, ...)")]
         return []
     return [("mavlink.url", f"bad MAVLink URL {url!r} (expected udpin://0.0.0.0:14540, udp://, tcp:// or "
                             "serial:///dev/ttyACM0:57600)")]

@@ -43,7 +43,7 @@ def _write(tmp_path: Path, name: str, data) -> Path:
 def test_field_example_is_valid():
     res = _check(*sorted(FIELD.glob("*.yaml")))
     assert res.exit_code == 0, res.output
-    assert res.output.count("ok ") == 4
+    assert res.output.count("ok ") == 5  # 3 drones, the swarm file, the ground node
 
 
 def test_experiment_scenarios_are_valid():
