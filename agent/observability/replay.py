@@ -363,6 +363,18 @@ def flight_arrays(logs: dict[int, DroneLog], dt: float | None = None) -> FlightA
 
 
 # -- screenshot -------------------------------------------------------------------------------------
+VULKAN_ICD_DIRS: tuple[Path, ...] = (Path("/usr/share/vulkan/icd.d"), Path("/etc/vulkan/icd.d"),
+                                     Path("/usr/local/share/vulkan/icd.d"))
+"""Where the Vulkan loader finds drivers (ICD manifests); Debian's mesa-vulkan-drivers puts lvp (CPU) here."""
+MISSING_RENDERER = ("no Vulkan driver to render with (no ICD manifest in /usr/share/vulkan/icd.d): install "
+                    "Debian's mesa-vulkan-drivers (sudo apt-get install mesa-vulkan-drivers) or a GPU driver")
+
+
+def vulkan_drivers() -> list[Path]:
+    """The Vulkan drivers' manifests installed on this machine."""
+    return sorted(p for d in VULKAN_ICD_DIRS if d.is_dir() for p in d.glob("*.json"))
+
+
 def screenshot(rrd: str | Path, png: str | Path, timeout_s: float = 60.0, settle_s: float = 2.0) -> Path:
     """Render an .rrd with its blueprint in a headless viewer (Mesa's CPU Vulkan driver), 1920x1080.
 
@@ -374,6 +386,9 @@ def screenshot(rrd: str | Path, png: str | Path, timeout_s: float = 60.0, settle
 
     from rerun.experimental import ViewerClient
 
+    if not vulkan_drivers():
+        # Without one the viewer dies with a Rust panic and a stack trace ("Failed to get render context").
+        raise ReplayError(MISSING_RENDERER)
     exe = Path(sys.executable).with_name("rerun")
     png = Path(png).resolve()
     png.parent.mkdir(parents=True, exist_ok=True)
