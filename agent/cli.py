@@ -6,6 +6,7 @@ sitl/commands.py.
 
   agent, leader                agent/commands/flight.py   (the flight agent, the virtual leader)
   config check                 agent/commands/deploy.py   (the preflight checks of agent/preflight.py)
+  preflight                    agent/commands/preflight.py (the vehicle's PX4 parameters, battery, GPS, clock)
   certs                        agent/commands/certs.py    (the swarm CA and node certificates)
   dashboard, replay            agent/commands/observe.py  (live Rerun dashboard, flight replay)
   sitl, demo, chaos,           sitl/commands.py           (the SITL stub, the full-stack demo, the fault
@@ -17,7 +18,7 @@ from __future__ import annotations
 import typer
 
 import sitl.commands
-from agent.commands import certs, deploy, flight, observe
+from agent.commands import certs, deploy, flight, observe, preflight
 
 app = typer.Typer(no_args_is_help=True, add_completion=False,
                   help="ddsmc-swarm: quadrotor swarm formation flight with the DDSMC controller.")
@@ -38,6 +39,7 @@ def _root(show_version: bool = typer.Option(False, "--version", callback=_print_
 
 flight.register(app)
 deploy.register(app)
+preflight.register(app)
 certs.register(app)
 observe.register(app, report=sitl.commands.flight_report)
 sitl.commands.register(app)

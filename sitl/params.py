@@ -11,6 +11,8 @@ from collections.abc import Iterator, Mapping
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from sitl.px4_preflight_params import PREFLIGHT_PARAMS
+
 PARAM_INT32 = mavlink.MAV_PARAM_TYPE_INT32
 PARAM_REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 
@@ -48,6 +50,7 @@ DEFAULT_PARAMS: dict[str, tuple[float, int]] = {
     "MAV_SYS_ID": (1.0, PARAM_INT32),
     "MAV_TYPE": (2.0, PARAM_INT32),
     "SYS_AUTOSTART": (10040.0, PARAM_INT32),
+    **PREFLIGHT_PARAMS,  # reported only: what `ddsmc preflight` reads (sitl/px4_preflight_params.py)
 }
 
 FIELD_PARAMS: dict[str, float] = {"COM_OBL_RC_ACT": 5.0}

@@ -8,6 +8,7 @@ default rate in sitl/link/streams.py (0 = on request only).
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
@@ -168,6 +169,11 @@ def autopilot_version(src: TelemetrySource) -> None:
                                    0, 0, uid, [src.sysid] + [0] * 17)
 
 
+def system_time(src: TelemetrySource) -> None:
+    """PX4 sends SYSTEM_TIME with its GPS-derived UNIX time; the stub's GPS clock is this host's."""
+    src.mav.system_time_send(int(time.time() * 1e6), boot_ms(src.t))
+
+
 Encoder = Callable[[TelemetrySource], None]
 
 ENCODERS: dict[int, Encoder] = {
@@ -182,5 +188,6 @@ ENCODERS: dict[int, Encoder] = {
     mavlink.MAVLINK_MSG_ID_HOME_POSITION: home_position,
     mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: battery_status,
     mavlink.MAVLINK_MSG_ID_VFR_HUD: vfr_hud,
+    mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: system_time,
 }
 """Streamable messages (what SET_MESSAGE_INTERVAL and REQUEST_MESSAGE accept)."""
