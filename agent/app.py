@@ -37,6 +37,7 @@ from typing import Any, Protocol
 import numpy as np
 import zenoh
 
+from agent.clock_sync import ClockOffset
 from agent.config import SwarmPlan
 from agent.control.replan import may_hear
 from agent.io.chaos_bus import maybe_wrap
@@ -151,6 +152,8 @@ class Agent:
         self.sched: TickScheduler | None = None
         self._vehicle: dict[str, bool] = {"connected": False, "healthy": False, "armed": False, "in_air": False}
         self._battery_pct: float | None = None
+        self.clock_offset = ClockOffset()
+        self._clock_first = True
         self._action_task: asyncio.Task[None] | None = None
         self.link = MavsdkLink(self.cfg.mavlink.url, self.cfg.origin.as_tuple())
         self.bus: ZenohBus | None = None
@@ -164,12 +167,12 @@ class Agent:
 
     def _on_peer(self, msg: StateMsg, recv_t: float) -> None:
         wall = self._recv_wall(recv_t)
-        if self.core.on_peer(msg, recv_t, transit_time(wall, msg.t, self.cfg.transit_compensation_max_s)):
+        if self.core.on_peer(msg, recv_t, transit_time(wall, msg.t, self._transit_max_s())):
             self.stats.zenoh_oneway_s.append(wall - msg.t)
 
     def _on_leader(self, msg: LeaderMsg, recv_t: float) -> None:
         wall = self._recv_wall(recv_t)
-        if self.core.on_leader(msg, recv_t, transit_time(wall, msg.t, self.cfg.transit_compensation_max_s)):
+        if self.core.on_leader(msg, recv_t, transit_time(wall, msg.t, self._transit_max_s())):
             self.stats.zenoh_oneway_s.append(wall - msg.t)
 
     def _on_command(self, msg: CommandMsg | GraphMsg, recv_t: float) -> None:
@@ -177,6 +180,20 @@ class Agent:
             self.core.on_graph(msg, recv_t)
         else:
             self.core.on_command(msg, recv_t)
+
+    def _transit_max_s(self) -> float:
+        return self.clock_offset.transit_max_s(self.cfg.transit_compensation_max_s)
+
+    async def _watch_clock(self) -> None:
+        """PX4's GPS time against ours, at start and all flight (agent/clock_sync.py); published in the diags."""
+        with contextlib.suppress(Exception):
+            async for off in self.link.clock_offsets():
+                if self._clock_first:
+                    self._clock_first = False
+                    log.info("drone %d: clock %+.1f ms from PX4's GPS time", self.plan.drone_id, 1e3 * off)
+                msg = self.clock_offset.add(off)
+                if msg is not None:
+                    log.warning("drone %d: %s", self.plan.drone_id, msg)
 
     async def _watch_battery(self) -> None:
         """Battery level for the land-on-low-battery layer; a missing stream just leaves it unknown."""
@@ -292,7 +309,8 @@ class Agent:
         self.flight_log = FlightLog(self.log_root / "flights" / self.flight_id, self.plan.drone_id, self.flight_id,
                                     self.core.controller_info(), self.core.controller_snapshot(),
                                     neighbours=self.plan.neighbours, rrd=spec.rrd, publish=publish,
-                                    diag_rate_hz=spec.diag_rate_hz, max_segment_bytes=int(spec.max_segment_mb * 2**20),
+                                    diag_rate_hz=spec.diag_rate_hz, clock_offset=lambda: self.clock_offset.offset_s,
+                                    max_segment_bytes=int(spec.max_segment_mb * 2**20),
                                     max_rrd_bytes=int(spec.max_rrd_mb * 2**20))
 
     async def run(self) -> int:
@@ -301,6 +319,7 @@ class Agent:
         loop = asyncio.get_running_loop()
         watchdog = LoopWatchdog(cfg.timeouts.loop_stall_s, self.link, self.stats)
         battery: asyncio.Task[None] | None = None
+        clock: asyncio.Task[None] | None = None
         try:
             # Polled: the control tick drains the bus (no event-loop wake-up per sample); drones
             # that are not neighbours are downsampled inside Zenoh (see agent/io/zenoh_bus.py).
@@ -332,6 +351,7 @@ class Agent:
             await self.link.start_telemetry(cfg.timing.telemetry_rate_hz, self.core.on_position,
                                             self.core.on_velocity, self._on_status)
             battery = asyncio.create_task(self._watch_battery(), name="telemetry-battery")
+            clock = asyncio.create_task(self._watch_clock(), name="telemetry-clock")
             self.notifier.ready()
             watchdog.start()
             freeze_startup_objects()
@@ -341,8 +361,9 @@ class Agent:
             self.notifier.stopping()
             if self.flight_log is not None:
                 self.flight_log.close()
-            if battery is not None:
-                battery.cancel()
+            for task in (battery, clock):
+                if task is not None:
+                    task.cancel()
             await self._shutdown()
             watchdog.stop()
             if self.bus is not None:

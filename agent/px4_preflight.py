@@ -13,6 +13,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Literal
 
+from agent.clock_sync import CLOCK_OFFSET_MAX_S
 from agent.config import SwarmPlan
 
 Level = Literal["ok", "warn", "block"]
@@ -26,8 +27,6 @@ TUNED_PLANT = {"MPC_XY_P": 0.95, "MPC_Z_P": 1.0, "MPC_XY_VEL_P_ACC": 1.8, "MPC_Z
 """PX4's defaults: the position/velocity loops the controller's gains were tuned on (docs/controller.md)."""
 OBL_ACTIONS = {0: "Position", 1: "Altitude", 2: "Stabilized", 3: "Return", 4: "Land", 5: "Hold", 6: "Terminate",
                7: "Disarm"}
-CLOCK_OFFSET_MAX_S = 0.05
-"""Above this the agent's transit compensation (wall-clock timestamps across nodes) is not to be trusted."""
 GPS_MIN_SATELLITES = 6
 BATTERY_MARGIN_PCT = 20.0
 """Take off only with this much above the config's land-on-low-battery threshold."""

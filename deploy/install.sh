@@ -3,6 +3,7 @@
 #
 #   sudo deploy/install.sh [--source DIR | --wheel FILE] [--wheelhouse DIR] [--extras viz]
 #                          [--config FILE]... [--tls DIR --node CN...] [--subnet CIDR]... [--enable UNIT]...
+#                          [--chrony drone|ground]
 #                          [--force]
 #   sudo deploy/install.sh --rollback                  # back to the previously installed version
 #   sudo deploy/install.sh --uninstall [--purge]
@@ -26,6 +27,9 @@
 # An upgrade (a new venv) is refused while any agent on this machine is airborne (its systemd Status line
 # names a flight phase); --force overrides. --rollback points `current` back at `previous` and restarts
 # nothing: restart the agent when the drone is on the ground.
+#
+# --chrony drone|ground: deploy/chrony/<role>.conf into /etc/chrony/conf.d/ddsmc.conf. Always: enables
+# systemd-time-wait-sync.service, so time-sync.target (which the units wait for) means "clock synced".
 #
 # Idempotent: running it again upgrades the venv and units and changes nothing else.
 # --root DIR: no systemctl, no user creation on the host. The user is declared through sysusers.d, so
@@ -62,6 +66,7 @@ force=0
 tls_dir=""
 nodes=()
 subnets=()
+chrony_role=""
 configs=()
 enables=()
 
@@ -86,6 +91,7 @@ while [[ $# -gt 0 ]]; do
         --tls) tls_dir="${2:?}"; shift 2 ;;
         --node) nodes+=("${2:?}"); shift 2 ;;
         --subnet) subnets+=("${2:?}"); shift 2 ;;
+        --chrony) chrony_role="${2:?}"; shift 2 ;;
         --enable) enables+=("${2:?}"); shift 2 ;;
         -h|--help) usage; exit 0 ;;
         *) die "unknown argument $1 (see --help)" ;;
@@ -106,6 +112,7 @@ fi
 for n in ${nodes[@]+"${nodes[@]}"}; do
     [[ "$n" =~ ^(drone-[0-9]+|leader|ground)$ ]] || die "--node $n: expected drone-N, leader or ground"
 done
+[[ -z "$chrony_role" || "$chrony_role" =~ ^(drone|ground)$ ]] || die "--chrony $chrony_role: expected drone or ground"
 for c in ${subnets[@]+"${subnets[@]}"}; do
     [[ "$c" =~ ^[0-9a-fA-F.:]+(/[0-9]{1,3})?$ ]] || die "--subnet $c: expected an address or CIDR (10.42.0.0/24)"
 done
@@ -178,7 +185,9 @@ if [[ $uninstall -eq 1 ]]; then
     # Enabled instances leave symlinks in *.wants; a dangling one would make systemd warn at every boot.
     find "$(R "$UNIT_DIR")" -maxdepth 2 -type l -name 'ddsmc-*' -delete 2>/dev/null || true
     rm -rf "$(R "$PREFIX_OPT")"
-    rm -f "$(R /usr/local/bin/ddsmc)" "$(R "$SYSUSERS")" "$(R "$TMPFILES")"
+    rm -f "$(R /usr/local/bin/ddsmc)" "$(R "$SYSUSERS")" "$(R "$TMPFILES")" "$(R /etc/chrony/conf.d/ddsmc.conf)"
+    # systemd-time-wait-sync stays enabled on a live host (harmless, and other software may rely on it).
+    [[ $staging -eq 1 ]] && rm -f "$(R "$UNIT_DIR/sysinit.target.wants/systemd-time-wait-sync.service")"
     if [[ $purge -eq 1 ]]; then
         rm -rf "$(R "$ETC")" "$(R "$STATE")"
         if [[ $staging -eq 0 ]] && user_exists; then userdel "$USER_NAME" || true; fi
@@ -331,12 +340,26 @@ if [[ $no_venv -eq 0 ]]; then
     log "installed ddsmc $(cat "$venv/VERSION") into $venv (current; previous: $(readlink "$PREFIX_OPT/previous" 2>/dev/null || echo none))"
 fi
 
+if [[ -n "$chrony_role" ]]; then
+    install -d -m 0755 "$(R /etc/chrony/conf.d)"
+    install -m 0644 "$here/chrony/$chrony_role.conf" "$(R /etc/chrony/conf.d/ddsmc.conf)"
+    log "chrony: $chrony_role configuration in /etc/chrony/conf.d/ddsmc.conf (needs the chrony package)"
+fi
+
 if live_systemd; then
     systemd-tmpfiles --create "$TMPFILES" || true
     systemctl daemon-reload
+    # time-sync.target means nothing unless something waits for the clock to be synchronised.
+    systemctl enable systemd-time-wait-sync.service || log "could not enable systemd-time-wait-sync.service"
+    [[ -n "$chrony_role" ]] && { systemctl restart chrony.service 2>/dev/null || log "chrony not running (apt-get install chrony)"; }
     for u in ${enables[@]+"${enables[@]}"}; do systemctl enable "$u"; done
-elif [[ ${#enables[@]} -gt 0 ]]; then
-    # Without a running systemd (staging tree, container) enable by hand: the same symlink systemctl makes.
+else
+    # Without a running systemd (staging tree, container) enable by hand: the same symlinks systemctl makes.
+    install -d -m 0755 "$(R "$UNIT_DIR/sysinit.target.wants")"
+    ln -sfn /lib/systemd/system/systemd-time-wait-sync.service \
+        "$(R "$UNIT_DIR/sysinit.target.wants/systemd-time-wait-sync.service")"
+fi
+if ! live_systemd && [[ ${#enables[@]} -gt 0 ]]; then
     install -d -m 0755 "$(R "$UNIT_DIR/multi-user.target.wants")"
     for u in "${enables[@]}"; do
         template="$u"

@@ -17,8 +17,10 @@ from agent.version import version
 
 
 class DiagSink:
-    def __init__(self, publish: Callable[[bytes], None], rate_hz: float = 10.0) -> None:
+    def __init__(self, publish: Callable[[bytes], None], rate_hz: float = 10.0,
+                 clock_offset: Callable[[], float] | None = None) -> None:
         self.publish = publish
+        self.clock_offset = clock_offset
         self.period_s = 1.0 / rate_hz if rate_hz > 0 else math.inf
         self.seq = 0
         self.errors = 0
@@ -30,7 +32,8 @@ class DiagSink:
         self._last_wall = rec.wall
         self.seq += 1
         try:
-            self.publish(encode_diag(diag_message(rec, self.seq, version())))
+            off = self.clock_offset() if self.clock_offset is not None else math.nan
+            self.publish(encode_diag(diag_message(rec, self.seq, version(), 1e3 * off)))
         except Exception:  # a closed session at shutdown: the dashboard is optional
             self.errors += 1
 

@@ -210,6 +210,13 @@ class MavsdkLink:
             if b.remaining_percent is not None:
                 yield float(b.remaining_percent)
 
+    async def clock_offsets(self) -> AsyncIterator[float]:
+        """This computer's wall clock minus the autopilot's GPS time (SYSTEM_TIME), per message."""
+        assert self.telemetry is not None
+        async for us in self.telemetry.subscribe_unix_epoch_time():
+            if us:
+                yield time.time() - float(us) / 1e6
+
     async def _stop_stream(self) -> None:
         if self.streaming and self.offboard is not None:
             await self.zero_velocity()

@@ -237,10 +237,12 @@ def _decode_graph(payload: bytes) -> GraphMsg:
 # -- controller diagnostics -------------------------------------------------------------------
 DIAG_MAGIC = b"DG"
 DIAG_VERSION = 2
-"""2: the sender's build version (u8 length + UTF-8) after the link ages."""
+"""2: after the link ages, the sender's build version (u8 length + UTF-8) and its clock offset to GPS time
+(f64 ms, NaN if unknown)."""
 MAX_VERSION_BYTES = 64
 _DIAG = struct.Struct("<2sBHIdBd24d3dB")
 _DIAG_LINK = struct.Struct("<Hd")
+_F64 = struct.Struct("<d")
 
 
 class DiagError(ValueError):
@@ -252,7 +254,7 @@ def encode_diag(m: DiagMsg) -> bytes:
                       *m.s, *m.u_sw, *m.command, len(m.link_age_ms))
     body += b"".join(_DIAG_LINK.pack(j, a) for j, a in m.link_age_ms)
     ver = m.version.encode()[:MAX_VERSION_BYTES]
-    body += bytes([len(ver)]) + ver
+    body += bytes([len(ver)]) + ver + _F64.pack(m.clock_offset_ms)
     return body + _CRC.pack(zlib.crc32(body))
 
 
@@ -268,7 +270,7 @@ def decode_diag(buf: bytes | bytearray | memoryview) -> DiagMsg:
     if len(data) < links_end + 1 + _CRC.size:
         raise DiagError("length does not match link count")
     nv = data[links_end]
-    if nv > MAX_VERSION_BYTES or len(data) != links_end + 1 + nv + _CRC.size:
+    if nv > MAX_VERSION_BYTES or len(data) != links_end + 1 + nv + _F64.size + _CRC.size:
         raise DiagError("length does not match link count and version")
     (crc,) = _CRC.unpack_from(data, len(data) - _CRC.size)
     if crc != zlib.crc32(data[:-_CRC.size]):
@@ -278,6 +280,7 @@ def decode_diag(buf: bytes | bytearray | memoryview) -> DiagMsg:
         ver = data[links_end + 1:links_end + 1 + nv].decode()
     except UnicodeDecodeError:
         raise DiagError("version is not UTF-8") from None
+    (clock_ms,) = _F64.unpack_from(data, links_end + 1 + nv)
     v = f[7:34]
     return DiagMsg(f[2], f[3], f[4], f[5], f[6], tuple(v[0:6]), tuple(v[6:12]), tuple(v[12:18]), tuple(v[18:24]),
-                   (v[24], v[25], v[26]), tuple((int(j), float(a)) for j, a in links), ver)
+                   (v[24], v[25], v[26]), tuple((int(j), float(a)) for j, a in links), ver, clock_ms)

@@ -28,6 +28,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from agent.clock_sync import CLOCK_OFFSET_MAX_S
 from agent.io.keys import SwarmKeys
 from agent.io.messages import (
     CommandKind,
@@ -93,6 +94,7 @@ class Dashboard:
         self._offsets: dict[int, tuple[float, float, float]] | None = None
         self._prefix = f"{swarm}/"
         self._versions: dict[int, str] = {}
+        self._clock_ok: dict[int, bool] = {}
 
     def on_sample(self, key: str, payload: bytes) -> None:
         if len(self._inbox) >= self.backlog:
@@ -121,6 +123,11 @@ class Dashboard:
                 if d.version and self._versions.get(d.drone_id) != d.version:
                     self._versions[d.drone_id] = d.version
                     self.scene.text(d.t, f"drone {d.drone_id}: agent {d.version}")
+                off_ok = not abs(d.clock_offset_ms) > 1e3 * CLOCK_OFFSET_MAX_S  # NaN (unmeasured) counts as ok
+                if self._clock_ok.setdefault(d.drone_id, True) is not off_ok:
+                    self._clock_ok[d.drone_id] = off_ok
+                    self.scene.text(d.t, f"drone {d.drone_id}: clock {d.clock_offset_ms:+.0f} ms off GPS time"
+                                    if not off_ok else f"drone {d.drone_id}: clock back within bound")
                 self.scene.controller(d.drone_id, d.t, d.command, None,
                                       {"phi": d.phi, "d_hat": d.d_hat, "s": d.s, "u_sw": d.u_sw})
                 self.scene.timing(d.drone_id, d.t, d.jitter_ms, dict(d.link_age_ms))

@@ -17,7 +17,7 @@ def state_message(rec: TickRecord) -> StateMsg:
                     hops_to_leader=rec.hops_to_leader, controller_ok=rec.controller_ok, saturated=rec.saturated)
 
 
-def diag_message(rec: TickRecord, seq: int, version: str = "") -> DiagMsg:
+def diag_message(rec: TickRecord, seq: int, version: str = "", clock_offset_ms: float = math.nan) -> DiagMsg:
     """Controller diagnostics for the ground station (<swarm>/drone/<id>/diag): the law's internals of
     this tick (NaN on a tick without a controller step), the setpoint, the loop's lateness, link ages."""
     d = rec.control.output.diagnostics if rec.control is not None else LawDiagnostics()
@@ -25,4 +25,4 @@ def diag_message(rec: TickRecord, seq: int, version: str = "") -> DiagMsg:
     return DiagMsg(rec.drone_id, seq, rec.wall, int(rec.phase), late_ms if math.isfinite(late_ms) else math.nan,
                    d.phi or NAN6, d.d_hat or NAN6, d.s or NAN6, d.u_sw or NAN6,
                    rec.setpoint if rec.setpoint is not None else (0.0, 0.0, 0.0),
-                   tuple((j, 1e3 * h.age_s) for j, h in sorted(rec.neighbours.items())), version)
+                   tuple((j, 1e3 * h.age_s) for j, h in sorted(rec.neighbours.items())), version, clock_offset_ms)

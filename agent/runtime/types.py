@@ -6,6 +6,7 @@ runtime never imports an I/O module.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -91,6 +92,8 @@ class DiagMsg:
     """(neighbour id, age of its state at the tick in ms) for every neighbour heard."""
     version: str = ""
     """The sender's build (agent/version.py): the dashboard shows it, the leader compares them."""
+    clock_offset_ms: float = math.nan
+    """The sender's wall clock minus its autopilot's GPS time (NaN: not measured)."""
 
 
 @dataclass(frozen=True)

@@ -65,6 +65,9 @@ def test_staging_install_lays_down_everything(tmp_path: Path, tls_src: Path):
     assert (root / "opt/ddsmc/share/configs/field/drone-3.yaml").is_file()
     assert (root / "opt/ddsmc/share/docs/operations.md").is_file()
     assert not (root / "opt/ddsmc/venv").exists()
+    # time-sync.target (the units' After=) only waits for a synchronised clock with this enabled.
+    assert os.readlink(root / "etc/systemd/system/sysinit.target.wants/systemd-time-wait-sync.service") == \
+        "/lib/systemd/system/systemd-time-wait-sync.service"
 
 
 def test_reinstall_keeps_operator_edits_unless_forced(tmp_path: Path):
@@ -135,6 +138,17 @@ def test_ground_station_gets_both_identities(tmp_path: Path, tls_src: Path):
         "ca.pem", "ground-key.pem", "ground.pem", "leader-key.pem", "leader.pem"]
     assert mode(root / "etc/ddsmc/tls/leader-key.pem") == 0o640
     assert (root / "etc/ddsmc/tls/leader.pem").read_bytes() == (tls_src / "leader.pem").read_bytes()
+
+
+def test_chrony_configuration_per_role(tmp_path: Path):
+    root = tmp_path / "root"
+    run(INSTALL, "--root", root, "--no-venv", "--chrony", "drone")
+    conf = (root / "etc/chrony/conf.d/ddsmc.conf").read_text()
+    assert "server 10.42.0.1 iburst" in conf and "makestep 0.1 -1" in conf
+    run(INSTALL, "--root", root, "--no-venv", "--chrony", "ground")
+    assert "allow 10.42.0.0/24" in (root / "etc/chrony/conf.d/ddsmc.conf").read_text()
+    res = run(INSTALL, "--root", root, "--no-venv", "--chrony", "ntp", check=False)
+    assert res.returncode == 2 and "--chrony" in res.stderr
 
 
 def test_leader_cannot_be_enabled_at_boot(tmp_path: Path):
