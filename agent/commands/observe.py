@@ -162,7 +162,8 @@ def register(app: typer.Typer, report: ReportWriter | None = None) -> None:
                 rp.build_recording(flight_dir, out, spawn=spawn or plain)
                 console.print(f"merged recording: {out}")
                 if screenshot is not None:
-                    rp.screenshot(out, screenshot)
+                    window = rp.formation_window(rp.load_flight(flight_dir))
+                    rp.screenshot(out, screenshot, at=None if window is None else window[1] - rp.FRAME_PAD_S)
                     console.print(f"screenshot: {screenshot}")
         except rp.ReplayError as exc:
             console.print(f"[red]{exc}[/red]")

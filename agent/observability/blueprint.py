@@ -29,12 +29,20 @@ METRIC_VIEWS: tuple[tuple[str, str], ...] = (
 )
 
 
-def dashboard_blueprint(collapse_panels: bool = False) -> Any:
-    """collapse_panels: time and side panels folded (screenshots); the time cursor follows the newest data."""
+def dashboard_blueprint(collapse_panels: bool = False, window: tuple[float, float] | None = None) -> Any:
+    """collapse_panels: time and side panels folded (screenshots); the time cursor follows the newest data.
+
+    `window` (wall-clock seconds, a replay's formation phase): every plot shows that span and the time
+    panel selects it, instead of the whole flight squeezed together with take-off and landing."""
     import rerun.blueprint as rrb
 
+    ranges = None
+    if window is not None:
+        ranges = rrb.VisibleTimeRange("wall", start=rrb.TimeRangeBoundary.absolute(seconds=window[0]),
+                                      end=rrb.TimeRangeBoundary.absolute(seconds=window[1]))
+
     def ts(metric: str, name: str) -> Any:
-        return rrb.TimeSeriesView(origin=f"/series/{metric}", name=name)
+        return rrb.TimeSeriesView(origin=f"/series/{metric}", name=name, time_ranges=ranges)
 
     pairs = [rrb.Horizontal(ts(*METRIC_VIEWS[k]), ts(*METRIC_VIEWS[k + 1])) for k in range(0, len(METRIC_VIEWS), 2)]
     right = rrb.Vertical(ts("formation_error", "formation error (m)"), *pairs, row_shares=[1.3, 1, 1, 1, 1])
@@ -45,7 +53,7 @@ def dashboard_blueprint(collapse_panels: bool = False) -> Any:
     return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[3, 2]),
                          # "following": live data and a replayed file both open at their latest time.
                          rrb.TimePanel(state="collapsed" if collapse_panels else "expanded", timeline="wall",
-                                       play_state="following"),
+                                       play_state="following" if window is None else "paused"),
                          rrb.SelectionPanel(state="collapsed"),
                          rrb.BlueprintPanel(state="collapsed"),
                          collapse_panels=collapse_panels)

@@ -34,6 +34,7 @@ from agent.io.log_format import (
     segments,
 )
 from agent.records.tick import ControlOutput, ControlStep, TickRecord
+from agent.runtime.types import Phase
 
 
 class ReplayError(RuntimeError):
@@ -234,6 +235,18 @@ def formation_start_wall(logs: dict[int, DroneLog]) -> float | None:
     return best
 
 
+FRAME_PAD_S = 2.0
+"""Seconds of context either side of the formation phase in a replay's view."""
+
+
+def formation_window(logs: dict[int, DroneLog]) -> tuple[float, float] | None:
+    """Wall-clock span (padded) in which any drone flew in FORMATION; None if none did."""
+    walls = [r.wall for lg in logs.values() for r in lg.ticks if r.phase is Phase.FORMATION]
+    if not walls:
+        return None
+    return min(walls) - FRAME_PAD_S, max(walls) + FRAME_PAD_S
+
+
 def graph_of(logs: dict[int, DroneLog]) -> dict[int, tuple[int, ...]]:
     return {i: tuple(lg.header.neighbours) for i, lg in logs.items()}
 
@@ -283,9 +296,14 @@ def build_recording(flight_dir: str | Path, out_rrd: str | Path, spawn: bool = F
         rec.spawn(port=port, connect=False)
         sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{port}/proxy"))
     rec.set_sinks(*sinks)  # one stream, both sinks: spawn() alone would replace the file sink
-    rec.send_blueprint(dashboard_blueprint())
+    window = formation_window(logs)
+    rec.send_blueprint(dashboard_blueprint(window=window))
     scene = SwarmScene(rec, graph=graph_of(logs))
     feed_scene(scene, logs)
+    if window is not None:  # the phase on the timeline: two swarm-level entries the time panel marks
+        scene.text(window[0] + FRAME_PAD_S, "swarm: formation phase begins")
+        scene.text(window[1] - FRAME_PAD_S, "swarm: formation phase ends")
+        scene.flush()
     rec.flush()
     rec.disconnect()
     return out_rrd
@@ -375,7 +393,8 @@ def vulkan_drivers() -> list[Path]:
     return sorted(p for d in VULKAN_ICD_DIRS if d.is_dir() for p in d.glob("*.json"))
 
 
-def screenshot(rrd: str | Path, png: str | Path, timeout_s: float = 60.0, settle_s: float = 2.0) -> Path:
+def screenshot(rrd: str | Path, png: str | Path, timeout_s: float = 60.0, settle_s: float = 2.0,
+               at: float | None = None) -> Path:
     """Render an .rrd with its blueprint in a headless viewer (Mesa's CPU Vulkan driver), 1920x1080.
 
     Not `rerun --screenshot-to`: that shoots as soon as the first frame is painted, while the plots
@@ -407,7 +426,10 @@ def screenshot(rrd: str | Path, png: str | Path, timeout_s: float = 60.0, settle
             if time.monotonic() > deadline:
                 raise ReplayError(f"{rrd}: still loading after {timeout_s:.0f} s")
             time.sleep(0.2)
-        viewer.set_time("wall", play_state="following")
+        if at is None:
+            viewer.set_time("wall", play_state="following")
+        else:  # the end of the formation phase: the 3D view shows the formation, not the landed drones
+            viewer.set_time("wall", timestamp=at, play_state="paused")
         time.sleep(settle_s)
         viewer.save_screenshot(str(png))
     finally:

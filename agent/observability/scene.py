@@ -88,7 +88,10 @@ class SwarmScene:
         p0, d = self.leader_at(w), self.offset_of(i)
         if p0 is not None and d is not None:
             self.buf.point(f"world/slots/{i}", w, p0 + d)
-            self.buf.scalars(f"series/formation_error/{i}", w, float(formation_error(pa[None], p0, d[None])))
+            # Only in formation: before it the drones climb to their slots, after it they land while the
+            # leader flies on, and the error against its slot is meaningless (a 15 m ramp after landing).
+            if self.phases.get(i) == Phase.FORMATION.name:
+                self.buf.scalars(f"series/formation_error/{i}", w, float(formation_error(pa[None], p0, d[None])))
 
     def controller(self, i: int, w: float, command: Sequence[float], xi: Sequence[float] | None = None,
                    diag: Mapping[str, Sequence[float]] | None = None) -> None:
