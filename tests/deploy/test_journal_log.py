@@ -79,4 +79,7 @@ def test_cli_logs_with_priorities_on_the_journal_stream():
     with os.fdopen(r) as fh:
         out = fh.read()
     assert proc.returncode == 0
-    assert out.splitlines() == ["<4>ddsmc.leader: swarm not up"]
+    from agent.version import version
+
+    # The first line says which build is running (info), then the warning.
+    assert out.splitlines() == [f"<6>ddsmc: ddsmc {version()}", "<4>ddsmc.leader: swarm not up"]
