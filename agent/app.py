@@ -42,7 +42,8 @@ from agent.config import SwarmPlan
 from agent.control.replan import may_hear
 from agent.io.chaos_bus import maybe_wrap
 from agent.io.flight_log import FlightLog
-from agent.io.keys import command_key, diag_key, leader_key, state_key
+from agent.io.flight_logs_zenoh import decode_flight_id, serve_logs
+from agent.io.keys import command_key, diag_key, flight_key, leader_key, state_key
 from agent.io.log_format import new_flight_id
 from agent.io.mavsdk_link import MavsdkLink, relative_takeoff_altitude
 from agent.io.messages import CommandMsg, GraphMsg, LeaderMsg, StateMsg
@@ -144,6 +145,9 @@ class Agent:
         self.clock = clock
         self.core = AgentCore(plan.core_settings())
         self.flight_id = flight_id or new_flight_id(self.cfg.swarm)
+        self._flight_id_pinned = flight_id is not None
+        """Given on the command line: kept. Otherwise the leader's id replaces it while on the ground."""
+        self._log_entities: list[Any] = []
         self.chaos_file = chaos_file
         self.log_root = self.cfg.flight_log.root(os.environ if environ is None else environ)
         self.flight_log: FlightLog | None = None
@@ -194,6 +198,33 @@ class Agent:
                 msg = self.clock_offset.add(off)
                 if msg is not None:
                     log.warning("drone %d: %s", self.plan.drone_id, msg)
+
+    def _on_flight_id(self, flight_id: str) -> None:
+        """The leader's id for this mission (<swarm>/flight): the log folder moves to it while on the ground."""
+        if flight_id == self.flight_id or self._flight_id_pinned or self.log_root is None:
+            return
+        if self.core.sm.phase not in (Phase.CONNECTING, Phase.WAIT_HEALTHY, Phase.READY):
+            return  # airborne: one folder per flight, never split mid-air
+        log.info("drone %d: flight id %s from the leader (was %s)", self.plan.drone_id, flight_id, self.flight_id)
+        old, self.flight_id = self.flight_log, flight_id
+        self._open_flight_log()
+        if old is not None:  # its writer thread flushes and joins off the loop
+            asyncio.get_running_loop().run_in_executor(None, old.close)
+
+    def _serve_logs(self, session: Any) -> None:
+        """The flight-log queryable and the flight-id subscription (agent/io/flight_logs_zenoh.py)."""
+        if self.log_root is None:
+            return
+        loop = asyncio.get_running_loop()
+
+        def on_flight(sample: Any) -> None:  # Zenoh thread
+            fid = decode_flight_id(sample.payload.to_bytes())
+            if fid is not None:
+                with contextlib.suppress(RuntimeError):  # the loop closed during shutdown
+                    loop.call_soon_threadsafe(self._on_flight_id, fid)
+
+        self._log_entities = [serve_logs(session, self.cfg.swarm, self.plan.drone_id, self.log_root / "flights"),
+                              session.declare_subscriber(flight_key(self.cfg.swarm), on_flight)]
 
     async def _watch_battery(self) -> None:
         """Battery level for the land-on-low-battery layer; a missing stream just leaves it unknown."""
@@ -345,6 +376,7 @@ class Agent:
             self.bus.subscribe(command_key(cfg.swarm), self._on_command,
                                accept=lambda m: isinstance(m, CommandMsg | GraphMsg), queue=True)
             self._open_flight_log()
+            self._serve_logs(bus.session)
             log.info("drone %d: zenoh up (%s), connecting MAVLink %s", plan.drone_id, cfg.zenoh.mode, cfg.mavlink.url)
             await self.link.connect(cfg.mavlink.connect_timeout_s)
             self._vehicle["connected"] = True
@@ -366,6 +398,9 @@ class Agent:
                     task.cancel()
             await self._shutdown()
             watchdog.stop()
+            for ent in self._log_entities:
+                with contextlib.suppress(Exception):  # closing goes on whatever one entity says
+                    ent.undeclare()
             if self.bus is not None:
                 self.bus.close()
             await self.link.close()

@@ -9,6 +9,7 @@ sitl/commands.py.
   preflight                    agent/commands/preflight.py (the vehicle's PX4 parameters, battery, GPS, clock)
   certs                        agent/commands/certs.py    (the swarm CA and node certificates)
   dashboard, replay            agent/commands/observe.py  (live Rerun dashboard, flight replay)
+  logs collect                 agent/commands/logs.py     (every drone's logs of a flight, over Zenoh)
   sitl, demo, chaos,           sitl/commands.py           (the SITL stub, the full-stack demo, the fault
   experiment, identify                                     catalogue, the batch simulator, plant fits)
 """
@@ -18,7 +19,7 @@ from __future__ import annotations
 import typer
 
 import sitl.commands
-from agent.commands import certs, deploy, flight, observe, preflight
+from agent.commands import certs, deploy, flight, logs, observe, preflight
 
 app = typer.Typer(no_args_is_help=True, add_completion=False,
                   help="ddsmc-swarm: quadrotor swarm formation flight with the DDSMC controller.")
@@ -40,6 +41,7 @@ def _root(show_version: bool = typer.Option(False, "--version", callback=_print_
 flight.register(app)
 deploy.register(app)
 preflight.register(app)
+logs.register(app)
 certs.register(app)
 observe.register(app, report=sitl.commands.flight_report)
 sitl.commands.register(app)

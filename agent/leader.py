@@ -25,7 +25,9 @@ from typing import Any
 import numpy as np
 
 from agent.config import ZenohSpec
-from agent.io.keys import SwarmKeys, command_key, leader_key
+from agent.io.flight_logs_zenoh import encode_flight_id
+from agent.io.keys import SwarmKeys, command_key, flight_key, leader_key
+from agent.io.log_format import new_flight_id
 from agent.io.messages import CommandMsg, DiagError, GraphMsg, LeaderMsg, StateMsg, decode_diag
 from agent.io.notify import SystemdNotifier
 from agent.io.zenoh_bus import NodeIdentity, ZenohBus
@@ -41,6 +43,7 @@ log = logging.getLogger("ddsmc.leader")
 
 MODE_REPEAT_S = 0.5
 FORMATION_REPEAT_S = 1.0
+FLIGHT_ID_REPEAT_S = 1.0
 UP = frozenset({Phase.HOVER, Phase.FORMATION, Phase.HOLD})
 
 
@@ -187,14 +190,19 @@ TickHook = Callable[[LeaderCore, float], None]
 async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_s: float | None = None,
                      orchestrate: bool = True, stop: asyncio.Event | None = None,
                      on_tick: TickHook | None = None, land_timeout_s: float = 60.0,
-                     up_timeout_s: float = 120.0, notifier: SystemdNotifier | None = None) -> dict[str, Any]:
+                     up_timeout_s: float = 120.0, notifier: SystemdNotifier | None = None,
+                     flight_id: str | None = None) -> dict[str, Any]:
     """Publish until the swarm has landed (or `stop` is set); returns a small summary.
 
     `notifier` (systemd, Type=notify): READY once Zenoh is up, WATCHDOG from every tick that kept its
     deadline (a frozen publisher loop gets the unit killed: the drones then see the leader go stale
-    and hold), STATUS on every swarm mode change, STOPPING at the end."""
+    and hold), STATUS on every swarm mode change, STOPPING at the end.
+
+    `flight_id` (default a new <swarm>-<UTC time> id) goes out on <swarm>/flight every FLIGHT_ID_REPEAT_S
+    from the first tick: agents still on the ground log the mission under it (one folder per flight)."""
     loop = asyncio.get_running_loop()
     notifier = notifier or SystemdNotifier({})
+    flight_id = flight_id or new_flight_id(swarm)
     core = LeaderCore(scenario, scenario.duration_s if duration_s is None else duration_s, orchestrate,
                       own_version=version())
     stop = stop or asyncio.Event()
@@ -215,6 +223,8 @@ async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_
                 loop.call_soon_threadsafe(core.on_version, d.drone_id, d.version)
 
         diag_sub = bus.session.declare_subscriber(SwarmKeys(swarm).all_diags, on_diag)
+        flight_pub = bus.session.declare_publisher(flight_key(swarm))
+        last_flight_t = -1e9
         sched = TickScheduler(scenario.dt, time.monotonic())
         started = time.monotonic()
         lk, ck = leader_key(swarm), command_key(swarm)
@@ -228,6 +238,9 @@ async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_
             bus.publish(lk, state)
             for c in cmds:
                 bus.publish(ck, c)
+            if now - last_flight_t >= FLIGHT_ID_REPEAT_S:
+                flight_pub.put(encode_flight_id(flight_id))
+                last_flight_t = now
             if on_tick is not None:
                 on_tick(core, now)
             if core.mode is not sent_mode:
@@ -257,5 +270,6 @@ async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_
                 diag_sub.undeclare()
         bus.close()
     return {"t0": core.t0, "landed": core.finished, "refused": core.refused, "versions": dict(core.versions),
+            "flight_id": flight_id,
             "phases": {i: p.name for i, p in core.phases.items()},
             "ticks": sched.ticks, "missed": sched.missed, "states_received": rx[0]}

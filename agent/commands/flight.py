@@ -69,6 +69,8 @@ def register(app: typer.Typer) -> None:
         listen: Annotated[list[str] | None, typer.Option("--listen", help="Zenoh listen endpoint.")] = None,
         connect: Annotated[list[str] | None, typer.Option("--connect", help="Zenoh connect endpoint.")] = None,
         duration: float | None = typer.Option(None, "--duration", help="Seconds of formation flight."),
+        flight_id: str | None = typer.Option(None, "--flight-id", help="This mission's id, handed to every drone "
+                                             "for its log folder (default a new <swarm>-<UTC time> id)."),
         log_level: str = typer.Option("info", "--log-level"),
     ) -> None:
         """Virtual leader: TAKEOFF, START when all hover, trajectory + formation offsets, LAND."""
@@ -92,7 +94,8 @@ def register(app: typer.Typer) -> None:
         freeze_startup_objects()  # as the agent: the 50 Hz publisher must not stall in a full GC
         from agent.io.notify import SystemdNotifier
 
-        summary = asyncio.run(run_leader(scn, swarm, spec, duration_s=duration, notifier=SystemdNotifier()))
+        summary = asyncio.run(run_leader(scn, swarm, spec, duration_s=duration, notifier=SystemdNotifier(),
+                                         flight_id=flight_id))
         print(summary)
         if summary.get("refused"):
             print(f"leader refused: {summary['refused']}", file=sys.stderr)

@@ -4,6 +4,8 @@
     <swarm>/drone/<id>/diag     DIAG, the agent's controller diagnostics for the ground station
     <swarm>/leader/state        LEADER, the virtual leader
     <swarm>/command             COMMAND, the leader or a ground tool
+    <swarm>/flight              the leader's flight id (agent/io/flight_logs_zenoh.py)
+    <swarm>/drone/<id>/logs/<flight>/<file>   queryable: a drone's flight-log files (`ddsmc logs collect`)
 
 The publishers, the subscribers, the dashboard and the access-control rules
 (agent/io/zenoh_security.py) all build their keys here, so a key can never differ between the
@@ -35,6 +37,15 @@ def command_key(swarm: str) -> str:
     return f"{swarm}/command"
 
 
+def flight_key(swarm: str) -> str:
+    return f"{swarm}/flight"
+
+
+def logs_key(swarm: str, drone: int | str, flight: str = "**", name: str | None = None) -> str:
+    base = _drone(swarm, str(drone), f"logs/{flight}")
+    return base if name is None else f"{base}/{name}"
+
+
 @dataclass(frozen=True)
 class SwarmKeys:
     """The keys of one swarm, as an object (the ACL builder, the dashboard)."""
@@ -63,6 +74,14 @@ class SwarmKeys:
     @property
     def all_diags(self) -> str:
         return _drone(self.swarm, "*", "diag")
+
+    @property
+    def flight(self) -> str:
+        return flight_key(self.swarm)
+
+    @property
+    def all_logs(self) -> str:
+        return logs_key(self.swarm, "*")
 
     @property
     def everything(self) -> str:

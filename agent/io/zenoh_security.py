@@ -127,10 +127,13 @@ def access_control_config(swarm: str, drone_ids: Iterable[int], *,
         {"id": "member-receive", "messages": ["put"], "flows": ["egress"], "permission": "allow",
          "key_exprs": [keys.everything]},
         {"id": "commander-put", "messages": ["put"], "flows": ["ingress"], "permission": "allow",
-         "key_exprs": [keys.command, keys.leader_state]},
+         "key_exprs": [keys.command, keys.leader_state, keys.flight]},
+        # Flight logs (`ddsmc logs collect`): members may declare, query and answer the log queryables.
+        {"id": "member-logs", "messages": ["declare_queryable", "query", "reply"], "flows": ["ingress", "egress"],
+         "permission": "allow", "key_exprs": [keys.all_logs]},
     ]
     policies: list[dict[str, Any]] = [
-        {"id": "members", "rules": ["member-declarations", "member-receive"],
+        {"id": "members", "rules": ["member-declarations", "member-receive", "member-logs"],
          "subjects": [f"subj-{cn}" for cn in members]},
         {"id": "commanders", "rules": ["commander-put"], "subjects": [f"subj-{cn}" for cn in commanders]},
     ]

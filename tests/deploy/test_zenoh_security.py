@@ -171,7 +171,8 @@ def test_acl_fragment_shape():
     rules = {r["id"]: r for r in acl["rules"]}
     assert rules["drone-1-put-state"]["key_exprs"] == ["sw/drone/1/state", "sw/drone/1/diag"]
     assert rules["drone-1-put-state"]["flows"] == ["ingress"]
-    assert set(rules["commander-put"]["key_exprs"]) == {"sw/command", "sw/leader/state"}
+    assert set(rules["commander-put"]["key_exprs"]) == {"sw/command", "sw/leader/state", "sw/flight"}
+    assert rules["member-logs"]["key_exprs"] == ["sw/drone/*/logs/**"]
     subjects = {s["id"]: s["cert_common_names"] for s in acl["subjects"]}
     assert subjects == {"subj-drone-1": ["drone-1"], "subj-drone-2": ["drone-2"],
                         "subj-leader": ["leader"], "subj-ground": ["ground"]}
