@@ -21,7 +21,8 @@ def collect_cmd(
     connect: Annotated[list[str] | None, typer.Option("--connect", help="Zenoh endpoint to dial.")] = None,
     tls_dir: str | None = typer.Option(None, "--tls-dir", help="ground.pem, ground-key.pem, ca.pem (tls/ endpoints)."),
     scenario: str | None = typer.Option(None, "--scenario", help="The formation (drone ids for the TLS ACL)."),
-    expect: int | None = typer.Option(None, "--expect", help="Fail (exit 1) unless this many drones answered."),
+    expect: int | None = typer.Option(None, "--expect", help="Fail (exit 1) unless this many drones answered "
+                                      "(default: every drone of the formation, when it is known)."),
     timeout: float = typer.Option(15.0, "--timeout", help="Seconds to wait for the drones' answers."),
 ) -> None:
     """Fetch each drone's flight folder of FLIGHT into OUT (exit 1 if none, or fewer than --expect, answered)."""
@@ -59,11 +60,12 @@ def collect_cmd(
     if not swarm:
         print("give --swarm NAME or --config ground.yaml", file=sys.stderr)
         raise typer.Exit(2)
+    expect = expect if expect is not None else (len(ids) or None)
     spec = ZenohSpec(**spec_kw)
     identity = NodeIdentity(swarm, GROUND_CN, ids) if ids else None
     with zenoh.open(zenoh_config(spec, identity)) as session:
         time.sleep(1.0)  # links and routes come up (library facts: ~0.5 s)
-        got = collect(session, swarm, flight, out, timeout_s=timeout,
+        got = collect(session, swarm, flight, out, timeout_s=timeout, expect=expect,
                       on_file=lambda d, name, n: print(f"drone {d}: {name} ({n} bytes)", flush=True))
     print(f"{sum(len(v) for v in got.values())} files from drones {sorted(got)} into {out}")
     if not got or (expect is not None and len(got) < expect):

@@ -61,13 +61,32 @@ def serve_logs(session: Any, swarm: str, drone_id: int, flights_root: Path) -> A
 
 
 def collect(session: Any, swarm: str, flight: str, out: Path, timeout_s: float = 10.0,
-            on_file: Callable[[int, str, int], None] | None = None) -> dict[int, list[str]]:
-    """Fetch every drone's files of `flight` into out/drone-<id>/; returns {drone: [file names]}."""
-    import zenoh
+            on_file: Callable[[int, str, int], None] | None = None, expect: int | None = None) -> dict[int, list[str]]:
+    """Fetch every drone's files of `flight` into out/drone-<id>/; returns {drone: [file names]}.
+
+    Links to some drones may still be coming up (TLS handshakes on a busy ground station): the query is
+    repeated, asking again every QUERY_ROUND_S, until `expect` drones have answered or `timeout_s` passed
+    (without `expect`: one round)."""
+    import time
 
     if not _ID.match(flight):
         raise ValueError(f"flight id {flight!r}: letters, digits, '-', '_' and '.' only")
     got: dict[int, list[str]] = {}
+    deadline = time.monotonic() + timeout_s
+    while True:
+        left = deadline - time.monotonic()
+        _collect_round(session, swarm, flight, out, min(QUERY_ROUND_S, max(0.1, left)), got, on_file)
+        if expect is None or len(got) >= expect or time.monotonic() >= deadline:
+            return dict(sorted(got.items()))
+
+
+QUERY_ROUND_S = 3.0
+
+
+def _collect_round(session: Any, swarm: str, flight: str, out: Path, timeout_s: float, got: dict[int, list[str]],
+                   on_file: Callable[[int, str, int], None] | None) -> None:
+    import zenoh
+
     replies = session.get(logs_key(swarm, "*", flight, "**"), timeout=timeout_s,
                           consolidation=zenoh.ConsolidationMode.NONE)
     for reply in replies:
@@ -80,7 +99,7 @@ def collect(session: Any, swarm: str, flight: str, out: Path, timeout_s: float =
         except (ValueError, IndexError):
             continue
         name = parts[-1]
-        if not _FILE.match(name):
+        if not _FILE.match(name) or name in got.get(drone, []):
             continue
         d = out / drone_dir_name(drone)
         d.mkdir(parents=True, exist_ok=True)
@@ -89,4 +108,3 @@ def collect(session: Any, swarm: str, flight: str, out: Path, timeout_s: float =
         got.setdefault(drone, []).append(name)
         if on_file is not None:
             on_file(drone, name, len(data))
-    return dict(sorted(got.items()))

@@ -1,7 +1,8 @@
 # The ground station (install as /etc/ddsmc/ground.yaml): what `ddsmc dashboard --config` joins with.
 # The leader runs on this machine (ddsmc-leader.service, listening on tls/0.0.0.0:7447); the dashboard
-# dials it as the `ground` identity (TLS files in tls_dir: ca.pem, ground.pem, ground-key.pem) and the
-# rest of the mesh is learnt by gossip. The leader's certificate must list 10.42.0.1:
+# and `ddsmc logs collect` dial it and every drone as the `ground` identity (TLS files in tls_dir: ca.pem,
+# ground.pem, ground-key.pem): the leader exits after each mission, and the logs are collected after it.
+# The leader's certificate must list 10.42.0.1:
 #   ddsmc certs --swarm field --drones 1-3 --host leader=10.42.0.1 --host ground=10.42.0.1 ...
 swarm: field
 scenario: swarm.yaml
@@ -9,6 +10,9 @@ zenoh:
   mode: peer
   connect:
     - tls/10.42.0.1:7447
+    - tls/10.42.0.11:7447
+    - tls/10.42.0.12:7447
+    - tls/10.42.0.13:7447
   tls_dir: /etc/ddsmc/tls
 dashboard:
   # A tablet on the field network opens http://10.42.0.1:9090/ (the command prints the full URL).
