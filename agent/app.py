@@ -37,7 +37,6 @@ from typing import Any, Protocol
 import numpy as np
 import zenoh
 
-from agent.clock_sync import ClockOffset
 from agent.config import SwarmPlan
 from agent.control.replan import may_hear
 from agent.io.chaos_bus import maybe_wrap
@@ -48,6 +47,7 @@ from agent.io.log_format import new_flight_id
 from agent.io.mavsdk_link import MavsdkLink, relative_takeoff_altitude
 from agent.io.messages import CommandMsg, GraphMsg, LeaderMsg, StateMsg
 from agent.io.realtime import LoopWatchdog, freeze_startup_objects, sleep_until
+from agent.io.vehicle_watch import VehicleWatch
 from agent.io.zenoh_bus import NodeIdentity, ZenohBus
 from agent.io.zenoh_security import drone_cn
 from agent.records.publish import state_message
@@ -155,9 +155,8 @@ class Agent:
         self.stop_event = asyncio.Event()
         self.sched: TickScheduler | None = None
         self._vehicle: dict[str, bool] = {"connected": False, "healthy": False, "armed": False, "in_air": False}
-        self._battery_pct: float | None = None
-        self.clock_offset = ClockOffset()
-        self._clock_first = True
+        self.vehicle = VehicleWatch(plan.drone_id)
+        """Battery, GPS, EKF, PX4 mode and the clock against GPS time, as the autopilot reports them."""
         self._action_task: asyncio.Task[None] | None = None
         self.link = MavsdkLink(self.cfg.mavlink.url, self.cfg.origin.as_tuple())
         self.bus: ZenohBus | None = None
@@ -186,18 +185,7 @@ class Agent:
             self.core.on_command(msg, recv_t)
 
     def _transit_max_s(self) -> float:
-        return self.clock_offset.transit_max_s(self.cfg.transit_compensation_max_s)
-
-    async def _watch_clock(self) -> None:
-        """PX4's GPS time against ours, at start and all flight (agent/clock_sync.py); published in the diags."""
-        with contextlib.suppress(Exception):
-            async for off in self.link.clock_offsets():
-                if self._clock_first:
-                    self._clock_first = False
-                    log.info("drone %d: clock %+.1f ms from PX4's GPS time", self.plan.drone_id, 1e3 * off)
-                msg = self.clock_offset.add(off)
-                if msg is not None:
-                    log.warning("drone %d: %s", self.plan.drone_id, msg)
+        return self.vehicle.clock.transit_max_s(self.cfg.transit_compensation_max_s)
 
     def _on_flight_id(self, flight_id: str) -> None:
         """The leader's id for this mission (<swarm>/flight): the log folder moves to it while on the ground."""
@@ -226,16 +214,10 @@ class Agent:
         self._log_entities = [serve_logs(session, self.cfg.swarm, self.plan.drone_id, self.log_root / "flights"),
                               session.declare_subscriber(flight_key(self.cfg.swarm), on_flight)]
 
-    async def _watch_battery(self) -> None:
-        """Battery level for the land-on-low-battery layer; a missing stream just leaves it unknown."""
-        with contextlib.suppress(Exception):
-            async for pct in self.link.battery_reports():
-                self._battery_pct = pct
-
     def _inputs(self, now: float, late_s: float) -> TickInputs:
         v = self._vehicle
         return TickInputs(now, time.time(), VehicleStatus(v["connected"], v["healthy"], v["armed"], v["in_air"]),
-                          late_s, self._battery_pct)
+                          late_s, self.vehicle.battery_pct)
 
     # -- actions -----------------------------------------------------------------------------
     async def _run_action(self, a: Action) -> None:
@@ -340,7 +322,7 @@ class Agent:
         self.flight_log = FlightLog(self.log_root / "flights" / self.flight_id, self.plan.drone_id, self.flight_id,
                                     self.core.controller_info(), self.core.controller_snapshot(),
                                     neighbours=self.plan.neighbours, rrd=spec.rrd, publish=publish,
-                                    diag_rate_hz=spec.diag_rate_hz, clock_offset=lambda: self.clock_offset.offset_s,
+                                    diag_rate_hz=spec.diag_rate_hz, vehicle=self.vehicle.info,
                                     max_segment_bytes=int(spec.max_segment_mb * 2**20),
                                     max_rrd_bytes=int(spec.max_rrd_mb * 2**20))
 
@@ -349,8 +331,6 @@ class Agent:
         cfg, plan = self.cfg, self.plan
         loop = asyncio.get_running_loop()
         watchdog = LoopWatchdog(cfg.timeouts.loop_stall_s, self.link, self.stats)
-        battery: asyncio.Task[None] | None = None
-        clock: asyncio.Task[None] | None = None
         try:
             # Polled: the control tick drains the bus (no event-loop wake-up per sample); drones
             # that are not neighbours are downsampled inside Zenoh (see agent/io/zenoh_bus.py).
@@ -382,8 +362,8 @@ class Agent:
             self._vehicle["connected"] = True
             await self.link.start_telemetry(cfg.timing.telemetry_rate_hz, self.core.on_position,
                                             self.core.on_velocity, self._on_status)
-            battery = asyncio.create_task(self._watch_battery(), name="telemetry-battery")
-            clock = asyncio.create_task(self._watch_clock(), name="telemetry-clock")
+            assert self.link.telemetry is not None
+            self.vehicle.start(self.link.telemetry)
             self.notifier.ready()
             watchdog.start()
             freeze_startup_objects()
@@ -393,9 +373,7 @@ class Agent:
             self.notifier.stopping()
             if self.flight_log is not None:
                 self.flight_log.close()
-            for task in (battery, clock):
-                if task is not None:
-                    task.cancel()
+            self.vehicle.stop()
             await self._shutdown()
             watchdog.stop()
             for ent in self._log_entities:

@@ -24,7 +24,7 @@ from typing import Any, TypeVar
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from agent.config import ConfigError, ZenohSpec, zenoh_errors
+from agent.config import ConfigError, OriginSpec, ZenohSpec, zenoh_errors
 from agent.scenario import Scenario, ScenarioError, load_scenario
 
 
@@ -52,6 +52,8 @@ class GroundConfig(_GroundModel):
     scenario: str | None = None
     zenoh: ZenohSpec = ZenohSpec()
     dashboard: DashboardSpec = DashboardSpec()
+    origin: OriginSpec = OriginSpec()
+    """The swarm origin (as in every drone config), for the dashboard's map."""
 
 
 @dataclass(frozen=True)

@@ -43,7 +43,7 @@ def _dashboard_options(config: Path | None, scenario: str | None) -> dict[str, A
         g, d = plan.config, plan.config.dashboard
         opts.update(swarm=g.swarm, listen=list(g.zenoh.listen), connect=list(g.zenoh.connect),
                     tls_dir=g.zenoh.tls_dir, bind=d.bind, advertise=d.advertise, web=d.web, web_port=d.web_port,
-                    grpc_port=d.grpc_port, save=d.save)
+                    grpc_port=d.grpc_port, save=d.save, origin=g.origin.as_tuple())
         if plan.scenario is not None and scenario is None:
             scenario = str(Path(config).parent / str(g.scenario))
     offsets, graph = _scenario_layout(scenario)

@@ -11,6 +11,7 @@ from collections.abc import Callable
 
 from agent.io.log_format import FaultRecord
 from agent.io.messages import encode_diag
+from agent.io.vehicle_watch import VehicleInfo
 from agent.records.publish import diag_message
 from agent.records.tick import TickRecord
 from agent.version import version
@@ -18,9 +19,9 @@ from agent.version import version
 
 class DiagSink:
     def __init__(self, publish: Callable[[bytes], None], rate_hz: float = 10.0,
-                 clock_offset: Callable[[], float] | None = None) -> None:
+                 vehicle: Callable[[], VehicleInfo] | None = None) -> None:
         self.publish = publish
-        self.clock_offset = clock_offset
+        self.vehicle = vehicle
         self.period_s = 1.0 / rate_hz if rate_hz > 0 else math.inf
         self.seq = 0
         self.errors = 0
@@ -32,8 +33,8 @@ class DiagSink:
         self._last_wall = rec.wall
         self.seq += 1
         try:
-            off = self.clock_offset() if self.clock_offset is not None else math.nan
-            self.publish(encode_diag(diag_message(rec, self.seq, version(), 1e3 * off)))
+            info = self.vehicle() if self.vehicle is not None else VehicleInfo()
+            self.publish(encode_diag(diag_message(rec, self.seq, version(), info)))
         except Exception:  # a closed session at shutdown: the dashboard is optional
             self.errors += 1
 

@@ -118,7 +118,7 @@ class FlightLog:
     def __init__(self, root: str | Path, drone_id: int, flight_id: str, controller: Mapping[str, Any],
                  snapshot: Mapping[str, Any], *, neighbours: Sequence[int] = (), rrd: bool | None = None,
                  publish: Callable[[bytes], None] | None = None, diag_rate_hz: float = 10.0,
-                 clock_offset: Callable[[], float] | None = None,
+                 vehicle: Callable[[], Any] | None = None,
                  max_segment_bytes: int = 32 * 2**20, max_rrd_bytes: int = 64 * 2**20,
                  flush_interval_s: float = 0.5, rrd_flush_interval_s: float = 1.0, queue_size: int = 8192,
                  clock: Callable[[], float] = time.monotonic, wall: Callable[[], float] = time.time) -> None:
@@ -152,7 +152,7 @@ class FlightLog:
         if publish is not None and diag_rate_hz > 0:
             from agent.io.diag import DiagSink
 
-            self.sinks.append(DiagSink(publish, diag_rate_hz, clock_offset))
+            self.sinks.append(DiagSink(publish, diag_rate_hz, vehicle))
         self.replay = ReplayLog(self.dir, self._header, max_segment_bytes)
         self.replay.open(clock(), wall(), encode_value(snapshot))
         self._stop = threading.Event()

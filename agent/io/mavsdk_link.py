@@ -22,7 +22,7 @@ import logging
 import math
 import threading
 import time
-from collections.abc import AsyncIterator, Callable, Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -202,20 +202,6 @@ class MavsdkLink:
         """Shutdown's last resort (an ACK timed out on the way): at least stop MAVSDK re-sending."""
         if self.streaming and self.offboard is not None:
             await asyncio.wait_for(self.offboard.stop(), timeout_s)
-
-    async def battery_reports(self) -> AsyncIterator[float]:
-        """The autopilot's remaining battery percentage, as it reports it."""
-        assert self.telemetry is not None
-        async for b in self.telemetry.subscribe_battery():
-            if b.remaining_percent is not None:
-                yield float(b.remaining_percent)
-
-    async def clock_offsets(self) -> AsyncIterator[float]:
-        """This computer's wall clock minus the autopilot's GPS time (SYSTEM_TIME), per message."""
-        assert self.telemetry is not None
-        async for us in self.telemetry.subscribe_unix_epoch_time():
-            if us:
-                yield time.time() - float(us) / 1e6
 
     async def _stop_stream(self) -> None:
         if self.streaming and self.offboard is not None:

@@ -237,12 +237,25 @@ def _decode_graph(payload: bytes) -> GraphMsg:
 # -- controller diagnostics -------------------------------------------------------------------
 DIAG_MAGIC = b"DG"
 DIAG_VERSION = 2
-"""2: after the link ages, the sender's build version (u8 length + UTF-8) and its clock offset to GPS time
-(f64 ms, NaN if unknown)."""
+"""2: after the link ages, the sender's build version (u8 length + UTF-8), its clock offset to GPS time
+(f64 ms, NaN if unknown), the vehicle's battery V and %, GPS fix and satellites, flags (armed, EKF ok), the
+failsafe level, then PX4's mode and the failsafe cause (each u8 length + UTF-8)."""
 MAX_VERSION_BYTES = 64
 _DIAG = struct.Struct("<2sBHIdBd24d3dB")
 _DIAG_LINK = struct.Struct("<Hd")
 _F64 = struct.Struct("<d")
+_DIAG_VEHICLE = struct.Struct("<ddBBBB")
+
+
+def _short_text(text: str) -> bytes:
+    raw = text.encode()[:255]
+    while raw:  # never cut a UTF-8 sequence in half
+        try:
+            raw.decode()
+            break
+        except UnicodeDecodeError:
+            raw = raw[:-1]
+    return bytes([len(raw)]) + raw
 
 
 class DiagError(ValueError):
@@ -255,6 +268,9 @@ def encode_diag(m: DiagMsg) -> bytes:
     body += b"".join(_DIAG_LINK.pack(j, a) for j, a in m.link_age_ms)
     ver = m.version.encode()[:MAX_VERSION_BYTES]
     body += bytes([len(ver)]) + ver + _F64.pack(m.clock_offset_ms)
+    body += _DIAG_VEHICLE.pack(m.battery_v, m.battery_pct, m.gps_fix & 0xFF, m.satellites & 0xFF,
+                               int(m.armed) | int(m.ekf_ok) << 1, m.failsafe_level & 0xFF)
+    body += _short_text(m.px4_mode) + _short_text(m.failsafe_cause)
     return body + _CRC.pack(zlib.crc32(body))
 
 
@@ -270,7 +286,20 @@ def decode_diag(buf: bytes | bytearray | memoryview) -> DiagMsg:
     if len(data) < links_end + 1 + _CRC.size:
         raise DiagError("length does not match link count")
     nv = data[links_end]
-    if nv > MAX_VERSION_BYTES or len(data) != links_end + 1 + nv + _F64.size + _CRC.size:
+    if nv > MAX_VERSION_BYTES:
+        raise DiagError("version too long")
+    at = links_end + 1 + nv + _F64.size + _DIAG_VEHICLE.size
+    texts: list[str] = []
+    for _ in range(2):
+        if at >= len(data) - _CRC.size:
+            raise DiagError("length does not match link count and version")
+        n_txt = data[at]
+        try:
+            texts.append(data[at + 1:at + 1 + n_txt].decode())
+        except UnicodeDecodeError:
+            raise DiagError("text is not UTF-8") from None
+        at += 1 + n_txt
+    if len(data) != at + _CRC.size:
         raise DiagError("length does not match link count and version")
     (crc,) = _CRC.unpack_from(data, len(data) - _CRC.size)
     if crc != zlib.crc32(data[:-_CRC.size]):
@@ -281,6 +310,8 @@ def decode_diag(buf: bytes | bytearray | memoryview) -> DiagMsg:
     except UnicodeDecodeError:
         raise DiagError("version is not UTF-8") from None
     (clock_ms,) = _F64.unpack_from(data, links_end + 1 + nv)
+    bat_v, bat_pct, fix, sats, flags, fs_level = _DIAG_VEHICLE.unpack_from(data, links_end + 1 + nv + _F64.size)
     v = f[7:34]
     return DiagMsg(f[2], f[3], f[4], f[5], f[6], tuple(v[0:6]), tuple(v[6:12]), tuple(v[12:18]), tuple(v[18:24]),
-                   (v[24], v[25], v[26]), tuple((int(j), float(a)) for j, a in links), ver, clock_ms)
+                   (v[24], v[25], v[26]), tuple((int(j), float(a)) for j, a in links), ver, clock_ms, texts[0],
+                   bool(flags & 1), bat_v, bat_pct, fix, sats, bool(flags & 2), fs_level, texts[1])

@@ -1,12 +1,13 @@
 """The dashboard's layout, set from code (the same for live, replay and screenshots).
 
     +----------------------------+--------------------------+
-    |                            | formation error          |
-    |   3D: leader, drones,      | velocity  | command      |
-    |   slots, trails, links     | Φ̂         | d̂            |
-    |                            | s         | u_sw         |
-    +----------------------------+ loop jitter | link age   |
-    |   text log (transitions)   |                          |
+    |  3D: leader, drones, | map | formation error          |
+    |  slots, trails,      |     | velocity  | command      |
+    |  links               |     | Φ̂         | d̂            |
+    +----------------------------+ s         | u_sw         |
+    |  drones: mode, battery ... | loop jitter | link age   |
+    +----------------------------+                          |
+    |  text log (transitions)    |                          |
     +----------------------------+--------------------------+
 
 Every time-series view has a metric's subtree as origin (series/<metric>), so every drone that
@@ -47,9 +48,11 @@ def dashboard_blueprint(collapse_panels: bool = False, window: tuple[float, floa
     pairs = [rrb.Horizontal(ts(*METRIC_VIEWS[k]), ts(*METRIC_VIEWS[k + 1])) for k in range(0, len(METRIC_VIEWS), 2)]
     right = rrb.Vertical(ts("formation_error", "formation error (m)"), *pairs, row_shares=[1.3, 1, 1, 1, 1])
     left = rrb.Vertical(
-        rrb.Spatial3DView(origin="/world", name="swarm (NED)"),
-        rrb.TextLogView(origin="/log", name="transitions and faults"),
-        row_shares=[3, 1])
+        rrb.Horizontal(rrb.Spatial3DView(origin="/world", name="swarm (NED)"),
+                       rrb.MapView(origin="/map", name="map"), column_shares=[3, 2]),
+        rrb.TextDocumentView(origin="/status", name="drones"),
+        rrb.TextLogView(origin="/log", name="transitions, warnings and faults"),
+        row_shares=[3, 1.2, 1])
     return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[3, 2]),
                          # "following": live data and a replayed file both open at their latest time.
                          rrb.TimePanel(state="collapsed" if collapse_panels else "expanded", timeline="wall",

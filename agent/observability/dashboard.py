@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from agent.clock_sync import CLOCK_OFFSET_MAX_S
+from agent.config import DEFAULT_ORIGIN
 from agent.io.keys import SwarmKeys
 from agent.io.messages import (
     CommandKind,
@@ -40,6 +41,7 @@ from agent.io.messages import (
     decode,
     decode_diag,
 )
+from agent.observability.operator_panel import OperatorPanel
 from agent.observability.scene import SwarmScene
 
 log = logging.getLogger("ddsmc.dashboard")
@@ -73,16 +75,21 @@ class DashboardOptions:
     entities for 9 drones), so this sets the dashboard's CPU; 4 Hz = 250 ms of added latency."""
     offsets: Mapping[int, Sequence[float]] = field(default_factory=dict)
     graph: Mapping[int, Sequence[int]] = field(default_factory=dict)
+    origin: tuple[float, float, float] = DEFAULT_ORIGIN
+    """The swarm origin (lat, lon, alt), for the map view."""
 
 
 class Dashboard:
     """Pure of sockets: `on_sample` from any thread, `pump(now)` from one loop."""
 
     def __init__(self, rec: Any, swarm: str, offsets: Mapping[int, Sequence[float]] | None = None,
-                 graph: Mapping[int, Sequence[int]] | None = None, backlog: int = 50_000) -> None:
+                 graph: Mapping[int, Sequence[int]] | None = None, backlog: int = 50_000,
+                 origin: tuple[float, float, float] = DEFAULT_ORIGIN) -> None:
         self.rec = rec
         self.swarm = swarm
         self.scene = SwarmScene(rec, graph=graph)
+        self.panel = OperatorPanel(rec, origin)
+        self._now = 0.0
         if offsets:
             self.scene.set_offsets(offsets)
         self._inbox: deque[tuple[str, bytes]] = deque()
@@ -106,6 +113,7 @@ class Dashboard:
         """Decode everything received, draw a frame at now_wall, send if `flush`."""
         n = 0
         q = self._inbox
+        self._now = now_wall
         while q:
             key, payload = q.popleft()
             self._handle(key, payload)
@@ -113,6 +121,7 @@ class Dashboard:
         self.scene.frame(now_wall)
         if flush:
             self.scene.flush()
+            self.panel.draw(now_wall)
         return n
 
     def _handle(self, key: str, payload: bytes) -> None:
@@ -120,6 +129,7 @@ class Dashboard:
         try:
             if key.endswith("/diag"):
                 d = decode_diag(payload)
+                self.panel.on_diag(d)
                 if d.version and self._versions.get(d.drone_id) != d.version:
                     self._versions[d.drone_id] = d.version
                     self.scene.text(d.t, f"drone {d.drone_id}: agent {d.version}")
@@ -137,6 +147,7 @@ class Dashboard:
             self.malformed += 1
             return
         if isinstance(msg, StateMsg):
+            self.panel.on_state(msg, self._now)
             self.scene.drone_state(msg.drone_id, msg.t, msg.position, msg.velocity, msg.flight_state.name)
         elif isinstance(msg, LeaderMsg):
             self.scene.leader(msg.t, msg.position, msg.velocity)
@@ -246,7 +257,7 @@ def run_dashboard(opts: DashboardOptions, stop: threading.Event | None = None,
     except BaseException:
         session.close()
         raise
-    dash = Dashboard(rec, opts.swarm, opts.offsets, opts.graph)
+    dash = Dashboard(rec, opts.swarm, opts.offsets, opts.graph, origin=opts.origin)
     subs = []
     try:
         def cb(sample: Any) -> None:  # Zenoh thread: no decoding here, just hand over

@@ -45,7 +45,9 @@ def messages_at(n: int, t: float, wall: float, seq: int) -> list[tuple[str, byte
         s = tuple(float(x) for x in np.concatenate([err, 0.5 * err]))
         out.append((f"diag/{i}", encode_diag(DiagMsg(i, seq, wall, int(Phase.FORMATION), 0.2 * math.sin(7 * t + i),
                                                      phi, dh, s, tuple(0.01 * x for x in s), tuple(q0),
-                                                     tuple((j, 20.0 + 5 * math.sin(t + j)) for j in graph[i])))))
+                                                     tuple((j, 20.0 + 5 * math.sin(t + j)) for j in graph[i]),
+                                                     "synthetic", 1.5, "OFFBOARD", True, 16.2 - 0.01 * t,
+                                                     max(0.0, 95.0 - 0.05 * t), 6, 14, True, 0, ""))))
     return out
 
 

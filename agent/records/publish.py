@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 from agent.records.tick import LawDiagnostics, TickRecord
 from agent.runtime.types import DiagMsg, StateMsg
@@ -17,12 +18,20 @@ def state_message(rec: TickRecord) -> StateMsg:
                     hops_to_leader=rec.hops_to_leader, controller_ok=rec.controller_ok, saturated=rec.saturated)
 
 
-def diag_message(rec: TickRecord, seq: int, version: str = "", clock_offset_ms: float = math.nan) -> DiagMsg:
+def diag_message(rec: TickRecord, seq: int, version: str = "", vehicle: Any = None) -> DiagMsg:
     """Controller diagnostics for the ground station (<swarm>/drone/<id>/diag): the law's internals of
-    this tick (NaN on a tick without a controller step), the setpoint, the loop's lateness, link ages."""
+    this tick (NaN on a tick without a controller step), the setpoint, the loop's lateness, link ages,
+    the failsafe layer and its cause, and `vehicle` (agent/io/vehicle_watch.py VehicleInfo, duck-typed: the
+    autopilot's mode, battery, GPS, EKF, clock offset)."""
+    v = vehicle
     d = rec.control.output.diagnostics if rec.control is not None else LawDiagnostics()
     late_ms = 1e3 * rec.late_s
     return DiagMsg(rec.drone_id, seq, rec.wall, int(rec.phase), late_ms if math.isfinite(late_ms) else math.nan,
                    d.phi or NAN6, d.d_hat or NAN6, d.s or NAN6, d.u_sw or NAN6,
                    rec.setpoint if rec.setpoint is not None else (0.0, 0.0, 0.0),
-                   tuple((j, 1e3 * h.age_s) for j, h in sorted(rec.neighbours.items())), version, clock_offset_ms)
+                   tuple((j, 1e3 * h.age_s) for j, h in sorted(rec.neighbours.items())), version,
+                   v.clock_offset_ms if v is not None else math.nan, v.mode if v is not None else "",
+                   bool(v.armed) if v is not None else False, v.battery_v if v is not None else math.nan,
+                   v.battery_pct if v is not None else math.nan, v.gps_fix if v is not None else 0,
+                   v.satellites if v is not None else 0, bool(v.ekf_ok) if v is not None else False,
+                   int(rec.failsafe.level), rec.failsafe.cause)

@@ -94,6 +94,15 @@ class DiagMsg:
     """The sender's build (agent/version.py): the dashboard shows it, the leader compares them."""
     clock_offset_ms: float = math.nan
     """The sender's wall clock minus its autopilot's GPS time (NaN: not measured)."""
+    px4_mode: str = ""
+    armed: bool = False
+    battery_v: float = math.nan
+    battery_pct: float = math.nan
+    gps_fix: int = 0
+    satellites: int = 0
+    ekf_ok: bool = False
+    failsafe_level: int = 0
+    failsafe_cause: str = ""
 
 
 @dataclass(frozen=True)

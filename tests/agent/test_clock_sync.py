@@ -32,7 +32,7 @@ def test_agent_refuses_compensation_when_its_clock_is_off():
     cap = agent.cfg.transit_compensation_max_s
     assert agent._transit_max_s() == cap
     for _ in range(5):
-        agent.clock_offset.add(10 * CLOCK_OFFSET_MAX_S)
+        agent.vehicle.clock.add(10 * CLOCK_OFFSET_MAX_S)
     assert agent._transit_max_s() == 0.0
 
 

@@ -170,4 +170,5 @@ def test_version_cli_and_where_it_is_carried():
     assert version().startswith("0.") or version()[0].isdigit()
     m = DiagMsg(3, 7, 1.8e9, 6, 0.25, (1.0,) * 6, (0.1,) * 6, (-1.0,) * 6, (0.0,) * 6, (1.0, 2.0, 3.0),
                 ((1, 20.0),), version(), 2.5)
-    assert decode_diag(encode_diag(m)) == m
+    assert decode_diag(encode_diag(m)).version == version() and encode_diag(decode_diag(encode_diag(m))) == \
+        encode_diag(m)

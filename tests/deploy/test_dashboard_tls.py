@@ -85,7 +85,8 @@ def test_dashboard_joins_a_tls_swarm_as_ground(tmp_path: Path, certs: Path, iden
             args = ["dashboard", "--config", str(ground)]
         else:  # main's way: the swarm name and endpoint only, no identity or formation
             args = ["dashboard", "--swarm", SWARM, "--connect", f"tls/127.0.0.1:{port}"]
-        res = CliRunner().invoke(app, [*args, "--save", str(out), "--duration", "3", "--flight-id", "g"])
+        res = CliRunner().invoke(app, [*args, "--save", str(out), "--duration", "3", "--flight-id", "g",
+                                       "--web-port", str(_free_port()), "--grpc-port", str(_free_port())])
     finally:
         stop.set()
         th.join(10)

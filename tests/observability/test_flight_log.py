@@ -225,7 +225,9 @@ def test_diag_codec_round_trip_and_rejects_corruption():
     m = DiagMsg(3, 7, 1.8e9, 6, 0.25, tuple(np.arange(6.0)), (0.1,) * 6, (-1.0,) * 6, (0.0,) * 6, (1.0, 2.0, 3.0),
                 ((1, 12.5), (2, 40.0)))
     buf = encode_diag(m)
-    assert decode_diag(buf) == m
+    back = decode_diag(buf)
+    # Unknown vehicle fields are NaN (never equal to themselves): compare what they encode to.
+    assert encode_diag(back) == buf and back.link_age_ms == m.link_age_ms and back.phi == m.phi
     bad = bytearray(buf)
     bad[20] ^= 1
     with pytest.raises(DiagError):
