@@ -411,15 +411,19 @@ def parse_config(data: Any, base_dir: Path = Path("."), source: str = "<config>"
     return resolve(cfg, base_dir, source)
 
 
-def load_config(path: str | Path) -> SwarmPlan:
-    p = Path(path)
+def read_config_file(p: Path) -> Any:
+    """A config file's YAML document; ConfigError naming the file if it cannot be read or parsed."""
     try:
-        data = yaml.safe_load(p.read_text())
+        return yaml.safe_load(p.read_text())
     except OSError as exc:
         raise ConfigError(str(p), [("(file)", f"cannot read: {exc.strerror}")]) from None
     except yaml.YAMLError as exc:
         raise ConfigError(str(p), [("(file)", f"not valid YAML: {exc}")]) from None
-    return parse_config(data, p.parent, str(p))
+
+
+def load_config(path: str | Path) -> SwarmPlan:
+    p = Path(path)
+    return parse_config(read_config_file(p), p.parent, str(p))
 
 
 def dump_config(cfg: AgentConfig) -> str:

@@ -21,10 +21,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from agent.config import ConfigError, OriginSpec, ZenohSpec, zenoh_errors
+from agent.config import ConfigError, OriginSpec, ZenohSpec, read_config_file, zenoh_errors
 from agent.scenario import Scenario, ScenarioError, load_scenario
 
 
@@ -65,6 +64,19 @@ class GroundPlan:
     @property
     def drone_ids(self) -> tuple[int, ...]:
         return tuple(self.scenario.ids) if self.scenario is not None else ()
+
+
+def load_or_exit(path: Path) -> GroundPlan:
+    """For the command line: the ground config, or its problems on stderr and exit code 2."""
+    import sys
+
+    import typer
+
+    try:
+        return load_ground_config(path)
+    except ConfigError as exc:
+        print(exc, file=sys.stderr)
+        raise typer.Exit(2) from None
 
 
 def is_ground_config(data: Any) -> bool:
@@ -116,10 +128,10 @@ def parse_ground_config(data: Any, base_dir: Path = Path("."), source: str = "<g
 
 def load_ground_config(path: str | Path) -> GroundPlan:
     p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text())
-    except OSError as exc:
-        raise ConfigError(str(p), [("(file)", f"cannot read: {exc.strerror}")]) from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(str(p), [("(file)", f"not valid YAML: {exc}")]) from None
-    return parse_ground_config(data, p.parent, str(p))
+    return parse_ground_config(read_config_file(p), p.parent, str(p))
+
+
+def ground_zenoh_fields(plan: GroundPlan) -> dict[str, Any]:
+    """The ground config's Zenoh section as keyword fields (mode, listen, connect, tls_dir)."""
+    z = plan.config.zenoh
+    return {"mode": z.mode, "listen": list(z.listen), "connect": list(z.connect), "tls_dir": z.tls_dir}

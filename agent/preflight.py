@@ -22,7 +22,7 @@ from typing import Any, Literal
 import numpy as np
 import yaml
 
-from agent.config import ConfigError, SwarmPlan, parse_config
+from agent.config import ConfigError, SwarmPlan, ZenohSpec, parse_config
 from agent.groundstation import is_ground_config, parse_ground_config
 from agent.io import zenoh_security as zs
 from agent.scenario import LimitsSpec, Scenario, ScenarioError, parse_scenario
@@ -161,17 +161,22 @@ def check_drone(data: Any, source: str, base_dir: Path, tls_dir: Path | None = N
     else:
         stages = [("formation.drones", np.array([plan.offsets[i] for i in plan.ids], float))]
     report.findings += separation_findings(source, plan.ids, stages, min_sep)
-    z = plan.config.zenoh
-    endpoints = [*z.listen, *z.connect]
-    if zs.uses_tls(endpoints):
-        report.findings += [Finding(source, "zenoh", p) for p in zs.check_tls_endpoints(endpoints)]
-        if z.multicast:
-            report.findings.append(Finding(source, "zenoh.multicast", "multicast scouting announces a TLS swarm to "
-                                                                      "anyone on the network: turn it off"))
-        if tls_dir is not None:
-            cn = zs.drone_cn(plan.drone_id)
-            report.findings += [Finding(source, "tls", p) for p in zs.tls_file_problems(cn, tls_dir)]
+    report.findings += tls_findings(source, plan.config.zenoh, zs.drone_cn(plan.drone_id), tls_dir)
     return report
+
+
+def tls_findings(source: str, z: ZenohSpec, common_name: str, tls_dir: Path | None) -> list[Finding]:
+    """A TLS node's endpoints all tls/, no multicast, and (with tls_dir) its identity's files in place."""
+    endpoints = [*z.listen, *z.connect]
+    if not zs.uses_tls(endpoints):
+        return []
+    out = [Finding(source, "zenoh", p) for p in zs.check_tls_endpoints(endpoints)]
+    if z.multicast:
+        out.append(Finding(source, "zenoh.multicast", "multicast scouting announces a TLS swarm to anyone on the "
+                                                      "network: turn it off"))
+    if tls_dir is not None:
+        out += [Finding(source, "tls", p) for p in zs.tls_file_problems(common_name, tls_dir)]
+    return out
 
 
 def check_ground(data: Any, source: str, base_dir: Path, tls_dir: Path | None = None) -> FileReport:
@@ -183,12 +188,7 @@ def check_ground(data: Any, source: str, base_dir: Path, tls_dir: Path | None = 
         report.findings += [Finding(source, loc, msg) for loc, msg in exc.errors]
         return report
     report.scenario = plan.scenario
-    z = plan.config.zenoh
-    endpoints = [*z.listen, *z.connect]
-    if zs.uses_tls(endpoints):
-        report.findings += [Finding(source, "zenoh", p) for p in zs.check_tls_endpoints(endpoints)]
-        if tls_dir is not None:
-            report.findings += [Finding(source, "tls", p) for p in zs.tls_file_problems(zs.GROUND_CN, tls_dir)]
+    report.findings += tls_findings(source, plan.config.zenoh, zs.GROUND_CN, tls_dir)
     return report
 
 

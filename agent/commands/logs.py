@@ -30,7 +30,7 @@ def collect_cmd(
 
     import zenoh
 
-    from agent.config import ConfigError, ZenohSpec
+    from agent.config import ZenohSpec
     from agent.io.flight_logs_zenoh import collect
     from agent.io.zenoh_bus import NodeIdentity, zenoh_config
     from agent.io.zenoh_security import GROUND_CN
@@ -38,16 +38,11 @@ def collect_cmd(
     spec_kw: dict[str, object] = {}
     ids: tuple[int, ...] = ()
     if config is not None:
-        from agent.groundstation import load_ground_config
+        from agent.groundstation import ground_zenoh_fields, load_or_exit
 
-        try:
-            plan = load_ground_config(config)
-        except ConfigError as exc:
-            print(exc, file=sys.stderr)
-            raise typer.Exit(2) from None
-        z = plan.config.zenoh
+        plan = load_or_exit(config)
         swarm = swarm or plan.config.swarm
-        spec_kw = {"mode": z.mode, "listen": list(z.listen), "connect": list(z.connect), "tls_dir": z.tls_dir}
+        spec_kw = ground_zenoh_fields(plan)
         ids = plan.drone_ids
     if connect:
         spec_kw["connect"] = connect

@@ -28,26 +28,20 @@ def _scenario_layout(path: str | None) -> tuple[dict[int, Any], dict[int, list[i
 
 def _dashboard_options(config: Path | None, scenario: str | None) -> dict[str, Any]:
     """DashboardOptions fields from the ground config (if any) and a formation file; exit 2 if invalid."""
-    from agent.config import ConfigError
-
     opts: dict[str, Any] = {}
-    drone_ids: tuple[int, ...] = ()
     if config is not None:
-        from agent.groundstation import load_ground_config
+        from agent.groundstation import ground_zenoh_fields, load_or_exit
 
-        try:
-            plan = load_ground_config(config)
-        except ConfigError as exc:
-            print(exc, file=sys.stderr)
-            raise typer.Exit(2) from None
+        plan = load_or_exit(config)
         g, d = plan.config, plan.config.dashboard
-        opts.update(swarm=g.swarm, listen=list(g.zenoh.listen), connect=list(g.zenoh.connect),
-                    tls_dir=g.zenoh.tls_dir, bind=d.bind, advertise=d.advertise, web=d.web, web_port=d.web_port,
-                    grpc_port=d.grpc_port, save=d.save, origin=g.origin.as_tuple())
+        zf = ground_zenoh_fields(plan)
+        opts.update(swarm=g.swarm, listen=zf["listen"], connect=zf["connect"], tls_dir=zf["tls_dir"], bind=d.bind,
+                    advertise=d.advertise, web=d.web, web_port=d.web_port, grpc_port=d.grpc_port, save=d.save,
+                    origin=g.origin.as_tuple())
         if plan.scenario is not None and scenario is None:
             scenario = str(Path(config).parent / str(g.scenario))
     offsets, graph = _scenario_layout(scenario)
-    drone_ids = tuple(sorted(offsets))
+    drone_ids: tuple[int, ...] = tuple(sorted(offsets))
     opts.update(offsets=offsets, graph=graph, drone_ids=drone_ids)
     return opts
 
