@@ -59,10 +59,10 @@ def test_collect_a_drones_flight_folder_as_ground(tmp_path: Path):
         q = serve_logs(drone, SWARM, 1, root)
         try:
             res = CliRunner().invoke(app, ["logs", "collect", "--config", str(tmp_path / "ground.yaml"),
-                                           "--flight", FLIGHT, "--out", str(out), "--timeout", "5"])
+                                           "--flight", FLIGHT, "--out", str(out), "--timeout", "5", "--expect", "1"])
+            # By default every drone of the formation must answer: drones 2 and 3 are not there.
             bad = CliRunner().invoke(app, ["logs", "collect", "--config", str(tmp_path / "ground.yaml"),
-                                           "--flight", FLIGHT, "--out", str(tmp_path / "x"), "--timeout", "3",
-                                           "--expect", "3"])
+                                           "--flight", FLIGHT, "--out", str(tmp_path / "x"), "--timeout", "3"])
         finally:
             q.undeclare()
     assert res.exit_code == 0, res.output
