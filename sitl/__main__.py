@@ -1,5 +1,10 @@
-"""`python -m sitl`: the same launcher as `ddsmc sitl` (see sitl/cli.py)."""
+"""`python -m sitl`: exactly `ddsmc sitl` (the same typer command, sitl/commands.py), for machines without the
+`ddsmc` script on PATH."""
 
-from sitl.cli import main
+import typer
 
-raise SystemExit(main())
+from sitl.commands import sitl_cmd
+
+app = typer.Typer(add_completion=False)
+app.command()(sitl_cmd)
+app()

@@ -1,4 +1,4 @@
-"""`ddsmc sitl` / `python -m sitl`: run N PX4-like MAVLink vehicles in one process.
+"""`ddsmc sitl` / `python -m sitl` (one typer command, sitl/commands.py): N PX4-like MAVLink vehicles in one process.
 
     ddsmc sitl --count 3                  # vehicles 1..3, URLs udpin://0.0.0.0:14540..14542
     ddsmc sitl --scenario configs/experiments/paper-field-3.yaml --control-port 14600
@@ -8,7 +8,6 @@ Stops cleanly on SIGINT/SIGTERM (or the control channel's {"cmd": "shutdown"}).
 
 from __future__ import annotations
 
-import argparse
 import gc
 import logging
 import signal
@@ -17,8 +16,7 @@ from types import FrameType
 
 import numpy as np
 
-from sitl.launcher import DEFAULT_BASE_PORT, Launcher, VehicleSpec, line_specs
-from sitl.link.streams import STREAM_PHASE_MODES
+from sitl.launcher import Launcher, VehicleSpec, line_specs
 from sitl.wind import WindParams
 
 log = logging.getLogger("sitl.cli")
@@ -84,22 +82,3 @@ def sitl_command(count: int, base_port: int, scenario: str | None, seed: int, ph
         launcher.close()
     print("sitl: stopped", flush=True)
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m sitl", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--count", "-n", type=int, default=3)
-    ap.add_argument("--base-port", type=int, default=DEFAULT_BASE_PORT)
-    ap.add_argument("--scenario", default=None)
-    ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--physics-hz", type=float, default=200.0)
-    ap.add_argument("--control-port", type=int, default=None)
-    ap.add_argument("--stream-phases", choices=STREAM_PHASE_MODES, default="random",
-                    help="random: each vehicle's telemetry on its own phase, as independent autopilots "
-                         "(default); aligned: every vehicle samples in the same physics step")
-    ap.add_argument("--log-level", default="INFO")
-    a = ap.parse_args(argv)
-    logging.basicConfig(level=a.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    return sitl_command(a.count, a.base_port, a.scenario, a.seed, a.physics_hz, a.control_port,
-                        a.stream_phases)
