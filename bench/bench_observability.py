@@ -8,6 +8,8 @@
   writer CPU            the flight log's CPU share during that 50 Hz run, minus the bare loop's (% of a core)
   dashboard CPU         `run_dashboard --save` in its own process, 9 drones at 50 Hz (+ 10 Hz diag) on
                         Zenoh loopback: utime + stime / wall (% of one core)
+  publish -> stream     a state's sender wall stamp -> the dashboard's flush that hands it to the viewer
+                        stream, p50 / p99 (ms): the dashboard's share of "drone publish -> drawn"
   publisher jitter p99  the 9-drone publisher's 50 Hz loop, dashboard absent vs running (ms): a
                         subscriber must not slow the senders down
 Prints a table and merges the figures into bench/results.json under the key "observability".
@@ -88,7 +90,9 @@ from agent.observability.dashboard import DashboardOptions, run_dashboard
 opts = DashboardOptions(swarm="bench", flight_id="bench", connect=[sys.argv[1]], save=sys.argv[2],
                         duration_s=float(sys.argv[3]))
 d = run_dashboard(opts, on_ready=lambda d: print("ready", flush=True))
-print(d.received, d.dropped, d.malformed, flush=True)
+lat = sorted(d.stream_latency_s) or [float("nan")]
+print(d.received, d.dropped, d.malformed, lat[len(lat) // 2], lat[min(len(lat) - 1, int(0.99 * len(lat)))],
+      flush=True)
 """
 
 
@@ -123,12 +127,16 @@ def dashboard_cpu(seconds: float, tmp: Path) -> dict[str, float]:
         c0, w0 = cpu_seconds(pid), time.monotonic()
         j_present, sent = publisher_jitter(pub, seconds)
         c1, w1 = cpu_seconds(pid), time.monotonic()
-        received, dropped, malformed = (int(x) for x in p.stdout.readline().split())
+        fields = p.stdout.readline().split()
+        received, dropped, malformed = (int(x) for x in fields[:3])
+        lat50, lat99 = (1e3 * float(x) for x in fields[3:5])
         p.wait(30)
     finally:
         pub.close()
     return {"dashboard_cpu_pct": 100 * (c1 - c0) / (w1 - w0), "dashboard_received": received,
-            "dashboard_dropped": dropped, "dashboard_malformed": malformed, "messages_sent": sent * (1 + 9 + 9 / 5),
+            "dashboard_dropped": dropped, "dashboard_malformed": malformed,
+            "dashboard_publish_to_stream_ms_p50": lat50, "dashboard_publish_to_stream_ms_p99": lat99,
+            "messages_sent": sent * (1 + 9 + 9 / 5),
             "publisher_jitter_p99_ms_absent": j_absent, "publisher_jitter_p99_ms_present": j_present}
 
 
@@ -163,6 +171,9 @@ def main() -> int:
          "-", "-"),
         ("flight log CPU (control + writer thread)", f"{figures['writer_cpu_pct']:.1f} %", "-", "-"),
         ("dashboard CPU, 9 drones @ 50 Hz", f"{dash['dashboard_cpu_pct']:.1f} %", "-", "-"),
+        ("dashboard publish -> viewer stream p50 / p99",
+         f"{dash['dashboard_publish_to_stream_ms_p50']:.0f} / {dash['dashboard_publish_to_stream_ms_p99']:.0f} ms",
+         "<= 500 ms p99 end to end", "-"),
         ("dashboard samples received / dropped", f"{dash['dashboard_received']} / {dash['dashboard_dropped']}",
          "0 dropped", "yes" if dash["dashboard_dropped"] == 0 else "NO"),
         ("publisher tick p99 absent / present",

@@ -90,6 +90,10 @@ class Dashboard:
         self.scene = SwarmScene(rec, graph=graph)
         self.panel = OperatorPanel(rec, origin)
         self._now = 0.0
+        self._unsent: list[float] = []
+        self.stream_latency_s: deque[float] = deque(maxlen=100_000)
+        """Per drone state: its sender's wall stamp -> the flush that handed it to the viewer's stream. The
+        part of "drone publish -> drawn" this process owns (Zenoh + decode + batching; same or synced clocks)."""
         if offsets:
             self.scene.set_offsets(offsets)
         self._inbox: deque[tuple[str, bytes]] = deque()
@@ -122,6 +126,9 @@ class Dashboard:
         if flush:
             self.scene.flush()
             self.panel.draw(now_wall)
+            sent = time.time()
+            self.stream_latency_s.extend(sent - t for t in self._unsent)
+            self._unsent.clear()
         return n
 
     def _handle(self, key: str, payload: bytes) -> None:
@@ -148,6 +155,7 @@ class Dashboard:
             return
         if isinstance(msg, StateMsg):
             self.panel.on_state(msg, self._now)
+            self._unsent.append(msg.t)
             self.scene.drone_state(msg.drone_id, msg.t, msg.position, msg.velocity, msg.flight_state.name)
         elif isinstance(msg, LeaderMsg):
             self.scene.leader(msg.t, msg.position, msg.velocity)
@@ -174,7 +182,9 @@ def open_stream(opts: DashboardOptions) -> tuple[Any, str | None]:
     sinks: list[Any] = []
     url = None
     if opts.web:
-        sinks.append(rr.GrpcServerSink(bind_ip=opts.bind, port=opts.grpc_port))
+        # newest_first: a viewer that connects late (a tablet opened mid-flight) gets the live data first,
+        # not the whole backlog oldest-first (which Rerun's top bar shows as a latency of the backlog's age).
+        sinks.append(rr.GrpcServerSink(bind_ip=opts.bind, port=opts.grpc_port, newest_first=True))
         url = grpc_url(opts)
     if opts.spawn:
         rec.spawn(port=opts.grpc_port, connect=False, default_blueprint=dashboard_blueprint())
@@ -287,5 +297,9 @@ def run_dashboard(opts: DashboardOptions, stop: threading.Event | None = None,
         session.close()  # an open session with subscribers hangs the interpreter at exit
         rec.flush()
         rec.disconnect()
+    lat = sorted(dash.stream_latency_s)
+    if lat:
+        log.info("dashboard: publish -> viewer stream p50 %.0f ms, p99 %.0f ms", 1e3 * lat[len(lat) // 2],
+                 1e3 * lat[min(len(lat) - 1, int(0.99 * len(lat)))])
     log.info("dashboard: %d samples, %d malformed, %d dropped", dash.received, dash.malformed, dash.dropped)
     return dash

@@ -76,3 +76,17 @@ def test_vehicle_watch_keeps_the_latest_of_each_stream():
     assert (i.battery_pct, i.battery_v, i.gps_fix, i.satellites, i.ekf_ok, i.mode, i.armed) == \
         (80.0, 16.0, 6, 12, True, "OFFBOARD", True)
     assert abs(i.clock_offset_ms - 4.0) < 0.01 and w.battery_pct == 80.0
+
+
+def test_dashboard_measures_publish_to_stream_latency():
+    import time
+
+    dash = Dashboard(new_stream("latency-test"), "sw")
+    sent = time.time() - 0.3  # a state stamped 300 ms ago by its drone
+    dash.on_sample("sw/drone/1/state", encode(StateMsg(1, 1, sent, (0.0, 0.0, -5.0), (0.0, 0.0, 0.0),
+                                                       Phase.FORMATION, 1, True, False)))
+    dash.pump(time.time(), flush=False)
+    assert not dash.stream_latency_s  # not yet handed to the viewer
+    dash.pump(time.time(), flush=True)
+    (lat,) = dash.stream_latency_s
+    assert 0.3 <= lat < 1.0
