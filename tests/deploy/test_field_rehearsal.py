@@ -165,7 +165,9 @@ def test_field_rehearsal(tmp_path: Path):
     assert res.exit_code == 0 and "bit-exact" in res.output, res.output
 
     dash_t.join(30)
+    dash = dash_box["d"]
     ent = read_rrd(rrd)
+    print(f"rehearsal dashboard: {dash.received} received, {dash.malformed} malformed, entities {sorted(ent)}")
     for i in IDS:
         assert f"/series/velocity/{i}" in ent and f"/series/formation_error/{i}" in ent
     text = [x for row in ent["/log"]["TextLog:text"] for x in row]
