@@ -10,6 +10,7 @@ sitl/commands.py.
   certs                        agent/commands/certs.py    (the swarm CA and node certificates)
   dashboard, replay            agent/commands/observe.py  (live Rerun dashboard, flight replay)
   logs collect                 agent/commands/logs.py     (every drone's logs of a flight, over Zenoh)
+  swarm formation              agent/commands/formation.py (ask the leader for a formation change)
   sitl, demo, chaos,           sitl/commands.py           (the SITL stub, the full-stack demo, the fault
   experiment, identify                                     catalogue, the batch simulator, plant fits)
 """
@@ -19,7 +20,7 @@ from __future__ import annotations
 import typer
 
 import sitl.commands
-from agent.commands import certs, deploy, flight, logs, observe, preflight
+from agent.commands import certs, deploy, flight, formation, logs, observe, preflight
 
 app = typer.Typer(no_args_is_help=True, add_completion=False,
                   help="ddsmc-swarm: quadrotor swarm formation flight with the DDSMC controller.")
@@ -45,6 +46,9 @@ logs.register(app)
 certs.register(app)
 observe.register(app, report=sitl.commands.flight_report)
 sitl.commands.register(app)
+swarm_app = typer.Typer(no_args_is_help=True, help="Requests to a flying swarm, through its leader.")
+formation.register(swarm_app)
+app.add_typer(swarm_app, name="swarm")
 
 
 def main() -> None:

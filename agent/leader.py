@@ -24,9 +24,11 @@ from typing import Any
 
 import numpy as np
 
-from agent.config import ZenohSpec
+from agent.config import SafetySpec, ZenohSpec
+from agent.control.graph import FormationChange, FormationSchedule, GraphError
+from agent.control.transition import change_problems
 from agent.io.flight_logs_zenoh import encode_flight_id
-from agent.io.keys import SwarmKeys, command_key, flight_key, leader_key
+from agent.io.keys import SwarmKeys, command_key, flight_key, formation_request_key, leader_key
 from agent.io.log_format import new_flight_id
 from agent.io.messages import CommandMsg, DiagError, GraphMsg, LeaderMsg, StateMsg, decode_diag
 from agent.io.notify import SystemdNotifier
@@ -42,6 +44,10 @@ from agent.version import version
 log = logging.getLogger("ddsmc.leader")
 
 MODE_REPEAT_S = 0.5
+ACTIVATION_S = 0.5
+"""A commanded formation change starts this long after the leader accepts it (trajectory time)."""
+RUNTIME_TRANSITION_S = 2.0
+"""Its blend, when the scenario sets no formation_transition_s."""
 FORMATION_REPEAT_S = 1.0
 FLIGHT_ID_REPEAT_S = 1.0
 UP = frozenset({Phase.HOVER, Phase.FORMATION, Phase.HOLD})
@@ -169,11 +175,37 @@ class LeaderCore:
         if self.membership.due(now):
             out.append(self.membership.message(self._next_seq(), now, wall))
 
+    def request_formation(self, now: float, offsets: dict[int, tuple[float, float, float]],
+                          min_separation_m: float) -> list[str]:
+        """An operator's formation change: refused with the reasons, or flown from ACTIVATION_S on, blended
+        over the scenario's transition (RUNTIME_TRANSITION_S if none); later scripted changes are dropped."""
+        t_a = max(0.0, self.trajectory_t(now)) + ACTIVATION_S
+        d = self.formation.offsets(t_a)
+        current = {i: (float(d[k, 0]), float(d[k, 1]), float(d[k, 2])) for k, i in enumerate(self.ids)}
+        problems = change_problems(current, offsets, self.ids, self.membership.plan.ids, min_separation_m)
+        try:
+            self.membership.plan.graph()
+        except GraphError as exc:
+            problems.append(str(exc))
+        if problems:
+            log.warning("formation change refused: %s", "; ".join(problems))
+            return problems
+        target = np.array([offsets[i] for i in self.ids], float)
+        self.formation = FormationSchedule(base=d, changes=(FormationChange(t_a, offsets=target),),
+                                           transition_s=self.scenario.formation_transition_s or RUNTIME_TRANSITION_S)
+        log.warning("formation change accepted: from trajectory t = %.2f s over %.1f s", t_a,
+                    self.formation.transition_s)
+        return []
+
     def command(self, kind: CommandKind) -> None:
         """Operator override (e.g. from a CLI key or a test): takes over the level sent."""
         self.mode = kind
         self._last_mode_t = -1e9
         self.orchestrate = False
+
+
+REQUEST_SEPARATION_M = SafetySpec().min_separation_m + SafetySpec().separation_margin_m
+"""Along a commanded transition no two formation slots come closer than where the guard starts bending."""
 
 
 def membership_of(scenario: Scenario) -> Membership:
@@ -212,6 +244,13 @@ async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_
         rx[0] += 1
         core.on_state(msg, recv_t)
 
+    last_request: list[int] = [-1]
+
+    def on_request(msg: CommandMsg, _t: float) -> None:
+        if msg.seq != last_request[0]:  # a tool repeats its request (the first puts may be lost)
+            last_request[0] = msg.seq
+            core.request_formation(time.monotonic(), msg.offsets_dict(), REQUEST_SEPARATION_M)
+
     bus = ZenohBus(zenoh, loop, NodeIdentity(swarm, LEADER_CN, tuple(scenario.ids)))
     diag_sub: Any = None
     try:
@@ -225,6 +264,8 @@ async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_
         diag_sub = bus.session.declare_subscriber(SwarmKeys(swarm).all_diags, on_diag)
         flight_pub = bus.session.declare_publisher(flight_key(swarm))
         last_flight_t = -1e9
+        bus.subscribe(formation_request_key(swarm), on_request, queue=True,
+                      accept=lambda m: isinstance(m, CommandMsg) and m.kind is CommandKind.FORMATION)
         sched = TickScheduler(scenario.dt, time.monotonic())
         started = time.monotonic()
         lk, ck = leader_key(swarm), command_key(swarm)

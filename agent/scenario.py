@@ -201,6 +201,8 @@ class Scenario(_Strict):
     formation_transition_s: float = Field(0.0, ge=0)
     estimate: EstimateSpec = EstimateSpec()
     variation: VariationSpec = VariationSpec()
+    formations: dict[str, dict[int, Vec3]] = {}
+    """Named formations an operator can command in flight (`ddsmc swarm formation NAME`): every drone's offset."""
     limits: LimitsSpec = LimitsSpec()
 
     @field_validator("drones")
@@ -222,6 +224,9 @@ class Scenario(_Strict):
         for k, fc in enumerate(self.formation_changes):
             if fc.offsets is not None and set(fc.offsets) - ids:
                 raise ValueError(f"formation_changes.{k}.offsets: {sorted(set(fc.offsets) - ids)} not in the swarm")
+        for name, offs in self.formations.items():
+            if set(offs) != ids:
+                raise ValueError(f"formations.{name}: must name every drone {sorted(ids)}, names {sorted(offs)}")
         if [c.t_s for c in self.formation_changes] != sorted(c.t_s for c in self.formation_changes):
             raise ValueError("formation_changes must be in time order")
         try:
@@ -268,6 +273,13 @@ class Scenario(_Strict):
                         offs[k] = fc.offsets[d.id]
             changes.append(FormationChange(t_s=fc.t_s, scale=fc.scale, offsets=offs))
         return FormationSchedule(base=base, changes=tuple(changes), transition_s=self.formation_transition_s)
+
+    def formation_offsets(self, name: str | None = None, scale: float = 1.0) -> dict[int, tuple[float, float, float]]:
+        """A named formation (None: the configured offsets), scaled: the table a FORMATION command carries."""
+        if name is not None and name not in self.formations:
+            raise KeyError(f"no formation {name!r} in scenario {self.name!r} (has {sorted(self.formations)})")
+        offs = self.formations[name] if name is not None else {d.id: d.offset_m for d in self.drones}
+        return {i: (float(v[0]) * scale, float(v[1]) * scale, float(v[2]) * scale) for i, v in sorted(offs.items())}
 
     def leader_start_m(self) -> np.ndarray:
         """The leader's initial position in the swarm NED frame (above the swarm origin)."""

@@ -6,6 +6,7 @@
     <swarm>/command             COMMAND, the leader or a ground tool
     <swarm>/flight              the leader's flight id (agent/io/flight_logs_zenoh.py)
     <swarm>/drone/<id>/logs/<flight>/<file>   queryable: a drone's flight-log files (`ddsmc logs collect`)
+    <swarm>/operator/formation  COMMAND (FORMATION), a ground tool's formation request to the leader
 
 The publishers, the subscribers, the dashboard and the access-control rules
 (agent/io/zenoh_security.py) all build their keys here, so a key can never differ between the
@@ -44,6 +45,11 @@ def flight_key(swarm: str) -> str:
 def logs_key(swarm: str, drone: int | str, flight: str = "**", name: str | None = None) -> str:
     base = _drone(swarm, str(drone), f"logs/{flight}")
     return base if name is None else f"{base}/{name}"
+
+
+def formation_request_key(swarm: str) -> str:
+    """Where a ground tool asks the leader for a formation change (the leader validates, then commands it)."""
+    return f"{swarm}/operator/formation"
 
 
 @dataclass(frozen=True)

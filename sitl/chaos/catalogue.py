@@ -24,6 +24,7 @@ from agent.config import ZenohSpec
 from agent.io.keys import command_key, leader_key, state_key
 from agent.io.messages import LeaderMsg, StateMsg, encode
 from agent.io.zenoh_bus import zenoh_config
+from agent.leader import REQUEST_SEPARATION_M
 from agent.runtime.membership import SILENT_S
 from agent.runtime.types import Phase
 from sitl.chaos.runner import COM_OF_LOSS_T, HOLD_BEFORE_LAND_S, FaultPlan, Flight, Hook
@@ -134,6 +135,18 @@ def chaos_on(ids: tuple[int, ...], **spec: float) -> Hook:
     return apply
 
 
+def widen(scale: float) -> Hook:
+    """The operator commands the configured formation scaled by `scale` (as `ddsmc swarm formation --scale`)."""
+    def apply(fl: Flight) -> None:
+        assert fl.leader is not None
+        problems = fl.leader.request_formation(time.monotonic(), fl.scenario.formation_offsets(None, scale),
+                                               REQUEST_SEPARATION_M)
+        if problems:
+            raise RuntimeError(f"formation change refused: {problems}")
+
+    return apply
+
+
 def catalogue(drones: int = 5) -> list[FaultPlan]:
     """The full catalogue on the 5-drone V (`ddsmc chaos`); each fault flies its own flight."""
     ids = tuple(range(1, drones + 1))
@@ -174,6 +187,10 @@ def catalogue(drones: int = 5) -> list[FaultPlan]:
                   Flight.silence_leader, duration_s=HOLD_BEFORE_LAND_S + 6.0,
                   after_s=0.0, safe=ids, safe_within_s=1.0, final_phase={i: DOWN for i in ids},
                   healthy=(), ends_flight=True),
+        FaultPlan("operator formation change", "the operator commands the V x 1.5; the leader accepts it (separation "
+                  "along the transition >= 1.5 m) and flies it from 0.5 s on over 2 s; no failsafe; every drone's "
+                  "error against the commanded offsets back under 0.1 m within 5 s", widen(1.5), duration_s=6.0,
+                  after_s=0.0, final_phase={i: FORMATION for i in ids}, recover_below_m=0.1, recover_within_s=5.0),
         FaultPlan("30 % Zenoh packet loss", "no failsafe (timeouts 0.5 s >> gaps of a few 20 ms ticks); "
                   "formation error stays small", chaos_all(loss=0.3, seed=5), calm, duration_s=10.0,
                   final_phase={i: FORMATION for i in ids}, max_healthy_error_m=0.5),

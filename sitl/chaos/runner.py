@@ -83,6 +83,8 @@ class Flight:
     leader_publishing: bool = True
     background: list[Any] = field(default_factory=list)
     """Objects with .stop() started by faults (foreign publishers), stopped at the end."""
+    leader: LeaderCore | None = None
+    """The leader loop's core (operator requests go to it), once the flight is up."""
 
     @property
     def scenario(self) -> Scenario:
@@ -233,6 +235,7 @@ class ChaosFlight:
         schedule = self._schedule()
         total = schedule[-1][0] if schedule else 5.0
         core = LeaderCore(scn, duration_s=1e9)
+        fl.leader = core
         loop = asyncio.get_running_loop()
         bus = ZenohBus(fl.stack.leader_zenoh(), loop)
         latest = LatestTruth()

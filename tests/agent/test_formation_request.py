@@ -1,0 +1,106 @@
+"""Formations commanded in flight: the leader validates, then blends from its activation time; the
+ground tool (`ddsmc swarm formation`) sees the leader fly it, over real Zenoh on loopback."""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agent.commands.formation import request_formation
+from agent.config import ZenohSpec
+from agent.leader import ACTIVATION_S, REQUEST_SEPARATION_M, RUNTIME_TRANSITION_S, LeaderCore, run_leader
+from agent.runtime.types import CommandKind, CommandMsg, Phase, StateMsg
+from agent.scenario import ScenarioError, load_scenario, parse_scenario
+from sitl.ports import free_port_block
+
+ROOT = Path(__file__).resolve().parents[2]
+V = ROOT / "configs/experiments/paper-gust-7.yaml"
+
+
+def started(core: LeaderCore) -> float:
+    for i in core.ids:
+        core.on_state(StateMsg(i, 1, 0.0, (0, 0, -10), (0, 0, 0), Phase.HOVER, 1, True, False), 0.0)
+    core.step(0.0, 0.0)
+    core.step(0.02, 0.02)
+    assert core.mode is CommandKind.START
+    return 0.02
+
+
+def close(a: dict[int, tuple[float, float, float]], b: dict[int, tuple[float, float, float]]) -> bool:
+    return set(a) == set(b) and all(np.allclose(a[i], b[i]) for i in a)
+
+
+def offsets_at(core: LeaderCore, now: float) -> dict[int, tuple[float, float, float]]:
+    _, cmds = core.step(now, now)
+    (f,) = [c for c in cmds if isinstance(c, CommandMsg) and c.kind is CommandKind.FORMATION]
+    return f.offsets_dict()
+
+
+def test_a_scaled_formation_starts_at_its_activation_time_and_blends_to_the_target() -> None:
+    core = LeaderCore(load_scenario(V), duration_s=60.0)
+    t0 = started(core)
+    base = core.scenario.formation_offsets()
+    wide = core.scenario.formation_offsets(None, 1.5)
+    assert core.request_formation(t0 + 1.0, wide, REQUEST_SEPARATION_M) == []
+    t_a = t0 + 1.0 + ACTIVATION_S
+    assert close(offsets_at(core, t_a - 0.01), base)          # nothing moves before activation
+    mid = offsets_at(core, t_a + RUNTIME_TRANSITION_S / 2)
+    for i in core.ids:
+        assert np.allclose(mid[i], 1.25 * np.array(base[i]))
+    assert close(offsets_at(core, t_a + RUNTIME_TRANSITION_S + 0.01), wide)
+
+
+def test_a_change_that_crosses_two_drones_is_refused_and_nothing_changes() -> None:
+    core = LeaderCore(load_scenario(V), duration_s=60.0)
+    t0 = started(core)
+    swap = core.scenario.formation_offsets()
+    swap[2], swap[3] = swap[3], swap[2]
+    problems = core.request_formation(t0, swap, REQUEST_SEPARATION_M)
+    assert problems and "drones 2 and 3 come 0.00 m apart at 50 %" in problems[0]
+    assert close(offsets_at(core, t0 + 5.0), core.scenario.formation_offsets())
+    assert "must name every drone" in core.request_formation(t0, {1: (0.0, 1.0, 0.0)}, 1.0)[0]
+
+
+def test_named_formations_must_name_every_drone() -> None:
+    base = {"name": "n", "duration_s": 10, "drones": [{"id": 1, "offset_m": [0, 1, 0], "sees_leader": True},
+                                                      {"id": 2, "offset_m": [0, -1, 0], "neighbours": [1]}]}
+    scn = parse_scenario({**base, "formations": {"line": {1: [2, 0, 0], 2: [-2, 0, 0]}}})
+    assert scn.formation_offsets("line", 2.0) == {1: (4.0, 0.0, 0.0), 2: (-4.0, 0.0, 0.0)}
+    with pytest.raises(KeyError, match="no formation 'box'"):
+        scn.formation_offsets("box")
+    with pytest.raises(ScenarioError, match=r"formations.line: must name every drone \[1, 2\]"):
+        parse_scenario({**base, "formations": {"line": {1: [2, 0, 0]}}})
+
+
+@pytest.mark.timeout(60)
+def test_the_ground_tool_sees_the_leader_fly_an_accepted_change_and_not_a_refused_one() -> None:
+    scn = load_scenario(V)
+    port = free_port_block(1)
+    endpoint = f"tcp/127.0.0.1:{port}"
+
+    async def scenario() -> tuple[bool, bool]:
+        stop = asyncio.Event()
+
+        def clock_runs(core: LeaderCore, now: float) -> None:  # as after START: trajectory time runs
+            if core.t0 is None:
+                core.t0 = now
+
+        leader = asyncio.create_task(run_leader(scn, "fr", ZenohSpec(listen=[endpoint]), orchestrate=False,
+                                                stop=stop, on_tick=clock_runs))
+        try:
+            tool = ZenohSpec(connect=[endpoint])
+            swap = scn.formation_offsets()
+            swap[2], swap[3] = swap[3], swap[2]
+            refused = await request_formation("fr", tool, swap, wait_s=2.5)
+            accepted = await request_formation("fr", tool, scn.formation_offsets(None, 1.5),
+                                               wait_s=ACTIVATION_S + RUNTIME_TRANSITION_S + 4.0)
+            return refused, accepted
+        finally:
+            stop.set()
+            await leader
+
+    refused, accepted = asyncio.run(scenario())
+    assert not refused and accepted
