@@ -2,7 +2,8 @@
 
 Targets are chosen on the paper's V graph (drone 1 hears the leader; 2 and 3 hear 1; 4 hears 2;
 5 hears 3 and 2): drone 4 is a leaf (nobody depends on it), drone 3 is a relay that drone 5 can do
-without (it also hears 2), so "neighbour killed" shows the DEGRADED layer and not a cascade.
+without (it also hears 2), drone 2 the one relay drone 4 cannot: "mid-formation drone killed" shows
+re-planning the graph (agent/control/replan.py) where it decides whether 4 keeps flying.
 Bounds: a stale input is detected within its timeout (own state 0.3 s, neighbour/leader 0.5 s) and
 the drone is safe (zero setpoint or PX4 Hold) one or two ticks later; a dead agent is caught by PX4's
 COM_OF_LOSS_T (1.0 s). The `safe_within_s` values below add 0.3-0.5 s of slack for 2 shared cores.

@@ -83,8 +83,7 @@ class Flight:
     leader_publishing: bool = True
     background: list[Any] = field(default_factory=list)
     """Objects with .stop() started by faults (foreign publishers), stopped at the end."""
-    leader: LeaderCore | None = None
-    """The leader loop's core (operator requests go to it), once the flight is up."""
+    leader: LeaderCore | None = None  # the leader loop's core, once up: operator requests go to it
 
     @property
     def scenario(self) -> Scenario:
@@ -234,8 +233,7 @@ class ChaosFlight:
         scn = self.scn
         schedule = self._schedule()
         total = schedule[-1][0] if schedule else 5.0
-        core = LeaderCore(scn, duration_s=1e9)
-        fl.leader = core
+        core = fl.leader = LeaderCore(scn, duration_s=1e9)
         loop = asyncio.get_running_loop()
         bus = ZenohBus(fl.stack.leader_zenoh(), loop)
         latest = LatestTruth()
