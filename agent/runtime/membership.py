@@ -4,7 +4,9 @@ The leader hears every drone's state. While the swarm flies (mode START or HOLD)
 been up (HOVER or later) leaves the formation when it
 
 * reports LANDING, LANDED or ABORTED on its own (a failsafe landing, or landed by its operator),
-* falls silent: no state for `silent_s` (its agent died, its link is gone), or
+* falls silent: no state for `silent_s` while another drone was heard without a break over that
+  time (its agent died, its link is gone). Judged on receive times, not the leader's clock: a
+  stalled leader loop, or a leader cut off from everyone and back, takes nobody out, or
 * is excluded by a caller (`exclude`: the operator, or a plausibility check that no longer trusts it).
 
 Departures go to the `GraphBook` (agent/control/replan.py): the graph is re-planned, validated and
@@ -39,6 +41,8 @@ class Membership:
         self.silent_s = silent_s
         self.repeat_s = repeat_s
         self.heard: dict[int, float] = {}
+        self.since: dict[int, float] = {}
+        """Start of each drone's current unbroken run of states (no gap above silent_s)."""
         self.phase: dict[int, Phase] = {}
         self.up: set[int] = set()
         self._excluded: list[Departure] = []
@@ -57,6 +61,8 @@ class Membership:
         i = msg.drone_id
         if i not in self.book.plan.ids and i not in self.book.departed:
             return
+        if i not in self.heard or recv_t - self.heard[i] > self.silent_s:
+            self.since[i] = recv_t
         self.heard[i] = recv_t
         self.phase[i] = msg.flight_state
         if msg.flight_state in BEEN_UP:
@@ -74,9 +80,16 @@ class Membership:
             phase = self.phase.get(i)
             if phase in DOWN:
                 out.append(Departure(i, LeaveReason.FAILSAFE_LAND, f"reports {phase.name}"))
-            elif now - self.heard.get(i, now) > self.silent_s:
-                out.append(Departure(i, LeaveReason.SILENT, f"no state for {now - self.heard[i]:.2f} s"))
+            elif (gap := self._heard_without(i)) > self.silent_s:
+                out.append(Departure(i, LeaveReason.SILENT, f"no state for {gap:.2f} s while others are heard"))
         return out
+
+    def _heard_without(self, i: int) -> float:
+        """The longest unbroken stretch another drone was heard since drone i's last state (0: none)."""
+        last = self.heard.get(i)
+        if last is None:
+            return 0.0
+        return max((self.heard[j] - max(self.since[j], last) for j in self.heard if j != i), default=0.0)
 
     def step(self, now: float, mode: CommandKind | None) -> Reparenting | None:
         """The re-planning event of this tick, if a drone left; only while the swarm flies."""

@@ -95,17 +95,42 @@ def test_a_drone_that_lands_on_its_own_leaves_and_its_followers_inherit_the_lead
     assert dict((i, (n, lead)) for i, n, lead in ev.reparented) == {2: ((), True), 3: ((), True)}
 
 
+def state(i: int, phase: Phase) -> StateMsg:
+    return StateMsg(i, 1, 0.0, (0, 0, -5), (0, 0, 0), phase, 1, True, False)
+
+
 def test_no_departures_outside_formation_or_before_a_drone_was_up() -> None:
-    m = Membership({1: [], 2: [1]}, [1])
-    m.on_state(StateMsg(2, 1, 0.0, (0, 0, 0), (0, 0, 0), Phase.READY, 255, True, False), 0.0)
-    assert m.step(5.0, CommandKind.START) is None          # never up: silence is not a departure
-    m.on_state(StateMsg(2, 2, 0.0, (0, 0, -5), (0, 0, 0), Phase.HOVER, 2, True, False), 6.0)
+    m = Membership({1: [], 2: [1], 3: [1]}, [1])
+    m.on_state(state(2, Phase.READY), 0.0)
+    m.on_state(state(1, Phase.HOVER), 5.0)
+    assert m.step(5.0, CommandKind.START) is None          # 2 never up: its silence is not a departure
+    m.on_state(state(2, Phase.HOVER), 6.0)
+    for k in range(16):                                    # 1 heard without a break until 9.0, 2 not
+        m.on_state(state(1, Phase.FORMATION), 6.0 + 0.2 * k)
     assert m.step(9.0, CommandKind.TAKEOFF) is None        # not flying in formation yet
     assert m.step(9.0, CommandKind.LAND) is None           # the swarm lands: nobody leaves
     assert not m.due(9.0)
     ev = m.step(9.0, CommandKind.START)
-    assert ev is not None and ev.after.ids == (1,)
+    assert ev is not None and ev.after.ids == (1, 3) and ev.departed[0].drone_id == 2
     assert m.due(9.0)
+
+
+def test_a_leader_that_hears_nobody_takes_nobody_out() -> None:
+    # A stalled leader loop, or a leader cut off from every drone: all silent alike, nobody leaves.
+    m = Membership({1: [], 2: [1], 3: [1]}, [1])
+    for i in (1, 2, 3):
+        m.on_state(state(i, Phase.FORMATION), 1.0)
+    assert m.step(30.0, CommandKind.START) is None
+    m.on_state(state(1, Phase.FORMATION), 30.0)           # the first state after the outage: the others
+    assert m.step(30.0, CommandKind.START) is None        # have not had a chance yet
+    for t in (30.1, 30.2, 30.3):
+        m.on_state(state(1, Phase.FORMATION), t)
+        m.on_state(state(2, Phase.FORMATION), t)
+    assert m.step(30.3, CommandKind.START) is None
+    m.on_state(state(1, Phase.FORMATION), 30.45)
+    m.on_state(state(2, Phase.FORMATION), 30.45)
+    ev = m.step(30.45, CommandKind.START)                 # 1 and 2 heard for 0.45 s since, 3 not
+    assert ev is not None and [d.drone_id for d in ev.departed] == [3]
 
 
 def test_the_leader_broadcasts_the_graph_on_the_command_key_and_logs_the_event(caplog) -> None:
@@ -115,13 +140,19 @@ def test_the_leader_broadcasts_the_graph_on_the_command_key_and_logs_the_event(c
     core.step(0.0, 0.0)
     core.step(0.02, 0.02)
     assert core.mode is CommandKind.START
-    for i in core.ids:
-        if i != 3:
-            core.on_state(StateMsg(i, 2, 1.0, (0, 0, -10), (0, 0, 0), Phase.FORMATION, 1, True, False), 1.0)
+    def others_at(t: float) -> None:
+        for i in core.ids:
+            if i != 3:
+                core.on_state(StateMsg(i, 2, t, (0, 0, -10), (0, 0, 0), Phase.FORMATION, 1, True, False), t)
+
     with caplog.at_level("WARNING", logger="ddsmc.leader"):
+        for t in (0.1, 0.2, 0.3):
+            others_at(t)
         _, cmds = core.step(0.3, 0.3)  # within SILENT_S of drone 3's last state
         assert not any(isinstance(c, GraphMsg) for c in cmds)
-        _, cmds = core.step(1.2, 1.2)
+        for t in (0.4, 0.5):
+            others_at(t)
+        _, cmds = core.step(0.5, 0.5)
     graphs = [c for c in cmds if isinstance(c, GraphMsg)]
     assert len(graphs) == 1 and graphs[0].row(3) is None and graphs[0].row(5) == (False, (1, 2))
     assert "graph epoch 1: ['3 (silent)'] left" in caplog.text
