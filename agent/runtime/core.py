@@ -41,7 +41,15 @@ from agent.records.tick import (
 )
 from agent.runtime.failsafe import Assessment, Level, Verdict, assess_inputs, battery_verdict, escalate
 from agent.runtime.guard import GuardSettings, guard_setpoint
-from agent.runtime.neighbours import LeaderWatch, NeighbourTable, PeerSlot, Slot, hops_to_leader, is_newer
+from agent.runtime.neighbours import (
+    LeaderWatch,
+    NeighbourTable,
+    PeerSlot,
+    Slot,
+    hops_to_leader,
+    is_newer,
+    obstacle_state,
+)
 from agent.runtime.own_state import OwnState
 from agent.runtime.state_machine import Action, ActionKind, FlightStateMachine, VehicleStatus
 from agent.runtime.types import AIRBORNE, NO_PATH, CommandKind, CommandMsg, GraphMsg, LeaderMsg, Phase, StateMsg
@@ -77,7 +85,9 @@ class CoreSettings:
     land_battery_pct: float = 0.0
     """LAND below this battery percentage (0: off)."""
     obstacle_memory_s: float = 300.0
-    """A drone silent for longer than proximity_timeout_s stays a still obstacle at its last position this long."""
+    """A drone silent for longer than proximity_timeout_s stays a still obstacle this long ..."""
+    obstacle_coast_s: float = 1.0
+    """... where it is after coasting this long on its last velocity (PX4's COM_OF_LOSS_T)."""
     velocity_consistency_s: float = 0.25
     """The own velocity is pulled onto the derivative of the own position over this time
     (agent/runtime/velocity_consistency.py); 0: the autopilot's velocity as reported."""
@@ -361,12 +371,11 @@ class AgentCore:
         for sl in self.proximity.values():
             if sl.msg.flight_state not in AIRBORNE:
                 continue
-            if sl.age(now) <= self.s.proximity_timeout_s:
-                out.append(sl.extrapolated(now))
-            elif sl.age(now) <= self.s.obstacle_memory_s:
-                # A drone gone silent in the air is most likely parked by PX4's offboard-loss Hold
-                # where it last reported: keep avoiding that spot as a still obstacle.
-                out.append((np.array(sl.msg.position), np.zeros(3)))
+            # A drone gone silent in the air most likely coasts on its last setpoint until PX4's
+            # offboard-loss Hold parks it: keep avoiding where that leaves it.
+            st = obstacle_state(sl, now, self.s.proximity_timeout_s, self.s.obstacle_coast_s, self.s.obstacle_memory_s)
+            if st is not None:
+                out.append(st)
         return out
 
     def _update_level(self, now: float, stale: set[int], verdict: Assessment) -> None:

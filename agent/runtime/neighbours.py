@@ -49,6 +49,23 @@ class Slot(Generic[M]):
         return np.array([px + qx * dt, py + qy * dt, pz + qz * dt]), np.array([qx, qy, qz], dtype=float)
 
 
+def obstacle_state(slot: Slot[StateMsg], now: float, timeout_s: float, coast_s: float,
+                   memory_s: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """Where the separation guard puts another drone: its state carried forward while fresh; once it
+    is silent, where it would be after coasting `coast_s` on its last velocity (PX4 flies the last
+    setpoint for COM_OF_LOSS_T, then holds), still; forgotten after `memory_s` (None)."""
+    age = slot.age(now)
+    if age <= timeout_s:
+        return slot.extrapolated(now)
+    if age > memory_s:
+        return None
+    dt = max(0.0, min(age + slot.transit_s, coast_s))
+    (px, py, pz), (qx, qy, qz) = slot.msg.position, slot.msg.velocity
+    moving = age + slot.transit_s < coast_s
+    return (np.array([px + qx * dt, py + qy * dt, pz + qz * dt]),
+            np.array([qx, qy, qz], dtype=float) if moving else np.zeros(3))
+
+
 PeerSlot = Slot[StateMsg]
 LeaderSlot = Slot[LeaderMsg]
 # For annotations only: calling a subscripted generic goes through typing's alias machinery (~7 µs a

@@ -261,3 +261,17 @@ def test_overruns_are_reported_at_most_every_five_seconds_and_gate_the_watchdog(
     assert o.check(2.0, 2, 1) == (True, None)   # counted, not logged again within 5 s
     assert o.check(3.0, 2, 1) == (False, None)  # no new overrun: the watchdog may be pinged
     assert o.check(6.5, 3, 1)[1] is not None
+
+
+def test_a_silent_drone_is_avoided_where_it_coasts_to_not_where_it_last_reported():
+    from agent.runtime.neighbours import Slot, obstacle_state
+    from agent.runtime.types import Phase, StateMsg
+
+    sl = Slot(StateMsg(2, 1, 0.0, (10.0, 0.0, -5.0), (1.0, 0.0, 0.0), Phase.FORMATION, 1, True, False), 100.0)
+    fresh = obstacle_state(sl, 100.3, timeout_s=0.5, coast_s=1.0, memory_s=300.0)
+    assert fresh is not None and fresh[0].tolist() == pytest.approx([10.3, 0.0, -5.0]) and fresh[1][0] == 1.0
+    coasting = obstacle_state(sl, 100.7, timeout_s=0.5, coast_s=1.0, memory_s=300.0)
+    assert coasting is not None and coasting[0][0] == pytest.approx(10.7) and coasting[1][0] == 1.0
+    parked = obstacle_state(sl, 103.0, timeout_s=0.5, coast_s=1.0, memory_s=300.0)
+    assert parked is not None and parked[0][0] == pytest.approx(11.0) and parked[1].tolist() == [0.0, 0.0, 0.0]
+    assert obstacle_state(sl, 500.0, timeout_s=0.5, coast_s=1.0, memory_s=300.0) is None
