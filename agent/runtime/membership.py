@@ -50,11 +50,8 @@ class Membership:
         self._sent_t = -1e9
 
     @property
-    def epoch(self) -> int:
-        return self.book.epoch
-
-    @property
     def plan(self) -> GraphPlan:
+        """The graph in force (the configured one until the first departure)."""
         return self.book.plan
 
     def on_state(self, msg: StateMsg, recv_t: float) -> None:
