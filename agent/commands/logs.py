@@ -43,6 +43,7 @@ def collect_cmd(
         plan = load_or_exit(config)
         swarm = swarm or plan.config.swarm
         spec_kw = ground_zenoh_fields(plan)
+        spec_kw["listen"] = []  # the dashboard holds the ground's listen port; the drones are all up by now
         ids = plan.drone_ids
     if connect:
         spec_kw["connect"] = connect

@@ -8,6 +8,12 @@ swarm: field
 scenario: swarm.yaml
 zenoh:
   mode: peer
+  # It also listens (port 7448: the leader has 7447), so drones that come up after it dial it themselves
+  # (they learn of it by gossip): Zenoh 1.10 does not keep dialling a peer endpoint that was down when the
+  # session opened once another link is up, and drone states forwarded by the leader are refused by the
+  # ACL (only drone-i may put drone/i/state). docs/decisions/0122.
+  listen:
+    - tls/0.0.0.0:7448
   connect:
     - tls/10.42.0.1:7447
     - tls/10.42.0.11:7447

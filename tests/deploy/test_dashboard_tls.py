@@ -57,6 +57,7 @@ def _ground_yaml(tmp: Path, certs: Path, port: int) -> Path:
     (tmp / "swarm.yaml").write_text((REPO / "configs/field/swarm.yaml").read_text())
     g = yaml.safe_load((REPO / "configs/field/ground.yaml").read_text())
     g["zenoh"]["connect"] = [f"tls/127.0.0.1:{port}"]
+    g["zenoh"]["listen"] = []  # the drone publisher is up first here: dialling it is enough
     g["zenoh"]["tls_dir"] = str(certs)
     g["dashboard"]["bind"] = "127.0.0.1"
     p = tmp / "ground.yaml"
