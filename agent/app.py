@@ -16,7 +16,7 @@ Three guards keep a stalled agent from flying on: the core holds on stale inputs
 has happened for timeouts.loop_stall_s; and PX4's own COM_OF_LOSS_T if the whole process dies.
 
 Notifier hook: `ready()` once MAVSDK is connected, Zenoh is up and the config is valid;
-`watchdog()` from the control loop on ticks that did not overrun; `status(text)` on every
+`watchdog()` from the control loop on every tick that ran (alive, not fast); `status(text)` on every
 transition; `stopping()` on shutdown. agent/io/notify.py (sd_notify) plugs in here.
 """
 
@@ -40,12 +40,13 @@ import zenoh
 from agent.config import SwarmPlan
 from agent.control.replan import may_hear
 from agent.io.chaos_bus import maybe_wrap
+from agent.io.durable import apply_retention
 from agent.io.flight_log import FlightLog
 from agent.io.flight_logs_zenoh import decode_flight_id, serve_logs
 from agent.io.keys import command_key, diag_key, flight_key, leader_key, state_key
 from agent.io.log_format import new_flight_id
 from agent.io.mavsdk_link import MavsdkLink, relative_takeoff_altitude
-from agent.io.messages import CommandMsg, GraphMsg, LeaderMsg, StateMsg
+from agent.io.messages import CommandMsg, GraphMsg, LeaderMsg, StateMsg, new_epoch
 from agent.io.realtime import LoopWatchdog, freeze_startup_objects, sleep_until
 from agent.io.vehicle_watch import VehicleWatch
 from agent.io.zenoh_bus import NodeIdentity, ZenohBus
@@ -129,7 +130,7 @@ def _state_of(drone_id: int) -> Callable[[Any], bool]:
 
 def _newer_msg(new: Any, held: Any) -> bool:
     """The bus slot's ordering: the core's own (sequence, or a restart's jump in time)."""
-    return is_newer(new.seq, new.t, held.seq, held.t)
+    return is_newer(new, held)
 
 
 class Agent:
@@ -144,6 +145,8 @@ class Agent:
         self.notifier = notifier or NullNotifier()
         self.clock = clock
         self.core = AgentCore(plan.core_settings())
+        self.epoch = new_epoch()
+        """This process's sender epoch on every state message (a restart is heard at once)."""
         self.flight_id = flight_id or new_flight_id(self.cfg.swarm)
         self._flight_id_pinned = flight_id is not None
         """Given on the command line: kept. Otherwise the leader's id replaces it while on the ground."""
@@ -170,13 +173,16 @@ class Agent:
 
     def _on_peer(self, msg: StateMsg, recv_t: float) -> None:
         wall = self._recv_wall(recv_t)
-        if self.core.on_peer(msg, recv_t, transit_time(wall, msg.t, self._transit_max_s())):
+        if self.core.on_peer(msg, recv_t, transit_time(wall, msg.t, self._transit_max_s()), wall):
             self.stats.zenoh_oneway_s.append(wall - msg.t)
 
     def _on_leader(self, msg: LeaderMsg, recv_t: float) -> None:
         wall = self._recv_wall(recv_t)
-        if self.core.on_leader(msg, recv_t, transit_time(wall, msg.t, self._transit_max_s())):
+        if self.core.on_leader(msg, recv_t, transit_time(wall, msg.t, self._transit_max_s()), wall):
             self.stats.zenoh_oneway_s.append(wall - msg.t)
+
+    def _on_proximity(self, msg: StateMsg, recv_t: float) -> None:
+        self.core.on_proximity(msg, recv_t, self._recv_wall(recv_t))
 
     def _on_command(self, msg: CommandMsg | GraphMsg, recv_t: float) -> None:
         if isinstance(msg, GraphMsg):
@@ -216,8 +222,13 @@ class Agent:
 
     def _inputs(self, now: float, late_s: float) -> TickInputs:
         v = self._vehicle
-        return TickInputs(now, time.time(), VehicleStatus(v["connected"], v["healthy"], v["armed"], v["in_air"]),
-                          late_s, self.vehicle.battery_pct)
+        # PX4's mode from the vehicle watch's flight-mode stream ('' until it reports): authoritative
+        # for the state machine (PILOT / AUTOPILOT).
+        mode = self.vehicle.info().mode or None
+        return TickInputs(now, time.time(), VehicleStatus(v["connected"], v["healthy"], v["armed"], v["in_air"],
+                                                          flight_mode=mode),
+                          late_s, self.vehicle.battery_pct,
+                          None if self.flight_log is None else self.flight_log.problem)
 
     # -- actions -----------------------------------------------------------------------------
     async def _run_action(self, a: Action) -> None:
@@ -234,6 +245,8 @@ class Agent:
                 await self.link.hold()
             elif a.kind is ActionKind.LAND:
                 await self.link.land()
+            elif a.kind is ActionKind.RELEASE:
+                await self.link.zero_velocity()  # PX4's mode is left as the pilot or PX4 set it
         except Exception as exc:
             ok, detail = False, f"{type(exc).__name__}: {exc}"
             log.warning("drone %d: %s failed: %s", self.plan.drone_id, a.kind.value, detail)
@@ -261,7 +274,7 @@ class Agent:
                 self.stats.latency_s.append(self.clock() - p_t)
                 if age is not None:
                     self.stats.sample_age_s.append(age)
-        self.bus.publish(state_key(self.cfg.swarm, self.plan.drone_id), state_message(rec))
+        self.bus.publish(state_key(self.cfg.swarm, self.plan.drone_id), state_message(rec, self.epoch))
         if self.flight_log is not None:  # after the setpoint and the state message: on neither's path
             self.flight_log.put(rec)
         for a in rec.actions:
@@ -302,11 +315,12 @@ class Agent:
                 log.error("drone %d: aborted, agent exits", self.plan.drone_id)
                 return
             nxt = sched.end(self.clock())
-            overran, warning = overruns.check(now, sched.overruns, sched.missed)
+            _, warning = overruns.check(now, sched.overruns, sched.missed)
             if warning is not None:
                 log.warning("drone %d: %s", self.plan.drone_id, warning)
-            if not overran:
-                self.notifier.watchdog()
+            # The loop made progress: a late tick is still alive (a throttled CPU or a flooded key
+            # must not get a flying agent killed); a loop that stops ticking stops pinging.
+            self.notifier.watchdog()
             await sleep_until(nxt, self.clock, timing.wake_margin_s)
 
     def _open_flight_log(self) -> None:
@@ -319,7 +333,10 @@ class Agent:
             pub = self.bus.session.declare_publisher(diag_key(cfg.swarm, self.plan.drone_id),
                                                      congestion_control=zenoh.CongestionControl.DROP)
             publish = pub.put
-        self.flight_log = FlightLog(self.log_root / "flights" / self.flight_id, self.plan.drone_id, self.flight_id,
+        flights = self.log_root / "flights"
+        apply_retention(flights, flights / self.flight_id, time.time(), int(spec.retain_gb * 2**30),
+                        spec.retain_days * 86400.0)
+        self.flight_log = FlightLog(flights / self.flight_id, self.plan.drone_id, self.flight_id,
                                     self.core.controller_info(), self.core.controller_snapshot(),
                                     neighbours=self.plan.neighbours, rrd=spec.rrd, publish=publish,
                                     diag_rate_hz=spec.diag_rate_hz, vehicle=self.vehicle.info,
@@ -349,7 +366,7 @@ class Agent:
             # Every other drone too, for the separation guard only (one subscription per key: the
             # bus keeps one latest-value slot per key, so overlapping subscriptions would race).
             for j in others:
-                self.bus.subscribe(state_key(cfg.swarm, j), self.core.on_proximity, accept=_state_of(j),
+                self.bus.subscribe(state_key(cfg.swarm, j), self._on_proximity, accept=_state_of(j),
                                    newer=_newer_msg)
             self.bus.subscribe(leader_key(cfg.swarm), self._on_leader, accept=lambda m: isinstance(m, LeaderMsg),
                                newer=_newer_msg)

@@ -7,6 +7,7 @@ sitl/commands.py.
   agent, leader                agent/commands/flight.py   (the flight agent, the virtual leader)
   config check                 agent/commands/deploy.py   (the preflight checks of agent/preflight.py)
   preflight                    agent/commands/preflight.py (the vehicle's PX4 parameters, battery, GPS, clock)
+  swarm land|hold|start|status agent/commands/swarm.py    (ground commands, as the `ground` identity)
   certs                        agent/commands/certs.py    (the swarm CA and node certificates)
   dashboard, replay            agent/commands/observe.py  (live Rerun dashboard, flight replay)
   logs collect                 agent/commands/logs.py     (every drone's logs of a flight, over Zenoh)
@@ -20,7 +21,7 @@ from __future__ import annotations
 import typer
 
 import sitl.commands
-from agent.commands import certs, deploy, flight, formation, logs, observe, preflight
+from agent.commands import certs, deploy, flight, formation, logs, observe, preflight, swarm
 
 app = typer.Typer(no_args_is_help=True, add_completion=False,
                   help="ddsmc-swarm: quadrotor swarm formation flight with the DDSMC controller.")
@@ -48,6 +49,7 @@ observe.register(app, report=sitl.commands.flight_report)
 sitl.commands.register(app)
 swarm_app = typer.Typer(no_args_is_help=True, help="Requests to a flying swarm, through its leader.")
 formation.register(swarm_app)
+swarm.register(swarm_app)
 app.add_typer(swarm_app, name="swarm")
 
 

@@ -17,7 +17,6 @@ environment carries only what systemd hands a service (docs/decisions/0005).
 
 from __future__ import annotations
 
-import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,24 +24,24 @@ from typing import Any, Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, Field, ValidationError, model_validator
 
+from agent.config_checks import drone_errors, endpoint_errors, is_field, mavlink_url_errors, swarm_name_ok
+from agent.config_gains import gain_errors
+from agent.config_types import STRICT, no_bool_numbers, read_yaml
+from agent.control.factory import make_law
 from agent.control.graph import FormationGraph, GraphError
 from agent.control.law import CommandLimits
-from agent.io.zenoh_endpoints import endpoint_problem
-from agent.runtime.core import CoreSettings
 from agent.runtime.guard import Geofence, GuardSettings
+from agent.runtime.plausibility import PlausibilitySettings
+from agent.runtime.settings import CoreSettings
 from agent.scenario import ControllerSpec, DroneSpec, Scenario, ScenarioError, load_scenario
 
+MAX_SPEED_MPS = 20.0
+MAX_VERTICAL_SPEED_MPS = 10.0
 DEFAULT_ORIGIN = (47.397742, 8.545594, 488.0)
 """PX4 SITL's default home; the SITL stub uses it too (sitl.geo.DEFAULT_SWARM_ORIGIN)."""
 
-_HOST = r"(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9.\-]*[A-Za-z0-9])?)"
-_MAVLINK_NET = re.compile(rf"^(udpin|udpout|udp|tcpin|tcpout|tcp)://{_HOST}:(\d{{1,5}})$")
-_MAVLINK_SERIAL = re.compile(r"^serial://(/[^:]+)(?::(\d+))?$")
-SERIAL_BAUDS = frozenset({9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 921600, 1000000, 1500000,
-                          2000000, 3000000})
-_SWARM_NAME = re.compile(r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$")
 
 
 class ConfigError(ValueError):
@@ -56,13 +55,14 @@ class ConfigError(ValueError):
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = STRICT
+    _no_bool = no_bool_numbers
 
 
 class MavlinkSpec(_Strict):
     url: str = "udpin://0.0.0.0:14540"
     """udpin://HOST:PORT (PX4 SITL style), udp://, udpout://, tcp://, or serial:///dev/ttyX[:baud]."""
-    connect_timeout_s: float = Field(30.0, gt=0)
+    connect_timeout_s: float = Field(30.0, gt=0, le=600)
 
 
 class OriginSpec(_Strict):
@@ -82,28 +82,35 @@ class ZenohSpec(_Strict):
     """Multicast scouting is opt-in: on a shared network it makes unrelated swarms find each other."""
     tls_dir: str = "/etc/ddsmc/tls"
     """Where this node's ca.pem, <cn>.pem and <cn>.key live; used only when an endpoint is tls/…."""
-    proximity_rate_hz: float = Field(10.0, ge=0)
+    proximity_rate_hz: float = Field(10.0, ge=0, le=500)
     """Ingress rate for drones that are not graph neighbours (heard for the separation guard only,
     which extrapolates them with their velocity); 0 = their full rate. Neighbours and the leader
     are always heard at full rate."""
 
 
 class TimeoutsSpec(_Strict):
-    neighbour_s: float = Field(0.5, gt=0)
-    own_state_s: float = Field(0.3, gt=0)
-    leader_s: float = Field(0.5, gt=0)
-    loop_stall_s: float = Field(0.25, gt=0)
+    """Every duration bounded: a timeout of hours is a failsafe that never fires."""
+
+    neighbour_s: float = Field(0.5, gt=0, le=10)
+    own_state_s: float = Field(0.3, gt=0, le=5)
+    leader_s: float = Field(0.5, gt=0, le=10)
+    loop_stall_s: float = Field(0.25, gt=0, le=5)
     """The watchdog thread zeroes the setpoint when the control loop has not ticked for this long."""
-    healthy_s: float = Field(60.0, gt=0)
-    hold_before_land_s: float = Field(30.0, gt=0)
-    """A failsafe hold that has not recovered after this long escalates to landing."""
-    recover_s: float = Field(0.5, ge=0)
+    healthy_s: float = Field(60.0, gt=0, le=3600)
+    hold_before_land_s: float = Field(30.0, gt=0, le=600)
+    """A hold (failsafe, or HOVER/HOLD with no path to the leader) that has not recovered after this
+    long escalates to landing (agent/runtime/ladder.py)."""
+    takeoff_s: float = Field(60.0, gt=0, le=600)
+    """A takeoff that has not reached its altitude after this long lands instead."""
+    recover_s: float = Field(0.5, ge=0, le=60)
     """Inputs must be good for this long before a failsafe hold resumes formation (hysteresis)."""
 
 
 class LimitsConfig(_Strict):
-    max_speed_mps: float = Field(8.0, gt=0)
-    max_vertical_speed_mps: float = Field(3.0, gt=0)
+    """Bounded by what a quadrotor of this class can fly (PX4's MPC_XY_VEL_MAX tops out at 20 m/s)."""
+
+    max_speed_mps: float = Field(8.0, gt=0, le=MAX_SPEED_MPS)
+    max_vertical_speed_mps: float = Field(3.0, gt=0, le=MAX_VERTICAL_SPEED_MPS)
 
 
 class GeofenceSpec(_Strict):
@@ -118,16 +125,25 @@ class GeofenceSpec(_Strict):
 class SafetySpec(_Strict):
     guard: bool = True
     """Separation guard + geofence on every formation setpoint (agent/runtime/guard.py)."""
-    min_separation_m: float = Field(1.0, ge=0)
+    min_separation_m: float = Field(1.0, gt=0, le=20)
     """The paper's V has neighbours 2.33 m apart: min + margin stays below that, so the guard does
     not hold a healthy formation off its slots. It acts while the swarm converges (the drones cross
     within a few metres at up to 8 m/s) and on single-tick command spikes towards a neighbour; what
     that costs the first seconds: docs/decisions/0016."""
-    separation_margin_m: float = Field(0.5, ge=0)
-    guard_gain_per_s: float = Field(1.5, gt=0)
+    separation_margin_m: float = Field(0.5, ge=0, le=10)
+    guard_gain_per_s: float = Field(1.5, gt=0, le=20)
     geofence: GeofenceSpec | None = None
-    land_battery_pct: float = Field(15.0, ge=0, le=100)
-    """Land below this battery percentage (0 disables)."""
+    radius_m: float = Field(2000.0, gt=0, le=20000)
+    """No neighbour or leader state farther than this from the swarm origin is believed."""
+    clock_window_s: float = Field(10.0, gt=0, le=3600)
+    """No state stamped more than this from this drone's wall clock is believed (clocks are synced)."""
+    jump_m: float = Field(3.0, gt=0, le=100)
+    """A position (own or a neighbour's) this far off its dead-reckoned track is a glitch, not followed."""
+    slot_bound_m: float = Field(10.0, ge=2, le=1000)
+    """A neighbour farther than this from the slot this drone expects it in stops being a reference."""
+    land_battery_pct: float = Field(15.0, ge=5, le=60)
+    """Land below this battery percentage; it cannot be switched off (the ladder also warns at
+    twice this and returns to hold-then-land at 1.5 times it: agent/runtime/failsafe.py)."""
 
 
 class TimingSpec(_Strict):
@@ -164,8 +180,13 @@ class FlightLogSpec(_Strict):
     """Also write a Rerun .rrd: True = required, unset = when rerun-sdk is installed, False = never."""
     diag_rate_hz: float = Field(10.0, ge=0, le=50)
     """Controller diagnostics for the ground station (<swarm>/drone/<id>/diag); 0 = none."""
-    max_segment_mb: float = Field(32.0, gt=0)
-    max_rrd_mb: float = Field(64.0, gt=0)
+    max_segment_mb: float = Field(32.0, gt=0, le=4096)
+    max_rrd_mb: float = Field(64.0, gt=0, le=4096)
+    retain_gb: float = Field(8.0, gt=0, le=10000)
+    """Flight folders beyond this in total are deleted at start, oldest first (8 GB: a quarter of a
+    32 GB card, ~35 h of one drone's JSONL at ~230 MB/h)."""
+    retain_days: float = Field(30.0, gt=0, le=3650)
+    """Flight folders older than this are deleted at start."""
 
     def root(self, environ: Mapping[str, str]) -> Path | None:
         """The folder flight folders go in, or None (no log)."""
@@ -262,7 +283,16 @@ class SwarmPlan:
                             auto_takeoff=cfg.auto_takeoff, guard=guard_settings(cfg.safety, self.limits),
                             proximity_timeout_s=t.neighbour_s, land_battery_pct=cfg.safety.land_battery_pct,
                             velocity_consistency_s=self.velocity_consistency_s,
-                            velocity_feedforward=self.velocity_feedforward)
+                            velocity_feedforward=self.velocity_feedforward,
+                            takeoff_timeout_s=t.takeoff_s, plausibility=plausibility_settings(cfg.safety, self.limits))
+
+
+def plausibility_settings(safety: SafetySpec, limits: CommandLimits) -> PlausibilitySettings:
+    """The receiver's bounds: the config's radius, clock window, jump and slot bounds; speeds up to
+    1.5 x this swarm's limits + 2 m/s (wind and the velocity loop's overshoot on top of the command)."""
+    return PlausibilitySettings(radius_m=safety.radius_m, max_speed_mps=1.5 * limits.max_speed_mps + 2.0,
+                                max_vertical_speed_mps=1.5 * limits.max_vertical_speed_mps + 2.0,
+                                clock_window_s=safety.clock_window_s, jump_m=safety.jump_m, slot_m=safety.slot_bound_m)
 
 
 def guard_settings(safety: SafetySpec, limits: CommandLimits) -> GuardSettings:
@@ -276,12 +306,7 @@ def guard_settings(safety: SafetySpec, limits: CommandLimits) -> GuardSettings:
 
 
 def zenoh_errors(z: ZenohSpec) -> list[tuple[str, str]]:
-    errs = []
-    for name in ("listen", "connect"):
-        for k, ep in enumerate(getattr(z, name)):
-            problem = endpoint_problem(ep)  # Zenoh's own parser (agent/io/zenoh_endpoints.py)
-            if problem is not None:
-                errs.append((f"zenoh.{name}.{k}", f"bad endpoint {ep!r}: {problem} (e.g. tcp/127.0.0.1:7447)"))
+    errs = endpoint_errors("zenoh.listen", z.listen) + endpoint_errors("zenoh.connect", z.connect)
     if z.mode == "client" and not z.connect:
         errs.append(("zenoh.connect", "client mode needs at least one router endpoint"))
     if z.mode == "peer" and not (z.listen or z.connect or z.multicast):
@@ -289,47 +314,21 @@ def zenoh_errors(z: ZenohSpec) -> list[tuple[str, str]]:
     return errs
 
 
-def _mavlink_errors(url: str) -> list[tuple[str, str]]:
-    m = _MAVLINK_NET.match(url)
-    if m:
-        if not 0 < int(m.group(3)) < 65536:
-            return [("mavlink.url", f"port out of range in {url!r}")]
-        return []
-    m = _MAVLINK_SERIAL.match(url)
-    if m:
-        if m.group(2) is not None and int(m.group(2)) not in SERIAL_BAUDS:
-            return [("mavlink.url", f"baud {m.group(2)} in {url!r} is not a serial rate (57600, 115200, 921600, ...)")]
-        return []
-    return [("mavlink.url", f"bad MAVLink URL {url!r} (expected udpin://0.0.0.0:14540, udp://, tcp:// or "
-                            "serial:///dev/ttyACM0:57600)")]
-
-
-def _drone_errors(drones: list[DroneSpec], prefix: str) -> list[tuple[str, str]]:
-    ids = [d.id for d in drones]
-    errs = []
-    dup = sorted({i for i in ids if ids.count(i) > 1})
-    if dup:
-        errs.append((f"{prefix}", f"duplicate drone ids {dup}"))
-    for k, d in enumerate(drones):
-        for j in d.neighbours:
-            if j not in ids:
-                errs.append((f"{prefix}.{k}.neighbours", f"neighbour {j} is not in the swarm {ids}"))
-            elif j == d.id:
-                errs.append((f"{prefix}.{k}.neighbours", f"drone {j} lists itself"))
-    return errs
-
-
 def resolve(cfg: AgentConfig, base_dir: Path, source: str = "<config>") -> SwarmPlan:
     """Cross-field checks and formation loading; raises ConfigError naming every bad field."""
     errs: list[tuple[str, str]] = []
-    if not _SWARM_NAME.match(cfg.swarm):
+    if not swarm_name_ok(cfg.swarm):
         errs.append(("swarm", f"{cfg.swarm!r} is not a valid key prefix (letters, digits, _ - /)"))
-    errs += _mavlink_errors(cfg.mavlink.url) + zenoh_errors(cfg.zenoh)
+    errs += mavlink_url_errors(cfg.mavlink.url) + zenoh_errors(cfg.zenoh)
     g = cfg.safety.geofence
     for axis in ("north_m", "east_m", "down_m"):
         b = getattr(g, axis) if g is not None else None
         if b is not None and not b[0] < b[1]:
             errs.append((f"safety.geofence.{axis}", f"min {b[0]} must be below max {b[1]}"))
+    field = is_field(cfg.mavlink.url, [*cfg.zenoh.listen, *cfg.zenoh.connect])
+    if field and (g is None or None in (g.north_m, g.east_m, g.down_m)):
+        errs.append(("safety.geofence", "a field config (serial MAVLink or Zenoh off this host) needs a geofence "
+                                        "on all three axes (north_m, east_m, down_m)"))
     f = cfg.formation
     scenario: Scenario | None = None
     drones: list[DroneSpec] = []
@@ -351,7 +350,7 @@ def resolve(cfg: AgentConfig, base_dir: Path, source: str = "<config>") -> Swarm
         controller = f.controller or ControllerSpec()
         if not drones:
             errs.append(("formation.drones", "the swarm has no drones"))
-        errs += _drone_errors(drones, "formation.drones")
+        errs += drone_errors(drones, "formation.drones")
     ids = tuple(d.id for d in drones)
     if drones and cfg.drone_id not in ids:
         errs.append(("drone_id", f"drone {cfg.drone_id} is not in the swarm {list(ids)}"))
@@ -362,6 +361,7 @@ def resolve(cfg: AgentConfig, base_dir: Path, source: str = "<config>") -> Swarm
                                                    [d.id for d in drones if d.sees_leader])
         except GraphError as exc:
             errs.append(("formation.drones" if f.drones else "formation.scenario", str(exc)))
+    errs += gain_errors(controller.type, dict(controller.gains))
     if cfg.timeouts.own_state_s < 2.0 / cfg.timing.telemetry_rate_hz:
         errs.append(("timeouts.own_state_s", "shorter than two telemetry periods: every jitter would hold"))
     if errs or graph is None:
@@ -373,6 +373,12 @@ def resolve(cfg: AgentConfig, base_dir: Path, source: str = "<config>") -> Swarm
         limits = CommandLimits(scenario.limits.max_speed_mps, scenario.limits.max_vertical_speed_mps)
     else:
         limits = CommandLimits()
+    try:
+        # Built once here, as the agent builds it at start-up: a gain the law refuses is a config
+        # error now, not a traceback (and a systemd restart loop) when the agent starts.
+        make_law(controller.type, dict(controller.gains), len(ids), 1.0 / cfg.rate_hz, limits)
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(source, [("formation.controller.gains", str(exc))]) from None
     alt = cfg.takeoff_altitude_m
     if alt is None:
         # The drone's own starting slot: the leader's altitude less its start_m "down" component, so
@@ -414,7 +420,7 @@ def parse_config(data: Any, base_dir: Path = Path("."), source: str = "<config>"
 def read_config_file(p: Path) -> Any:
     """A config file's YAML document; ConfigError naming the file if it cannot be read or parsed."""
     try:
-        return yaml.safe_load(p.read_text())
+        return read_yaml(p)
     except OSError as exc:
         raise ConfigError(str(p), [("(file)", f"cannot read: {exc.strerror}")]) from None
     except yaml.YAMLError as exc:

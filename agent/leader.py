@@ -6,9 +6,13 @@ change, including each step of a smooth transition, and every FORMATION_REPEAT_S
 `LeaderCore` is pure (time passed in): it decides what to publish each tick from the scenario and
 the phases the drones report. `run_leader` is the asyncio shell around it (Zenoh in/out).
 
-Sequence (orchestrate=True): TAKEOFF until every drone reports HOVER (or FORMATION), then START
-and the trajectory clock starts (t = 0); after duration_s, LAND; done when every drone reports
-LANDED (or gives up after a timeout).
+Sequence (orchestrate=True): nothing until every drone reports READY (a readiness table is logged
+while waiting), then TAKEOFF until every drone reports HOVER (or FORMATION), then START and the
+trajectory clock starts (t = 0); after duration_s, LAND; done when every drone reports LANDED.
+A leader that starts above a swarm in mid-mission (a restarted leader: some drone in FORMATION or a
+hold) sends HOLD and leaves the swarm to the operator. The leader sends LAND when its wait for the drones times out and when it is
+stopped (SIGTERM) before the swarm has landed. Every message carries the leader's epoch (new per
+process start), so a restarted leader is heard at once (agent/runtime/neighbours.py, is_newer).
 """
 
 from __future__ import annotations
@@ -30,14 +34,14 @@ from agent.control.transition import change_problems
 from agent.io.flight_logs_zenoh import encode_flight_id
 from agent.io.keys import SwarmKeys, command_key, flight_key, formation_request_key, leader_key
 from agent.io.log_format import new_flight_id
-from agent.io.messages import CommandMsg, DiagError, GraphMsg, LeaderMsg, StateMsg, decode_diag
+from agent.io.messages import CommandMsg, DiagError, GraphMsg, LeaderMsg, StateMsg, decode_diag, new_epoch
 from agent.io.notify import SystemdNotifier
 from agent.io.zenoh_bus import NodeIdentity, ZenohBus
 from agent.io.zenoh_security import LEADER_CN
 from agent.records.codec import encode
 from agent.runtime.loop import TickScheduler
 from agent.runtime.membership import Membership
-from agent.runtime.types import CommandKind, Phase
+from agent.runtime.types import AIRBORNE, CommandKind, Phase
 from agent.scenario import Scenario, leader_trajectory
 from agent.version import version
 
@@ -51,6 +55,10 @@ RUNTIME_TRANSITION_S = 2.0
 FORMATION_REPEAT_S = 1.0
 FLIGHT_ID_REPEAT_S = 1.0
 UP = frozenset({Phase.HOVER, Phase.FORMATION, Phase.HOLD})
+READY = frozenset({Phase.READY})
+READINESS_LOG_S = 2.0
+LAND_ON_STOP_S = 1.0
+"""How long a stopped leader keeps sending LAND (every MODE_REPEAT_S / 5) before it exits."""
 
 
 @dataclass
@@ -74,7 +82,9 @@ class LeaderCore:
     refused: str | None = None
     """Why the leader will not fly this swarm (mixed versions); the shell stops."""
     _first_step: float | None = None
+    epoch: int = field(default_factory=new_epoch)
     _seq: int = 0
+    _readiness_t: float = -1e9
     _last_mode_t: float = -1e9
     _last_formation: tuple[tuple[int, tuple[float, float, float]], ...] | None = None
     _last_formation_t: float = -1e9
@@ -128,7 +138,7 @@ class LeaderCore:
     def finished(self) -> bool:
         return self.landed_at is not None
 
-    def _next_seq(self) -> int:
+    def next_seq(self) -> int:
         self._seq += 1
         return self._seq
 
@@ -138,7 +148,7 @@ class LeaderCore:
         if self.orchestrate:
             mode = self.mode
             if mode is None and self._version_gate(now):
-                mode = CommandKind.TAKEOFF
+                mode = self._first_mode(now)
             elif mode is CommandKind.TAKEOFF and self.all_in(UP):
                 mode = CommandKind.START
                 self.t0 = now
@@ -146,23 +156,23 @@ class LeaderCore:
             elif mode is CommandKind.START and self.trajectory_t(now) >= self.duration_s:
                 mode = CommandKind.LAND
                 log.info("trajectory done after %.1f s: LAND", self.duration_s)
-            elif mode is CommandKind.LAND and self.landed_at is None and self.all_in(frozenset({Phase.LANDED})):
-                self.landed_at = now
             if mode is not self.mode:
                 self.mode = mode
                 self._last_mode_t = -1e9
+        if self.mode is CommandKind.LAND and self.landed_at is None and self.all_down():
+            self.landed_at = now
         if self.mode is not None and now - self._last_mode_t >= MODE_REPEAT_S:
-            out.append(CommandMsg(self._next_seq(), wall, self.mode))
+            out.append(CommandMsg(self.next_seq(), wall, self.mode, epoch=self.epoch))
             self._last_mode_t = now
         t = max(0.0, self.trajectory_t(now))
         d = self.formation.offsets(t)
         offs = tuple((i, (float(d[k, 0]), float(d[k, 1]), float(d[k, 2]))) for k, i in enumerate(self.ids))
         if offs != self._last_formation or now - self._last_formation_t >= FORMATION_REPEAT_S:
-            out.append(CommandMsg(self._next_seq(), wall, CommandKind.FORMATION, offs))
+            out.append(CommandMsg(self.next_seq(), wall, CommandKind.FORMATION, offs, epoch=self.epoch))
             self._last_formation, self._last_formation_t = offs, now
         self._replan(now, wall, out)
         p0, q0 = self.traj.state(self.trajectory_t(now))
-        state = LeaderMsg(self._next_seq(), wall, self.trajectory_t(now), _t3(p0), _t3(q0))
+        state = LeaderMsg(self.next_seq(), wall, self.trajectory_t(now), _t3(p0), _t3(q0), self.epoch)
         return state, out
 
     def _replan(self, now: float, wall: float, out: list[CommandMsg | GraphMsg]) -> None:
@@ -173,7 +183,38 @@ class LeaderCore:
                         [f"{d.drone_id} ({d.reason.value})" for d in event.departed],
                         {i: (list(n), lead) for i, n, lead in event.reparented}, json.dumps(encode(event)))
         if self.membership.due(now):
-            out.append(self.membership.message(self._next_seq(), now, wall))
+            out.append(self.membership.message(self.next_seq(), now, wall))
+
+    def restart(self, then: CommandKind) -> None:
+        """As a new leader process would be: a new epoch, the sequence counter from 0, sending `then`
+        (chaos tests)."""
+        self.epoch = new_epoch()
+        self._seq = 0
+        self.command(then)
+
+    def all_down(self) -> bool:
+        """Every drone heard and none airborne (landed, or never took off)."""
+        return len(self.phases) == len(self.ids) and not any(p in AIRBORNE for p in self.phases.values())
+
+    def readiness(self) -> str:
+        """`1 READY, 2 WAIT_HEALTHY, 3 not heard`: what the leader waits for."""
+        return ", ".join(f"{i} {self.phases[i].name if i in self.phases else 'not heard'}" for i in self.ids)
+
+    def _first_mode(self, now: float) -> CommandKind | None:
+        if self.all_in(UP) and any(p is not Phase.HOVER for p in self.phases.values()):
+            # A leader (re)started above a swarm in mid-mission: hold it and leave it to the
+            # operator; a fresh trajectory would fly every drone back to its start. (A swarm that
+            # only hovers is waiting for a START: TAKEOFF, then START, as usual.)
+            log.warning("swarm already airborne (%s): HOLD, orchestration off", self.readiness())
+            self.orchestrate = False
+            return CommandKind.HOLD
+        if self.all_in(READY | UP):
+            log.info("all %d drones ready: TAKEOFF", len(self.ids))
+            return CommandKind.TAKEOFF
+        if now - self._readiness_t >= READINESS_LOG_S:
+            log.info("waiting for every drone to be READY: %s", self.readiness())
+            self._readiness_t = now
+        return None
 
     def request_formation(self, now: float, offsets: dict[int, tuple[float, float, float]],
                           min_separation_m: float) -> list[str]:
@@ -217,6 +258,15 @@ def _t3(v: np.ndarray) -> tuple[float, float, float]:
 
 
 TickHook = Callable[[LeaderCore, float], None]
+
+
+async def _land_on_stop(core: LeaderCore, bus: ZenohBus, key: str) -> None:
+    """A leader stopped before the swarm landed leaves it landing, not following a frozen leader."""
+    log.warning("leader stopped before the swarm landed (%s): sending LAND", core.readiness())
+    end = time.monotonic() + LAND_ON_STOP_S
+    while time.monotonic() < end:
+        bus.publish(key, CommandMsg(core.next_seq(), time.time(), CommandKind.LAND, epoch=core.epoch))
+        await asyncio.sleep(MODE_REPEAT_S / 5)
 
 
 async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_s: float | None = None,
@@ -296,14 +346,16 @@ async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_
             if land_started is not None and now - land_started > land_timeout_s:
                 log.error("swarm did not land within %.0f s: %s", land_timeout_s, core.phases)
                 break
-            if core.t0 is None and orchestrate and now - started > up_timeout_s:
-                log.error("swarm not up within %.0f s: %s", up_timeout_s, core.phases)
-                break
+            if core.t0 is None and core.orchestrate and now - started > up_timeout_s:
+                log.error("swarm not up within %.0f s (%s): LAND", up_timeout_s, core.readiness())
+                core.command(CommandKind.LAND)
             missed = sched.missed
             nxt = sched.end(time.monotonic())
             if sched.missed == missed:
                 notifier.watchdog()
             await asyncio.sleep(max(0.0, nxt - time.monotonic()))
+        if stop.is_set() and not core.finished:
+            await _land_on_stop(core, bus, ck)
     finally:
         notifier.stopping()
         if diag_sub is not None:

@@ -23,6 +23,7 @@ import numpy as np
 import yaml
 
 from agent.config import ConfigError, SwarmPlan, ZenohSpec, parse_config
+from agent.config_types import read_yaml
 from agent.groundstation import is_ground_config, parse_ground_config
 from agent.io import zenoh_security as zs
 from agent.scenario import LimitsSpec, Scenario, ScenarioError, parse_scenario
@@ -234,7 +235,7 @@ def check_files(paths: list[Path], tls_dir: Path | None = None) -> list[FileRepo
     for p in paths:
         src = str(p)
         try:
-            data = yaml.safe_load(p.read_text())
+            data = read_yaml(p)
         except OSError as exc:
             reports.append(FileReport(src, "unknown", [Finding(src, "(file)", f"cannot read: {exc.strerror}")]))
             continue

@@ -15,8 +15,9 @@ from typing import Annotated, Any, Literal, Self, TypeVar
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
 
+from agent.config_types import STRICT, no_bool_numbers, parse_yaml
 from agent.control.graph import FormationChange, FormationGraph, FormationSchedule, GraphError
 from agent.control.trajectory import LeaderTrajectory
 
@@ -28,7 +29,8 @@ class ScenarioError(ValueError):
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = STRICT
+    _no_bool = no_bool_numbers
 
 
 PLANT_PRESET_NAMES = ("px4", "stiff")
@@ -180,9 +182,9 @@ class VariationSpec(_Strict):
 
 
 class LimitsSpec(_Strict):
-    max_speed_mps: float = Field(8.0, gt=0)
-    max_vertical_speed_mps: float = Field(3.0, gt=0)
-    min_separation_m: float = Field(0.5, ge=0)
+    max_speed_mps: float = Field(8.0, gt=0, le=20)
+    max_vertical_speed_mps: float = Field(3.0, gt=0, le=10)
+    min_separation_m: float = Field(0.5, ge=0, le=20)
 
 
 class Scenario(_Strict):
@@ -347,7 +349,7 @@ def load_as(cls: type[S], path: str | Path) -> S:
     except OSError as exc:
         raise ScenarioError(f"{p}: cannot read: {exc.strerror}") from None
     try:
-        data = yaml.safe_load(text)
+        data = parse_yaml(text)
     except yaml.YAMLError as exc:
         raise ScenarioError(f"{p}: not valid YAML: {exc}") from None
     return parse_as(cls, data, str(p))

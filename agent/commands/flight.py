@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import signal
 import sys
 import time
 from typing import Annotated
@@ -94,8 +95,16 @@ def register(app: typer.Typer) -> None:
         freeze_startup_objects()  # as the agent: the 50 Hz publisher must not stall in a full GC
         from agent.io.notify import SystemdNotifier
 
-        summary = asyncio.run(run_leader(scn, swarm, spec, duration_s=duration, notifier=SystemdNotifier(),
-                                         flight_id=flight_id))
+        async def lead() -> dict[str, object]:
+            # SIGTERM/SIGINT stop the leader through its own path: it sends LAND before exiting.
+            stop = asyncio.Event()
+            loop = asyncio.get_running_loop()
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.add_signal_handler(sig, stop.set)
+            return await run_leader(scn, swarm, spec, duration_s=duration, stop=stop, notifier=SystemdNotifier(),
+                                    flight_id=flight_id)
+
+        summary = asyncio.run(lead())
         print(summary)
         if summary.get("refused"):
             print(f"leader refused: {summary['refused']}", file=sys.stderr)

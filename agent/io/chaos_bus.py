@@ -4,14 +4,17 @@ Enabled only when the agent is started with `--chaos-file FILE` (the chaos runne
 sitl/stack.py). The file is re-read when it changes (checked at most every RELOAD_S), so the
 runner switches faults on and off mid-flight without a control socket:
 
-    {"loss": 0.3, "delay_s": 0.2, "clock_jump_s": 3600.0, "seed": 7}
+    {"loss": 0.3, "delay_s": 0.2, "clock_jump_s": 3600.0, "seed": 7, "lie_north_m": 30.0, "stall_s": 0.03}
 
 * loss: probability that an *incoming* sample is dropped (each receiver draws independently, so
   every link loses that share, as a lossy radio does);
 * delay_s: every incoming sample is handed to the agent this much later, with the receive time of
   the actual hand-over (a late sample looks as old to the agent as it would on a slow network);
 * clock_jump_s: added to the wall-clock `t` of every outgoing STATE (a wall clock that jumped;
-  the agent's own staleness judgement runs on the monotonic clock and is unaffected by design).
+  the agent's own staleness judgement runs on the monotonic clock and is unaffected by design);
+* lie_north_m: added to the north position of every outgoing STATE (a drone that lies about where
+  it is, or whose GPS is wrong while it flies on its own estimate);
+* stall_s: every drain of the bus (once per control tick) sleeps this long: a throttled CPU.
 
 The wrapper refuses any non-loopback Zenoh endpoint: it exists for tests on one machine, and a
 fault must never be injected into a real swarm by a stray option.
@@ -47,6 +50,8 @@ class ChaosSpec:
     delay_s: float = 0.0
     clock_jump_s: float = 0.0
     seed: int = 0
+    lie_north_m: float = 0.0
+    stall_s: float = 0.0
 
     @classmethod
     def parse(cls, data: Any) -> ChaosSpec:
@@ -58,7 +63,8 @@ class ChaosSpec:
             raise ChaosError(f"unknown chaos keys {sorted(unknown)}")
         try:
             spec = cls(loss=float(data.get("loss", 0.0)), delay_s=float(data.get("delay_s", 0.0)),
-                       clock_jump_s=float(data.get("clock_jump_s", 0.0)), seed=int(data.get("seed", 0)))
+                       clock_jump_s=float(data.get("clock_jump_s", 0.0)), seed=int(data.get("seed", 0)),
+                       lie_north_m=float(data.get("lie_north_m", 0.0)), stall_s=float(data.get("stall_s", 0.0)))
         except (TypeError, ValueError) as exc:
             raise ChaosError(f"bad chaos value: {exc}") from None
         if not 0.0 <= spec.loss <= 1.0:
@@ -67,6 +73,10 @@ class ChaosSpec:
             raise ChaosError(f"delay_s {spec.delay_s} not in [0, 10]")
         if not abs(spec.clock_jump_s) < 1e9:
             raise ChaosError(f"clock_jump_s {spec.clock_jump_s} out of range")
+        if not abs(spec.lie_north_m) <= 1000.0:
+            raise ChaosError(f"lie_north_m {spec.lie_north_m} not in [-1000, 1000]")
+        if not 0.0 <= spec.stall_s <= 1.0:
+            raise ChaosError(f"stall_s {spec.stall_s} not in [0, 1]")
         return spec
 
 
@@ -123,7 +133,16 @@ class ChaosBus:
         self._reload()
         if self.spec.clock_jump_s and isinstance(msg, StateMsg):
             msg = dataclasses.replace(msg, t=msg.t + self.spec.clock_jump_s)
+        if self.spec.lie_north_m and isinstance(msg, StateMsg):
+            n, e, d = msg.position
+            msg = dataclasses.replace(msg, position=(n + self.spec.lie_north_m, e, d))
         self.inner.publish(key, msg)
+
+    def drain(self) -> int:
+        if self.spec.stall_s > 0:
+            time.sleep(self.spec.stall_s)  # the whole tick is late by this: a throttled CPU
+        out: int = self.inner.drain()
+        return out
 
     def subscribe(self, key_expr: str, handler: Callable[[Any, float], None],
                   accept: Callable[[Any], bool] | None = None, **options: Any) -> None:

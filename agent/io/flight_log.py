@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any, Protocol
 
+from agent.io.durable import fsync_dir
 from agent.io.log_format import (
     FORMAT,
     FORMAT_VERSION,
@@ -86,6 +87,7 @@ class ReplayLog:
         self.bytes = 0
         self.write(self._header(self.segment, t, wall, snapshot))
         self.sync()
+        fsync_dir(self.dir)  # the new file's name is on disk too
 
     def write(self, rec: LogRecord) -> None:
         assert self._fh is not None
@@ -101,10 +103,14 @@ class ReplayLog:
                 os.fsync(self._fh.fileno())
 
     def close(self) -> None:
-        if self._fh is not None:
-            self.sync()
-            self._fh.close()
-            self._fh = None
+        fh, self._fh = self._fh, None
+        if fh is not None:
+            try:
+                fh.flush()
+                os.fsync(fh.fileno())
+            finally:
+                with contextlib.suppress(OSError):
+                    fh.close()  # a full disk must not leave the segment open
 
 
 class FlightLog:
@@ -133,6 +139,8 @@ class FlightLog:
         self.queue_size = queue_size
         self.dropped = 0
         self.write_errors = 0
+        self.problem: str | None = None
+        """Why the log is not being written right now (e.g. the disk is full); None when it is."""
         self._dropped_reported = 0
         self._rotate_requested = False
         self._q: deque[TickRecord | FaultRecord | _Snapshot] = deque()
@@ -216,9 +224,12 @@ class FlightLog:
                 if stopping or time.monotonic() - last_flush >= self.flush_interval_s:
                     self._flush(final=stopping)
                     last_flush = time.monotonic()
-            except Exception:  # the log must never take the agent down; count and carry on
-                self.write_errors += 1
-                log.exception("flight log writer error")
+            except Exception as exc:  # the log must never take the agent down; count and carry on
+                self._failed(exc)
+            else:
+                if self.problem is not None:
+                    log.warning("flight log writes again after %d errors", self.write_errors)
+                    self.problem = None
             if stopping:
                 break
             # Poll: the control thread never signals (that would cost it a lock); 50 ms keeps the
@@ -262,12 +273,25 @@ class FlightLog:
         for s in self.sinks:
             s.flush(final)
 
+    def _failed(self, exc: Exception) -> None:
+        """One error of the writer: counted; reported once per run of errors (a full disk would
+        otherwise put a traceback per record into a journal on the same disk)."""
+        self.write_errors += 1
+        if self.problem is None:
+            self.problem = f"flight log not written: {type(exc).__name__}: {exc}"
+            if isinstance(exc, OSError):
+                log.error("%s (records are lost until writes succeed again)", self.problem)
+            else:
+                log.exception("%s", self.problem)
+
     def _finish(self) -> None:
-        try:
-            self._drain()
-            self._flush(final=True)
-        finally:
-            self.replay.close()
-            for s in self.sinks:
-                with contextlib.suppress(Exception):
-                    s.close()
+        # Every step on its own: whatever fails, the segment and every sink are closed.
+        for step in (self._drain, lambda: self._flush(final=True), self.replay.close):
+            try:
+                step()
+            except Exception as exc:
+                self._failed(exc)
+        for s in self.sinks:
+            with contextlib.suppress(Exception):
+                s.close()
+        fsync_dir(self.dir)

@@ -88,7 +88,7 @@ def to_line(rec: LogRecord) -> str:
 
 def from_line(obj: Any) -> LogRecord:
     """The typed record of one parsed line; LogFormatError if it is none."""
-    if not isinstance(obj, dict) or obj.get("k") not in KINDS:
+    if not isinstance(obj, dict) or not isinstance(obj.get("k"), str) or obj["k"] not in KINDS:
         raise LogFormatError(f"not a flight-log record: {str(obj)[:80]}")
     body = {k: v for k, v in obj.items() if k != "k"}
     if obj["k"] == "header" and (body.get("format") != FORMAT or body.get("version") != FORMAT_VERSION):

@@ -66,6 +66,8 @@ class MavsdkLink:
         self.telemetry: TelemetryAsync | None = None
         self.streaming = False
         """True once a setpoint has been set and until offboard.stop(): MAVSDK is re-sending one."""
+        self.nonfinite_setpoints = 0
+        """Setpoints refused by set_velocity_now's last-line check (sent as zero instead)."""
         self._tasks: list[asyncio.Task[None]] = []
         self._in_flight = 0
         self._stream_lock = threading.Lock()
@@ -219,9 +221,16 @@ class MavsdkLink:
         """A local C call (~0.2 ms, no ACK): made on the loop thread rather than through the
         executor, which would cost two thread hand-offs per tick for nothing."""
         assert self.offboard is not None
+        x, y, z = float(v[0]), float(v[1]), float(v[2])
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            # The last line: whatever the core computed, PX4 never gets a NaN or inf velocity.
+            self.nonfinite_setpoints += 1
+            log.error("non-finite setpoint (%r, %r, %r) replaced by zero (%d so far)", x, y, z,
+                      self.nonfinite_setpoints)
+            x = y = z = 0.0
         with self._stream_lock:
             self.streaming = True
-            self.offboard._plugin.set_velocity_ned(VelocityNedYaw(float(v[0]), float(v[1]), float(v[2]), 0.0))
+            self.offboard._plugin.set_velocity_ned(VelocityNedYaw(x, y, z, 0.0))
 
     async def zero_velocity(self) -> None:
         if self.streaming:

@@ -5,12 +5,19 @@ STATE, LEADER, COMMAND and GRAPH (what flies the swarm) share one frame:
     header  = magic b"DS" (2) | version u8 | type u8 | payload length u16      (little-endian)
     crc32   = zlib.crc32 over header + payload, u32
 The decoder rejects (raises MessageError) a wrong magic, an unknown version or type, a length that
-does not match the type's layout or the buffer, a bad checksum, non-finite floats and out-of-range
-enumerations. It never returns a half-parsed message: callers drop what raises and count it.
+does not match the type's layout or the buffer, a bad checksum, non-finite floats, physically
+impossible values (positions beyond 100 km, speeds beyond 100 m/s, stamps outside 1970..2286) and
+out-of-range enumerations. It never returns a half-parsed message: callers drop what raises and count it.
 
 DIAG (controller diagnostics for the ground station, never read by an agent) has a frame of its own,
 "DG" | version | fields | crc32, decoded by `decode_diag` (DiagError): a dashboard that cannot read
 diagnostics still reads the swarm.
+
+STATE, LEADER and COMMAND carry the sender's epoch (u32, random per process start): receivers order
+messages by sequence number within an epoch, so a restarted sender (its counter back at 0) is heard
+at once and a forged sequence number cannot silence a sender for longer than its own epoch lasts
+(agent/runtime/neighbours.py, is_newer). COMMAND also names its sender (leader / ground) and its
+target drone (0 = all).
 
 Timestamps are sender wall-clock seconds (time.time()): they are only used to measure one-way
 latency and to order messages; staleness is always judged by the receiver's monotonic receive time.
@@ -19,16 +26,28 @@ latency and to order messages; staleness is always judged by the receiver's mono
 from __future__ import annotations
 
 import math
+import secrets
 import struct
 import zlib
 from enum import IntEnum
 
-from agent.runtime.types import NO_PATH, CommandKind, CommandMsg, DiagMsg, GraphMsg, LeaderMsg, Phase, StateMsg
+from agent.runtime.types import (
+    NO_PATH,
+    CommandKind,
+    CommandMsg,
+    CommandSender,
+    DiagMsg,
+    GraphMsg,
+    LeaderMsg,
+    Phase,
+    StateMsg,
+)
 
 __all__ = [
     "NO_PATH",
     "CommandKind",
     "CommandMsg",
+    "CommandSender",
     "DiagError",
     "DiagMsg",
     "FlightState",
@@ -43,13 +62,22 @@ __all__ = [
     "decode_diag",
     "encode",
     "encode_diag",
+    "new_epoch",
 ]
 
 MAGIC = b"DS"
-VERSION = 1
+VERSION = 2
 _HEADER = struct.Struct("<2sBBH")
 _CRC = struct.Struct("<I")
 MAX_PAYLOAD = 4096
+MAX_POSITION_M = 1e5
+"""No swarm flies 100 km from its origin: a position beyond is a corrupt or forged message."""
+MAX_SPEED_MPS = 100.0
+"""No multirotor of this class flies 100 m/s (per axis)."""
+MAX_STAMP_S = 1e10
+"""Wall-clock stamps are seconds since 1970 (1e10: the year 2286); negative ones are corrupt."""
+MAX_TRAJECTORY_T_S = 1e7
+MAX_OFFSET_M = 1e4
 
 
 class MessageError(ValueError):
@@ -68,14 +96,19 @@ FlightState = Phase
 
 Message = StateMsg | LeaderMsg | CommandMsg | GraphMsg
 
-_STATE = struct.Struct("<HId3d3dBBB")
-_LEADER = struct.Struct("<Idd3d3d")
-_COMMAND = struct.Struct("<IdBB")
+_STATE = struct.Struct("<HId3d3dBBBId")
+_LEADER = struct.Struct("<Idd3d3dI")
+_COMMAND = struct.Struct("<IdBBIBH")
 _OFFSET = struct.Struct("<H3d")
 _GRAPH = struct.Struct("<IdIB")
 _GRAPH_ROW = struct.Struct("<HBB")
 _GRAPH_ID = struct.Struct("<H")
 _STATE_FLAGS_OK, _STATE_FLAGS_SAT = 1, 2
+
+
+def new_epoch() -> int:
+    """A sender's epoch for this process start: random, non-zero (0 is 'no epoch', older senders)."""
+    return secrets.randbelow(2**32 - 1) + 1
 
 
 def _frame(mtype: MsgType, payload: bytes) -> bytes:
@@ -88,14 +121,16 @@ def encode(msg: Message) -> bytes:
     if isinstance(msg, StateMsg):
         flags = (_STATE_FLAGS_OK if msg.controller_ok else 0) | (_STATE_FLAGS_SAT if msg.saturated else 0)
         payload = _STATE.pack(msg.drone_id, msg.seq, msg.t, *msg.position, *msg.velocity,
-                              int(msg.flight_state), msg.hops_to_leader, flags)
+                              int(msg.flight_state), msg.hops_to_leader, flags, msg.epoch, msg.path_t)
         return _frame(MsgType.STATE, payload)
     if isinstance(msg, LeaderMsg):
-        return _frame(MsgType.LEADER, _LEADER.pack(msg.seq, msg.t, msg.trajectory_t, *msg.position, *msg.velocity))
+        return _frame(MsgType.LEADER, _LEADER.pack(msg.seq, msg.t, msg.trajectory_t, *msg.position, *msg.velocity,
+                                                   msg.epoch))
     if isinstance(msg, CommandMsg):
         if msg.kind is not CommandKind.FORMATION and msg.offsets:
             raise ValueError("only FORMATION commands carry offsets")
-        payload = _COMMAND.pack(msg.seq, msg.t, int(msg.kind), len(msg.offsets))
+        payload = _COMMAND.pack(msg.seq, msg.t, int(msg.kind), len(msg.offsets), msg.epoch, int(msg.sender),
+                                msg.target)
         payload += b"".join(_OFFSET.pack(i, *d) for i, d in msg.offsets)
         return _frame(MsgType.COMMAND, payload)
     if isinstance(msg, GraphMsg):
@@ -109,6 +144,17 @@ def encode(msg: Message) -> bytes:
 def _finite(values: tuple[float, ...], what: str) -> None:
     if not all(math.isfinite(v) for v in values):
         raise MessageError(f"{what}: non-finite value")
+
+
+def _physical(what: str, t: float, pos: tuple[float, ...], vel: tuple[float, ...]) -> None:
+    """Values no real sender can produce (the receiver's configured bounds are tighter:
+    agent/runtime/plausibility.py)."""
+    if not 0.0 <= t <= MAX_STAMP_S:
+        raise MessageError(f"{what}: timestamp {t!r} outside [0, {MAX_STAMP_S:g}]")
+    if any(abs(v) > MAX_POSITION_M for v in pos):
+        raise MessageError(f"{what}: position beyond {MAX_POSITION_M:g} m")
+    if any(abs(v) > MAX_SPEED_MPS for v in vel):
+        raise MessageError(f"{what}: speed beyond {MAX_SPEED_MPS:g} m/s")
 
 
 def decode(buf: bytes | bytearray | memoryview) -> Message:
@@ -151,8 +197,11 @@ def _exact(payload: bytes, layout: struct.Struct, what: str) -> tuple:
 def _decode_state(payload: bytes) -> StateMsg:
     f = _exact(payload, _STATE, "state")
     drone_id, seq, t = f[0], f[1], f[2]
-    pos, vel, fstate, hops, flags = f[3:6], f[6:9], f[9], f[10], f[11]
-    _finite((t, *pos, *vel), "state")
+    pos, vel, fstate, hops, flags, epoch, path_t = f[3:6], f[6:9], f[9], f[10], f[11], f[12], f[13]
+    _finite((t, *pos, *vel, path_t), "state")
+    if not 0.0 <= path_t <= MAX_STAMP_S:
+        raise MessageError(f"state: path stamp {path_t!r} outside [0, {MAX_STAMP_S:g}]")
+    _physical("state", t, pos, vel)
     if drone_id == 0:
         raise MessageError("state: drone id 0")
     try:
@@ -162,24 +211,33 @@ def _decode_state(payload: bytes) -> StateMsg:
     if flags & ~(_STATE_FLAGS_OK | _STATE_FLAGS_SAT):
         raise MessageError(f"state: unknown flag bits {flags:#x}")
     return StateMsg(drone_id, seq, t, tuple(pos), tuple(vel), flight_state, hops,
-                    bool(flags & _STATE_FLAGS_OK), bool(flags & _STATE_FLAGS_SAT))
+                    bool(flags & _STATE_FLAGS_OK), bool(flags & _STATE_FLAGS_SAT), epoch, path_t)
 
 
 def _decode_leader(payload: bytes) -> LeaderMsg:
     f = _exact(payload, _LEADER, "leader")
-    _finite(f[1:], "leader")
-    return LeaderMsg(f[0], f[1], f[2], tuple(f[3:6]), tuple(f[6:9]))
+    _finite(f[1:9], "leader")
+    _physical("leader", f[1], f[3:6], f[6:9])
+    if abs(f[2]) > MAX_TRAJECTORY_T_S:
+        raise MessageError(f"leader: trajectory time {f[2]!r} beyond {MAX_TRAJECTORY_T_S:g} s")
+    return LeaderMsg(f[0], f[1], f[2], tuple(f[3:6]), tuple(f[6:9]), f[9])
 
 
 def _decode_command(payload: bytes) -> CommandMsg:
     if len(payload) < _COMMAND.size:
         raise MessageError(f"command payload is {len(payload)} bytes, expected >= {_COMMAND.size}")
-    seq, t, kind_raw, count = _COMMAND.unpack_from(payload)
+    seq, t, kind_raw, count, epoch, sender_raw, target = _COMMAND.unpack_from(payload)
     _finite((t,), "command")
+    if not 0.0 <= t <= MAX_STAMP_S:
+        raise MessageError(f"command: timestamp {t!r} outside [0, {MAX_STAMP_S:g}]")
     try:
         kind = CommandKind(kind_raw)
     except ValueError:
         raise MessageError(f"command: unknown kind {kind_raw}") from None
+    try:
+        sender = CommandSender(sender_raw)
+    except ValueError:
+        raise MessageError(f"command: unknown sender {sender_raw}") from None
     if len(payload) != _COMMAND.size + count * _OFFSET.size:
         raise MessageError(f"command: {count} offsets do not fit {len(payload)} bytes")
     if count and kind is not CommandKind.FORMATION:
@@ -188,6 +246,8 @@ def _decode_command(payload: bytes) -> CommandMsg:
     for k in range(count):
         i, *d = _OFFSET.unpack_from(payload, _COMMAND.size + k * _OFFSET.size)
         _finite(tuple(d), f"command offset {k}")
+        if any(abs(v) > MAX_OFFSET_M for v in d):
+            raise MessageError(f"command offset {k}: beyond {MAX_OFFSET_M:g} m")
         if i == 0:
             raise MessageError("command: offset for drone id 0")
         offsets.append((i, (d[0], d[1], d[2])))
@@ -195,7 +255,7 @@ def _decode_command(payload: bytes) -> CommandMsg:
         raise MessageError("command: duplicate drone ids in offsets")
     if kind is CommandKind.FORMATION and not offsets:
         raise MessageError("command: FORMATION without offsets")
-    return CommandMsg(seq, t, kind, tuple(offsets))
+    return CommandMsg(seq, t, kind, tuple(offsets), epoch, sender, target)
 
 
 def _decode_graph(payload: bytes) -> GraphMsg:

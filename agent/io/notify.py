@@ -7,8 +7,10 @@ needs. Under `Type=notify` systemd waits for READY=1 before it considers the uni
 `watchdog()` from its control loop, so a frozen loop (not just a dead process) trips the watchdog.
 
 Outside systemd (NOTIFY_SOCKET unset: a developer's shell, the tests, the SITL demo) every call is a
-cheap no-op. A failing socket is logged once and then ignored: telling systemd about our health must
-never take the flight loop down.
+cheap no-op. A failing send never raises: it is logged once per run of failures, the socket is
+reopened and the next call tries again (a notifier that latched off after one OSError would let
+systemd's watchdog kill a healthy, flying agent). Telling systemd about our health must never take
+the flight loop down.
 """
 
 from __future__ import annotations
@@ -89,13 +91,15 @@ class SystemdNotifier:
         self._address = parse_notify_address(raw) if raw else None
         self._watchdog_s = watchdog_interval_s(env)
         self._sock: socket.socket | None = None
-        self._failed = False
+        self.failures = 0
+        """Sends that failed (each is retried by the next call)."""
+        self._failing = False
         if raw and self._address is None:
             log.warning("NOTIFY_SOCKET=%r is not a unix socket address; systemd notifications disabled", raw)
 
     @property
     def enabled(self) -> bool:
-        return self._address is not None and not self._failed
+        return self._address is not None
 
     def watchdog_interval_s(self) -> float | None:
         """How often to call watchdog() (half the WatchdogSec period), or None if no watchdog is armed."""
@@ -103,7 +107,7 @@ class SystemdNotifier:
 
     def notify(self, **fields: str | int) -> bool:
         """Send one datagram with the given fields (e.g. notify(READY=1, STATUS="flying"))."""
-        if self._address is None or self._failed:
+        if self._address is None:
             return False
         try:
             if self._sock is None:
@@ -111,13 +115,19 @@ class SystemdNotifier:
                 # A full or stuck receiver must not block the control loop.
                 self._sock.setblocking(False)
             self._sock.sendto(format_message(fields), self._address)
-            return True
         except OSError as exc:
-            # Logged once: a broken socket would otherwise flood the journal at the watchdog rate.
-            self._failed = True
-            log.warning("systemd notification failed (%s); further notifications disabled", exc)
+            # Logged once per run of failures (not at the watchdog rate); the socket is reopened and
+            # the next call retries.
+            self.failures += 1
+            if not self._failing:
+                log.warning("systemd notification failed (%s); retrying on every call", exc)
+            self._failing = True
             self.close()
             return False
+        if self._failing:
+            log.warning("systemd notifications work again after %d failures", self.failures)
+            self._failing = False
+        return True
 
     def ready(self, status: str | None = None) -> bool:
         fields: dict[str, str | int] = {"READY": 1}
@@ -128,8 +138,10 @@ class SystemdNotifier:
     def watchdog(self) -> bool:
         """Ping the watchdog; calls closer together than min_ping_interval_s are dropped (return False).
 
-        The agent calls this on every good control tick (50 Hz); systemd only needs one ping per half
-        period, and a datagram per tick would be pure overhead on a small companion computer.
+        The agent calls this on every control tick that ran, late or not (50 Hz): the watchdog means
+        "the loop makes progress", not "the loop is fast" (stalls have their own thread,
+        agent/io/realtime.py). systemd only needs one ping per half period, and a datagram per tick
+        would be pure overhead on a small companion computer.
         """
         now = self._clock()
         if self._last_ping is not None and now - self._last_ping < self.min_ping_interval_s():

@@ -19,6 +19,7 @@ from typing import Any
 
 import rerun  # noqa: F401 - fail at import without the viz extra (FlightLog then writes no .rrd)
 
+from agent.io.durable import fsync_dir, fsync_file
 from agent.io.log_format import FaultRecord
 from agent.observability.rrd import new_stream
 from agent.observability.scene import SwarmScene, draw_tick
@@ -83,3 +84,5 @@ class RrdSink:
                 self._stream.flush()
                 self._stream.disconnect()
             self.scene = None
+            fsync_file(self.path)  # a finished .rrd is on disk, its name too
+            fsync_dir(self.dir)

@@ -178,7 +178,7 @@ def _outputs(out: ControlOutput) -> dict[str, Any]:
 
 
 def _check_step(ctrl: Any, step: ControlStep, res: VerifyResult) -> int:
-    from agent.runtime.core import control_output
+    from agent.runtime.tick_values import control_output
 
     inp = step.inputs
     own = (np.array(inp.own[0]), np.array(inp.own[1]))

@@ -11,11 +11,13 @@ from agent.runtime.types import DiagMsg, StateMsg
 NAN6 = (math.nan,) * 6
 
 
-def state_message(rec: TickRecord) -> StateMsg:
-    """The drone's own state for its neighbours and the leader (<swarm>/drone/<id>/state)."""
+def state_message(rec: TickRecord, epoch: int = 0) -> StateMsg:
+    """The drone's own state for its neighbours and the leader (<swarm>/drone/<id>/state); `epoch`:
+    the agent process's (agent/io/messages.py new_epoch)."""
     p, q = rec.report
     return StateMsg(drone_id=rec.drone_id, seq=rec.seq, t=rec.wall, position=p, velocity=q, flight_state=rec.phase,
-                    hops_to_leader=rec.hops_to_leader, controller_ok=rec.controller_ok, saturated=rec.saturated)
+                    hops_to_leader=rec.hops_to_leader, controller_ok=rec.controller_ok, saturated=rec.saturated,
+                    epoch=epoch, path_t=rec.path_t)
 
 
 def diag_message(rec: TickRecord, seq: int, version: str = "", vehicle: Any = None) -> DiagMsg:

@@ -17,6 +17,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from agent.runtime.failsafe import Level, Verdict
+from agent.runtime.plausibility import Exclusion
 from agent.runtime.state_machine import Action, Transition, VehicleStatus
 from agent.runtime.types import Phase
 
@@ -38,6 +39,8 @@ class TickInputs:
     """How late the tick started against its deadline (the loop's jitter)."""
     battery_pct: float | None = None
     """The autopilot's newest battery report (None: none yet)."""
+    log_problem: str | None = None
+    """Why the flight log is not being written (a full disk), None when it is: a failsafe warning."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -155,6 +158,8 @@ class Failsafe:
     """Why the drone is in `level`."""
     previous_level: Level
     """The layer before the tick: a change is level != previous_level."""
+    warnings: tuple[str, ...] = ()
+    """Causes that do not act yet (battery low, no battery reading): agent/runtime/ladder.py."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -188,3 +193,7 @@ class TickRecord:
     battery_pct: float | None = None
     graph_epoch: int = 0
     """The formation graph flown (0: the configured one; the leader's re-planned ones count up)."""
+    path_t: float = 0.0
+    """Wall stamp of the leader state this drone's path to the leader rests on (0: no path)."""
+    excluded: tuple[Exclusion, ...] = ()
+    """Neighbours that are not formation references this tick, and why (agent/runtime/plausibility.py)."""

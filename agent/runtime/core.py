@@ -1,6 +1,7 @@
 """The whole agent minus its sockets: steppable with a fake clock and plain inputs.
 
-`AgentCore` owns the neighbour slots, the state machine, the failsafe ladder and the controller.
+`AgentCore` owns the neighbour slots, the state machine, the failsafe ladder (runtime/ladder.py),
+the plausibility checks (runtime/plausibility.py) and the controller.
 The app (agent/app.py) hands it telemetry (on_position, on_velocity), decoded Zenoh messages
 (on_peer, on_proximity, on_leader, on_command) and action results (action_done) as they arrive,
 and at the control rate calls `tick(TickInputs)`, which returns the tick's whole outcome as one
@@ -15,32 +16,30 @@ beside it (docs/decisions/0020).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from agent.control.drone import DroneCommand, DroneController
-from agent.control.law import CommandLimits
+from agent.control.drone import DroneController
 from agent.records.tick import (
     ControlInputs,
-    ControlOutput,
     ControlStep,
     Failsafe,
     GuardOutcome,
     HeardState,
-    LawDiagnostics,
     OwnSample,
-    State,
     TickInputs,
     TickRecord,
     Vec3,
 )
-from agent.runtime.failsafe import Assessment, Level, Verdict, assess_inputs, battery_verdict, escalate
-from agent.runtime.guard import GuardSettings, guard_setpoint
+from agent.runtime.commands import CommandLevels
+from agent.runtime.failsafe import Assessment, Level, Verdict, assess_inputs
+from agent.runtime.guard import guard_setpoint
+from agent.runtime.ladder import FailsafeLadder, LadderSettings, most_severe
 from agent.runtime.neighbours import (
     LeaderWatch,
     NeighbourTable,
@@ -49,50 +48,28 @@ from agent.runtime.neighbours import (
     hops_to_leader,
     is_newer,
     obstacle_state,
+    path_claims,
 )
 from agent.runtime.own_state import OwnState
+from agent.runtime.plausibility import Exclusion, ImplausibleDrops, OwnTrack, PeerTrack
+from agent.runtime.settings import CoreSettings
 from agent.runtime.state_machine import Action, ActionKind, FlightStateMachine, VehicleStatus
-from agent.runtime.types import AIRBORNE, NO_PATH, CommandKind, CommandMsg, GraphMsg, LeaderMsg, Phase, StateMsg
+from agent.runtime.tick_values import control_output, finite3, finite_tuple3, state_of, tuple3
+from agent.runtime.types import (
+    AIRBORNE,
+    NO_PATH,
+    REFERENCE,
+    CommandKind,
+    CommandMsg,
+    CommandSender,
+    GraphMsg,
+    LeaderMsg,
+    Phase,
+    StateMsg,
+)
 
 log = logging.getLogger("ddsmc.agent")
 
-MODE_COMMANDS = frozenset({CommandKind.TAKEOFF, CommandKind.START, CommandKind.HOLD, CommandKind.LAND})
-
-
-@dataclass(frozen=True)
-class CoreSettings:
-    drone_id: int
-    ids: tuple[int, ...]
-    neighbours: tuple[int, ...]
-    sees_leader: bool
-    offsets: Mapping[int, np.ndarray]
-    controller: str
-    gains: Mapping[str, object]
-    limits: CommandLimits
-    rate_hz: float
-    takeoff_altitude_m: float
-    neighbour_timeout_s: float = 0.5
-    own_timeout_s: float = 0.3
-    leader_timeout_s: float = 0.5
-    healthy_timeout_s: float = 60.0
-    hold_before_land_s: float = 30.0
-    recover_s: float = 0.5
-    auto_takeoff: bool = False
-    guard: GuardSettings = field(default_factory=GuardSettings)
-    """Separation / geofence / speed limits applied to every formation setpoint (runtime/guard.py)."""
-    proximity_timeout_s: float = 0.5
-    """States of *any* swarm drone (not only graph neighbours) count for separation this long."""
-    land_battery_pct: float = 0.0
-    """LAND below this battery percentage (0: off)."""
-    obstacle_memory_s: float = 300.0
-    """A drone silent for longer than proximity_timeout_s stays a still obstacle this long ..."""
-    obstacle_coast_s: float = 1.0
-    """... where it is after coasting this long on its last velocity (PX4's COM_OF_LOSS_T)."""
-    velocity_consistency_s: float = 0.25
-    """The own velocity is pulled onto the derivative of the own position over this time
-    (agent/runtime/velocity_consistency.py); 0: the autopilot's velocity as reported."""
-    velocity_feedforward: bool = True
-    """The filter's bias is added to every formation setpoint (docs/decisions/0042)."""
 
 
 class AgentCore:
@@ -111,9 +88,16 @@ class AgentCore:
         self.vehicle = VehicleStatus()
         self.mode: CommandKind | None = None
         self._own = OwnState(s.velocity_consistency_s)
-        self._cmd_seq: int | None = None
+        self.commands = CommandLevels()
+        self.mode_source: CommandSender | None = None
         self._seq = 0
-        self._bad_since: float | None = None
+        self.ladder = FailsafeLadder(LadderSettings(s.hold_before_land_s, s.land_battery_pct, s.takeoff_timeout_s))
+        self.warnings: tuple[str, ...] = ()
+        self.own_track = OwnTrack(s.plausibility.jump_m)
+        self.peer_track = PeerTrack(s.plausibility)
+        self.drops = ImplausibleDrops(s.plausibility)
+        self.excluded: dict[int, Exclusion] = {}
+        self._stale_path_logged: set[int] = set()
         self._controller_ok = True
         self._saturated = False
         self._formation_entries = 0
@@ -132,7 +116,17 @@ class AgentCore:
 
     # -- inputs -------------------------------------------------------------------------------
     def on_position(self, p: np.ndarray, t: float) -> None:
-        """Own position in the swarm frame (from GPS), received at monotonic time t."""
+        """Own position in the swarm frame (from GPS), received at monotonic time t. In the air a fix
+        that jumps off the dead-reckoned track is not used (the track is: the drone holds on it)."""
+        p = np.asarray(p, float)
+        if self.sm.phase in AIRBORNE:
+            before = self.own_track.glitch_m
+            p = self.own_track.accept(p, self._own.q, t)
+            if self.own_track.glitch_m is not None and before is None:
+                log.warning("drone %d: own position jumped %.1f m off its dead-reckoned track: not followed",
+                            self.s.drone_id, self.own_track.glitch_m)
+        else:
+            self.own_track.reset()
         self._own.on_position(p, t)
 
     def on_velocity(self, q: np.ndarray, t: float) -> None:
@@ -148,27 +142,50 @@ class AgentCore:
         """Arrival time of the newest own-velocity sample (None before the first)."""
         return self._own.q_t
 
-    def on_proximity(self, msg: StateMsg, recv_t: float) -> bool:
-        """Any swarm drone's state, for the separation guard only (never for the consensus)."""
+    def _implausible(self, msg: StateMsg | LeaderMsg, recv_wall: float | None) -> bool:
+        problem = self.drops.check(msg, recv_wall)
+        if problem is not None:
+            log.warning("drone %d: %s", self.s.drone_id, problem)
+        return self.drops.dropped_last
+
+    def on_proximity(self, msg: StateMsg, recv_t: float, recv_wall: float | None = None) -> bool:
+        """Any swarm drone's state, for the separation guard only (never for the consensus);
+        `recv_wall`: the receiver's wall clock at receipt (None: the stamp window is not judged)."""
+        if self._implausible(msg, recv_wall):
+            return False
+        return self._store_proximity(msg, recv_t)
+
+    def _store_proximity(self, msg: StateMsg, recv_t: float) -> bool:
         if msg.drone_id == self.s.drone_id or msg.drone_id not in self.s.ids:
             return False
         old = self.proximity.get(msg.drone_id)
-        if old is not None and not is_newer(msg.seq, msg.t, old.msg.seq, old.msg.t):
+        if old is not None and not is_newer(msg, old.msg):
             return False
         self.proximity[msg.drone_id] = Slot(msg, recv_t)
         return True
 
-    def on_peer(self, msg: StateMsg, recv_t: float, transit_s: float = 0.0) -> bool:
+    def on_peer(self, msg: StateMsg, recv_t: float, transit_s: float = 0.0, recv_wall: float | None = None) -> bool:
         """A neighbour's state received at monotonic recv_t, `transit_s` after its sender stamped it
         (agent/runtime/neighbours.py, transit_time; 0 = unknown)."""
-        self.on_proximity(msg, recv_t)
-        return self.neighbours.update(msg, recv_t, transit_s)
+        if self._implausible(msg, recv_wall):
+            return False
+        self._store_proximity(msg, recv_t)
+        if not self.neighbours.update(msg, recv_t, transit_s):
+            return False
+        self.peer_track.on_state(msg, recv_t)
+        return True
 
-    def on_leader(self, msg: LeaderMsg, recv_t: float, transit_s: float = 0.0) -> bool:
+    def on_leader(self, msg: LeaderMsg, recv_t: float, transit_s: float = 0.0, recv_wall: float | None = None) -> bool:
+        if self._implausible(msg, recv_wall):
+            return False
         return self.leader.update(msg, recv_t, transit_s)
 
     def on_command(self, msg: CommandMsg, recv_t: float) -> bool:
-        if self._cmd_seq is not None and msg.seq <= self._cmd_seq and msg.kind is not CommandKind.FORMATION:
+        """A swarm command. Mode commands are levels re-sent by their sender; the drone's mode follows
+        the latest *change* of any sender's level (a ground LAND is not undone by the leader re-sending
+        START; a restarted sender's first level is a change). Ordered per sender by epoch and sequence
+        (is_newer), so neither a restart nor one forged sequence number can silence a sender."""
+        if msg.target not in (0, self.s.drone_id):
             return False
         if msg.kind is CommandKind.FORMATION:
             offs = msg.offsets_dict()
@@ -179,10 +196,12 @@ class AgentCore:
                 return False
             self._set_offsets(offs)
             return True
-        self._cmd_seq = msg.seq
-        if msg.kind is not self.mode:
-            log.info("drone %d: swarm command %s", self.s.drone_id, msg.kind.name)
-        self.mode = msg.kind
+        if not self.commands.accept(msg, recv_t):
+            self.rejected_commands += 1
+            return False
+        if self.commands.mode is not self.mode:
+            log.info("drone %d: swarm command %s from %s", self.s.drone_id, msg.kind.name, msg.sender.name.lower())
+        self.mode, self.mode_source = self.commands.mode, self.commands.source
         return True
 
     def on_graph(self, msg: GraphMsg, recv_t: float) -> bool:
@@ -205,7 +224,7 @@ class AgentCore:
 
     def _set_offsets(self, offsets: Mapping[int, np.ndarray | Vec3]) -> None:
         self.offsets = {i: np.asarray(d, float) for i, d in offsets.items()}
-        self._offsets_rec = {i: _tuple3(d) for i, d in self.offsets.items()}
+        self._offsets_rec = {i: tuple3(d) for i, d in self.offsets.items()}
 
     def controller_snapshot(self) -> dict[str, Any]:
         """The controller's state between two ticks (a flight-log segment starts from it)."""
@@ -241,29 +260,41 @@ class AgentCore:
         p, q, age = self.own_state(now)
         # Only airborne neighbours count: a drone on the ground (or without a position yet) is
         # neither a formation reference nor a path to the leader.
-        fresh = {i: sl for i, sl in self.neighbours.fresh(now).items() if sl.msg.flight_state in AIRBORNE}
+        heard = {i: sl for i, sl in self.neighbours.fresh(now).items() if sl.msg.flight_state in REFERENCE}
+        # A neighbour that jumped off its own track or sits far from its slot is no reference (it stays
+        # an obstacle for the guard: its state is still in `proximity`).
+        positions = {i: sl.extrapolated(now)[0] for i, sl in heard.items()}
+        self.excluded = self.peer_track.judge(now, p, self.offsets, self.s.drone_id, positions) \
+            if self.sm.phase in AIRBORNE else {}
+        fresh = {i: sl for i, sl in heard.items() if i not in self.excluded}
         lead = self.leader.fresh(now)
-        hops = hops_to_leader(self.sees_leader, lead is not None,
-                              {i: sl.msg.hops_to_leader for i, sl in fresh.items()}, len(self.s.ids))
+        claims = self._path_claims(inputs.wall, fresh)
+        hops = hops_to_leader(self.sees_leader, lead is not None, claims, len(self.s.ids))
+        if self.sees_leader and lead is not None:
+            path_t = lead.msg.t
+        else:
+            path_t = max((fresh[i].msg.path_t for i, h in claims.items() if h != NO_PATH and h + 1 == hops),
+                         default=0.0)
         if self.sm.phase is not Phase.FORMATION:
             # Re-judged on the next formation entry; otherwise an invalid output would latch the hold.
             self._controller_ok = True
-        stale = set(self.neighbours.watched) - set(fresh)
+        stale = set(self.neighbours.watched) - set(heard)
         frozen = self._frozen_for(now)
-        inputs_ok = assess_inputs(age, [*p, *q], self.s.own_timeout_s, hops, stale,
+        inputs_ok = assess_inputs(age, [*p, *q], self.s.own_timeout_s, hops, stale | set(self.excluded),
                                   lead is not None, self.sees_leader, self._controller_ok, frozen)
-        low = battery_verdict(self.battery_pct, self.s.land_battery_pct)
-        flying = self.sm.phase in (Phase.FORMATION, Phase.FAILSAFE_HOLD)
-        if inputs_ok.ok or not flying:
-            self._bad_since = None
-        elif self._bad_since is None:
-            self._bad_since = now
-        verdict = escalate(inputs_ok, self._bad_since, now, self.s.hold_before_land_s)
-        if low is not None and flying:
-            verdict = low
-        vehicle = VehicleStatus(self.vehicle.connected, self.vehicle.healthy, self.vehicle.armed,
-                                self.vehicle.in_air, self.altitude(), self.climb_rate())
-        actions = self.sm.step(now, vehicle, self.mode, verdict)
+        glitch = self.own_track.glitch_m
+        if glitch is not None:
+            inputs_ok = most_severe(inputs_ok, Assessment(Verdict.HOLD, f"own position jumped {glitch:.1f} m off its "
+                                                                        "dead-reckoned track: holding on the track"))
+        outcome = self.ladder.judge(now, self.sm.phase, self.sm.entered_t, inputs_ok, self.battery_pct)
+        verdict = outcome.assessment
+        warnings = outcome.warnings if inputs.log_problem is None else (*outcome.warnings, inputs.log_problem)
+        if warnings != self.warnings:
+            for w in set(warnings) - set(self.warnings):
+                log.warning("drone %d: %s", self.s.drone_id, w)
+            self.warnings = warnings
+        vehicle = dataclasses.replace(self.vehicle, altitude_m=self.altitude(), climb_rate_mps=self.climb_rate())
+        actions = self.sm.step(now, vehicle, self.mode, verdict, self.commands.changed_t)
         setpoint: np.ndarray | None = None
         step: ControlStep | None = None
         guard: GuardOutcome | None = None
@@ -282,10 +313,10 @@ class AgentCore:
         else:
             self._moving_since = None
         previous = self.level
-        self._update_level(now, stale, verdict)
+        self._update_level(now, stale, verdict, self.excluded)
         self._seq += 1
-        own = OwnSample(_tuple3(p), _tuple3(q), self._own.p_t, self._own.q_t, age)
-        if _finite3(p):
+        own = OwnSample(tuple3(p), tuple3(q), self._own.p_t, self._own.q_t, age)
+        if finite3(p):
             self._last_finite_p = p.copy()
         elif self._last_finite_p is not None:
             # Own position lost (NaN, GPS gone): the vehicle holds where it last knew it was, and
@@ -298,11 +329,23 @@ class AgentCore:
             drone_id=self.s.drone_id, seq=self._seq, t=now, wall=inputs.wall, late_s=inputs.late_s,
             phase=self.sm.phase, own=own, neighbours=self._heard_neighbours(now, fresh),
             leader=self._heard_leader(now, lead is not None), hops_to_leader=hops if hops <= NO_PATH else NO_PATH,
-            failsafe=Failsafe(verdict.verdict, verdict.reason, self.level, self.level_reason, previous),
-            control=step, setpoint=None if setpoint is None else _tuple3(setpoint), guard=guard,
-            report=(_finite_tuple3(p), _finite_tuple3(q)), controller_ok=self._controller_ok, saturated=self._saturated,
+            failsafe=Failsafe(verdict.verdict, verdict.reason, self.level, self.level_reason, previous, self.warnings),
+            control=step, setpoint=None if setpoint is None else tuple3(setpoint), guard=guard,
+            report=(finite_tuple3(p), finite_tuple3(q)), controller_ok=self._controller_ok, saturated=self._saturated,
             transitions=tuple(transitions), actions=tuple(actions), battery_pct=self.battery_pct,
-            graph_epoch=self.graph_epoch)
+            graph_epoch=self.graph_epoch, path_t=path_t if hops < NO_PATH else 0.0,
+            excluded=tuple(self.excluded[j] for j in sorted(self.excluded)))
+
+    def _path_claims(self, wall: float, fresh: Mapping[int, PeerSlot]) -> dict[int, int]:
+        s = self.s
+        claims, stale = path_claims(wall, fresh, s.leader_timeout_s, s.neighbour_timeout_s,
+                                    s.plausibility.clock_window_s)
+        for i, age in stale.items():
+            if i not in self._stale_path_logged:
+                log.warning("drone %d: neighbour %d claims %d hops on a leader state %.1f s old: no path",
+                            s.drone_id, i, fresh[i].msg.hops_to_leader, age)
+        self._stale_path_logged = set(stale)
+        return claims
 
     def _frozen_for(self, now: float) -> float | None:
         """How long own telemetry has repeated bit-identical values while the drone was commanded to
@@ -328,7 +371,7 @@ class AgentCore:
         neighbours = {i: sl.extrapolated(now) for i, sl in fresh.items()}
         leader = lead.extrapolated(now) if (lead is not None and self.sees_leader) else None
         cmd = self.controller.step((p, q), neighbours, leader, self.offsets)
-        self._controller_ok = cmd.valid and _finite3(cmd.velocity)
+        self._controller_ok = cmd.valid and finite3(cmd.velocity)
         self._saturated = cmd.saturated
         setpoint = cmd.velocity if self._controller_ok else np.zeros(3)
         if self._controller_ok and self.s.velocity_feedforward:
@@ -339,8 +382,8 @@ class AgentCore:
         self.guard_active_ticks += guarded.separation_active
         self._steps += 1
         step = ControlStep(self._steps, self._reset_pending,
-                           ControlInputs((_tuple3(p), _tuple3(q)), {i: _state(v) for i, v in neighbours.items()},
-                                         None if leader is None else _state(leader), self._offsets_rec),
+                           ControlInputs((tuple3(p), tuple3(q)), {i: state_of(v) for i, v in neighbours.items()},
+                                         None if leader is None else state_of(leader), self._offsets_rec),
                            control_output(cmd))
         self._reset_pending = False
         return guarded.velocity, step, GuardOutcome(guarded.separation_active, guarded.fence_active, guarded.limited,
@@ -378,14 +421,19 @@ class AgentCore:
                 out.append(st)
         return out
 
-    def _update_level(self, now: float, stale: set[int], verdict: Assessment) -> None:
+    def _update_level(self, now: float, stale: set[int], verdict: Assessment,
+                      excluded: Mapping[int, Exclusion]) -> None:
         ph = self.sm.phase
         if ph is Phase.LANDING:
             level, reason = Level.LAND, verdict.reason if verdict.verdict is Verdict.LAND else "landing"
-        elif ph is Phase.FAILSAFE_HOLD:
+        elif ph is Phase.FAILSAFE_HOLD or (ph in (Phase.HOVER, Phase.HOLD) and not verdict.ok):
             level, reason = Level.HOLD, verdict.reason
-        elif ph is Phase.FORMATION and stale:
-            level, reason = Level.DEGRADED, f"neighbours {sorted(stale)} stale: dropped from the consensus"
+        elif ph in (Phase.PILOT, Phase.AUTOPILOT):
+            level, reason = Level.HOLD, f"{ph.name.lower()}: PX4 in {self.vehicle.flight_mode}, the agent sends nothing"
+        elif ph is Phase.FORMATION and (stale or excluded):
+            parts = [f"neighbours {sorted(stale)} stale"] if stale else []
+            parts += [f"neighbour {j} implausible ({e.reason})" for j, e in sorted(excluded.items())]
+            level, reason = Level.DEGRADED, "; ".join(parts) + ": dropped from the consensus"
         else:
             level, reason = Level.OK, "formation inputs complete" if ph is Phase.FORMATION else ph.name.lower()
         if level is not self.level:
@@ -398,51 +446,3 @@ class AgentCore:
         for tr in self.sm.drain_transitions():
             log.info("drone %d: %s -> %s (%s)", self.s.drone_id, tr.source.name, tr.target.name, tr.reason)
         return actions
-
-
-def _finite_tuple3(v: np.ndarray) -> Vec3:
-    # The wire format rejects non-finite values: a drone without a position reports zeros, and
-    # its phase/hops tell the swarm not to trust it.
-    if not _finite3(v):
-        return (0.0, 0.0, 0.0)
-    return _tuple3(v)
-
-
-def _tuple3(v: np.ndarray | Vec3) -> Vec3:
-    x, y, z = v.tolist() if isinstance(v, np.ndarray) else v
-    return (float(x), float(y), float(z))
-
-
-def _state(pq: tuple[np.ndarray, np.ndarray]) -> State:
-    return (_tuple3(pq[0]), _tuple3(pq[1]))
-
-
-def _floats(v: np.ndarray | list[float] | tuple[float, ...]) -> tuple[float, ...]:
-    return tuple(v.tolist() if isinstance(v, np.ndarray) else (float(x) for x in v))
-
-
-def _series(d: Mapping[str, Any], name: str) -> tuple[float, ...] | None:
-    return _floats(d[name]) if name in d else None
-
-
-def _flag(d: Mapping[str, Any], name: str) -> bool | None:
-    """A per-drone flag: a number from the per-drone law, a one-element array from the vectorised one."""
-    return bool(np.asarray(d[name]).reshape(-1)[0]) if name in d else None
-
-
-def control_output(cmd: DroneCommand) -> ControlOutput:
-    """The command as plain tuples (the law may reuse its arrays on the next step)."""
-    d = cmd.diagnostics
-    diag = LawDiagnostics(phi=_series(d, "phi"), d_hat=_series(d, "d_hat"), s=_series(d, "s"),
-                          u_sw=_series(d, "u_sw"), u_eq=_series(d, "u_eq"),
-                          phi_clamped=_flag(d, "phi_clamped"), d_hat_clamped=_flag(d, "d_hat_clamped"))
-    return ControlOutput(_tuple3(cmd.velocity), bool(cmd.valid), bool(cmd.saturated), _floats(cmd.xi), diag)
-
-
-# Checks on 3-vectors in plain floats: np.all/np.array_equal cost ~5-10 µs a call in numpy's
-# dispatch, several times per tick (the tick's profile, docs/decisions/0020).
-def _finite3(v: np.ndarray) -> bool:
-    if v.shape != (3,):
-        return bool(np.all(np.isfinite(v)))
-    x, y, z = v.tolist()
-    return math.isfinite(x) and math.isfinite(y) and math.isfinite(z)

@@ -7,7 +7,9 @@
     no fresh path to the leader                   -> HOLD (consensus would drift with the rest)
     controller output invalid                     -> HOLD
     any of the above for longer than hold_before_land_s -> LAND
-    battery below land_battery_pct                -> LAND (at once: holding only drains it further)
+
+This module judges the formation inputs; agent/runtime/ladder.py combines that with the battery and
+the takeoff timeout in every airborne phase (the most severe cause wins).
 
 `Level` names these layers for logs and the chaos runner; PX4's own offboard-loss failsafe
 (COM_OF_LOSS_T) is the layer below all of them, for when the agent itself is gone.
@@ -51,15 +53,6 @@ class Level(IntEnum):
     DEGRADED = 1
     HOLD = 2
     LAND = 3
-
-
-def battery_verdict(remaining_pct: float | None, land_pct: float) -> Assessment | None:
-    """LAND when the battery is below land_pct; None when it is fine or unknown (no report yet)."""
-    if remaining_pct is None or not math.isfinite(remaining_pct) or land_pct <= 0:
-        return None
-    if remaining_pct < land_pct:
-        return Assessment(Verdict.LAND, f"battery {remaining_pct:.0f} % below {land_pct:.0f} %: landing")
-    return None
 
 
 def _finite(values: Iterable[float]) -> bool:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import Generic, TypeVar
+from typing import Generic, Protocol, TypeVar
 
 import numpy as np
 
@@ -82,9 +82,34 @@ def transit_time(recv_wall: float, sent_wall: float, max_s: float) -> float:
     return dt if 0.0 <= dt <= max_s else 0.0
 
 
-def is_newer(seq: int, t: float, old_seq: int, old_t: float) -> bool:
-    """A later sequence number, or a sender restarted (sequence reset) more than RESTART_GAP_S later."""
-    return seq > old_seq or t > old_t + RESTART_GAP_S
+MAX_SEQ_JUMP = 1 << 20
+"""Within one epoch a sequence number more than this ahead of the last one is not believed: about
+5.8 h of messages at 50 Hz (a sender silent that long resumes as a restart would, by its stamp)."""
+
+
+class Ordered(Protocol):
+    @property
+    def epoch(self) -> int: ...
+    @property
+    def seq(self) -> int: ...
+    @property
+    def t(self) -> float: ...
+
+
+def is_newer(new: Ordered, old: Ordered) -> bool:
+    """Whether `new` replaces `old` from the same sender.
+
+    A different epoch is a restarted sender, taken at once if its counter is where a fresh process's
+    is (at most MAX_SEQ_JUMP). Within an epoch, a later sequence number, unless it jumps implausibly
+    far (one forged seq 2^32-1 would otherwise make every real message look old). Either way, a
+    stamp more than RESTART_GAP_S later also wins: a forged message can hold a sender off for at
+    most the receiver's clock window (the core refuses stamps outside it) plus RESTART_GAP_S."""
+    if new.epoch != old.epoch:
+        if new.seq <= MAX_SEQ_JUMP:
+            return True
+    elif old.seq < new.seq <= old.seq + MAX_SEQ_JUMP:
+        return True
+    return new.t > old.t + RESTART_GAP_S
 
 
 class NeighbourTable:
@@ -102,7 +127,7 @@ class NeighbourTable:
             self.rejected += 1
             return False
         old = self._slots.get(msg.drone_id)
-        if old is not None and not is_newer(msg.seq, msg.t, old.msg.seq, old.msg.t):
+        if old is not None and not is_newer(msg, old.msg):
             self.rejected += 1
             return False
         self._slots[msg.drone_id] = Slot(msg, recv_t, transit_s)
@@ -135,7 +160,7 @@ class LeaderWatch:
 
     def update(self, msg: LeaderMsg, recv_t: float, transit_s: float = 0.0) -> bool:
         old = self._slot
-        if old is not None and not is_newer(msg.seq, msg.t, old.msg.seq, old.msg.t):
+        if old is not None and not is_newer(msg, old.msg):
             return False
         self._slot = Slot(msg, recv_t, transit_s)
         return True
@@ -161,3 +186,21 @@ def hops_to_leader(sees_leader: bool, leader_fresh: bool, neighbour_hops: Mappin
     if best == NO_PATH or best + 1 > n_drones:
         return NO_PATH
     return best + 1
+
+
+def path_claims(wall: float, fresh: Mapping[int, PeerSlot], leader_timeout_s: float, neighbour_timeout_s: float,
+                tolerance_s: float) -> tuple[dict[int, int], dict[int, float]]:
+    """Each fresh neighbour's hops to the leader, NO_PATH where the claim rests on a leader state older
+    than the claimant can have heard through h hops (leader_timeout_s + h neighbour timeouts, plus the
+    clocks' tolerance: they are synced, not equal): a relay repeating "1 hop" after the leader went
+    silent is not believed. Also {neighbour: age of its path's leader state} for the refused claims."""
+    claims, refused = {}, {}
+    for i, sl in fresh.items():
+        h = sl.msg.hops_to_leader
+        if h != NO_PATH:
+            age = wall - sl.msg.path_t
+            if not age <= leader_timeout_s + h * neighbour_timeout_s + tolerance_s:
+                refused[i] = age
+                h = NO_PATH
+        claims[i] = h
+    return claims, refused

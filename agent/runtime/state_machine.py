@@ -4,6 +4,14 @@
                                                                  |  ^         |  ^
                                                                  v  |         v  |
                                                                  HOLD     FAILSAFE_HOLD
+      any airborne phase -> PILOT / AUTOPILOT when PX4 leaves the agent's mode without being asked
+PX4's mode is authoritative: a pilot mode (RC switch) or PX4's own action (RTL, Land, a failsafe
+Hold) while the agent flies takes the drone out of the agent's hands; it stops sending setpoints
+(RELEASE: MAVSDK's re-sent setpoint is zeroed, PX4's mode is left alone), reports PILOT/AUTOPILOT
+(an obstacle, not a reference, for the others) and waits for an operator's command issued after the
+takeover. An agent restarted in the air over a PX4 landing resumes the landing.
+Offboard refusals escalate: each refusal holds and backs off (1, 2, 4, 8 s) before the next try,
+and the MAX_OFFBOARD_REFUSALS-th lands.
 The machine asks for actions (arm, take off, start offboard, hold, land); the app runs them (they
 await a MAVLink ACK) and reports each result back with `action_done`. Only one action is in flight
 at a time, so there is never an ACK outstanding that a second command could confuse.
@@ -19,7 +27,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 from agent.runtime.failsafe import Assessment, Verdict
-from agent.runtime.types import AIRBORNE, CommandKind, Phase
+from agent.runtime.types import AIRBORNE, PILOT_MODES, CommandKind, Phase
 
 ALTITUDE_TOLERANCE_M = 0.3
 HOVER_CLIMB_RATE_MPS = 0.15
@@ -31,6 +39,7 @@ HOVER_SETTLE_TIMEOUT_S = 3.0
 """Within the altitude tolerance this long, HOVER even if the climb rate never settles."""
 RETRY_S = 1.0
 MAX_ATTEMPTS = 5
+MAX_OFFBOARD_REFUSALS = 5
 
 
 class ActionKind(Enum):
@@ -39,6 +48,8 @@ class ActionKind(Enum):
     START_OFFBOARD = "start_offboard"
     HOLD = "hold"
     LAND = "land"
+    RELEASE = "release"
+    """Stop steering without touching PX4's mode: zero the setpoint MAVSDK keeps re-sending."""
 
 
 @dataclass(frozen=True)
@@ -59,6 +70,8 @@ class VehicleStatus:
     """Height above the swarm origin (-z of the swarm-frame position)."""
     climb_rate_mps: float | None = None
     """Vertical speed, up positive (-vz); None: unknown (not checked)."""
+    flight_mode: str | None = None
+    """PX4's flight mode as MAVSDK names it (OFFBOARD, HOLD, POSCTL, RETURN_TO_LAUNCH, ...); None: unknown."""
 
 
 @dataclass(frozen=True)
@@ -76,6 +89,8 @@ REQUIRED: dict[Phase, ActionKind] = {
     Phase.FAILSAFE_HOLD: ActionKind.HOLD,
     Phase.HOLD: ActionKind.HOLD,
     Phase.LANDING: ActionKind.LAND,
+    Phase.PILOT: ActionKind.RELEASE,
+    Phase.AUTOPILOT: ActionKind.RELEASE,
 }
 """The action each phase needs done once on entry (retried every RETRY_S until it succeeds)."""
 
@@ -99,6 +114,11 @@ class FlightStateMachine:
     _good_since: float | None = None
     _near_since: float | None = None
     """When the takeoff came within ALTITUDE_TOLERANCE_M of its altitude (None: not there)."""
+    _offboard_seen: bool = False
+    """PX4 reported OFFBOARD since this FORMATION entry (only then is another mode a takeover)."""
+    offboard_refusals: int = 0
+    """Consecutive refused offboard starts (reset when one succeeds)."""
+    _offboard_retry_at: float = 0.0
 
     # -- bookkeeping ------------------------------------------------------------------------
     def _go(self, now: float, target: Phase, reason: str) -> None:
@@ -111,6 +131,7 @@ class FlightStateMachine:
         self._attempts = 0
         self._retry_at = now
         self._near_since = None
+        self._offboard_seen = False
         if target is Phase.FORMATION:
             self.entered_formation += 1
 
@@ -133,10 +154,19 @@ class FlightStateMachine:
             self._done = True
             if kind is ActionKind.ARM:
                 self._go(now, Phase.TAKEOFF, "armed")
+            if kind is ActionKind.START_OFFBOARD:
+                self.offboard_refusals = 0
             return
         self._retry_at = now + RETRY_S
         if kind is ActionKind.START_OFFBOARD:
-            self._go(now, Phase.FAILSAFE_HOLD, f"offboard start failed: {detail}")
+            self.offboard_refusals += 1
+            n = self.offboard_refusals
+            if n >= MAX_OFFBOARD_REFUSALS:
+                self._go(now, Phase.LANDING, f"offboard refused {n} times: landing ({detail})")
+            else:
+                self._offboard_retry_at = now + RETRY_S * 2 ** (n - 1)
+                self._go(now, Phase.FAILSAFE_HOLD, f"offboard start failed ({n} of {MAX_OFFBOARD_REFUSALS}, next "
+                         f"try in {RETRY_S * 2 ** (n - 1):.0f} s): {detail}")
         elif self._attempts >= MAX_ATTEMPTS and self.phase is not Phase.LANDING:
             if self.phase in AIRBORNE:
                 self._go(now, Phase.LANDING, f"{kind.value} failed {self._attempts} times: {detail}")
@@ -152,6 +182,8 @@ class FlightStateMachine:
             if self.phase is not Phase.LANDED:
                 self._go(now, Phase.ABORTED, "shutdown requested on the ground")
             return []
+        if self.phase in (Phase.PILOT, Phase.AUTOPILOT):
+            return []  # PX4 (or its pilot) has the drone: the agent leaves it alone
         target = Phase.LANDING if how == "land" else Phase.HOLD
         self._go(now, target, f"shutdown requested: {target.name.lower()}")
         self.pending = REQUIRED[target]
@@ -159,13 +191,13 @@ class FlightStateMachine:
         return [Action(REQUIRED[target])]
 
     def step(self, now: float, vehicle: VehicleStatus, mode: CommandKind | None,
-             assessment: Assessment) -> list[Action]:
+             assessment: Assessment, command_t: float | None = None) -> list[Action]:
         """Advance on the current inputs; returns the actions to start now (at most one)."""
         if assessment.ok:
             self._good_since = now if self._good_since is None else self._good_since
         else:
             self._good_since = None
-        self._transition(now, vehicle, mode, assessment)
+        self._transition(now, vehicle, mode, assessment, command_t)
         want = REQUIRED.get(self.phase)
         if want is None or self._done or self.pending is not None or now < self._retry_at:
             return []
@@ -173,9 +205,27 @@ class FlightStateMachine:
         self._attempts += 1
         return [Action(want, self.takeoff_altitude_m if want is ActionKind.TAKEOFF else None)]
 
+    def _takeover(self, now: float, vehicle: VehicleStatus) -> bool:
+        """PX4 left the agent's mode without being asked: PILOT or AUTOPILOT (True if so)."""
+        fm, ph = vehicle.flight_mode, self.phase
+        if fm is None or ph in (Phase.PILOT, Phase.AUTOPILOT) or ph not in AIRBORNE:
+            return False
+        if ph is Phase.FORMATION and fm == "OFFBOARD":
+            self._offboard_seen = True
+        if fm in PILOT_MODES:
+            self._go(now, Phase.PILOT, f"PX4 in {fm}: the pilot has the drone")
+            return True
+        unasked = (ph is Phase.FORMATION and self._offboard_seen and fm != "OFFBOARD") or \
+            (ph in (Phase.HOVER, Phase.HOLD, Phase.FAILSAFE_HOLD) and self._done and fm in ("RETURN_TO_LAUNCH", "LAND"))
+        if unasked:
+            self._go(now, Phase.AUTOPILOT, f"PX4 switched to {fm} by itself (failsafe, geofence or operator)")
+        return unasked
+
     def _transition(self, now: float, vehicle: VehicleStatus, mode: CommandKind | None,
-                    assessment: Assessment) -> None:
+                    assessment: Assessment, command_t: float | None = None) -> None:
         ph = self.phase
+        if self._takeover(now, vehicle):
+            return
         if ph in AIRBORNE and ph not in (Phase.TAKEOFF, Phase.LANDING) and vehicle.connected and not vehicle.armed:
             self._go(now, Phase.LANDED, "vehicle disarmed")
             return
@@ -190,8 +240,17 @@ class FlightStateMachine:
         elif ph is Phase.READY and vehicle.armed and vehicle.in_air:
             # The agent (re)started while the vehicle flies (e.g. restarted by systemd after a crash;
             # PX4's offboard-loss failsafe is holding it). A takeoff would be refused in the air:
-            # hold where it is, and a START re-joins the formation from HOLD as usual.
-            self._go(now, Phase.HOLD, "vehicle already airborne (agent restarted): holding")
+            # hold where it is, and a START re-joins the formation from HOLD as usual; a landing
+            # under way is resumed; a pilot's or PX4's own mode is left alone.
+            fm = vehicle.flight_mode
+            if fm == "LAND":
+                self._go(now, Phase.LANDING, "vehicle landing (agent restarted): landing resumed")
+            elif fm in PILOT_MODES:
+                self._go(now, Phase.PILOT, f"vehicle airborne in {fm} (agent restarted): the pilot has it")
+            elif fm == "RETURN_TO_LAUNCH":
+                self._go(now, Phase.AUTOPILOT, f"vehicle airborne in {fm} (agent restarted): PX4 has it")
+            else:
+                self._go(now, Phase.HOLD, "vehicle already airborne (agent restarted): holding")
         elif ph is Phase.READY:
             wants_air = mode in (CommandKind.TAKEOFF, CommandKind.START) or (self.auto_takeoff and mode is None)
             if wants_air and vehicle.healthy:
@@ -204,6 +263,8 @@ class FlightStateMachine:
             self._near_since = near
             if mode is CommandKind.LAND:
                 self._go(now, Phase.LANDING, "swarm command LAND during takeoff")
+            elif assessment.verdict is Verdict.LAND:
+                self._go(now, Phase.LANDING, assessment.reason)
             elif self._done and vehicle.in_air and in_band:
                 climb = vehicle.climb_rate_mps
                 if climb is None or abs(climb) < HOVER_CLIMB_RATE_MPS:
@@ -217,7 +278,10 @@ class FlightStateMachine:
         elif ph in (Phase.HOVER, Phase.HOLD):
             if mode is CommandKind.LAND:
                 self._go(now, Phase.LANDING, "swarm command LAND")
-            elif mode is CommandKind.START and assessment.ok and self.pending is None:
+            elif assessment.verdict is Verdict.LAND:
+                self._go(now, Phase.LANDING, assessment.reason)
+            elif mode is CommandKind.START and assessment.ok and self.pending is None \
+                    and now >= self._offboard_retry_at:
                 self._go(now, Phase.FORMATION, "swarm command START, inputs fresh")
             elif mode is CommandKind.HOLD and ph is Phase.HOVER:
                 self._go(now, Phase.HOLD, "swarm command HOLD")
@@ -238,7 +302,15 @@ class FlightStateMachine:
             elif mode in (CommandKind.HOLD, CommandKind.TAKEOFF):
                 self._go(now, Phase.HOLD, f"swarm command {mode.name}")
             elif (mode is CommandKind.START and self._good_since is not None and self.pending is None
-                  and now - self._good_since >= self.recover_s):
+                  and now - self._good_since >= self.recover_s and now >= self._offboard_retry_at):
                 self._go(now, Phase.FORMATION, f"inputs fresh for {now - self._good_since:.1f} s: resuming")
         elif ph is Phase.LANDING and vehicle.connected and not vehicle.armed and not vehicle.in_air:
                 self._go(now, Phase.LANDED, "landed and disarmed")
+        elif ph in (Phase.PILOT, Phase.AUTOPILOT) and command_t is not None and command_t > self.entered_t:
+            # Only an operator's command given after the takeover hands the drone back.
+            if mode is CommandKind.LAND:
+                self._go(now, Phase.LANDING, "swarm command LAND after the takeover")
+            elif mode is CommandKind.HOLD:
+                self._go(now, Phase.HOLD, "swarm command HOLD after the takeover")
+            elif mode is CommandKind.START and assessment.ok and self.pending is None:
+                self._go(now, Phase.FORMATION, "swarm command START after the takeover")

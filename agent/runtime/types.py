@@ -29,10 +29,20 @@ class Phase(IntEnum):
     LANDING = 9
     LANDED = 10
     ABORTED = 11
+    PILOT = 12
+    """PX4 left the agent's mode for a pilot mode (Position, Altitude, Manual...): the agent sends
+    nothing and waits for an operator's command."""
+    AUTOPILOT = 13
+    """PX4 left the agent's mode by itself (RTL, Land, Hold after a failsafe, geofence, a mission)."""
 
 
 AIRBORNE = frozenset({Phase.TAKEOFF, Phase.HOVER, Phase.FORMATION, Phase.FAILSAFE_HOLD, Phase.HOLD,
-                      Phase.LANDING})
+                      Phase.LANDING, Phase.PILOT, Phase.AUTOPILOT})
+REFERENCE = AIRBORNE - {Phase.PILOT, Phase.AUTOPILOT}
+"""Phases in which a drone's state is a formation reference (and its hops a path); a drone flown by
+its pilot or PX4 is only an obstacle."""
+PILOT_MODES = frozenset({"MANUAL", "ALTCTL", "POSCTL", "ACRO", "STABILIZED", "RATTITUDE"})
+"""MAVSDK flight-mode names (telemetry FlightMode) a pilot selects with the RC mode switch."""
 
 
 class CommandKind(IntEnum):
@@ -61,6 +71,11 @@ class StateMsg:
     """1 when this drone hears the leader, 1 + min over fresh neighbours otherwise, NO_PATH if none."""
     controller_ok: bool
     saturated: bool
+    epoch: int = 0
+    """The sender's process epoch (new at every start): a restarted sender is heard at once."""
+    path_t: float = 0.0
+    """Sender wall stamp of the leader state its hops_to_leader rests on (0: no path): a path claim
+    older than the leader timeout plus a neighbour timeout per hop is not believed."""
 
 
 @dataclass(frozen=True)
@@ -71,6 +86,14 @@ class LeaderMsg:
     """Seconds since the leader started its trajectory (negative: not started, holding the start)."""
     position: Vec3
     velocity: Vec3
+    epoch: int = 0
+
+
+class CommandSender(IntEnum):
+    """Who issued a command: the leader process or a ground tool (`ddsmc swarm`)."""
+
+    LEADER = 1
+    GROUND = 2
 
 
 @dataclass(frozen=True)
@@ -112,6 +135,10 @@ class CommandMsg:
     kind: CommandKind
     offsets: tuple[tuple[int, Vec3], ...] = ()
     """FORMATION only: (drone id, offset NED) for every drone of the swarm."""
+    epoch: int = 0
+    sender: CommandSender = CommandSender.LEADER
+    target: int = 0
+    """The one drone this command is for; 0 = every drone."""
 
     def offsets_dict(self) -> dict[int, Vec3]:
         return dict(self.offsets)

@@ -29,6 +29,9 @@ timeouts:
   leader_s: 0.5
   hold_before_land_s: 20
 auto_takeoff: false
+safety:
+  # Mandatory in a field config: a box in the swarm frame (NED metres about the origin above).
+  geofence: {north_m: [-200, 200], east_m: [-200, 200], down_m: [-60, -2]}
 on_shutdown: hold
 formation:
   scenario: swarm.yaml

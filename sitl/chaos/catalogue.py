@@ -27,7 +27,7 @@ from agent.io.messages import LeaderMsg, StateMsg, encode
 from agent.io.zenoh_bus import zenoh_config
 from agent.leader import REQUEST_SEPARATION_M
 from agent.runtime.membership import SILENT_S
-from agent.runtime.types import Phase
+from agent.runtime.types import CommandKind, Phase
 from sitl.chaos.runner import COM_OF_LOSS_T, HOLD_BEFORE_LAND_S, FaultPlan, Flight, Hook
 from sitl.wind import WindParams
 
@@ -127,6 +127,24 @@ def malformed_messages(fl: Flight, seed: int = 11) -> Callable[[int], list[tuple
     return lambda k: [(key, one()) for key in keys]
 
 
+def bogus_seq(fl: Flight) -> Callable[[int], list[tuple[str, bytes]]]:
+    """A few well-formed states on drone 1's key with sequence number 2^32 - 1 (in drone 1's
+    epoch-less form, as an intruder without the epoch would send): they must not silence drone 1."""
+    def make(k: int) -> list[tuple[str, bytes]]:
+        if k >= 3:
+            return []
+        m = StateMsg(1, 2**32 - 1, time.time(), (0.0, 0.0, -10.0), (0.0, 0.0, 0.0), Phase.FORMATION, 1, True, False)
+        return [(state_key(fl.swarm, 1), encode(m))]
+
+    return make
+
+
+def restart_leader_with_land(fl: Flight) -> None:
+    """The leader process restarts (a new epoch, its counter back at 0) and sends LAND."""
+    assert fl.leader is not None
+    fl.leader.restart(CommandKind.LAND)
+
+
 def chaos_on(ids: tuple[int, ...], **spec: float) -> Hook:
     """A hook that gives every agent in `ids` the chaos spec (none: back to no faults)."""
     def apply(fl: Flight) -> None:
@@ -168,6 +186,10 @@ def catalogue(drones: int = 5) -> list[FaultPlan]:
         fl.kill_agent(leaf)
         # systemd's Restart=on-failure with RestartSec=2: the vehicle sits in PX4 Hold meanwhile.
         threading.Timer(2.0, fl.start_agent, args=(leaf,)).start()
+
+    def restart_without_leader(fl: Flight) -> None:
+        fl.silence_leader()
+        restart(fl)
 
     return [
         FaultPlan("neighbour agent killed", f"drone {relay}'s vehicle: PX4 offboard loss -> Hold within "
@@ -229,6 +251,28 @@ def catalogue(drones: int = 5) -> list[FaultPlan]:
         FaultPlan("bursts of malformed messages", "all dropped by the decoder (counted); no failsafe, formation "
                   "unaffected", lambda fl: _start_bg(fl, malformed_messages(fl), 100.0), _stop_bg, duration_s=6.0,
                   final_phase={i: FORMATION for i in ids}, max_healthy_error_m=0.5),
+        # Issue 17: faults an adversarial reviewer found.
+        FaultPlan("lying neighbour +30 m", "drone 2 reports 30 m north of the truth: drone 4 (hears only 2) "
+                  "excludes it (slot/jump check) -> HOLD within ~0.5 s, drone 5 drops 2 and keeps formation via 3; "
+                  "nobody follows the lie; 4 re-joins after the lie stops", chaos_on((2,), lie_north_m=30.0),
+                  chaos_on((2,)), target=2, duration_s=3.0, after_s=8.0, safe=(4,), safe_within_s=1.0,
+                  healthy=(1, 3, 5), final_phase={4: FORMATION, 5: FORMATION}, max_healthy_error_m=0.5),
+        FaultPlan("bogus-seq packet", "3 states with seq 2^32-1 on drone 1's key: not believed (a new epoch "
+                  "must start low, a jump is bounded): drone 1 is not silenced, no failsafe",
+                  lambda fl: _start_bg(fl, bogus_seq(fl), 10.0), _stop_bg, duration_s=4.0, after_s=6.0,
+                  final_phase={i: FORMATION for i in ids}, max_healthy_error_m=0.5),
+        FaultPlan("CPU-throttled agent", f"drone {leaf}'s every tick 30 ms late (a throttled CPU): it keeps "
+                  "flying, late, no failsafe", chaos_on((leaf,), stall_s=0.03), chaos_on((leaf,)), target=leaf,
+                  duration_s=6.0, after_s=4.0, final_phase={i: FORMATION for i in ids}, max_healthy_error_m=0.5),
+        FaultPlan("restart mid-air without leader", f"leader silent and drone {leaf}'s agent restarted: it finds "
+                  f"its vehicle airborne, holds, and lands after {HOLD_BEFORE_LAND_S:.0f} s like the rest",
+                  restart_without_leader, duration_s=HOLD_BEFORE_LAND_S + 8.0, after_s=0.0, safe=ids,
+                  safe_within_s=COM_OF_LOSS_T + 0.4, final_phase={i: DOWN for i in ids}, healthy=(),
+                  ends_flight=True),
+        FaultPlan("leader restart then LAND", "a new leader process (new epoch, counter at 0) sends LAND: every "
+                  "drone lands within ~0.5 s", restart_leader_with_land, duration_s=4.0,
+                  after_s=0.0, safe=ids, safe_within_s=1.0, final_phase={i: DOWN for i in ids}, healthy=(),
+                  ends_flight=True),
     ]
 
 

@@ -16,7 +16,8 @@ from agent.control.law import CommandLimits
 from agent.control.trajectory import LeaderTrajectory
 from agent.records.publish import state_message
 from agent.records.tick import TickInputs, TickRecord
-from agent.runtime.core import AgentCore, CoreSettings
+from agent.runtime.core import AgentCore
+from agent.runtime.settings import CoreSettings
 from agent.runtime.state_machine import ActionKind, VehicleStatus
 from agent.runtime.types import CommandKind, CommandMsg, LeaderMsg, Phase, StateMsg
 from agent.scenario import Scenario
@@ -35,6 +36,9 @@ class SimVehicle:
     setpoint: np.ndarray = field(default_factory=lambda: np.zeros(3))
     ground_z: float = 0.0
     reject: set[ActionKind] = field(default_factory=set)
+    px4_mode: str | None = None
+    """A mode set by the pilot or by PX4 itself (overrides what the agent asked: "POSCTL", "RETURN_TO_LAUNCH")."""
+    released: int = 0
 
     def act(self, kind: ActionKind, altitude: float | None) -> bool:
         if kind in self.reject:
@@ -50,7 +54,18 @@ class SimVehicle:
             self.mode, self.target = "hold", self.p.copy()
         elif kind is ActionKind.LAND:
             self.mode = "land"
+        elif kind is ActionKind.RELEASE:
+            self.released += 1
+            return True
+        self.px4_mode = None  # a mode change the agent asked for, accepted
         return True
+
+    @property
+    def flight_mode(self) -> str:
+        """What MAVSDK's flight-mode telemetry would say."""
+        if self.px4_mode is not None:
+            return self.px4_mode
+        return {"offboard": "OFFBOARD", "takeoff": "TAKEOFF", "land": "LAND"}.get(self.mode, "HOLD")
 
     @property
     def in_air(self) -> bool:
@@ -60,7 +75,9 @@ class SimVehicle:
         if not self.armed:
             self.q[:] = 0
             return
-        if self.mode == "offboard":
+        if self.px4_mode is not None:
+            want = np.zeros(3)  # the pilot (or PX4's RTL) flies it: held here, only the agent is out
+        elif self.mode == "offboard":
             want = self.setpoint
         elif self.mode in ("takeoff", "hold") and self.target is not None:
             want = np.clip(1.0 * (self.target - self.p), -2.0, 2.0)
@@ -115,6 +132,10 @@ class SteppedSwarm:
         self.outputs: dict[int, TickRecord] = {}
         self.battery: dict[int, float | None] = {i: None for i in self.cores}
         """Each drone's battery report (None: none), handed to its tick."""
+        self.position_offset: dict[int, np.ndarray] = {}
+        """Added to a drone's own position fix (a GPS jump) before its core sees it."""
+        self.tamper: Callable[[StateMsg], StateMsg] | None = None
+        """Rewrites every state message on the bus (a lying drone, a stuck relay)."""
 
     # -- swarm-level controls ---------------------------------------------------------------
     def command(self, kind: CommandKind, offsets: dict[int, tuple[float, float, float]] | None = None) -> None:
@@ -140,6 +161,8 @@ class SteppedSwarm:
     # -- stepping ---------------------------------------------------------------------------
     def step(self) -> None:
         for msg in self._inbox:
+            if self.tamper is not None:
+                msg = self.tamper(msg)
             for i, c in self.cores.items():
                 if i != msg.drone_id and all(f(i, msg) for f in self.filters):
                     c.on_peer(msg, self.now)
@@ -147,13 +170,13 @@ class SteppedSwarm:
         if self.leader_on:
             p0, q0 = self.traj.state(self.leader_t())
             self._seq += 1
-            lm = LeaderMsg(self._seq, self.now, self.leader_t(), tuple(p0), tuple(q0))
+            lm = LeaderMsg(self._seq, self.wall(self.now), self.leader_t(), tuple(p0), tuple(q0))
             for c in self.cores.values():
                 c.on_leader(lm, self.now)
         for i, c in self.cores.items():
             v = self.vehicles[i]
             if self.own_state_on[i]:
-                p = np.full(3, np.nan) if i in self.nan_position else v.p.copy()
+                p = np.full(3, np.nan) if i in self.nan_position else v.p + self.position_offset.get(i, 0.0)
                 c.on_position(p, self.now)
                 c.on_velocity(v.q.copy(), self.now)
             out = c.tick(self.inputs(i))
@@ -170,7 +193,7 @@ class SteppedSwarm:
     def inputs(self, drone_id: int) -> TickInputs:
         """What drone_id's tick gets now: the clock, its vehicle's status, its battery."""
         v = self.vehicles[drone_id]
-        status = VehicleStatus(connected=True, healthy=True, armed=v.armed, in_air=v.in_air)
+        status = VehicleStatus(connected=True, healthy=True, armed=v.armed, in_air=v.in_air, flight_mode=v.flight_mode)
         return TickInputs(self.now, self.wall(self.now), status, battery_pct=self.battery[drone_id])
 
     def run(self, seconds: float, until: Callable[[SteppedSwarm], bool] | None = None) -> bool:

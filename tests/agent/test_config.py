@@ -82,7 +82,8 @@ def test_missing_scenario_file_named():
 
 
 def test_serial_url_accepted():
-    parse_config({**INLINE, "mavlink": {"url": "serial:///dev/ttyACM0:57600"}})
+    fence = {"north_m": [-50, 50], "east_m": [-50, 50], "down_m": [-30, -2]}
+    parse_config({**INLINE, "mavlink": {"url": "serial:///dev/ttyACM0:57600"}, "safety": {"geofence": fence}})
 
 
 def test_default_takeoff_altitude_is_the_drones_starting_slot():

@@ -30,8 +30,14 @@ def kinds(cmds) -> list[CommandKind]:
 def test_leader_sequence_takeoff_start_when_all_up_then_land():
     scn = load_scenario(ROOT / "configs/experiments/paper-gust-7.yaml")
     core = LeaderCore(scn, duration_s=5.0)
+    report(core, Phase.READY)
+    core.phases.pop(3)                       # one drone not READY yet: no TAKEOFF (issue 17)
     st, cmds = core.step(0.0, 0.0)
-    assert CommandKind.TAKEOFF in kinds(cmds) and CommandKind.FORMATION in kinds(cmds)
+    assert core.mode is None and kinds(cmds) == [CommandKind.FORMATION]
+    assert "3 not heard" in core.readiness()
+    report(core, Phase.READY)
+    st, cmds = core.step(0.0, 0.0)
+    assert CommandKind.TAKEOFF in kinds(cmds)
     assert st.trajectory_t < 0 and np.allclose(st.position, (0, 0, -10))
     report(core, Phase.HOVER)
     core.phases.pop(5)                       # one drone not heard yet: no START
@@ -56,8 +62,9 @@ def test_leader_sends_every_step_of_a_formation_transition():
                           "formation_changes": [{"t_s": 2.0, "scale": 2.0}],
                           "drones": [{"id": 1, "offset_m": [0, 1, 0], "sees_leader": True}]})
     core = LeaderCore(scn, duration_s=10.0)
-    report(core, Phase.HOVER)
+    report(core, Phase.READY)
     core.step(0.0, 0.0)
+    report(core, Phase.HOVER)
     core.step(0.02, 0.02)
     sent = []
     t = 0.04

@@ -11,8 +11,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agent.io.messages import (
+    MAX_OFFSET_M,
+    MAX_POSITION_M,
+    MAX_SPEED_MPS,
+    MAX_STAMP_S,
     CommandKind,
     CommandMsg,
+    CommandSender,
     GraphMsg,
     LeaderMsg,
     MessageError,
@@ -22,19 +27,30 @@ from agent.io.messages import (
     encode,
 )
 
-finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
-vec = st.tuples(finite, finite, finite)
 
-states = st.builds(StateMsg, drone_id=st.integers(1, 65535), seq=st.integers(0, 2**32 - 1), t=finite,
-                   position=vec, velocity=vec, flight_state=st.sampled_from(Phase),
-                   hops_to_leader=st.integers(0, 255), controller_ok=st.booleans(), saturated=st.booleans())
-leaders = st.builds(LeaderMsg, seq=st.integers(0, 2**32 - 1), t=finite, trajectory_t=finite, position=vec,
-                    velocity=vec)
-mode_cmds = st.builds(CommandMsg, seq=st.integers(0, 2**32 - 1), t=finite,
-                      kind=st.sampled_from([k for k in CommandKind if k is not CommandKind.FORMATION]))
+def _num(lim: float) -> st.SearchStrategy[float]:
+    return st.floats(-lim, lim, allow_nan=False, allow_infinity=False, width=64)
+
+
+stamp = st.floats(0.0, MAX_STAMP_S, allow_nan=False, width=64)
+pos = st.tuples(_num(MAX_POSITION_M), _num(MAX_POSITION_M), _num(MAX_POSITION_M))
+vel = st.tuples(_num(MAX_SPEED_MPS), _num(MAX_SPEED_MPS), _num(MAX_SPEED_MPS))
+off = st.tuples(_num(MAX_OFFSET_M), _num(MAX_OFFSET_M), _num(MAX_OFFSET_M))
+epoch = st.integers(0, 2**32 - 1)
+
+states = st.builds(StateMsg, drone_id=st.integers(1, 65535), seq=st.integers(0, 2**32 - 1), t=stamp,
+                   position=pos, velocity=vel, flight_state=st.sampled_from(Phase),
+                   hops_to_leader=st.integers(0, 255), controller_ok=st.booleans(), saturated=st.booleans(),
+                   epoch=epoch, path_t=stamp)
+leaders = st.builds(LeaderMsg, seq=st.integers(0, 2**32 - 1), t=stamp, trajectory_t=_num(1e7), position=pos,
+                    velocity=vel, epoch=epoch)
+mode_cmds = st.builds(CommandMsg, seq=st.integers(0, 2**32 - 1), t=stamp,
+                      kind=st.sampled_from([k for k in CommandKind if k is not CommandKind.FORMATION]),
+                      epoch=epoch, sender=st.sampled_from(CommandSender), target=st.integers(0, 65535))
 formation_cmds = st.builds(
-    CommandMsg, seq=st.integers(0, 2**32 - 1), t=finite, kind=st.just(CommandKind.FORMATION),
-    offsets=st.dictionaries(st.integers(1, 65535), vec, min_size=1, max_size=20).map(lambda d: tuple(d.items())))
+    CommandMsg, seq=st.integers(0, 2**32 - 1), t=stamp, kind=st.just(CommandKind.FORMATION),
+    offsets=st.dictionaries(st.integers(1, 65535), off, min_size=1, max_size=20).map(lambda d: tuple(d.items())),
+    epoch=epoch)
 
 
 @st.composite
@@ -42,10 +58,25 @@ def graph_msgs(draw: st.DrawFn) -> GraphMsg:
     ids = sorted(draw(st.sets(st.integers(1, 65535), min_size=1, max_size=16)))
     rows = tuple((i, draw(st.booleans()), tuple(sorted(draw(st.sets(st.sampled_from(ids), max_size=4)) - {i})))
                  for i in ids)
-    return GraphMsg(draw(st.integers(0, 2**32 - 1)), draw(finite), draw(st.integers(0, 2**32 - 1)), rows)
+    return GraphMsg(draw(st.integers(0, 2**32 - 1)), draw(stamp), draw(st.integers(0, 2**32 - 1)), rows)
 
 
 messages = st.one_of(states, leaders, mode_cmds, formation_cmds, graph_msgs())
+
+
+@pytest.mark.parametrize("bad", [
+    StateMsg(1, 1, 1.7e9, (1e300, 0, 0), (0, 0, 0), Phase.FORMATION, 1, True, False),
+    StateMsg(1, 1, 1e300, (0, 0, 0), (0, 0, 0), Phase.FORMATION, 1, True, False),
+    StateMsg(1, 1, -5.0, (0, 0, 0), (0, 0, 0), Phase.FORMATION, 1, True, False),
+    LeaderMsg(1, 1.7e9, 0.0, (0, 0, -10), (1e6, 0, 0)),
+    LeaderMsg(1, 1.7e9, 1e300, (0, 0, -10), (1, 0, 0)),
+    CommandMsg(1, 1e300, CommandKind.LAND),
+    CommandMsg(1, 1.7e9, CommandKind.FORMATION, ((1, (1e9, 0.0, 0.0)),)),
+])
+def test_decoder_rejects_physically_impossible_values(bad):
+    """Issue 17, item 1: the decoder accepted 1e300 m positions, a 1e6 m/s leader, t = 1e300."""
+    with pytest.raises(MessageError):
+        decode(encode(bad))
 
 
 @given(messages)
@@ -55,7 +86,7 @@ def test_round_trip(msg):
 
 def test_state_message_is_small():
     m = StateMsg(1, 2, 3.0, (1, 2, 3), (4, 5, 6), Phase.FORMATION, 1, True, False)
-    assert len(encode(m)) == 6 + 65 + 4
+    assert len(encode(m)) == 6 + 77 + 4  # payload: 65 bytes of state, the u32 epoch, the f64 path stamp
 
 
 @given(messages, st.data())
@@ -84,7 +115,7 @@ def test_random_bytes_never_crash(buf):
         decode(buf)
 
 
-def _forge(mtype: int, payload: bytes, version: int = 1, magic: bytes = b"DS") -> bytes:
+def _forge(mtype: int, payload: bytes, version: int = 2, magic: bytes = b"DS") -> bytes:
     body = struct.pack("<2sBBH", magic, version, mtype, len(payload)) + payload
     return body + struct.pack("<I", zlib.crc32(body))
 
@@ -94,17 +125,19 @@ def test_checks_name_what_failed():
     payload = good[6:-4]
     cases = {
         "bad magic": _forge(2, payload, magic=b"XX"),
-        "unsupported version": _forge(2, payload, version=2),
+        "unsupported version": _forge(2, payload, version=1),
         "unknown message type": _forge(9, payload),
         "leader payload": _forge(2, payload[:-8]),
-        "non-finite": _forge(2, struct.pack("<Idd3d3d", 1, 1.0, float("nan"), 0, 0, 0, 0, 0, 0)),
-        "unknown flight state": _forge(1, struct.pack("<HId3d3dBBB", 1, 1, 0.0, *[0.0] * 6, 99, 1, 0)),
-        "drone id 0": _forge(1, struct.pack("<HId3d3dBBB", 0, 1, 0.0, *[0.0] * 6, 1, 1, 0)),
-        "unknown kind": _forge(3, struct.pack("<IdBB", 1, 0.0, 77, 0)),
-        "carries offsets": _forge(3, struct.pack("<IdBB", 1, 0.0, int(CommandKind.LAND), 1)
+        "non-finite": _forge(2, struct.pack("<Idd3d3dI", 1, 1.0, float("nan"), 0, 0, 0, 0, 0, 0, 7)),
+        "unknown flight state": _forge(1, struct.pack("<HId3d3dBBBId", 1, 1, 0.0, *[0.0] * 6, 99, 1, 0, 7, 0.0)),
+        "drone id 0": _forge(1, struct.pack("<HId3d3dBBBId", 0, 1, 0.0, *[0.0] * 6, 1, 1, 0, 7, 0.0)),
+        "unknown kind": _forge(3, struct.pack("<IdBBIBH", 1, 0.0, 77, 0, 7, 1, 0)),
+        "unknown sender": _forge(3, struct.pack("<IdBBIBH", 1, 0.0, int(CommandKind.LAND), 0, 7, 9, 0)),
+        "carries offsets": _forge(3, struct.pack("<IdBBIBH", 1, 0.0, int(CommandKind.LAND), 1, 7, 1, 0)
                                   + struct.pack("<H3d", 1, 0, 0, 0)),
-        "FORMATION without offsets": _forge(3, struct.pack("<IdBB", 1, 0.0, int(CommandKind.FORMATION), 0)),
-        "duplicate": _forge(3, struct.pack("<IdBB", 1, 0.0, int(CommandKind.FORMATION), 2)
+        "FORMATION without offsets": _forge(3, struct.pack("<IdBBIBH", 1, 0.0, int(CommandKind.FORMATION), 0,
+                                                           7, 1, 0)),
+        "duplicate": _forge(3, struct.pack("<IdBBIBH", 1, 0.0, int(CommandKind.FORMATION), 2, 7, 1, 0)
                             + struct.pack("<H3d", 1, 0, 0, 0) * 2),
     }
     for text, buf in cases.items():

@@ -167,7 +167,7 @@ async def test_a_replay_cannot_displace_a_fresh_sample_waiting_in_the_slot():
     b = ZenohBus(ZenohSpec(connect=[f"tcp/127.0.0.1:{p}"]), loop, polled=True)
     try:
         b.subscribe(state_key("t", 1), lambda m, t: got.append(m),
-                    newer=lambda new, held: is_newer(new.seq, new.t, held.seq, held.t))
+                    newer=is_newer)
         await asyncio.sleep(0.7)
         a.publish(state_key("t", 1), st(1, 50))  # the live drone
         a.publish(state_key("t", 1), StateMsg(1, 1, time.time() - 100.0, (9.0, 9.0, -9.0), (0, 0, 0),

@@ -22,11 +22,16 @@ REPO = Path(__file__).resolve().parents[2]
 pytest.importorskip("agent.app", reason="agent/app.py (the flight agent) not present")
 
 AGENT = """
-import asyncio, logging, sys
+import asyncio, logging, sys, time
 from agent.app import run_agent
 from agent.config import load_config
 from agent.io.notify import SystemdNotifier
+from agent.runtime.core import AgentCore
 logging.basicConfig(level=logging.INFO)
+if sys.argv[2] == "slow":
+    # A throttled CPU: every tick takes longer than the 20 ms period (every tick overruns).
+    tick = AgentCore.tick
+    AgentCore.tick = lambda self, inputs: (time.sleep(0.025), tick(self, inputs))[1]
 sys.exit(asyncio.run(run_agent(load_config(sys.argv[1]), notifier=SystemdNotifier())))
 """
 
@@ -56,7 +61,10 @@ def _drain(sock: socket.socket, until: float, out: list[str], stop_when=None) ->
 
 @pytest.mark.sitl
 @pytest.mark.timeout(60)
-def test_agent_speaks_sd_notify(tmp_path: Path):
+@pytest.mark.parametrize("speed", ["normal", "slow"])
+def test_agent_speaks_sd_notify(tmp_path: Path, speed: str):
+    """`slow`: the watchdog means alive, not fast: an agent whose every tick overruns (thermal
+    throttling, a flood on a neighbour key) still pings, or systemd would kill it in flight."""
     port = _free_udp_port()
     cfg = {
         "swarm": "notifytest", "drone_id": 1,
@@ -77,7 +85,7 @@ def test_agent_speaks_sd_notify(tmp_path: Path):
     agent = None
     got: list[str] = []
     try:
-        agent = subprocess.Popen([sys.executable, "-c", AGENT, str(cfg_path)], cwd=REPO, env=env,
+        agent = subprocess.Popen([sys.executable, "-c", AGENT, str(cfg_path), speed], cwd=REPO, env=env,
                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         _drain(sock, time.monotonic() + 30, got, lambda out: any("READY=1" in m for m in out))
         assert any("READY=1" in m for m in got), f"no READY=1; got {got}"

@@ -16,6 +16,7 @@ import pytest
 from agent.config import ZenohSpec
 from agent.io.notify import SystemdNotifier
 from agent.leader import LeaderCore, run_leader
+from agent.runtime.types import Phase, StateMsg
 from agent.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parents[2]
@@ -70,6 +71,8 @@ def test_leader_notifies_and_stops_pinging_when_frozen(notify_socket):
     frozen: list[float] = []
 
     def tick(core: LeaderCore, now: float) -> None:
+        for i in core.ids:  # every drone READY: the leader sends TAKEOFF only then
+            core.on_state(StateMsg(i, 1, time.time(), (0, 0, 0), (0, 0, 0), Phase.READY, 255, True, False))
         if not frozen and now - start > 1.0:
             frozen.append(time.monotonic())
             time.sleep(0.6)  # the publisher loop stalls: longer than the 0.4 s watchdog period

@@ -77,7 +77,25 @@ def test_missing_socket_never_raises_and_logs_once(tmp_path, caplog):
         for _ in range(50):
             assert n.watchdog() is False
     assert len([r for r in caplog.records if "notification failed" in r.message]) == 1
-    assert not n.enabled
+    assert n.failures == 50 and n.enabled
+
+
+def test_a_failed_send_is_retried_not_latched_off(tmp_path, caplog):
+    """One OSError on the notify socket used to turn notifications off for good: systemd's watchdog then
+    killed the flying agent. The socket comes back: so do the pings."""
+    path = tmp_path / "notify.sock"
+    n = SystemdNotifier({"NOTIFY_SOCKET": str(path)})
+    with caplog.at_level("WARNING"):
+        assert n.status("before systemd listens") is False
+        sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        sock.bind(str(path))
+        try:
+            assert n.status("flying") is True
+            assert _recv_all(sock) == [b"STATUS=flying\n"]
+        finally:
+            sock.close()
+            n.close()
+    assert "work again after 1 failures" in caplog.text
 
 
 def test_unsupported_address_is_disabled(caplog):

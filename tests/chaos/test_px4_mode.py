@@ -1,0 +1,85 @@
+"""PX4's mode is authoritative (issue 17, item 4): a pilot's or PX4's own mode change takes the drone
+out of the agent's hands until an operator's command; offboard refusals escalate instead of flapping;
+an agent restarted during a landing resumes it. Stepped swarms, no sockets."""
+
+from __future__ import annotations
+
+from agent.io.messages import new_epoch
+from agent.runtime.core import AgentCore
+from agent.runtime.state_machine import ActionKind
+from agent.runtime.types import CommandKind, CommandMsg, CommandSender, Phase
+from agent.scenario import parse_scenario
+from tests.agent.stepped import SteppedSwarm, settings_for
+
+
+def _scn():
+    return parse_scenario({
+        "name": "px4mode", "duration_s": 60, "rate_hz": 50,
+        "leader": {"trajectory": {"type": "hover", "altitude_m": 10.0}},
+        "drones": [{"id": 1, "offset_m": [0, 0, 0], "start_m": [0, 0, 0], "sees_leader": True},
+                   {"id": 2, "offset_m": [-3, -3, 0], "start_m": [-3, -3, 0], "neighbours": [1]},
+                   {"id": 3, "offset_m": [-6, -6, 0], "start_m": [-6, -6, 0], "neighbours": [2]}]})
+
+
+def _ground(s: SteppedSwarm, kind: CommandKind) -> None:
+    msg = CommandMsg(1, s.now, kind, epoch=new_epoch(), sender=CommandSender.GROUND)
+    for c in s.cores.values():
+        c.on_command(msg, s.now)
+
+
+def test_a_pilot_taking_over_is_left_alone_and_is_no_reference():
+    s = SteppedSwarm(_scn())
+    s.fly_to_formation()
+    s.run(1.0)
+    s.vehicles[2].px4_mode = "POSCTL"  # the safety pilot flips the RC mode switch
+    assert s.run(0.1, lambda s: s.phases()[2] is Phase.PILOT), s.phases()
+    s.run(3.0)
+    out = s.outputs[2]
+    assert out.setpoint is None and out.actions == () and s.vehicles[2].released == 1
+    assert s.phases()[2] is Phase.PILOT  # the leader's re-sent START does not take it back
+    # Drone 3 followed drone 2: no reference any more, so it holds; drone 2 is still its obstacle.
+    assert s.phases()[3] is Phase.FAILSAFE_HOLD and 2 in s.cores[3].proximity
+    assert s.phases()[1] is Phase.FORMATION
+    # The operator's START after the takeover hands it back.
+    s.vehicles[2].px4_mode = None
+    _ground(s, CommandKind.START)
+    assert s.run(2.0, lambda s: s.phases()[2] is Phase.FORMATION), s.phases()
+
+
+def test_px4_switching_to_rtl_by_itself_is_autopilot():
+    s = SteppedSwarm(_scn())
+    s.fly_to_formation()
+    s.run(1.0)
+    s.vehicles[1].px4_mode = "RETURN_TO_LAUNCH"  # e.g. PX4's geofence or data-link failsafe
+    assert s.run(0.1, lambda s: s.phases()[1] is Phase.AUTOPILOT), s.phases()
+    assert any("RETURN_TO_LAUNCH by itself" in tr.reason for tr in s.outputs[1].transitions)
+    assert s.cores[1].level_reason.startswith("autopilot: PX4 in RETURN_TO_LAUNCH")
+    s.run(2.0)
+    assert s.outputs[1].setpoint is None
+    assert s.phases()[2] is Phase.FAILSAFE_HOLD  # drone 1 is no path to the leader while PX4 flies it
+
+
+def test_persistent_offboard_refusal_escalates_instead_of_flapping():
+    s = SteppedSwarm(_scn())
+    s.vehicles[3].reject = {ActionKind.START_OFFBOARD}
+    s.run(0.5)
+    s.command(CommandKind.TAKEOFF)
+    assert s.run(30, lambda s: all(p is Phase.HOVER for p in s.phases().values())), s.phases()
+    s.command(CommandKind.START)
+    s.t0 = s.now
+    s.run(60.0)
+    core = s.cores[3]
+    assert core.sm.entered_formation <= 5, core.sm.entered_formation
+    assert s.phases()[3] in (Phase.LANDING, Phase.LANDED)
+    assert core.sm.offboard_refusals == 5
+
+
+def test_an_agent_restarted_during_a_landing_resumes_it():
+    s = SteppedSwarm(_scn())
+    s.fly_to_formation()
+    s.command(CommandKind.LAND)
+    s.run(1.0)
+    assert s.vehicles[2].flight_mode == "LAND" and s.vehicles[2].in_air
+    s.cores[2] = AgentCore(settings_for(s.scn, 2))  # crashed and restarted by systemd mid-landing
+    assert s.run(1.0, lambda s: s.phases()[2] is Phase.LANDING), s.phases()
+    assert s.run(20.0, lambda s: s.phases()[2] is Phase.LANDED), s.phases()
