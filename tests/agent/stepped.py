@@ -105,6 +105,21 @@ def settings_for(scn: Scenario, drone_id: int, **over: object) -> CoreSettings:
     return CoreSettings(**kw)  # type: ignore[arg-type]
 
 
+def three_drones(name: str, third_hears: int = 1, third_offset: tuple[float, float, float] = (-3.0, 3.0, 0.0)
+                 ) -> Scenario:
+    """A hovering leader at 10 m, drone 1 hearing it, 2 hearing 1, 3 hearing `third_hears`; each
+    starts at its slot (the safety tests' small swarm)."""
+    from agent.scenario import parse_scenario
+
+    return parse_scenario({
+        "name": name, "duration_s": 60, "rate_hz": 50,
+        "leader": {"trajectory": {"type": "hover", "altitude_m": 10.0}},
+        "drones": [{"id": 1, "offset_m": [0, 0, 0], "start_m": [0, 0, 0], "sees_leader": True},
+                   {"id": 2, "offset_m": [-3, -3, 0], "start_m": [-3, -3, 0], "neighbours": [1]},
+                   {"id": 3, "offset_m": list(third_offset), "start_m": list(third_offset),
+                    "neighbours": [third_hears]}]})
+
+
 Filter = Callable[[int, StateMsg], bool]
 """(receiver id, message) -> deliver?"""
 

@@ -19,19 +19,13 @@ from agent.io.zenoh_bus import ZenohBus
 from agent.leader import LeaderCore, run_leader
 from agent.runtime.neighbours import MAX_SEQ_JUMP, is_newer
 from agent.runtime.types import CommandKind, CommandSender, Phase, StateMsg
-from agent.scenario import parse_scenario
-from tests.agent.stepped import SteppedSwarm
+from tests.agent.stepped import SteppedSwarm, three_drones
 
 pytestmark = pytest.mark.timeout(60)
 
 
 def _scn():
-    return parse_scenario({
-        "name": "cmd", "duration_s": 60, "rate_hz": 50,
-        "leader": {"trajectory": {"type": "hover", "altitude_m": 10.0}},
-        "drones": [{"id": 1, "offset_m": [0, 0, 0], "start_m": [0, 0, 0], "sees_leader": True},
-                   {"id": 2, "offset_m": [-3, -3, 0], "start_m": [-3, -3, 0], "neighbours": [1]},
-                   {"id": 3, "offset_m": [-3, 3, 0], "start_m": [-3, 3, 0], "neighbours": [2]}]})
+    return three_drones("cmd", third_hears=2)
 
 
 def _send(s: SteppedSwarm, msg: CommandMsg) -> None:

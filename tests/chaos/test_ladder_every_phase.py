@@ -12,17 +12,11 @@ from agent.runtime.failsafe import OK, Assessment, Verdict
 from agent.runtime.ladder import JUDGED, POWERED, SEVERITY, FailsafeLadder, LadderSettings, battery_assessment
 from agent.runtime.state_machine import ActionKind
 from agent.runtime.types import CommandKind, Phase
-from agent.scenario import parse_scenario
-from tests.agent.stepped import SteppedSwarm, settings_for
+from tests.agent.stepped import SteppedSwarm, settings_for, three_drones
 
 
 def _scn():
-    return parse_scenario({
-        "name": "ladder", "duration_s": 60, "rate_hz": 50,
-        "leader": {"trajectory": {"type": "hover", "altitude_m": 10.0}},
-        "drones": [{"id": 1, "offset_m": [0, 0, 0], "start_m": [0, 0, 0], "sees_leader": True},
-                   {"id": 2, "offset_m": [-3, -3, 0], "start_m": [-3, -3, 0], "neighbours": [1]},
-                   {"id": 3, "offset_m": [-3, 3, 0], "start_m": [-3, 3, 0], "neighbours": [1]}]})
+    return three_drones("ladder")
 
 
 def test_low_battery_in_hold_lands():

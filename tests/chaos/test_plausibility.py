@@ -12,19 +12,13 @@ from hypothesis import strategies as st
 
 from agent.runtime.plausibility import OwnTrack, PeerTrack, PlausibilitySettings, physical_problem
 from agent.runtime.types import Phase, StateMsg
-from agent.scenario import parse_scenario
-from tests.agent.stepped import SteppedSwarm
+from tests.agent.stepped import SteppedSwarm, three_drones
 
 NORTH = np.array([1.0, 0.0, 0.0])
 
 
 def _scn(chain: bool = False):
-    return parse_scenario({
-        "name": "plaus", "duration_s": 60, "rate_hz": 50,
-        "leader": {"trajectory": {"type": "hover", "altitude_m": 10.0}},
-        "drones": [{"id": 1, "offset_m": [0, 0, 0], "start_m": [0, 0, 0], "sees_leader": True},
-                   {"id": 2, "offset_m": [-3, -3, 0], "start_m": [-3, -3, 0], "neighbours": [1]},
-                   {"id": 3, "offset_m": [-3, 3, 0], "start_m": [-3, 3, 0], "neighbours": [2] if chain else [1]}]})
+    return three_drones("plaus", third_hears=2 if chain else 1)
 
 
 def test_a_neighbour_reporting_30_m_north_does_not_drag_the_swarm():

@@ -8,17 +8,11 @@ from agent.io.messages import new_epoch
 from agent.runtime.core import AgentCore
 from agent.runtime.state_machine import ActionKind
 from agent.runtime.types import CommandKind, CommandMsg, CommandSender, Phase
-from agent.scenario import parse_scenario
-from tests.agent.stepped import SteppedSwarm, settings_for
+from tests.agent.stepped import SteppedSwarm, settings_for, three_drones
 
 
 def _scn():
-    return parse_scenario({
-        "name": "px4mode", "duration_s": 60, "rate_hz": 50,
-        "leader": {"trajectory": {"type": "hover", "altitude_m": 10.0}},
-        "drones": [{"id": 1, "offset_m": [0, 0, 0], "start_m": [0, 0, 0], "sees_leader": True},
-                   {"id": 2, "offset_m": [-3, -3, 0], "start_m": [-3, -3, 0], "neighbours": [1]},
-                   {"id": 3, "offset_m": [-6, -6, 0], "start_m": [-6, -6, 0], "neighbours": [2]}]})
+    return three_drones("px4mode", third_hears=2, third_offset=(-6.0, -6.0, 0.0))
 
 
 def _ground(s: SteppedSwarm, kind: CommandKind) -> None:
