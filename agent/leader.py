@@ -10,9 +10,10 @@ Sequence (orchestrate=True): nothing until every drone reports READY (a readines
 while waiting), then TAKEOFF until every drone reports HOVER (or FORMATION), then START and the
 trajectory clock starts (t = 0); after duration_s, LAND; done when every drone reports LANDED.
 A leader that starts above a swarm in mid-mission (a restarted leader: some drone in FORMATION or a
-hold) sends HOLD and leaves the swarm to the operator. The leader sends LAND when its wait for the drones times out and when it is
-stopped (SIGTERM) before the swarm has landed. Every message carries the leader's epoch (new per
-process start), so a restarted leader is heard at once (agent/runtime/neighbours.py, is_newer).
+hold) sends HOLD and leaves the swarm to the operator. The leader sends LAND when its wait for the
+drones times out and when it is stopped (SIGTERM) before the swarm has landed. Every message
+carries the leader's epoch (new per process start), so a restarted leader is heard at once
+(agent/runtime/neighbours.py, is_newer).
 """
 
 from __future__ import annotations
