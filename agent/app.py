@@ -222,9 +222,7 @@ class Agent:
 
     def _inputs(self, now: float, late_s: float) -> TickInputs:
         v = self._vehicle
-        # PX4's mode from the vehicle watch's flight-mode stream ('' until it reports): authoritative
-        # for the state machine (PILOT / AUTOPILOT).
-        mode = self.vehicle.info().mode or None
+        mode = self.vehicle.info().mode or None  # PX4's mode: authoritative (PILOT / AUTOPILOT)
         return TickInputs(now, time.time(), VehicleStatus(v["connected"], v["healthy"], v["armed"], v["in_air"],
                                                           flight_mode=mode),
                           late_s, self.vehicle.battery_pct,

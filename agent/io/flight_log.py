@@ -140,6 +140,7 @@ class FlightLog:
         self.dropped = 0
         self.write_errors = 0
         self.problem: str | None = None
+        self._written_at_failure = 0
         """Why the log is not being written right now (e.g. the disk is full); None when it is."""
         self._dropped_reported = 0
         self._rotate_requested = False
@@ -219,15 +220,17 @@ class FlightLog:
         last_flush = time.monotonic()
         while True:
             stopping = self._stop.is_set()
+            synced = False
             try:
                 self._drain()
                 if stopping or time.monotonic() - last_flush >= self.flush_interval_s:
                     self._flush(final=stopping)
-                    last_flush = time.monotonic()
+                    last_flush, synced = time.monotonic(), True
             except Exception as exc:  # the log must never take the agent down; count and carry on
                 self._failed(exc)
             else:
-                if self.problem is not None:
+                # Recovered only when records written since the failure reached the disk.
+                if synced and self.problem is not None and self.replay.written > self._written_at_failure:
                     log.warning("flight log writes again after %d errors", self.write_errors)
                     self.problem = None
             if stopping:
@@ -277,6 +280,7 @@ class FlightLog:
         """One error of the writer: counted; reported once per run of errors (a full disk would
         otherwise put a traceback per record into a journal on the same disk)."""
         self.write_errors += 1
+        self._written_at_failure = self.replay.written
         if self.problem is None:
             self.problem = f"flight log not written: {type(exc).__name__}: {exc}"
             if isinstance(exc, OSError):

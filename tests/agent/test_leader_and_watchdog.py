@@ -156,11 +156,13 @@ def test_leader_refuses_a_mixed_version_swarm_before_takeoff():
 def test_leader_takes_off_when_versions_agree_or_after_the_wait():
     scn = load_scenario(ROOT / "configs/field/swarm.yaml")
     core = LeaderCore(scn, 10.0, own_version="1.0")
+    report(core, Phase.READY)  # TAKEOFF goes out only once every drone is READY
     for i in (1, 2, 3):
         core.on_version(i, "1.0")
     _, cmds = core.step(0.0, 0.0)
     assert CommandKind.TAKEOFF in kinds(cmds) and core.refused is None
     quiet = LeaderCore(scn, 10.0, own_version="1.0")  # drones without diagnostics: warned, not refused
+    report(quiet, Phase.READY)
     assert CommandKind.TAKEOFF not in kinds(quiet.step(0.0, 0.0)[1])
     assert CommandKind.TAKEOFF in kinds(quiet.step(1.1, 1.1)[1])
 

@@ -43,7 +43,7 @@ def test_the_shipped_field_folder_passes_and_names_its_single_point_of_failure()
 def test_every_swarm_wide_mistake_at_once(tmp_path: Path):
     d = _field_copy(tmp_path)
     _edit(d / "drone-2.yaml", lambda c: c["origin"].update(lat_deg=c["origin"]["lat_deg"] + 0.1))  # ~11 km north
-    _edit(d / "drone-3.yaml", lambda c: c.update(safety={"min_separation_m": 3.0}))
+    _edit(d / "drone-3.yaml", lambda c: c.update(safety={**c.get("safety", {}), "min_separation_m": 3.0}))
     res = _check(str(d))
     assert res.exit_code == 1
     out = res.output
