@@ -60,12 +60,3 @@ def finite3(v: np.ndarray) -> bool:
         return bool(np.all(np.isfinite(v)))
     x, y, z = v.tolist()
     return math.isfinite(x) and math.isfinite(y) and math.isfinite(z)
-
-
-def same3(a: np.ndarray, b: np.ndarray) -> bool:
-    """np.array_equal for two 3-vectors: equal element by element (NaN is never equal)."""
-    if a.shape != (3,) or b.shape != (3,):
-        return bool(np.array_equal(a, b))
-    x, y, z = a.tolist()
-    u, v, w = b.tolist()
-    return bool(x == u and y == v and z == w)
