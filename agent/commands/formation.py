@@ -25,7 +25,8 @@ import typer
 from agent.config import ZenohSpec
 from agent.io.keys import command_key, formation_request_key
 from agent.io.messages import CommandKind, CommandMsg
-from agent.io.zenoh_bus import ZenohBus
+from agent.io.zenoh_bus import NodeIdentity, ZenohBus
+from agent.io.zenoh_security import DEFAULT_TLS_DIR, GROUND_CN
 from agent.scenario import ScenarioError, load_scenario
 
 REQUEST_REPEAT_S = 0.2
@@ -38,8 +39,11 @@ def same_table(a: dict[int, tuple[float, float, float]], b: dict[int, tuple[floa
 
 
 async def request_formation(swarm: str, zenoh: ZenohSpec, offsets: dict[int, tuple[float, float, float]],
-                            wait_s: float) -> bool:
-    """Put the request, then wait for the leader to command exactly that table; True once it does."""
+                            wait_s: float, identity: NodeIdentity | None = None) -> bool:
+    """Put the request, then wait for the leader to command exactly that table; True once it does.
+
+    On a TLS swarm `identity` is the ground station's (CN `ground`): the swarm's ACL lets only it put
+    formation requests (agent/io/zenoh_security.py operator_grant)."""
     loop = asyncio.get_running_loop()
     reached = asyncio.Event()
 
@@ -49,7 +53,7 @@ async def request_formation(swarm: str, zenoh: ZenohSpec, offsets: dict[int, tup
 
     seq = time.time_ns() // 1_000_000 % 2**32
     msg = CommandMsg(seq, time.time(), CommandKind.FORMATION, tuple(sorted(offsets.items())))
-    with ZenohBus(zenoh, loop) as bus:
+    with ZenohBus(zenoh, loop, identity) as bus:
         bus.subscribe(command_key(swarm), on_command, accept=lambda m: isinstance(m, CommandMsg), queue=True)
         t0 = time.monotonic()
         while time.monotonic() - t0 < wait_s and not reached.is_set():
@@ -70,13 +74,18 @@ def register(swarm_app: typer.Typer) -> None:
         swarm: str = typer.Option(..., "--swarm", help="The swarm's name (its Zenoh key prefix)."),
         connect: list[str] = typer.Option(..., "--connect", help="Zenoh endpoint of the leader or a router."),
         wait: float = typer.Option(8.0, "--wait", help="Seconds to wait for the leader to fly the change."),
+        tls_dir: Path = typer.Option(DEFAULT_TLS_DIR, "--tls-dir", help="The ground station's ca.pem, ground.pem "
+                                     "and ground-key.pem (used with tls/ endpoints)."),
     ) -> None:
         """Ask the leader to fly another formation (or a scaled one); exit 1 unless it does within --wait."""
         try:
-            offsets = load_scenario(scenario).formation_offsets(name, scale)
+            scn = load_scenario(scenario)
+            offsets = scn.formation_offsets(name, scale)
         except (ScenarioError, KeyError) as exc:
             raise typer.BadParameter(str(exc)) from None
-        ok = asyncio.run(request_formation(swarm, ZenohSpec(connect=connect), offsets, wait))
+        identity = NodeIdentity(swarm, GROUND_CN, tuple(scn.ids))
+        ok = asyncio.run(request_formation(swarm, ZenohSpec(connect=connect, tls_dir=str(tls_dir)), offsets, wait,
+                                           identity))
         what = f"{name or 'configured'} formation x {scale:g}"
         if ok:
             typer.echo(f"{what}: flown (the leader commands it)")

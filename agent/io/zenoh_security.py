@@ -6,7 +6,8 @@ Two layers, each doing what the other cannot:
   signed by the swarm's CA; with mTLS a node without one cannot open a link. The access-control list
   (ACL) then names each remote node by its certificate's common name (CN) and lets
   ``drone-<i>`` put only ``<swarm>/drone/<i>/state``, and only ``leader``/``ground`` put
-  ``<swarm>/command`` and ``<swarm>/leader/state``. Everything else is denied by default. Each node
+  ``<swarm>/command`` and ``<swarm>/leader/state``, only ``ground`` ``<swarm>/operator/formation``.
+  Everything else is denied by default. Each node
   enforces the ACL on what it *receives* (ingress), so a compromised drone that disables its own ACL
   still cannot get forged keys into its neighbours.
 * **The agent's decoder (agent/io/messages.py, the agent's receive path)** — whether one message is
@@ -26,10 +27,11 @@ from __future__ import annotations
 import json
 import re
 from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from agent.io.keys import SwarmKeys
+from agent.io.keys import SwarmKeys, formation_request_key
 
 LEADER_CN = "leader"
 GROUND_CN = "ground"
@@ -97,37 +99,28 @@ def check_tls_endpoints(endpoints: Iterable[str]) -> list[str]:
 
 # -- access control ------------------------------------------------------------------------------------
 
-def access_control_config(swarm: str, drone_ids: Iterable[int], *,
-                          commanders: Sequence[str] = COMMANDER_CNS) -> dict[str, Any]:
-    """The `access_control` fragment for a swarm, identical on every node.
+@dataclass(frozen=True)
+class Grant:
+    """One ingress put permission of the ACL: `subjects` (certificate CNs) may put `keys`."""
 
-    Ingress (what a node accepts from a peer) is where trust is enforced:
-      * ``drone-<i>`` may put ``<swarm>/drone/<i>/state`` and its diagnostics ``…/<i>/diag`` only;
-      * each of `commanders` may put ``<swarm>/command`` and ``<swarm>/leader/state``;
-      * every member may declare subscribers/liveliness under ``<swarm>/**`` so routes form.
-    Egress (what a node forwards to a peer) is allowed to members only, for puts under ``<swarm>/**``
-    — a CA-signed certificate with an unknown CN is a member of nothing and receives nothing.
-    All else, including deletes, queries and any key outside the swarm, falls to the default deny.
-    """
+    rule: str
+    policy: str
+    subjects: tuple[str, ...]
+    keys: tuple[str, ...]
+
+
+def grants_access_control(swarm: str, members: Sequence[str], grants: Sequence[Grant]) -> dict[str, Any]:
+    """The `access_control` fragment: every member may declare, receive and serve/query logs under
+    ``<swarm>/**``; each grant lets its subjects put its keys (ingress); all else is denied."""
     check_swarm_name(swarm)
-    ids = sorted({int(i) for i in drone_ids})
-    if not ids or ids[0] <= 0:
-        raise SecurityConfigError(f"drone ids must be positive and non-empty, got {ids}")
-    commanders = list(dict.fromkeys(commanders))
-    for cn in commanders:
-        if cn.startswith("drone-"):
-            raise SecurityConfigError(f"commander {cn!r}: a drone identity may not issue commands")
     keys = SwarmKeys(swarm)
-    members = [drone_cn(i) for i in ids] + commanders
-
+    members = list(dict.fromkeys(members))
     subjects = [{"id": f"subj-{cn}", "cert_common_names": [cn]} for cn in members]
     rules: list[dict[str, Any]] = [
         {"id": "member-declarations", "messages": list(_MEMBER_DECLARATIONS), "flows": ["ingress", "egress"],
          "permission": "allow", "key_exprs": [keys.everything]},
         {"id": "member-receive", "messages": ["put"], "flows": ["egress"], "permission": "allow",
          "key_exprs": [keys.everything]},
-        {"id": "commander-put", "messages": ["put"], "flows": ["ingress"], "permission": "allow",
-         "key_exprs": [keys.command, keys.leader_state, keys.flight]},
         # Flight logs (`ddsmc logs collect`): members may declare, query and answer the log queryables.
         {"id": "member-logs", "messages": ["declare_queryable", "query", "reply"], "flows": ["ingress", "egress"],
          "permission": "allow", "key_exprs": [keys.all_logs]},
@@ -135,14 +128,68 @@ def access_control_config(swarm: str, drone_ids: Iterable[int], *,
     policies: list[dict[str, Any]] = [
         {"id": "members", "rules": ["member-declarations", "member-receive", "member-logs"],
          "subjects": [f"subj-{cn}" for cn in members]},
-        {"id": "commanders", "rules": ["commander-put"], "subjects": [f"subj-{cn}" for cn in commanders]},
     ]
-    for i in ids:
-        rules.append({"id": f"drone-{i}-put-state", "messages": ["put"], "flows": ["ingress"],
-                      "permission": "allow", "key_exprs": [keys.drone_state(i), keys.drone_diag(i)]})
-        policies.append({"id": f"drone-{i}", "rules": [f"drone-{i}-put-state"], "subjects": [f"subj-{drone_cn(i)}"]})
+    for g in grants:
+        unknown = sorted(set(g.subjects) - set(members))
+        if unknown:
+            raise SecurityConfigError(f"grant {g.rule}: {unknown} are not members")
+        rules.append({"id": g.rule, "messages": ["put"], "flows": ["ingress"], "permission": "allow",
+                      "key_exprs": list(g.keys)})
+        policies.append({"id": g.policy, "rules": [g.rule], "subjects": [f"subj-{cn}" for cn in g.subjects]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
+
+
+def drone_grant(swarm: str, drone_id: int) -> Grant:
+    """``drone-<i>`` may put its own state and diagnostics, nothing else."""
+    keys = SwarmKeys(swarm)
+    return Grant(f"drone-{drone_id}-put-state", f"drone-{drone_id}", (drone_cn(drone_id),),
+                 (keys.drone_state(drone_id), keys.drone_diag(drone_id)))
+
+
+def commander_keys(swarm: str) -> tuple[str, ...]:
+    """What the leader and the ground station put: commands, the virtual leader, the flight id."""
+    keys = SwarmKeys(swarm)
+    return (keys.command, keys.leader_state, keys.flight)
+
+
+def check_commanders(commanders: Sequence[str]) -> list[str]:
+    commanders = list(dict.fromkeys(commanders))
+    for cn in commanders:
+        if cn.startswith("drone-"):
+            raise SecurityConfigError(f"commander {cn!r}: a drone identity may not issue commands")
+    return commanders
+
+
+def access_control_config(swarm: str, drone_ids: Iterable[int], *,
+                          commanders: Sequence[str] = COMMANDER_CNS) -> dict[str, Any]:
+    """The `access_control` fragment for a peer-mesh swarm, identical on every node.
+
+    Ingress (what a node accepts from a peer) is where trust is enforced:
+      * ``drone-<i>`` may put ``<swarm>/drone/<i>/state`` and its diagnostics ``…/<i>/diag`` only;
+      * each of `commanders` may put ``<swarm>/command``, ``<swarm>/leader/state`` and the flight id;
+      * the ground station (``ground``) may put ``<swarm>/operator/formation`` (formation requests);
+      * every member may declare subscribers/liveliness under ``<swarm>/**`` so routes form.
+    Egress (what a node forwards to a peer) is allowed to members only, for puts under ``<swarm>/**``
+    — a CA-signed certificate with an unknown CN is a member of nothing and receives nothing.
+    All else, including deletes, queries and any key outside the swarm, falls to the default deny.
+    A routed swarm (routers between hosts) builds its ACLs in agent/io/zenoh_routing.py.
+    """
+    check_swarm_name(swarm)
+    ids = sorted({int(i) for i in drone_ids})
+    if not ids or ids[0] <= 0:
+        raise SecurityConfigError(f"drone ids must be positive and non-empty, got {ids}")
+    commanders = check_commanders(commanders)
+    grants = [Grant("commander-put", "commanders", tuple(commanders), commander_keys(swarm))]
+    if GROUND_CN in commanders:
+        grants.append(operator_grant(swarm))
+    grants += [drone_grant(swarm, i) for i in ids]
+    return grants_access_control(swarm, [drone_cn(i) for i in ids] + commanders, grants)
+
+
+def operator_grant(swarm: str, subjects: Sequence[str] = (GROUND_CN,)) -> Grant:
+    """The ground station's operator tools may ask the leader for a formation (`ddsmc swarm formation`)."""
+    return Grant("operator-put", "operators", tuple(subjects), (formation_request_key(swarm),))
 
 
 def node_config(*, swarm: str, drone_ids: Iterable[int], ca_certificate: str | Path, certificate: str | Path,

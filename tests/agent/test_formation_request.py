@@ -104,3 +104,39 @@ def test_the_ground_tool_sees_the_leader_fly_an_accepted_change_and_not_a_refuse
 
     refused, accepted = asyncio.run(scenario())
     assert not refused and accepted
+
+
+@pytest.mark.timeout(60)
+def test_on_a_tls_swarm_the_ground_station_may_ask_and_a_drone_may_not(tmp_path: Path) -> None:
+    """The swarm ACL's operator rule: the ground's request reaches the leader and is flown; the same
+    request put with a drone's certificate is dropped by the leader's ingress ACL and never flown."""
+    from agent.io.zenoh_bus import NodeIdentity
+    from sitl.stack import make_certificates
+
+    scn = load_scenario(V)
+    make_certificates(tmp_path, "frtls", tuple(scn.ids))
+    endpoint = f"tls/127.0.0.1:{free_port_block(1)}"
+
+    async def scenario() -> tuple[bool, bool]:
+        stop = asyncio.Event()
+
+        def clock_runs(core: LeaderCore, now: float) -> None:
+            if core.t0 is None:
+                core.t0 = now
+
+        leader = asyncio.create_task(run_leader(scn, "frtls", ZenohSpec(listen=[endpoint], tls_dir=str(tmp_path)),
+                                                orchestrate=False, stop=stop, on_tick=clock_runs))
+        try:
+            tool = ZenohSpec(connect=[endpoint], tls_dir=str(tmp_path))
+            wide = scn.formation_offsets(None, 1.5)
+            as_drone = await request_formation("frtls", tool, wide, wait_s=3.0,
+                                               identity=NodeIdentity("frtls", "drone-1", tuple(scn.ids)))
+            as_ground = await request_formation("frtls", tool, wide, wait_s=ACTIVATION_S + RUNTIME_TRANSITION_S + 4.0,
+                                                identity=NodeIdentity("frtls", "ground", tuple(scn.ids)))
+            return as_drone, as_ground
+        finally:
+            stop.set()
+            await leader
+
+    as_drone, as_ground = asyncio.run(scenario())
+    assert not as_drone and as_ground

@@ -120,6 +120,24 @@ def test_ground_accepts_only_authorised_puts(net: Net):
 
 
 @pytest.mark.timeout(30)
+def test_only_the_ground_station_may_ask_for_a_formation(net: Net):
+    """`ddsmc swarm formation` on a TLS swarm: the leader accepts the ground's request, no one else's."""
+    ep = f"tls/127.0.0.1:{_free_port()}"
+    leader = net.open("leader", listen=[ep], acl=True)
+    got = net.collect(leader, f"{SWARM}/operator/**")
+    ground = net.open("ground", connect=[ep])
+    d1 = net.open("drone-1", connect=[ep])
+    intruder = net.open("intruder", connect=[ep])
+    time.sleep(ROUTE_S)
+    _put_all([
+        (ground, "sw/operator/formation", "ok: ground asks"),
+        (d1, "sw/operator/formation", "bad: a drone asks"),
+        (intruder, "sw/operator/formation", "bad: unknown CN asks"),
+    ])
+    assert _payloads(got) == {b"ok: ground asks"}
+
+
+@pytest.mark.timeout(30)
 def test_drone_peer_rejects_forged_neighbour_state(net: Net):
     # Peer-to-peer as in the field mesh: drone-3 listens and enforces; drone-1 and drone-2 dial it.
     ep = f"tls/127.0.0.1:{_free_port()}"
