@@ -9,6 +9,7 @@ sitl/commands.py.
   preflight                    agent/commands/preflight.py (the vehicle's PX4 parameters, battery, GPS, clock)
   swarm land|hold|start|status agent/commands/swarm.py    (ground commands, as the `ground` identity)
   certs                        agent/commands/certs.py    (the swarm CA and node certificates)
+  router                       agent/commands/router.py   (one host's Zenoh router, a routed swarm)
   dashboard, replay            agent/commands/observe.py  (live Rerun dashboard, flight replay)
   logs collect                 agent/commands/logs.py     (every drone's logs of a flight, over Zenoh)
   swarm formation              agent/commands/formation.py (ask the leader for a formation change)
@@ -21,7 +22,7 @@ from __future__ import annotations
 import typer
 
 import sitl.commands
-from agent.commands import certs, deploy, flight, formation, logs, observe, preflight, swarm
+from agent.commands import certs, deploy, flight, formation, logs, observe, preflight, router, swarm
 
 app = typer.Typer(no_args_is_help=True, add_completion=False,
                   help="ddsmc-swarm: quadrotor swarm formation flight with the DDSMC controller.")
@@ -45,6 +46,7 @@ deploy.register(app)
 preflight.register(app)
 logs.register(app)
 certs.register(app)
+router.register(app)
 observe.register(app, report=sitl.commands.flight_report)
 sitl.commands.register(app)
 swarm_app = typer.Typer(no_args_is_help=True, help="Requests to a flying swarm, through its leader.")

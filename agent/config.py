@@ -76,6 +76,11 @@ class OriginSpec(_Strict):
 
 class ZenohSpec(_Strict):
     mode: Literal["peer", "client"] = "peer"
+    """peer: a mesh of agents (the demo, a small field swarm); client: the agent dials its host's router
+    (`ddsmc router`, agent/io/zenoh_routing.py), which links to the other hosts' routers."""
+    router: str = ""
+    """client mode on a TLS swarm: the name of the host whose router this node is a client of (its
+    certificate CN is router-<name>); the node then accepts every swarm key from that router only."""
     listen: list[str] = []
     connect: list[str] = []
     multicast: bool = False

@@ -101,7 +101,8 @@ class Launcher:
                  host: str = "127.0.0.1", control_port: int | None = None,
                  swarm_origin: tuple[float, float, float] = DEFAULT_SWARM_ORIGIN,
                  record: bool = False, estimate: EstimateParams | None = None, estimate_hz: float = 50.0,
-                 stream_phases: str | Sequence[float] = "random") -> None:
+                 stream_phases: str | Sequence[float] = "random",
+                 make_socket: Callable[[int], socket.socket] | None = None) -> None:
         """`estimate`: the vehicles report their state through this estimate-error process
         (sitl/estimate.py; the scenario's `estimate`, as the batch simulator draws it: the same
         stream for the same seed, stepped at `estimate_hz`, the scenario's control rate), and
@@ -111,7 +112,10 @@ class Launcher:
         `stream_phases`: where each vehicle's telemetry grid starts (`stream_phase_offsets`).
         "random" (the default): each vehicle on its own phase, drawn from `seed`, as independent
         autopilots are; "aligned": every vehicle samples in the same physics step; or one offset
-        in seconds per vehicle."""
+        in seconds per vehicle.
+
+        `make_socket(sysid)`: a new UDP socket for that vehicle (sitl/netns.py: made inside its drone's
+        host namespace), bound here to `host`; default a plain one in this namespace."""
         if physics_hz < 50:
             raise ValueError("physics_hz must be >= 50")
         ids = [s.sysid for s in specs]
@@ -148,7 +152,7 @@ class Launcher:
         for s in specs:
             home = self.frame.to_geodetic(s.home_ned)
             core = VehicleCore(s.sysid, s.params, home_alt_m=home.alt_m)
-            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM) if make_socket is None else make_socket(s.sysid)
             sock.bind((host, 0))  # ephemeral: never collides with a real PX4's 14580+i
             sock.setblocking(False)
             link = VehicleLink(core, home, sock, (host, self.port_of(s.sysid)))

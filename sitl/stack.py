@@ -57,15 +57,20 @@ TickHook = Callable[[LeaderCore, float], None]
 """on_tick(core, now): called every leader tick with the leader's state and the monotonic time."""
 
 
-def agent_config(scenario_path: Path, drone_id: int, swarm: str, mav_url: str, zenoh_base: int,
-                 neighbours: list[int], rate_hz: float, tls_dir: Path | None = None) -> AgentConfig:
-    """One drone's config: it listens on zenoh_base + id, dials the leader (zenoh_base) and the neighbours
-    it hears; with `tls_dir` every endpoint is tls/... and the node's files are read there."""
+def mesh_zenoh(drone_id: int, zenoh_base: int, neighbours: list[int], tls_dir: Path | None = None) -> ZenohSpec:
+    """A peer of the loopback mesh: it listens on zenoh_base + id, dials the leader (zenoh_base) and the
+    neighbours it hears; with `tls_dir` every endpoint is tls/... and the node's files are read there."""
     scheme = "tcp" if tls_dir is None else "tls"
     connect = [f"{scheme}/{LOOPBACK}:{zenoh_base}"] + [f"{scheme}/{LOOPBACK}:{zenoh_base + j}" for j in neighbours]
     zenoh = ZenohSpec(listen=[f"{scheme}/{LOOPBACK}:{zenoh_base + drone_id}"], connect=connect)
-    if tls_dir is not None:
-        zenoh = zenoh.model_copy(update={"tls_dir": str(tls_dir)})
+    return zenoh if tls_dir is None else zenoh.model_copy(update={"tls_dir": str(tls_dir)})
+
+
+def agent_config(scenario_path: Path, drone_id: int, swarm: str, mav_url: str, zenoh_base: int,
+                 neighbours: list[int], rate_hz: float, tls_dir: Path | None = None,
+                 zenoh: ZenohSpec | None = None) -> AgentConfig:
+    """One drone's config: on the loopback peer mesh (`mesh_zenoh`) unless `zenoh` says otherwise."""
+    zenoh = zenoh or mesh_zenoh(drone_id, zenoh_base, neighbours, tls_dir)
     return AgentConfig(
         swarm=swarm, drone_id=drone_id, mavlink=MavlinkSpec(url=mav_url, connect_timeout_s=30),
         origin=OriginSpec(lat_deg=DEFAULT_SWARM_ORIGIN[0], lon_deg=DEFAULT_SWARM_ORIGIN[1],
@@ -227,6 +232,20 @@ class StackFlight:
     def leader_zenoh(self) -> ZenohSpec:
         return leader_zenoh(self.zenoh_base, self.tls_dir)
 
+    def make_certificates(self) -> None:
+        """With `tls`: the flight's CA and node certificates in OUT/tls (`make_certificates`)."""
+        if self.tls_dir is not None:
+            make_certificates(self.tls_dir, self.swarm, self.scenario.ids)
+
+    def agent_zenoh(self, drone_id: int) -> ZenohSpec | None:
+        """Drone `drone_id`'s Zenoh section (None: a peer of the loopback mesh; sitl/routed.py: a client of
+        its host's router)."""
+        return None
+
+    def host_prefix(self, drone_id: int) -> list[str]:
+        """What the drone's agent command runs under (sitl/routed.py: its host's network namespace)."""
+        return []
+
     def set_chaos(self, drone_id: int, **spec: Any) -> None:
         """Replace one agent's fault spec (write-then-rename: the agent never reads half a file)."""
         path = self.chaos_path(drone_id)
@@ -251,8 +270,7 @@ class StackFlight:
         for sub in ("configs", "logs"):
             (self.out / sub).mkdir(parents=True, exist_ok=True)
         self.scenario_path.write_text(yaml.safe_dump(scn.model_dump(mode="json", exclude_none=True), sort_keys=False))
-        if self.tls_dir is not None:
-            make_certificates(self.tls_dir, self.swarm, scn.ids)
+        self.make_certificates()
         self._remove_truth = self.vehicles.add_observer(self.truth.observe)
         self.vehicles.start()
         # This process hosts the stub's physics thread and the leader (a 0.25 s physics stall was seen
@@ -260,13 +278,13 @@ class StackFlight:
         freeze_startup_objects()
         for d in scn.drones:
             cfg = agent_config(self.scenario_path, d.id, self.swarm, self.vehicles.url_of(d.id), self.zenoh_base,
-                               list(d.neighbours), scn.rate_hz, self.tls_dir)
+                               list(d.neighbours), scn.rate_hz, self.tls_dir, self.agent_zenoh(d.id))
             data = cfg.model_dump(exclude_none=True)
             data["flight_log"] = {"dir": str(self.out)} if self.flight_log else {"enabled": False}
             cfg = AgentConfig.model_validate(with_overrides(data, self.overrides))
             self.config_path(d.id).write_text(dump_config(cfg))
-            cmd = [sys.executable, "-m", "agent.cli", "agent", "--config", str(self.config_path(d.id)),
-                   "--flight-id", self.flight_id]
+            cmd = [*self.host_prefix(d.id), sys.executable, "-m", "agent.cli", "agent", "--config",
+                   str(self.config_path(d.id)), "--flight-id", self.flight_id]
             if self.stats:
                 cmd += ["--stats", str(self.out / f"stats-{d.id}.json")]
             if self.chaos:

@@ -7,6 +7,7 @@ owns, hands truth to observers (sitl/truth.py) if it has any, and hears when for
 
 from __future__ import annotations
 
+import socket
 from collections.abc import Callable, Mapping
 from typing import Protocol
 
@@ -61,18 +62,20 @@ class StubVehicles:
     Every vehicle carries FIELD_PARAMS, the PX4 settings docs/operations.md has an operator put on a
     swarm vehicle (offboard loss: Hold), and `params` on top (e.g. {"COM_OF_LOSS_T": 1.0}).
     `launcher` is public for fault hooks (set_fault, kill, set_wind) and its trace (record=True).
+    `make_socket`: each vehicle's UDP socket (sitl/routed.py makes it in its drone's host namespace).
     """
 
     def __init__(self, scenario: Scenario, seed: int, *, stream_phases: str = "random",
                  params: Mapping[str, float] | None = None, record: bool = False, wind: bool = True,
-                 estimate: bool = True) -> None:
+                 estimate: bool = True, make_socket: Callable[[int], socket.socket] | None = None) -> None:
         self.scenario = scenario
         self.wind = wind
         base = free_port_block(max(scenario.ids), udp=True)
         specs = scenario_specs(scenario, {**FIELD_PARAMS, **(params or {})})
         self.launcher = Launcher(specs, base_port=base, physics_hz=scenario.physics_hz, seed=seed, record=record,
                                  estimate=scenario.estimate_params() if estimate else None,
-                                 estimate_hz=scenario.rate_hz, stream_phases=stream_phases)
+                                 estimate_hz=scenario.rate_hz, stream_phases=stream_phases,
+                                 make_socket=make_socket)
 
     def url_of(self, drone_id: int) -> str:
         return self.launcher.url_of(drone_id)

@@ -19,6 +19,7 @@ from typing import Annotated, Any
 import typer
 
 from agent.io import zenoh_security as zs
+from agent.io.zenoh_routing import router_cn
 from agent.io.zenoh_security import GROUND_CN, LEADER_CN, SecurityConfigError, check_swarm_name, drone_cn
 
 
@@ -118,8 +119,10 @@ def _write(path: Path, data: bytes, mode: int) -> None:
 
 def write_swarm_certificates(out_dir: str | Path, swarm: str, drone_ids: Iterable[int], *,
                              hosts: Mapping[str, Sequence[str]] | None = None, force: bool = False,
-                             days: int = 730) -> dict[str, Path]:
+                             days: int = 730, routers: Sequence[str] = ()) -> dict[str, Path]:
     """Write `ca.pem`, `ca-key.pem` and `<cn>.pem`/`<cn>-key.pem` for every node into `out_dir`.
+
+    `routers`: host names of a routed swarm (agent/io/zenoh_routing.py); each gets `router-<host>`.
 
     An existing CA in `out_dir` is reused (unless `force`), so adding a drone later does not invalidate
     the certificates already installed on the others. Node certificates are always re-issued.
@@ -137,10 +140,11 @@ def write_swarm_certificates(out_dir: str | Path, swarm: str, drone_ids: Iterabl
         _write(ca_path, ca.cert_pem, 0o644)
     written = {"ca": ca_path, "ca-key": ca_key_path}
     hosts = hosts or {}
-    unknown = sorted(set(hosts) - set(swarm_common_names(drone_ids)))
+    names = swarm_common_names(drone_ids) + [router_cn(r) for r in dict.fromkeys(routers)]
+    unknown = sorted(set(hosts) - set(names))
     if unknown:
         raise SecurityConfigError(f"--host given for unknown nodes {unknown}")
-    for cn in swarm_common_names(drone_ids):
+    for cn in names:
         node = issue_node_cert(ca, cn, hosts=hosts.get(cn, ()), days=days)
         _write(out / f"{cn}-key.pem", node.key_pem, 0o600)
         _write(out / f"{cn}.pem", node.cert_pem, 0o644)
@@ -188,19 +192,22 @@ def certs_cmd(
     days: Annotated[int, typer.Option("--days", min=1, help="Node certificate validity.")] = 730,
     new_ca: Annotated[bool, typer.Option("--new-ca", help="Replace an existing CA in --out (re-issue every node).")]
     = False,
+    router: Annotated[list[str] | None, typer.Option("--router", help="HOST of a routed swarm: also issue "
+                                                     "router-HOST (`ddsmc router`); repeat.")] = None,
 ) -> None:
     """Make the swarm CA and a certificate per node (CN drone-<i>, leader, ground) for Zenoh mTLS + ACL."""
     try:
         ids = parse_ids(drones)
         hosts = parse_hosts(host or [])
-        written = write_swarm_certificates(out, swarm, ids, hosts=hosts, force=new_ca, days=days)
+        written = write_swarm_certificates(out, swarm, ids, hosts=hosts, force=new_ca, days=days,
+                                           routers=router or [])
         acl = zs.access_control_config(swarm, ids)
     except (ValueError, zs.SecurityConfigError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
     # For reference and for a zenohd router: the same ACL every agent builds from its own config.
     (out / "access_control.json5").write_text(zs.to_json5({"access_control": acl}))
-    for cn in swarm_common_names(ids):
+    for cn in swarm_common_names(ids) + [router_cn(r) for r in router or []]:
         typer.echo(f"{cn:10s} {written[cn]}  {written[cn + '-key']}")
     typer.echo(f"CA         {written['ca']}  (key {written['ca-key']}: never copy it to a drone)")
 

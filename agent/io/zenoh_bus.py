@@ -40,6 +40,7 @@ import zenoh
 
 from agent.config import ZenohSpec
 from agent.io.messages import Message, MessageError, decode, encode
+from agent.io.zenoh_routing import client_access_control
 from agent.io.zenoh_security import secure_if_tls
 
 log = logging.getLogger("ddsmc.zenoh")
@@ -62,7 +63,8 @@ def zenoh_config(spec: ZenohSpec, identity: NodeIdentity | None = None,
     """Explicit endpoints, multicast scouting only when opted in (so test swarms never cross-talk).
 
     With `tls/…` endpoints and an identity, mutual TLS and the swarm's access control are added
-    (agent/io/zenoh_security.py); plain tcp endpoints (SITL, demo, tests) get neither.
+    (agent/io/zenoh_security.py; a client of a host router: agent/io/zenoh_routing.py); plain tcp
+    endpoints (SITL, demo, tests) get neither.
     """
     c = zenoh.Config()
     c.insert_json5("mode", json.dumps(spec.mode))
@@ -71,16 +73,17 @@ def zenoh_config(spec: ZenohSpec, identity: NodeIdentity | None = None,
         c.insert_json5("listen/endpoints", json.dumps(list(spec.listen)))
     if spec.connect:
         c.insert_json5("connect/endpoints", json.dumps(list(spec.connect)))
-    if spec.mode == "peer":
-        # Keep retrying endpoints whose peer is not up yet (agents start in any order).
-        c.insert_json5("connect/timeout_ms", "-1")
+    # Keep retrying endpoints whose peer or router is not up yet (nodes start in any order).
+    c.insert_json5("connect/timeout_ms", "-1")
     if downsample:
         rules = [{"key_expr": k, "freq": float(hz)} for k, hz in sorted(downsample.items()) if hz > 0]
         if rules:
             c.insert_json5("downsampling", json.dumps([{"flows": ["ingress"], "messages": ["put"], "rules": rules}]))
     if identity is not None:
+        # A client of a host's router trusts that router for every key (it checked each hop).
+        acl = client_access_control(identity.swarm, spec.router) if spec.mode == "client" and spec.router else None
         secure_if_tls(c, swarm=identity.swarm, common_name=identity.common_name, drone_ids=identity.drone_ids,
-                      endpoints=[*spec.listen, *spec.connect], tls_dir=spec.tls_dir)
+                      endpoints=[*spec.listen, *spec.connect], tls_dir=spec.tls_dir, access_control=acl)
     return c
 
 

@@ -243,7 +243,8 @@ def uses_tls(endpoints: Iterable[str]) -> bool:
 
 def node_security(swarm: str, common_name: str, drone_ids: Iterable[int], *,
                   tls_dir: str | Path = DEFAULT_TLS_DIR, acl: bool = True,
-                  verify_name_on_connect: bool = True) -> dict[str, Any]:
+                  verify_name_on_connect: bool = True,
+                  access_control: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Only the security sections for one node, to merge into a config the caller already built.
 
     This is the agent's integration point: agent/io/zenoh_bus.py, when its endpoints are `tls/…`, calls
@@ -253,18 +254,21 @@ def node_security(swarm: str, common_name: str, drone_ids: Iterable[int], *,
     frag: dict[str, Any] = {"transport": {"link": {"tls": tls_config(ca, cert, key,
                                                                        verify_name_on_connect=verify_name_on_connect)}}}
     if acl:
-        frag["access_control"] = access_control_config(swarm, drone_ids)
+        frag["access_control"] = (dict(access_control) if access_control is not None
+                                  else access_control_config(swarm, drone_ids))
     return frag
 
 
 def secure_if_tls(config: Any, *, swarm: str, common_name: str, drone_ids: Iterable[int],
-                  endpoints: Iterable[str], tls_dir: str | Path = DEFAULT_TLS_DIR, acl: bool = True) -> bool:
+                  endpoints: Iterable[str], tls_dir: str | Path = DEFAULT_TLS_DIR, acl: bool = True,
+                  access_control: Mapping[str, Any] | None = None) -> bool:
     """Add TLS + ACL to `config` (a zenoh.Config) when the node's endpoints are `tls/…`; True if it did.
 
     The one call the agent, the leader and the dashboard need after building their own config:
         secure_if_tls(c, swarm=cfg.swarm, common_name=drone_cn(cfg.drone_id), drone_ids=plan.ids,
                       endpoints=[*spec.listen, *spec.connect])
     Plain tcp/udp endpoints (SITL, the demo, tests) get nothing, so one code path serves both.
+    `access_control`: another ACL than the peer mesh's (a router's client: agent/io/zenoh_routing.py).
     """
     eps = list(endpoints)
     if not uses_tls(eps):
@@ -272,7 +276,8 @@ def secure_if_tls(config: Any, *, swarm: str, common_name: str, drone_ids: Itera
     problems = check_tls_endpoints(eps)
     if problems:
         raise SecurityConfigError("; ".join(problems))
-    apply_settings(config, node_security(swarm, common_name, drone_ids, tls_dir=tls_dir, acl=acl))
+    apply_settings(config, node_security(swarm, common_name, drone_ids, tls_dir=tls_dir, acl=acl,
+                                         access_control=access_control))
     return True
 
 
