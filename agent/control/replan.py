@@ -18,7 +18,14 @@ The rule, for each remaining drone i that heard a departed drone j:
    drone without a path (two fallbacks pointing at each other) is dropped again, highest id first,
    until the graph is valid.
 
-Drones that did not hear a departed drone keep their sources unchanged. The result is validated
+Drones that did not hear a departed drone keep their sources unchanged.
+
+A spare joins (`GraphBook.admit`) either **in a departed drone's place**: it takes that drone's row of
+the graph the swarm flew before anyone left (its sources, whether it hears the leader) and every drone
+that heard the departed drone hears the spare again, as if the departed drone were back under the
+spare's id; or **in a slot of its own**, with its row from the swarm file. Either way the graph is
+re-derived from that pre-departure graph (with the spare in it) and the drones still gone, by the
+same rule, so it depends on the events alone. The result is validated
 (`FormationGraph.validate` over the remaining drones) before anyone uses it; drones still without a
 path (the graph had none before either) are listed as `cut_off`: they hold, then land, as a drone
 with no path to the leader always does (agent/runtime/failsafe.py).
@@ -113,6 +120,23 @@ class Reparenting:
 
 
 @dataclass(frozen=True, slots=True)
+class Admission:
+    """A spare joining: in whose place (None: a slot of its own), the graph before and after.
+
+    Replayable like Reparenting: `GraphBook.admit` on the same book gives `after` again."""
+
+    epoch: int
+    t: float
+    drone_id: int
+    replaces: int | None
+    before: GraphPlan
+    after: GraphPlan
+    reparented: tuple[tuple[int, tuple[int, ...], bool], ...]
+    """(drone id, its new neighbours, hears the leader) for every drone whose sources changed (the spare
+    first among them)."""
+
+
+@dataclass(frozen=True, slots=True)
 class Replanned:
     """`replan`'s answer: the new plan and what changed."""
 
@@ -197,7 +221,11 @@ class GraphBook:
         self.fallbacks = {i: tuple(f) for i, f in (fallbacks or {}).items()}
         self.epoch = 0
         self.departed: dict[int, Departure] = {}
-        self.events: list[Reparenting] = []
+        self.events: list[Reparenting | Admission] = []
+        self.base = plan
+        """The graph before anyone left, with every admitted spare in it (its own slot or the one it took)."""
+        self.replaced: dict[int, int] = {}
+        """departed drone -> the spare that took its place."""
 
     def leave(self, t: float, departures: Iterable[Departure]) -> Reparenting | None:
         """Drones leave; the new graph and the event, or None if none of them was still in the graph."""
@@ -219,6 +247,54 @@ class GraphBook:
         for d in new:
             self.departed[d.drone_id] = d
         self.plan = r.plan
+        self.events.append(event)
+        return event
+
+
+    def vacant(self) -> tuple[int, ...]:
+        """Departed drones whose place no spare has taken yet."""
+        return tuple(sorted(i for i in self.departed if i not in self.replaced))
+
+    def admit(self, t: float, spare: int, replaces: int | None = None,
+              row: tuple[Iterable[int], bool] | None = None) -> Admission:
+        """Spare `spare` joins in the place of departed drone `replaces`, or (`row`: its sources and whether
+        it hears the leader, from the swarm file) in a slot of its own. GraphError if it cannot."""
+        if spare in self.plan.ids or spare in self.departed or spare in self.base.ids:
+            raise GraphError(f"drone {spare} already flies or flew in this swarm")
+        src, lead = self.base.sources(), set(self.base.sees_leader)
+        if replaces is not None:
+            if replaces not in self.vacant():
+                raise GraphError(f"drone {replaces} has no vacant place (departed: {list(self.vacant())})")
+            relabel = {replaces: spare}
+            src = {relabel.get(i, i): tuple(relabel.get(j, j) for j in nbrs) for i, nbrs in src.items()}
+            lead = {relabel.get(i, i) for i in lead}
+        else:
+            if row is None:
+                raise GraphError(f"drone {spare}: a slot of its own needs its row (neighbours, sees_leader)")
+            nbrs, hears = row
+            src[spare] = tuple(nbrs)
+            if hears:
+                lead.add(spare)
+        base = GraphPlan.of(src, lead)
+        base.graph()  # with every drone back, the swarm file's graph (and the spare's row) must be flyable
+        gone = [i for i in self.departed if i not in self.replaced and i != replaces]
+        fallbacks = {i: tuple(spare if f == replaces else f for f in fs) for i, fs in self.fallbacks.items()}
+        r = replan(base, gone, fallbacks)
+        flown = [i for i in r.plan.ids if i not in r.cut_off]
+        if spare not in flown:
+            raise GraphError(f"drone {spare} would have no path from the leader")
+        GraphPlan.of({i: [j for j in dict(r.plan.neighbours)[i] if j in flown] for i in flown},
+                     [i for i in r.plan.sees_leader if i in flown]).graph()
+        before, after = self.plan.sources(), r.plan.sources()
+        changed = tuple((i, after[i], i in r.plan.sees_leader) for i in r.plan.ids
+                        if i not in before or (after[i], i in r.plan.sees_leader)
+                        != (before[i], i in self.plan.sees_leader))
+        changed = tuple(sorted(changed, key=lambda c: (c[0] != spare, c[0])))
+        self.epoch += 1
+        event = Admission(self.epoch, t, spare, replaces, self.plan, r.plan, changed)
+        if replaces is not None:
+            self.replaced[replaces] = spare
+        self.base, self.plan, self.fallbacks = base, r.plan, fallbacks
         self.events.append(event)
         return event
 

@@ -159,3 +159,52 @@ def test_a_drone_only_ever_comes_to_hear_its_upstream(case: tuple[GraphPlan, dic
         book.leave(float(k), [Departure(i, LeaveReason.SILENT)])
         for j, nbrs in book.plan.neighbours:
             assert set(nbrs) <= upstream[j]
+
+
+def test_a_spare_in_a_departed_drones_place_takes_its_row_and_its_followers() -> None:
+    book = GraphBook(FIELD)
+    book.leave(1.0, [Departure(2, LeaveReason.SILENT)])
+    assert book.plan.sources()[4] == (1, 3)              # 4 inherited 2's source
+    ev = book.admit(2.0, 12, replaces=2)
+    assert ev.epoch == 2 and ev.replaces == 2
+    assert book.plan.sources() == {1: (), 3: (1,), 4: (3, 12), 5: (4,), 12: (1,)}
+    assert ev.reparented == ((12, (1,), False), (4, (3, 12), False))   # the spare first, then its followers
+    assert book.vacant() == ()
+    book.plan.graph()
+    with pytest.raises(GraphError, match="no vacant place"):
+        book.admit(3.0, 13, replaces=2)                  # that place is taken
+
+
+def test_a_spare_in_a_slot_of_its_own_needs_a_flyable_row() -> None:
+    book = GraphBook(FIELD)
+    ev = book.admit(1.0, 6, row=([5], False))
+    assert book.plan.sources()[6] == (5,) and ev.replaces is None and ev.reparented == ((6, (5,), False),)
+    with pytest.raises(GraphError):
+        book.admit(2.0, 7, row=([], False))               # hears nobody: no path from the leader
+    with pytest.raises(GraphError, match="already flies"):
+        book.admit(2.0, 6, row=([1], False))
+
+
+def test_replacing_the_drone_next_to_the_leader_restores_the_field_graph() -> None:
+    book = GraphBook(FIELD)
+    book.leave(1.0, [Departure(1, LeaveReason.FAILSAFE_LAND)])
+    book.admit(2.0, 11, replaces=1)
+    assert book.plan == GraphPlan.of({11: [], 2: [11], 3: [11], 4: [2, 3], 5: [4]}, sees_leader=[11])
+
+
+@settings(max_examples=150, deadline=None)
+@given(flyable(), st.data())
+def test_spares_replacing_departed_drones_give_the_configured_graph_relabelled(
+        case: tuple[GraphPlan, dict[int, list[int]]], data: st.DataObject) -> None:
+    plan, fallbacks = case
+    book = GraphBook(plan, fallbacks)
+    gone = data.draw(st.lists(st.sampled_from(plan.ids), min_size=1, max_size=len(plan.ids) - 1, unique=True))
+    for k, i in enumerate(gone):
+        book.leave(float(k), [Departure(i, LeaveReason.SILENT)])
+    spare = {i: 100 + i for i in gone}
+    for k, i in enumerate(data.draw(st.permutations(gone))):
+        ev = book.admit(10.0 + k, spare[i], replaces=i)
+        ev.after.graph()                                  # every intermediate graph flyable
+    relabel = {i: spare.get(i, i) for i in plan.ids}
+    assert book.plan == GraphPlan.of({relabel[i]: [relabel[j] for j in nbrs] for i, nbrs in plan.neighbours},
+                                     [relabel[i] for i in plan.sees_leader])
