@@ -24,7 +24,7 @@ import typer
 
 from agent.config import ZenohSpec
 from agent.io.keys import command_key, formation_request_key
-from agent.io.messages import CommandKind, CommandMsg
+from agent.io.messages import CommandKind, CommandMsg, CommandSender, new_epoch
 from agent.io.zenoh_bus import NodeIdentity, ZenohBus
 from agent.io.zenoh_security import DEFAULT_TLS_DIR, GROUND_CN
 from agent.scenario import ScenarioError, load_scenario
@@ -52,7 +52,8 @@ async def request_formation(swarm: str, zenoh: ZenohSpec, offsets: dict[int, tup
             reached.set()
 
     seq = time.time_ns() // 1_000_000 % 2**32
-    msg = CommandMsg(seq, time.time(), CommandKind.FORMATION, tuple(sorted(offsets.items())))
+    msg = CommandMsg(seq, time.time(), CommandKind.FORMATION, tuple(sorted(offsets.items())), epoch=new_epoch(),
+                     sender=CommandSender.GROUND)
     with ZenohBus(zenoh, loop, identity) as bus:
         bus.subscribe(command_key(swarm), on_command, accept=lambda m: isinstance(m, CommandMsg), queue=True)
         t0 = time.monotonic()
