@@ -271,6 +271,9 @@ class SwarmPlan:
     scenario: Scenario | None
     velocity_consistency_s: float = 0.25
     velocity_feedforward: bool = True
+    spare: bool = False
+    spares: tuple[int, ...] = ()
+    """Every spare of the swarm (the drones that may take a departed drone's place)."""
 
     @property
     def dt(self) -> float:
@@ -289,7 +292,8 @@ class SwarmPlan:
                             proximity_timeout_s=t.neighbour_s, land_battery_pct=cfg.safety.land_battery_pct,
                             velocity_consistency_s=self.velocity_consistency_s,
                             velocity_feedforward=self.velocity_feedforward,
-                            takeoff_timeout_s=t.takeoff_s, plausibility=plausibility_settings(cfg.safety, self.limits))
+                            takeoff_timeout_s=t.takeoff_s, plausibility=plausibility_settings(cfg.safety, self.limits),
+                            spare=self.spare)
 
 
 def plausibility_settings(safety: SafetySpec, limits: CommandLimits) -> PlausibilitySettings:
@@ -401,7 +405,8 @@ def resolve(cfg: AgentConfig, base_dir: Path, source: str = "<config>") -> Swarm
                      controller=controller.type, gains=dict(controller.gains), limits=limits,
                      takeoff_altitude_m=float(alt), scenario=scenario,
                      velocity_consistency_s=controller.velocity_consistency_s,
-                     velocity_feedforward=controller.velocity_feedforward)
+                     velocity_feedforward=controller.velocity_feedforward, spare=me.spare,
+                     spares=tuple(d.id for d in drones if d.spare))
 
 
 def _pydantic_errors(exc: ValidationError) -> list[tuple[str, str]]:

@@ -119,6 +119,10 @@ class DroneSpec(_Strict):
     sees_leader: bool = False
     neighbours: list[int] = []
     plant: PlantOverride | None = None
+    spare: bool = False
+    """A spare: waits on the ground (ignores the swarm's TAKEOFF and START) until the leader admits it
+    into a departed drone's place (agent/runtime/joining.py); its own row and offset are its slot if
+    it ever joins in a slot of its own. No flying drone may hear a spare in the swarm file."""
 
 
 class GustSpec(_Strict):
@@ -233,8 +237,16 @@ class Scenario(_Strict):
             raise ValueError("formation_changes must be in time order")
         try:
             self.graph()
+            self.crew_graph()
         except GraphError as exc:
             raise ValueError(str(exc)) from None
+        spares = set(self.spare_ids)
+        for d in self.drones:
+            if not d.spare and spares.intersection(d.neighbours):
+                raise ValueError(f"drones.{d.id}: hears spares {sorted(spares.intersection(d.neighbours))}; "
+                                 "a spare is heard only once it has taken a place")
+        if spares and not self.crew_ids:
+            raise ValueError("every drone is a spare")
         ratio = self.physics_hz / self.rate_hz
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError("physics_hz must be a whole multiple of rate_hz")
@@ -256,6 +268,20 @@ class Scenario(_Strict):
     def graph(self) -> FormationGraph:
         return FormationGraph.from_neighbours({d.id: d.neighbours for d in self.drones},
                                               [d.id for d in self.drones if d.sees_leader])
+
+    @property
+    def spare_ids(self) -> tuple[int, ...]:
+        return tuple(d.id for d in self.drones if d.spare)
+
+    @property
+    def crew_ids(self) -> tuple[int, ...]:
+        """The drones that take off at the start (every drone but the spares)."""
+        return tuple(d.id for d in self.drones if not d.spare)
+
+    def crew_graph(self) -> FormationGraph:
+        """The graph the swarm takes off with: the spares left out (it must have a spanning tree alone)."""
+        crew = [d for d in self.drones if not d.spare]
+        return FormationGraph.from_neighbours({d.id: d.neighbours for d in crew}, [d.id for d in crew if d.sees_leader])
 
     def drone(self, drone_id: int) -> DroneSpec:
         for d in self.drones:

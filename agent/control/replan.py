@@ -134,6 +134,9 @@ class Admission:
     reparented: tuple[tuple[int, tuple[int, ...], bool], ...]
     """(drone id, its new neighbours, hears the leader) for every drone whose sources changed (the spare
     first among them)."""
+    followers: bool = True
+    """False: the spare only flies to its place (hearing the leader too); nobody hears it yet. True: the
+    graph with the spare in its place (`GraphBook.hand_over`, or an admission with followers)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -256,9 +259,13 @@ class GraphBook:
         return tuple(sorted(i for i in self.departed if i not in self.replaced))
 
     def admit(self, t: float, spare: int, replaces: int | None = None,
-              row: tuple[Iterable[int], bool] | None = None) -> Admission:
+              row: tuple[Iterable[int], bool] | None = None, followers: bool = True) -> Admission:
         """Spare `spare` joins in the place of departed drone `replaces`, or (`row`: its sources and whether
-        it hears the leader, from the swarm file) in a slot of its own. GraphError if it cannot."""
+        it hears the leader, from the swarm file) in a slot of its own. GraphError if it cannot.
+
+        `followers=False`: the spare flies its place's row and hears the leader as well (it starts far
+        from its slot, where its neighbours' states would be implausible references), nobody else
+        changes; `hand_over` later gives the whole graph with the spare in its place."""
         if spare in self.plan.ids or spare in self.departed or spare in self.base.ids:
             raise GraphError(f"drone {spare} already flies or flew in this swarm")
         src, lead = self.base.sources(), set(self.base.sees_leader)
@@ -277,24 +284,50 @@ class GraphBook:
                 lead.add(spare)
         base = GraphPlan.of(src, lead)
         base.graph()  # with every drone back, the swarm file's graph (and the spare's row) must be flyable
-        gone = [i for i in self.departed if i not in self.replaced and i != replaces]
         fallbacks = {i: tuple(spare if f == replaces else f for f in fs) for i, fs in self.fallbacks.items()}
+        gone = [i for i in self.departed if i not in self.replaced and i != replaces]
+        full = self._derived(base, gone, fallbacks, spare)
+        if followers:
+            plan = full
+        else:
+            now = self.plan.sources()
+            now[spare] = full.sources()[spare]
+            plan = GraphPlan.of(now, [*self.plan.sees_leader, spare])
+            plan.graph()
+        event = self._record(t, spare, replaces, plan, followers)
+        if replaces is not None:
+            self.replaced[replaces] = spare
+        self.base, self.fallbacks = base, fallbacks
+        return event
+
+    def hand_over(self, t: float, spare: int) -> Admission:
+        """The spare is in its place: the graph with it there (its place's row; the drones that heard the
+        departed drone hear it), re-derived from the pre-departure graph and the drones still gone."""
+        if spare not in self.plan.ids or spare not in self.base.ids:
+            raise GraphError(f"drone {spare} was not admitted")
+        gone = [i for i in self.departed if i not in self.replaced]
+        replaces = next((j for j, s in self.replaced.items() if s == spare), None)
+        return self._record(t, spare, replaces, self._derived(self.base, gone, self.fallbacks, spare), True)
+
+    @staticmethod
+    def _derived(base: GraphPlan, gone: Iterable[int], fallbacks: Mapping[int, Sequence[int]], spare: int) -> GraphPlan:
         r = replan(base, gone, fallbacks)
         flown = [i for i in r.plan.ids if i not in r.cut_off]
         if spare not in flown:
             raise GraphError(f"drone {spare} would have no path from the leader")
         GraphPlan.of({i: [j for j in dict(r.plan.neighbours)[i] if j in flown] for i in flown},
                      [i for i in r.plan.sees_leader if i in flown]).graph()
-        before, after = self.plan.sources(), r.plan.sources()
-        changed = tuple((i, after[i], i in r.plan.sees_leader) for i in r.plan.ids
-                        if i not in before or (after[i], i in r.plan.sees_leader)
-                        != (before[i], i in self.plan.sees_leader))
+        return r.plan
+
+    def _record(self, t: float, spare: int, replaces: int | None, plan: GraphPlan, followers: bool) -> Admission:
+        before, after = self.plan.sources(), plan.sources()
+        was_lead, lead = set(self.plan.sees_leader), set(plan.sees_leader)
+        changed = tuple((i, after[i], i in lead) for i in plan.ids
+                        if i not in before or (after[i], i in lead) != (before[i], i in was_lead))
         changed = tuple(sorted(changed, key=lambda c: (c[0] != spare, c[0])))
         self.epoch += 1
-        event = Admission(self.epoch, t, spare, replaces, self.plan, r.plan, changed)
-        if replaces is not None:
-            self.replaced[replaces] = spare
-        self.base, self.plan, self.fallbacks = base, r.plan, fallbacks
+        event = Admission(self.epoch, t, spare, replaces, self.plan, plan, changed, followers)
+        self.plan = plan
         self.events.append(event)
         return event
 

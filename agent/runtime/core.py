@@ -102,6 +102,8 @@ class AgentCore:
         self._saturated = False
         self._formation_entries = 0
         self.rejected_commands = 0
+        self.waiting_spare = s.spare
+        """A spare not admitted yet (agent/runtime/joining.py): deaf to the swarm's TAKEOFF and START."""
         self.proximity: dict[int, PeerSlot] = {}
         self.battery_pct: float | None = None
         self.level = Level.OK
@@ -196,12 +198,26 @@ class AgentCore:
                 return False
             self._set_offsets(offs)
             return True
+        if self.waiting_spare and not self._admits(msg):
+            return False
         if not self.commands.accept(msg, recv_t):
             self.rejected_commands += 1
             return False
         if self.commands.mode is not self.mode:
             log.info("drone %d: swarm command %s from %s", self.s.drone_id, msg.kind.name, msg.sender.name.lower())
         self.mode, self.mode_source = self.commands.mode, self.commands.source
+        return True
+
+    def _admits(self, msg: CommandMsg) -> bool:
+        """A spare on the ground follows only what is meant for it: a TAKEOFF or START for it alone (its
+        admission), and any HOLD or LAND (the operator's and the leader's safety levels reach it too)."""
+        if msg.kind in (CommandKind.HOLD, CommandKind.LAND):
+            return True
+        if msg.target != self.s.drone_id:
+            return False
+        if msg.kind is CommandKind.START:
+            self.waiting_spare = False
+            log.warning("drone %d: admitted by the leader (START for this spare)", self.s.drone_id)
         return True
 
     def on_graph(self, msg: GraphMsg, recv_t: float) -> bool:

@@ -51,4 +51,6 @@ class CoreSettings:
     (agent/runtime/velocity_consistency.py); 0: the autopilot's velocity as reported."""
     velocity_feedforward: bool = True
     """The filter's bias is added to every formation setpoint (docs/decisions/0042)."""
+    spare: bool = False
+    """A spare ignores the swarm-wide TAKEOFF and START until the leader admits it (a START for it alone)."""
     """A drone silent for longer than proximity_timeout_s stays a still obstacle at its last position this long."""

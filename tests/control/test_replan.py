@@ -208,3 +208,16 @@ def test_spares_replacing_departed_drones_give_the_configured_graph_relabelled(
     relabel = {i: spare.get(i, i) for i in plan.ids}
     assert book.plan == GraphPlan.of({relabel[i]: [relabel[j] for j in nbrs] for i, nbrs in plan.neighbours},
                                      [relabel[i] for i in plan.sees_leader])
+
+
+def test_a_spare_first_flies_to_its_place_then_its_followers_hear_it() -> None:
+    book = GraphBook(FIELD)
+    book.leave(1.0, [Departure(2, LeaveReason.SILENT)])
+    flying_in = book.admit(2.0, 12, replaces=2, followers=False)
+    assert not flying_in.followers and flying_in.reparented == ((12, (1,), True),)
+    assert book.plan.sources()[4] == (1, 3) and 12 in book.plan.sees_leader
+    done = book.hand_over(3.0, 12)
+    assert done.followers and done.epoch == 3
+    assert book.plan.sources() == {1: (), 3: (1,), 4: (3, 12), 5: (4,), 12: (1,)}
+    assert 12 not in book.plan.sees_leader
+    assert done.reparented == ((12, (1,), False), (4, (3, 12), False))
