@@ -40,6 +40,7 @@ from agent.io.notify import SystemdNotifier
 from agent.io.zenoh_bus import NodeIdentity, ZenohBus
 from agent.io.zenoh_security import LEADER_CN
 from agent.records.codec import encode
+from agent.runtime.joining import Joining
 from agent.runtime.loop import TickScheduler
 from agent.runtime.membership import Membership
 from agent.runtime.types import AIRBORNE, CommandKind, Phase
@@ -89,12 +90,20 @@ class LeaderCore:
     _last_mode_t: float = -1e9
     _last_formation: tuple[tuple[int, tuple[float, float, float]], ...] | None = None
     _last_formation_t: float = -1e9
+    _order_t: dict[tuple[int, CommandKind], float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.traj = leader_trajectory(self.scenario)
         self.formation = self.scenario.formation()
         self.ids = self.scenario.ids
         self.membership = membership_of(self.scenario)
+        self.joining = Joining(self.scenario.spare_ids)
+
+    @property
+    def flying_ids(self) -> tuple[int, ...]:
+        """The drones the swarm's sequence waits for: the crew and the spares that were sent up."""
+        joined = set(self.joining.joining)
+        return tuple(i for i in self.ids if i in self.scenario.crew_ids or i in joined)
 
     def on_state(self, msg: StateMsg, recv_t: float | None = None) -> None:
         """A drone's state; with its receive time (monotonic) it also counts for membership."""
@@ -133,7 +142,7 @@ class LeaderCore:
         return -1.0 if self.t0 is None else now - self.t0
 
     def all_in(self, phases: frozenset[Phase]) -> bool:
-        return len(self.phases) == len(self.ids) and all(p in phases for p in self.phases.values())
+        return all(self.phases.get(i) in phases for i in self.flying_ids)
 
     @property
     def finished(self) -> bool:
@@ -165,16 +174,48 @@ class LeaderCore:
         if self.mode is not None and now - self._last_mode_t >= MODE_REPEAT_S:
             out.append(CommandMsg(self.next_seq(), wall, self.mode, epoch=self.epoch))
             self._last_mode_t = now
-        t = max(0.0, self.trajectory_t(now))
-        d = self.formation.offsets(t)
-        offs = tuple((i, (float(d[k, 0]), float(d[k, 1]), float(d[k, 2]))) for k, i in enumerate(self.ids))
+        offs = self.slot_offsets(max(0.0, self.trajectory_t(now)))
         if offs != self._last_formation or now - self._last_formation_t >= FORMATION_REPEAT_S:
             out.append(CommandMsg(self.next_seq(), wall, CommandKind.FORMATION, offs, epoch=self.epoch))
             self._last_formation, self._last_formation_t = offs, now
+        self._join(now, wall, out)
         self._replan(now, wall, out)
         p0, q0 = self.traj.state(self.trajectory_t(now))
         state = LeaderMsg(self.next_seq(), wall, self.trajectory_t(now), _t3(p0), _t3(q0), self.epoch)
         return state, out
+
+    def slot_offsets(self, t: float) -> tuple[tuple[int, tuple[float, float, float]], ...]:
+        """The FORMATION table at trajectory time t: every drone's offset, an admitted spare flying the
+        slot of the drone whose place it took."""
+        d = self.formation.offsets(t)
+        k = {i: n for n, i in enumerate(self.ids)}
+        return tuple((i, _t3(d[k[self.joining.slot_of(i)]])) for i in self.ids)
+
+    def off_slot_m(self, drone_id: int, now: float) -> float | None:
+        """How far the drone's reported position is from its slot now (None: not heard)."""
+        msg = self.states.get(drone_id)
+        if msg is None:
+            return None
+        t = max(0.0, self.trajectory_t(now))
+        p0, _ = self.traj.state(t)
+        slot = np.asarray(p0) + np.asarray(dict(self.slot_offsets(t))[drone_id])
+        return float(np.linalg.norm(np.asarray(msg.position) - slot))
+
+    def _join(self, now: float, wall: float, out: list[CommandMsg | GraphMsg]) -> None:
+        """Spares taking departed drones' places (agent/runtime/joining.py): their own levels, re-sent
+        every MODE_REPEAT_S, and the admissions, logged as replayable events (the graph goes out below)."""
+        if not self.joining.stage:
+            return
+        orders, events = self.joining.step(now, self.mode, self.membership, self.phases, self.versions,
+                                           self.own_version, lambda i: self.off_slot_m(i, now))
+        for ev in events:
+            log.warning("graph epoch %d: spare %d %s the place of %s; event %s", ev.epoch, ev.drone_id,
+                        "in" if ev.followers else "flies to", ev.replaces, json.dumps(encode(ev)))
+        for o in orders:
+            key = (o.drone_id, o.kind)
+            if now - self._order_t.get(key, -1e9) >= MODE_REPEAT_S:
+                self._order_t[key] = now
+                out.append(CommandMsg(self.next_seq(), wall, o.kind, epoch=self.epoch, target=o.drone_id))
 
     def _replan(self, now: float, wall: float, out: list[CommandMsg | GraphMsg]) -> None:
         """Drones that left: the re-planned graph, logged as one replayable event, then broadcast."""
@@ -195,14 +236,14 @@ class LeaderCore:
 
     def all_down(self) -> bool:
         """Every drone heard and none airborne (landed, or never took off)."""
-        return len(self.phases) == len(self.ids) and not any(p in AIRBORNE for p in self.phases.values())
+        return all(i in self.phases for i in self.flying_ids) and not any(p in AIRBORNE for p in self.phases.values())
 
     def readiness(self) -> str:
         """`1 READY, 2 WAIT_HEALTHY, 3 not heard`: what the leader waits for."""
-        return ", ".join(f"{i} {self.phases[i].name if i in self.phases else 'not heard'}" for i in self.ids)
+        return ", ".join(f"{i} {self.phases[i].name if i in self.phases else 'not heard'}" for i in self.flying_ids)
 
     def _first_mode(self, now: float) -> CommandKind | None:
-        if self.all_in(UP) and any(p is not Phase.HOVER for p in self.phases.values()):
+        if self.all_in(UP) and any(self.phases[i] is not Phase.HOVER for i in self.flying_ids):
             # A leader (re)started above a swarm in mid-mission: hold it and leave it to the
             # operator; a fresh trajectory would fly every drone back to its start. (A swarm that
             # only hovers is waiting for a START: TAKEOFF, then START, as usual.)
@@ -251,7 +292,9 @@ REQUEST_SEPARATION_M = SafetySpec().min_separation_m + SafetySpec().separation_m
 
 
 def membership_of(scenario: Scenario) -> Membership:
-    return Membership({d.id: d.neighbours for d in scenario.drones}, [d.id for d in scenario.drones if d.sees_leader])
+    """The crew's graph (the spares join it later, agent/runtime/joining.py)."""
+    crew = [d for d in scenario.drones if not d.spare]
+    return Membership({d.id: d.neighbours for d in crew}, [d.id for d in crew if d.sees_leader])
 
 
 def _t3(v: np.ndarray) -> tuple[float, float, float]:

@@ -100,7 +100,7 @@ def settings_for(scn: Scenario, drone_id: int, **over: object) -> CoreSettings:
         drone_id=drone_id, ids=scn.ids, neighbours=tuple(d.neighbours), sees_leader=d.sees_leader,
         offsets={x.id: np.array(x.offset_m) for x in scn.drones}, controller=scn.controller.type,
         gains=scn.controller.gains, limits=CommandLimits(scn.limits.max_speed_mps, scn.limits.max_vertical_speed_mps),
-        rate_hz=scn.rate_hz, takeoff_altitude_m=scn.leader.trajectory.altitude_m)
+        rate_hz=scn.rate_hz, takeoff_altitude_m=scn.leader.trajectory.altitude_m, spare=d.spare)
     kw.update(over)
     return CoreSettings(**kw)  # type: ignore[arg-type]
 
@@ -151,6 +151,8 @@ class SteppedSwarm:
         """Added to a drone's own position fix (a GPS jump) before its core sees it."""
         self.tamper: Callable[[StateMsg], StateMsg] | None = None
         """Rewrites every state message on the bus (a lying drone, a stuck relay)."""
+        self.listeners: list[Callable[[StateMsg, float], None]] = []
+        """Also hear every state message put on the bus (e.g. a LeaderCore), with the receive time."""
 
     # -- swarm-level controls ---------------------------------------------------------------
     def command(self, kind: CommandKind, offsets: dict[int, tuple[float, float, float]] | None = None) -> None:
@@ -178,6 +180,8 @@ class SteppedSwarm:
         for msg in self._inbox:
             if self.tamper is not None:
                 msg = self.tamper(msg)
+            for hear in self.listeners:
+                hear(msg, self.now)
             for i, c in self.cores.items():
                 if i != msg.drone_id and all(f(i, msg) for f in self.filters):
                     c.on_peer(msg, self.now)
