@@ -38,7 +38,7 @@ import numpy as np
 import zenoh
 
 from agent.config import SwarmPlan
-from agent.control.replan import may_hear
+from agent.control.replan import full_rate_sources
 from agent.io.chaos_bus import maybe_wrap
 from agent.io.durable import apply_retention
 from agent.io.flight_log import FlightLog
@@ -121,16 +121,6 @@ class AgentStats:
         s["zenoh_p99_ms"] = percentile(self.zenoh_oneway_s, 99) * 1e3
         s["watchdog_trips"] = self.watchdog_trips
         return s
-
-
-def heard_at_full_rate(plan: SwarmPlan) -> tuple[int, ...]:
-    """Every drone this one may come to hear: its upstream in the configured graph (re-planning only
-    hands a drone sources from there), and every spare (a spare may take any place); a spare itself
-    may take any drone's place, so it may come to hear any drone."""
-    spares = set(plan.spares)
-    if plan.spare:
-        return tuple(j for j in plan.ids if j != plan.drone_id)
-    return tuple(sorted(set(may_hear(plan.drone_id, plan.graph)) | (spares - {plan.drone_id})))
 
 
 def _state_of(drone_id: int) -> Callable[[Any], bool]:
@@ -361,7 +351,7 @@ class Agent:
             # that are not neighbours are downsampled inside Zenoh (see agent/io/zenoh_bus.py).
             # Full rate from every drone this one may come to hear when others leave (agent/control/
             # replan.py: only drones upstream of it); the rest downsampled.
-            heard = heard_at_full_rate(plan)
+            heard = full_rate_sources(plan.drone_id, plan.graph, plan.spares, plan.spare)
             others = [j for j in plan.ids if j != plan.drone_id and j not in heard]
             downsample = {state_key(cfg.swarm, j): cfg.zenoh.proximity_rate_hz for j in others}
             bus = ZenohBus(cfg.zenoh, loop, NodeIdentity(cfg.swarm, drone_cn(plan.drone_id), tuple(plan.ids)),

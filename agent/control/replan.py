@@ -343,3 +343,13 @@ def may_hear(drone_id: int, graph: FormationGraph) -> tuple[int, ...]:
                 up.add(j)
                 frontier.append(j)
     return tuple(sorted(up))
+
+
+def full_rate_sources(drone_id: int, graph: FormationGraph, spares: Iterable[int] = (),
+                      spare: bool = False) -> tuple[int, ...]:
+    """Every drone `drone_id` may come to hear, so its agent hears them at full rate: its upstream
+    (`may_hear`) and every spare (a spare may take any place); a spare itself may take any drone's
+    place, so it may come to hear any drone."""
+    if spare:
+        return tuple(i for i in graph.ids if i != drone_id)
+    return tuple(sorted(set(may_hear(drone_id, graph)) | (set(spares) - {drone_id})))
