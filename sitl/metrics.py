@@ -38,6 +38,10 @@ SETTLE_SMOOTHING_S = 1.0
 STEADY_FROM_S = 15.0
 DIVERGED_M = 50.0
 GUST_WINDOW_S = 10.0
+AFTER_GUST_S: tuple[int, ...] = (4,)
+"""Seconds after each flight's own gust at which the error is also sampled: the paper's t = 30 s is
+4 s after its gust at 26 s, and report seeds move the gust by up to ±2 s (Scenario.variation), so a
+fixed t = 30 s samples one seed 2 s and another 6 s after its gust."""
 
 
 def smoothed(t: FloatArray, err: FloatArray, span_s: float = SETTLE_SMOOTHING_S) -> FloatArray:
@@ -87,10 +91,14 @@ def curve_metrics(t: FloatArray, err: FloatArray, events: Sequence[float], forma
     steady_mask = t >= STEADY_FROM_S
     steady = float(np.mean(err_f[steady_mask])) if steady_mask.any() else None
     peak_gust = None
+    after_gust: dict[str, float | None] = {str(d): None for d in AFTER_GUST_S}
     if gust_times:
         g = min(gust_times)
         w = (t >= g) & (t <= g + GUST_WINDOW_S)
         peak_gust = float(np.max(err_f[w])) if w.any() else None
+        for d in AFTER_GUST_S:
+            if t[-1] + 1e-9 >= g + d:
+                after_gust[str(d)] = float(err_f[int(np.argmin(np.abs(t - (g + d))))])
     reconverge: list[float | None] = []
     later_events = sorted(events)
     for tc in formation_changes:
@@ -98,7 +106,8 @@ def curve_metrics(t: FloatArray, err: FloatArray, events: Sequence[float], forma
         t_ok = stays_below_from(t, err_f, tc, nxt)
         reconverge.append(None if t_ok is None else t_ok - tc)
     return {"error_at_s": at, "settle_time_s": settle, "steady_error_m": steady,
-            "peak_gust_error_m": peak_gust, "reconverge_time_s": reconverge, "diverged": diverged}
+            "peak_gust_error_m": peak_gust, "error_after_gust_s": after_gust, "reconverge_time_s": reconverge,
+            "diverged": diverged}
 
 
 def flight_metrics(t: FloatArray, errors: FloatArray, seeds: Sequence[int], events: Sequence[float],
@@ -118,6 +127,11 @@ def flight_metrics(t: FloatArray, errors: FloatArray, seeds: Sequence[int], even
         ev, gu = seed_events[k] if seed_events is not None else (events, gust_times)
         out["per_seed"][str(s)] = curve_metrics(t, errors[k], ev, formation_changes, gu, duration_s)
     out["diverged"] = bool(out["diverged"] or any(v["diverged"] for v in out["per_seed"].values()))
+    # Each seed sampled after its own gust, then averaged: the seed-mean curve would blur the gusts.
+    for d, v in out["error_after_gust_s"].items():
+        vals = [p["error_after_gust_s"][d] for p in out["per_seed"].values()]
+        if v is not None and all(x is not None for x in vals):
+            out["error_after_gust_s"][d] = float(np.mean(vals))
     spread: dict[str, list[float] | None] = {}
     for key in ("steady_error_m", "settle_time_s", "peak_gust_error_m"):
         vals = [v[key] for v in out["per_seed"].values()]

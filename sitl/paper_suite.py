@@ -32,13 +32,16 @@ from agent.control.factory import LawFactory
 from sitl.ablation import REPORT_ABLATIONS
 from sitl.batch import BatchResult
 from sitl.experiment import simulate_with_progress, write_metrics, write_plots
-from sitl.metrics import ERROR_TIMES_S
+from sitl.metrics import AFTER_GUST_S, ERROR_TIMES_S
 from sitl.plant import G, PlantParams
 from sitl.report import PAPER_TABLE, fmt, markdown_table
 from sitl.scenario import Scenario, load_scenario
 
 CHECK_TIMES_S = (10, 30, 50, 70)
 """The paper's table at t >= 10 s: the times its claim ("below 0.1 m after 15 s") is about."""
+PAPER_GUST_T_S = 26.0
+"""The paper's gust starts at 26 s, so its t = 30 s is AFTER_GUST_S[0] = 4 s after the gust."""
+assert AFTER_GUST_S[0] == 30 - PAPER_GUST_T_S
 CONTINUOUS_MARGIN = 0.8
 """In the continuous reading a row is checked only if holding station needs at most this share of
 the tilt-limited acceleration (the rest is what the controller needs to move)."""
@@ -73,6 +76,17 @@ def spread(metrics: dict[str, Any], key: str, digits: int = 3) -> str:
 
 def at_times(metrics: dict[str, Any]) -> list[float | None]:
     return [metrics["error_at_s"].get(str(t)) for t in ERROR_TIMES_S]
+
+
+def after_gust(metrics: dict[str, Any]) -> float | None:
+    """Seed mean of the error 4 s after each seed's own gust (the paper's t = 30 s)."""
+    return metrics.get("error_after_gust_s", {}).get(str(AFTER_GUST_S[0]))
+
+
+def paper_cells(metrics: dict[str, Any], gust: bool) -> list[float | None]:
+    """Ours at the paper's check times; in the gust reading t = 30 s is taken relative to the gust."""
+    at = at_times(metrics)
+    return [after_gust(metrics) if gust and t == 30 else at[ERROR_TIMES_S.index(t)] for t in CHECK_TIMES_S]
 
 
 def station_keeping(plant: PlantParams, wind_mps: float) -> tuple[float, float, bool]:
@@ -146,27 +160,30 @@ class Suite:
                              + ("" if feasible else " — beyond what it can hold and still move"))
                 res = self.fly(sc, save=f"{sc.name}")
                 est, tru = res.metrics["estimate"], res.metrics
-                ours = at_times(est)
-                rows.append([f"{g} m/s {reading}: estimate", *ours, spread(est, "steady_error_m"),
+                gust = reading == "gust"
+                ag = after_gust(est) if gust else ""
+                rows.append([f"{g} m/s {reading}: estimate", *at_times(est), ag, spread(est, "steady_error_m"),
                              spread(est, "settle_time_s", 2), spread(est, "peak_gust_error_m"), limit])
-                rows.append([f"{g} m/s {reading}: truth", *at_times(tru), spread(tru, "steady_error_m"), "", "", ""])
-                if reading == "gust":
-                    rows.append([f"{g} m/s: paper", *paper, "", "", "", ""])
-                pairs = list(zip([ours[ERROR_TIMES_S.index(t)] for t in CHECK_TIMES_S],
-                                 [paper[ERROR_TIMES_S.index(t)] for t in CHECK_TIMES_S], strict=True))
+                rows.append([f"{g} m/s {reading}: truth", *at_times(tru), after_gust(tru) if gust else "",
+                             spread(tru, "steady_error_m"), "", "", ""])
+                if gust:
+                    rows.append([f"{g} m/s: paper", *paper, paper[ERROR_TIMES_S.index(30)], "", "", "", ""])
+                paper_at = [paper[ERROR_TIMES_S.index(t)] for t in CHECK_TIMES_S]
+                pairs = list(zip(paper_cells(est, gust), paper_at, strict=True))
                 detail = " ".join(f"{fmt(o)}≤{p}" for o, p in pairs)
                 ok = all(o is not None and o <= p for o, p in pairs)
-                if reading == "gust" or feasible:
-                    self.check(f"{reading} reading, {g} m/s: estimate error at t = 10/30/50/70 s ≤ paper", ok, detail)
-                if reading == "gust":
+                when = "t = 10, gust + 4, 50, 70 s" if gust else "t = 10/30/50/70 s"
+                if gust or feasible:
+                    self.check(f"{reading} reading, {g} m/s: estimate error at {when} ≤ paper", ok, detail)
+                if gust:
                     for preset in SENSING:
                         r2 = self.fly(with_sensing(sc, preset), save=f"{sc.name}-{preset}")
                         e2 = r2.metrics["estimate"]
-                        o2 = at_times(e2)
-                        rows.append([f"{g} m/s gust, {preset} state: estimate", *o2, spread(e2, "steady_error_m"),
-                                     spread(e2, "settle_time_s", 2), spread(e2, "peak_gust_error_m"), ""])
-                        p2 = [(o2[ERROR_TIMES_S.index(t)], paper[ERROR_TIMES_S.index(t)]) for t in CHECK_TIMES_S]
-                        self.check(f"gust reading, {g} m/s, {preset} state: error at t = 10/30/50/70 s ≤ paper",
+                        rows.append([f"{g} m/s gust, {preset} state: estimate", *at_times(e2), after_gust(e2),
+                                     spread(e2, "steady_error_m"), spread(e2, "settle_time_s", 2),
+                                     spread(e2, "peak_gust_error_m"), ""])
+                        p2 = list(zip(paper_cells(e2, True), paper_at, strict=True))
+                        self.check(f"gust reading, {g} m/s, {preset} state: error at {when} ≤ paper",
                                    all(o is not None and o <= q for o, q in p2),
                                    " ".join(f"{fmt(o)}≤{q}" for o, q in p2))
                 if reading == "gust" and g == 7:
@@ -177,13 +194,16 @@ class Suite:
         self.md += ["## 1. Formation error under wind (the paper's table, both readings)", "",
                     "Rows: DDSMC on the estimates (PX4 SITL's EKF2 errors), the same flights on the truth, the "
                     "same gust flights on an RTK-grade estimate and on the true state (the paper's simulation "
-                    "gives its controller the true state), and the paper. Steady = mean "
+                    "gives its controller the true state), and the paper. *gust + 4 s*: the error 4 s after each "
+                    "seed's own gust, averaged over seeds; the paper's gust starts at 26 s, so its t = 30 s is this "
+                    "cell, while our t = 30 s column samples seeds whose gusts move by ±2 s anywhere from 2 to 6 s "
+                    "after theirs. The gust-reading checks use it for the paper's t = 30 s. Steady = mean "
                     "over t ≥ 15 s; ± is the standard deviation over seeds. *Holding station* is the acceleration "
                     "the drag of that wind takes, against the tilt limit; in the continuous reading a row whose "
                     f"need exceeds {CONTINUOUS_MARGIN:.0%} of the limit is reported and not checked: no controller "
                     "can hold a formation there.", "",
-                    markdown_table(["row", *(f"t={t}s" for t in ERROR_TIMES_S), "steady (m)", "settle (s)",
-                                    "gust peak (m)", "holding station"], rows), ""]
+                    markdown_table(["row", *(f"t={t}s" for t in ERROR_TIMES_S), "gust + 4 s", "steady (m)",
+                                    "settle (s)", "gust peak (m)", "holding station"], rows), ""]
 
     # -- 2, 3 --------------------------------------------------------------------------------------
     def formation_and_scale(self) -> None:
@@ -226,7 +246,7 @@ class Suite:
                 se = e["steady_error_m"]
                 red = 1.0 - sd / se if se and label != "ddsmc" else None
                 rows.append([name if label == "ddsmc" else "", label, spread(e, "steady_error_m"),
-                             spread(e, "settle_time_s", 2), spread(e, "peak_gust_error_m"),
+                             spread(e, "settle_time_s", 2), spread(e, "peak_gust_error_m"), fmt(after_gust(e)),
                              spread(m[label], "steady_error_m"), "" if red is None else f"{100 * red:.0f} %"])
             for rival in rivals:
                 b = est[rival]
@@ -255,10 +275,11 @@ class Suite:
                     "controller and replaces its estimator by the standard one (agent/control/mfac.py). The targets "
                     "are against baseline+I and mfac: what is left between them and DDSMC is what DDSMC's own "
                     "parts buy. *paper-gust-7* is the plant they were tuned on; the uncertainty scenarios are "
-                    "PX4-like airframes none was tuned on. Values on the estimates, mean ± std over seeds; the "
-                    "truth's steady error beside.", "",
-                    markdown_table(["scenario", "law", "steady (m)", "settle (s)", "gust peak (m)", "steady, truth (m)",
-                                    "DDSMC's steady error below it"], rows), ""]
+                    "PX4-like airframes none was tuned on. Values on the estimates, mean ± std over seeds; "
+                    "*gust + 4 s* the error 4 s after each seed's own gust (seed mean); the truth's steady error "
+                    "beside.", "",
+                    markdown_table(["scenario", "law", "steady (m)", "settle (s)", "gust peak (m)", "gust + 4 s (m)",
+                                    "steady, truth (m)", "DDSMC's steady error below it"], rows), ""]
 
     # -- 5 -----------------------------------------------------------------------------------------
     def ablations(self) -> None:

@@ -41,3 +41,21 @@ def test_a_short_excursion_does_not_unsettle_and_a_long_one_does() -> None:
     s2 = curve_metrics(t, long_, [], [], [], 40)["settle_time_s"]
     assert s1 is not None and s1 < 5.0
     assert s2 is not None and s2 > 21.0
+
+
+def test_error_after_the_gust_is_taken_after_each_seeds_own_gust() -> None:
+    """Two seeds, gusts at 24 and 28 s, each decaying as exp(-(t - g)): 4 s after its own gust each
+    reads the same, while a fixed t = 30 s reads 6 s after one gust and 2 s after the other."""
+    t = np.arange(0, 40.001, 0.02)
+
+    def after(g: float) -> np.ndarray:
+        return np.where(t >= g, 0.5 * np.exp(-(t - g)), 0.0) + 0.01
+
+    errors = np.stack([after(24.0), after(28.0)])
+    m = flight_metrics(t, errors, [1, 2], [], [], [26.0], 40, seed_events=[([], [24.0]), ([], [28.0])])
+    want = 0.5 * np.exp(-4.0) + 0.01
+    assert m["per_seed"]["1"]["error_after_gust_s"]["4"] == pytest.approx(want)
+    assert m["per_seed"]["2"]["error_after_gust_s"]["4"] == pytest.approx(want)
+    assert m["error_after_gust_s"]["4"] == pytest.approx(want)
+    assert m["error_at_s"]["30"] == pytest.approx(0.25 * (np.exp(-6.0) + np.exp(-2.0)) + 0.01)
+    assert curve_metrics(t, errors[0], [], [], [], 40)["error_after_gust_s"]["4"] is None  # no gust

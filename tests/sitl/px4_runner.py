@@ -34,12 +34,14 @@ def px4_instances(root: Path, homes: list[tuple[float, float, float] | None]) ->
 
 class SihTruth:
     """SIH's ground truth of one instance, from HIL_STATE_QUATERNION on its display link (a thread):
-    `samples` holds (time.monotonic(), altitude AMSL m, vertical velocity m/s NED) at ~50 Hz."""
+    `samples` holds (time.monotonic(), altitude AMSL m, vertical velocity m/s NED) at ~50 Hz,
+    `north` (time.monotonic(), north velocity m/s) from the same messages."""
 
     def __init__(self, instance: Px4Instance) -> None:
         from pymavlink import mavutil
 
         self.samples: list[tuple[float, float, float]] = []
+        self.north: list[tuple[float, float]] = []
         self._conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{instance.truth_port}", source_system=250)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"sih-truth-{instance.instance}", daemon=True)
@@ -57,7 +59,9 @@ class SihTruth:
                                                      511, 0, msg_id, interval_us, 0, 0, 0, 0, 0)
                 asked = True
             elif m.get_type() == "HIL_STATE_QUATERNION":
-                self.samples.append((time.monotonic(), m.alt * 1e-3, m.vz * 1e-2))
+                now = time.monotonic()
+                self.samples.append((now, m.alt * 1e-3, m.vz * 1e-2))
+                self.north.append((now, m.vx * 1e-2))
 
     def close(self) -> None:
         self._stop.set()

@@ -258,7 +258,7 @@ async def fly(url: str, port: int, alt_m: float = 5.0) -> Record:
         rec.modes["offboard"] = await wait_mode(tel, FlightMode.OFFBOARD, 3.0)
         p0 = (await latest(tel.subscribe_position_velocity_ned())).position.north_m
         await offboard.set_velocity_ned(VelocityNedYaw(1.0, 0.0, 0.0, 0.0))
-        ts = loop.time()
+        ts = rec.at["step"] = loop.time()
 
         async def sample(seconds: float) -> None:
             end = loop.time() + seconds
@@ -328,6 +328,16 @@ async def fly(url: str, port: int, alt_m: float = 5.0) -> Record:
     finally:
         d.destroy()
     return rec
+
+
+def truth_step(rec: Record, north: list[tuple[float, float]], seconds: float = 4.0) -> float:
+    """How far the vehicle truly went north in the first `seconds` of the 1 m/s step: the integral of
+    its ground-truth north velocity (time.monotonic(), m/s) from the moment the setpoint was sent."""
+    t0 = rec.at["step"]
+    t = np.array([x[0] for x in north])
+    v = np.array([x[1] for x in north])
+    inside = (t >= t0) & (t <= t0 + seconds)
+    return float(np.trapezoid(v[inside], t[inside]))
 
 
 def truth_timings(rec: Record, samples: list[tuple[float, float, float]]) -> dict[str, float]:

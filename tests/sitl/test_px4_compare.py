@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 from conftest import free_port_block
 from px4_runner import Px4Instance, SihTruth, px4_available, px4_instances
-from px4_scenario import Record, figures, fly, truth_timings
+from px4_scenario import Record, figures, fly, truth_step, truth_timings
 
 from sitl.launcher import Launcher, line_specs
 from sitl.modes import FlightMode
@@ -61,10 +61,12 @@ def records(px4: Px4Instance) -> Iterator[dict[str, Record]]:
     base = free_port_block(1)
     launcher = Launcher(line_specs(1), base_port=base).start()
     stub_truth: list[tuple[float, float, float]] = []  # vehicle 1's home is the swarm origin
+    stub_north: list[tuple[float, float]] = []
 
     def observe(f: TruthFrame) -> None:
         if f.t is not None:
             stub_truth.append((f.t, -float(f.position[0, 2]), float(f.velocity[0, 2])))
+            stub_north.append((f.t, float(f.velocity[0, 0])))
 
     launcher.add_observer(observe)
     sih = SihTruth(px4)
@@ -77,6 +79,7 @@ def records(px4: Px4Instance) -> Iterator[dict[str, Record]]:
         launcher.stop()
         sih.close()
     stub.truth, real.truth = truth_timings(stub, stub_truth), truth_timings(real, sih.samples)
+    stub.truth["step_4s"], real.truth["step_4s"] = truth_step(stub, stub_north), truth_step(real, sih.north)
     out = REPO / "out"
     out.mkdir(exist_ok=True)
     (out / "sitl-px4-compare.json").write_text(json.dumps({"stub": asdict(stub), "px4": asdict(real)},
@@ -188,7 +191,9 @@ def test_velocity_response_shape(records: dict[str, Record]) -> None:
     assert x4_stub == pytest.approx(expected_4s, abs=0.12)  # the stub is the plant
     # The default plant is PX4's (sitl/plant.py, fit on SIH): after 4 s of 1 m/s the stub is where
     # PX4 is, within PX4's own run-to-run spread (2.2-3.2 m seen; the plant: 2.65 m).
-    assert x4_px4 == pytest.approx(x4_stub, abs=0.6)
+    # The truth beside the estimate in the message: is a miss PX4's motion or its estimate's wander?
+    truth_4s = {"px4": p.truth.get("step_4s"), "stub": s.truth.get("step_4s")}
+    assert x4_px4 == pytest.approx(x4_stub, abs=0.6), truth_4s
     assert s.step[-1][2] == pytest.approx(expected_creep, abs=0.05)
     assert 1.8 <= x4_px4 <= x4_stub + 0.3  # PX4 never ahead of the plant by more than its spread
     for r in (s, p):
