@@ -235,9 +235,12 @@ class Suite:
         # protections, and the standard MFAC estimator inside DDSMC's controller.
         rivals = ("baseline+I", "mfac")
         rows: list[list[Any]] = []
+        true_rows: list[list[Any]] = []
         for name in ("paper-gust-7", "uncertainty-heterogeneous", "uncertainty-plant-change", "uncertainty-offnominal"):
             sc = self.scenario(name)
             m = {label: self.fly(sc, kind, gains).metrics for label, kind, gains in laws}
+            if name != "paper-gust-7":
+                true_rows += self.true_state_comparison(with_sensing(sc, "perfect"), laws)
             est = {k: v["estimate"] for k, v in m.items()}
             d = est["ddsmc"]
             sd = d["steady_error_m"]
@@ -279,7 +282,25 @@ class Suite:
                     "*gust + 4 s* the error 4 s after each seed's own gust (seed mean); the truth's steady error "
                     "beside.", "",
                     markdown_table(["scenario", "law", "steady (m)", "settle (s)", "gust peak (m)", "gust + 4 s (m)",
-                                    "steady, truth (m)", "DDSMC's steady error below it"], rows), ""]
+                                    "steady, truth (m)", "DDSMC's steady error below it"], rows), "",
+                    "The same uncertainty flights with every law on the true state (the paper's simulation gives "
+                    "its controllers the true state; no checks, the targets above are judged on the estimates):", "",
+                    markdown_table(["scenario", "law", "steady (m)", "settle (s)", "gust peak (m)",
+                                    "DDSMC's steady error below it"], true_rows), ""]
+
+    def true_state_comparison(self, sc: Scenario, laws: list[tuple[str, str, dict[str, Any] | None]]
+                              ) -> list[list[Any]]:
+        """Rows of every law flown on `sc` (a true-state scenario): steady, settle, gust peak, DDSMC's margin."""
+        est = {label: self.fly(sc, kind, gains).metrics["estimate"] for label, kind, gains in laws}
+        sd = est["ddsmc"]["steady_error_m"]
+        out = []
+        for label, _, _ in laws:
+            e = est[label]
+            se = e["steady_error_m"]
+            red = f"{100 * (1.0 - sd / se):.0f} %" if se and sd is not None and label != "ddsmc" else ""
+            out.append([sc.name if label == "ddsmc" else "", label, spread(e, "steady_error_m"),
+                        spread(e, "settle_time_s", 2), spread(e, "peak_gust_error_m"), red])
+        return out
 
     # -- 5 -----------------------------------------------------------------------------------------
     def ablations(self) -> None:
