@@ -213,6 +213,14 @@ class Suite:
                    all(r is not None and r <= 5.0 for r in rc), f"reconverge {[fmt(r, 2) for r in rc]} s")
         rows = [["formation change", *at_times(res.metrics["estimate"]), ", ".join(fmt(r, 2) for r in rc),
                  spread(res.metrics["estimate"], "steady_error_m"), spread(res.metrics, "steady_error_m")]]
+        for preset in SENSING:  # as in section 1: the same flights on a better estimate
+            sc = with_sensing(self.scenario("paper-formation-change"), preset)
+            r2 = self.fly(sc, save=sc.name)
+            rc2 = r2.metrics["estimate"]["reconverge_time_s"]
+            self.check(f"time-varying formation, {preset} state: reconverges < 0.1 m within 5 s of each change",
+                       all(r is not None and r <= 5.0 for r in rc2), f"reconverge {[fmt(r, 2) for r in rc2]} s")
+            rows.append([f"formation change, {preset} state", *at_times(r2.metrics["estimate"]),
+                         ", ".join(fmt(r, 2) for r in rc2), spread(r2.metrics["estimate"], "steady_error_m"), ""])
         for name, label in (("paper-9-drones", "9 drones, 7 m/s gust"), ("paper-field-3", "3-drone field geometry")):
             r = self.fly(self.scenario(name), save=name)
             est = r.metrics["estimate"]
@@ -222,7 +230,9 @@ class Suite:
             rows.append([label, *at_times(est), fmt(st, 2), spread(est, "steady_error_m"),
                          spread(r.metrics, "steady_error_m")])
         self.md += ["## 2–3. Time-varying formation, nine drones, the field geometry", "",
-                    "The paper: reconverged within 5 s after each change; nine drones alike.", "",
+                    "The paper: reconverged within 5 s after each change; nine drones alike. On PX4 SITL's "
+                    "estimate the 0.1 m band is the estimate error's own floor; the RTK and true-state rows fly the "
+                    "same formation changes on a better estimate, as in section 1.", "",
                     markdown_table(["flight", *(f"t={t}s" for t in ERROR_TIMES_S), "reconverge / settle (s)",
                                     "steady, estimate (m)", "steady, truth (m)"], rows), ""]
 
