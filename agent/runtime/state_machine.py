@@ -36,7 +36,8 @@ formation flight (START comes as soon as every drone hovers) starts from the bat
 geometry (docs/decisions/0017). 0.15 is ~7 sigma of the simulated 2 cm/s velocity noise, and PX4's
 takeoff slows below it on arrival."""
 HOVER_SETTLE_TIMEOUT_S = 3.0
-"""Within the altitude tolerance this long, HOVER even if the climb rate never settles."""
+"""Arrived (in the altitude band, or PX4's takeoff done) this long: HOVER even if the climb rate never
+settles."""
 RETRY_S = 1.0
 MAX_ATTEMPTS = 5
 MAX_OFFBOARD_REFUSALS = 5
@@ -113,7 +114,9 @@ class FlightStateMachine:
     _retry_at: float = 0.0
     _good_since: float | None = None
     _near_since: float | None = None
-    """When the takeoff came within ALTITUDE_TOLERANCE_M of its altitude (None: not there)."""
+    """When the takeoff arrived: within ALTITUDE_TOLERANCE_M of its altitude, or PX4's takeoff done (None: not)."""
+    _px4_taking_off: bool = False
+    """PX4 reported its TAKEOFF mode since this TAKEOFF entry (only then does its HOLD mean "takeoff done")."""
     _offboard_seen: bool = False
     """PX4 reported OFFBOARD since this FORMATION entry (only then is another mode a takeover)."""
     offboard_refusals: int = 0
@@ -132,6 +135,7 @@ class FlightStateMachine:
         self._retry_at = now
         self._near_since = None
         self._offboard_seen = False
+        self._px4_taking_off = False
         if target is Phase.FORMATION:
             self.entered_formation += 1
 
@@ -258,21 +262,30 @@ class FlightStateMachine:
         elif ph is Phase.TAKEOFF:
             alt = vehicle.altitude_m
             in_band = alt is not None and abs(alt - self.takeoff_altitude_m) < ALTITUDE_TOLERANCE_M
-            # Out of the band (not there yet, or an overshoot) the settle clock restarts.
-            near = (now if self._near_since is None else self._near_since) if in_band else None
+            # PX4's navigator ends its takeoff (TAKEOFF -> HOLD) by its own altitude, on its own frame. The
+            # band alone is not enough: the altitude asked for is the target plus one sample of the estimate
+            # at arming, and that estimate wanders by more than the band (docs/decisions/0123).
+            if self._done and vehicle.flight_mode == "TAKEOFF":
+                self._px4_taking_off = True
+            px4_done = self._px4_taking_off and vehicle.flight_mode == "HOLD"
+            arrived = in_band or px4_done
+            # Not arrived (not there yet, an overshoot out of the band) restarts the settle clock.
+            near = (now if self._near_since is None else self._near_since) if arrived else None
             self._near_since = near
             if mode is CommandKind.LAND:
                 self._go(now, Phase.LANDING, "swarm command LAND during takeoff")
             elif assessment.verdict is Verdict.LAND:
                 self._go(now, Phase.LANDING, assessment.reason)
-            elif self._done and vehicle.in_air and in_band:
+            elif self._done and vehicle.in_air and arrived:
                 climb = vehicle.climb_rate_mps
-                if climb is None or abs(climb) < HOVER_CLIMB_RATE_MPS:
+                if in_band and (climb is None or abs(climb) < HOVER_CLIMB_RATE_MPS):
                     self._go(now, Phase.HOVER, f"reached {alt:.2f} m")
                 elif near is not None and now - near >= HOVER_SETTLE_TIMEOUT_S:
-                    # A vehicle that bobs (gusty air, a soft altitude loop) must not stay in TAKEOFF.
-                    self._go(now, Phase.HOVER, f"reached {alt:.2f} m, still climbing at "
-                             f"{climb:+.2f} m/s after {HOVER_SETTLE_TIMEOUT_S:.0f} s")
+                    # A vehicle that bobs (gusty air, a soft altitude loop) must not stay in TAKEOFF; PX4 ends
+                    # its takeoff up to NAV_MC_ALT_RAD short and climbs the rest in HOLD: give it the time.
+                    where = f"reached {alt:.2f} m, still" if in_band else f"PX4's takeoff done, at {alt:.2f} m,"
+                    rate = "climb rate unknown" if climb is None else f"climbing at {climb:+.2f} m/s"
+                    self._go(now, Phase.HOVER, f"{where} {rate} after {HOVER_SETTLE_TIMEOUT_S:.0f} s")
             elif self._attempts and not vehicle.armed and vehicle.connected and now - self.entered_t > 5.0:
                 self._go(now, Phase.READY, "vehicle disarmed before takeoff")
         elif ph in (Phase.HOVER, Phase.HOLD):

@@ -211,6 +211,48 @@ def test_leaving_the_altitude_band_restarts_the_settle_clock():
     assert sm.phase is Phase.HOVER
 
 
+def _air(alt: float, climb: float, mode: str | None) -> VehicleStatus:
+    return VehicleStatus(True, True, True, True, alt, climb, mode)
+
+
+def test_px4s_finished_takeoff_is_arrival_though_the_estimate_sits_outside_the_band():
+    """The clean-clone CI stall (docs/decisions/0123): the estimate read 0.6 m low at arming, so the altitude
+    asked for was 0.6 m high and the reported altitude settled 0.58 m above the target, outside the band,
+    for as long as the estimate stayed there. PX4 had finished its takeoff (TAKEOFF -> HOLD): HOVER once
+    it has held for the settle time."""
+    sm = _taking_off()
+    sm.step(1.0, _air(4.0, 1.2, "TAKEOFF"), None, OK)
+    for k in range(100):  # 10 s holding at 10.58 m: before the fix, TAKEOFF for ever
+        sm.step(2.0 + 0.1 * k, _air(10.58, 0.05, "HOLD"), None, OK)
+        if sm.phase is Phase.HOVER:
+            break
+    assert sm.phase is Phase.HOVER and sm.entered_t == pytest.approx(2.0 + HOVER_SETTLE_TIMEOUT_S)
+    assert sm.transitions[-1].reason.startswith("PX4's takeoff done, at 10.58 m")
+
+
+def test_px4s_hold_counts_only_after_its_takeoff_mode_was_seen():
+    """HOLD before PX4 reported its takeoff (the 1 Hz heartbeat still shows the mode before the command)
+    is not "takeoff done": in the air outside the band the drone stays in TAKEOFF."""
+    sm = _taking_off()
+    for k in range(50):
+        sm.step(0.1 * k, _air(8.0, 0.05, "HOLD"), None, OK)
+    assert sm.phase is Phase.TAKEOFF
+    sm.step(5.0, _air(8.5, 0.9, "TAKEOFF"), None, OK)
+    sm.step(6.0, _air(9.3, 0.6, "HOLD"), None, OK)  # PX4 done 0.7 m low (NAV_MC_ALT_RAD), still climbing
+    sm.step(7.0, _air(9.6, 0.1, "HOLD"), None, OK)  # a slow reading of the climb is not the end of it
+    assert sm.phase is Phase.TAKEOFF
+    sm.step(6.0 + HOVER_SETTLE_TIMEOUT_S, _air(9.9, 0.2, "HOLD"), None, OK)
+    assert sm.phase is Phase.HOVER and "climbing at +0.20 m/s after 3 s" in sm.transitions[-1].reason
+
+
+def test_px4s_hold_before_the_takeoff_ack_is_not_arrival():
+    sm = FlightStateMachine(takeoff_altitude_m=10.0)
+    sm.phase = Phase.TAKEOFF
+    sm.step(0.0, _air(10.6, 0.0, "TAKEOFF"), None, OK)  # the ACK has not come: the mode says nothing yet
+    sm.step(1.0, _air(10.6, 0.0, "HOLD"), None, OK)
+    assert sm.phase is Phase.TAKEOFF
+
+
 # -- the tick planner ------------------------------------------------------------------------
 def test_planner_runs_at_once_on_a_fresh_sample_and_aligns_only_to_new_arrivals():
     from agent.runtime.loop import Run, TickPlanner

@@ -41,12 +41,12 @@ from sitl.scenario import load_scenario
 from sitl.stack import AgentProcess
 from sitl.vehicles import StubVehicles
 
-# Out of the default suite until drone 2's takeoff is understood: in a clean-clone CI run it stayed in
-# TAKEOFF for the leader's 90 s (swarm never up), and the safety branch saw the same. Run it with
-# DDSMC_REHEARSAL=1.
+# Opt-in (DDSMC_REHEARSAL=1). Drone 2's takeoff stall is fixed (docs/decisions/0123); still open: under load
+# `logs collect` can miss every file of one drone (4 of 4 runs at load 12-28; 3 of 5 second collects in a row),
+# and the whole suite took 19 min on this shared machine (this test 55 s of it), above the ~12 min budget.
 pytestmark = [pytest.mark.sitl, pytest.mark.slow, pytest.mark.timeout(240),
               pytest.mark.skipif(os.environ.get("DDSMC_REHEARSAL") != "1",
-                                 reason="drone 2 can stay in TAKEOFF (open); DDSMC_REHEARSAL=1 runs it")]
+                                 reason="logs collect can miss a drone under load (open); DDSMC_REHEARSAL=1 runs it")]
 
 REPO = Path(__file__).resolve().parents[2]
 FIELD = REPO / "configs" / "field"
