@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from zenoh import Priority
 
 from agent.config import SafetySpec, ZenohSpec
 from agent.control.graph import FormationChange, FormationSchedule, GraphError
@@ -356,7 +357,8 @@ async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_
                 loop.call_soon_threadsafe(core.on_version, d.drone_id, d.version)
 
         diag_sub = bus.session.declare_subscriber(SwarmKeys(swarm).all_diags, on_diag)
-        flight_pub = bus.session.declare_publisher(flight_key(swarm))
+        # On the commands' priority: in order with them on every link (agent/io/zenoh_bus.py publishes REAL_TIME).
+        flight_pub = bus.session.declare_publisher(flight_key(swarm), priority=Priority.REAL_TIME)
         last_flight_t = -1e9
         bus.subscribe(formation_request_key(swarm), on_request, queue=True,
                       accept=lambda m: isinstance(m, CommandMsg) and m.kind is CommandKind.FORMATION)
@@ -371,11 +373,13 @@ async def run_leader(scenario: Scenario, swarm: str, zenoh: ZenohSpec, duration_
             sched.begin(now)
             state, cmds = core.step(now, time.time())
             bus.publish(lk, state)
-            for c in cmds:
-                bus.publish(ck, c)
-            if now - last_flight_t >= FLIGHT_ID_REPEAT_S:
+            if cmds or now - last_flight_t >= FLIGHT_ID_REPEAT_S:
+                # Ahead of every command too: drones ready before the leader started must hold its id before
+                # a TAKEOFF takes them off the ground (the puts of the first ~0.5 s after open may be lost).
                 flight_pub.put(encode_flight_id(flight_id))
                 last_flight_t = now
+            for c in cmds:
+                bus.publish(ck, c)
             if on_tick is not None:
                 on_tick(core, now)
             if core.mode is not sent_mode:
