@@ -283,7 +283,8 @@ class FlightStateMachine:
                 elif near is not None and now - near >= HOVER_SETTLE_TIMEOUT_S:
                     # A vehicle that bobs (gusty air, a soft altitude loop) must not stay in TAKEOFF; PX4 ends
                     # its takeoff up to NAV_MC_ALT_RAD short and climbs the rest in HOLD: give it the time.
-                    where = f"reached {alt:.2f} m, still" if in_band else f"PX4's takeoff done, at {alt:.2f} m,"
+                    at = "altitude unknown," if alt is None else f"at {alt:.2f} m,"
+                    where = f"reached {alt:.2f} m, still" if in_band else f"PX4's takeoff done, {at}"
                     rate = "climb rate unknown" if climb is None else f"climbing at {climb:+.2f} m/s"
                     self._go(now, Phase.HOVER, f"{where} {rate} after {HOVER_SETTLE_TIMEOUT_S:.0f} s")
             elif self._attempts and not vehicle.armed and vehicle.connected and now - self.entered_t > 5.0:

@@ -245,6 +245,17 @@ def test_px4s_hold_counts_only_after_its_takeoff_mode_was_seen():
     assert sm.phase is Phase.HOVER and "climbing at +0.20 m/s after 3 s" in sm.transitions[-1].reason
 
 
+def test_px4s_finished_takeoff_without_an_altitude_reading_hovers_and_says_so():
+    """PX4 done (TAKEOFF -> HOLD) while the altitude telemetry is missing: HOVER after the settle time,
+    the reason written without a number it does not have (not a TypeError in the tick)."""
+    sm = _taking_off()
+    sm.step(1.0, _air(4.0, 1.2, "TAKEOFF"), None, OK)
+    sm.step(2.0, VehicleStatus(True, True, True, True, None, None, "HOLD"), None, OK)
+    sm.step(2.0 + HOVER_SETTLE_TIMEOUT_S, VehicleStatus(True, True, True, True, None, None, "HOLD"), None, OK)
+    assert sm.phase is Phase.HOVER
+    assert "PX4's takeoff done, altitude unknown" in sm.transitions[-1].reason
+
+
 def test_px4s_hold_before_the_takeoff_ack_is_not_arrival():
     sm = FlightStateMachine(takeoff_altitude_m=10.0)
     sm.phase = Phase.TAKEOFF
