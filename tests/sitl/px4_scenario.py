@@ -257,8 +257,10 @@ async def fly(url: str, port: int, alt_m: float = 5.0) -> Record:
         await offboard.start()
         rec.modes["offboard"] = await wait_mode(tel, FlightMode.OFFBOARD, 3.0)
         p0 = (await latest(tel.subscribe_position_velocity_ned())).position.north_m
-        await offboard.set_velocity_ned(VelocityNedYaw(1.0, 0.0, 0.0, 0.0))
+        # The step's clock starts when it is asked for: MAVSDK's call returns after the setpoint left,
+        # and on a loaded host that can be tenths of a second into the motion.
         ts = rec.at["step"] = loop.time()
+        await offboard.set_velocity_ned(VelocityNedYaw(1.0, 0.0, 0.0, 0.0))
 
         async def sample(seconds: float) -> None:
             end = loop.time() + seconds
