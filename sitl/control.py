@@ -67,6 +67,12 @@ class ControlServer:
                         float(req.get("in_s", 0.0)))
         elif cmd == "param":
             la.set_param(int(req["vehicle"]), str(req["name"]), float(req["value"]))
+        elif cmd == "pilot":
+            la.pilot_takeover(int(req["vehicle"]))
+        elif cmd == "px4_return":
+            la.px4_return(int(req["vehicle"]))
+        elif cmd == "battery":
+            la.set_battery(int(req["vehicle"]), float(req["pct"]))
         elif cmd == "shutdown":
             la.request_stop()
         else:

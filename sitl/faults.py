@@ -9,6 +9,9 @@ per datagram, one JSON reply to the sender. Requests (docs/sitl.md has the full 
     {"cmd": "wind", "mean_mps": 3.0, "direction_deg": 90, "turbulence_mps": 0.5, "seed": 7}
     {"cmd": "gust", "peak_mps": 4.0, "duration_s": 2.0, "direction_deg": 0, "in_s": 0.0}
     {"cmd": "param", "vehicle": 1, "name": "COM_OF_LOSS_T", "value": 0.5}
+    {"cmd": "pilot", "vehicle": 2}                  # the pilot's RC mode switch to Position
+    {"cmd": "px4_return", "vehicle": 2}             # PX4 starts a Return by itself
+    {"cmd": "battery", "vehicle": 2, "pct": 10.0}   # the pack's charge (and voltage) falls to 10 %
     {"cmd": "shutdown"}
 
 Replies are {"ok": true, ...} or {"ok": false, "error": "..."}.
@@ -21,6 +24,9 @@ import socket
 from dataclasses import dataclass
 from typing import Any
 
+GPS_JUMP_M = 25.0
+"""How far north of the truth a `gps_jump` reports the vehicle (GPS, global and local position)."""
+
 FAULTS: dict[str, str] = {
     "freeze_telemetry": "keep sending telemetry, but with the values frozen at the fault's start",
     "drop_telemetry": "stop every telemetry stream except HEARTBEAT",
@@ -28,6 +34,8 @@ FAULTS: dict[str, str] = {
     "drop_setpoints": "drop inbound offboard setpoints (the offboard-loss failsafe follows)",
     "nan_position": "report NaN local position, no global position, GPS unhealthy",
     "sever": "link cut both ways (heartbeats too); the vehicle keeps flying its current mode",
+    "gps_jump": f"report the position {GPS_JUMP_M:.0f} m north of the truth (a GPS glitch); the vehicle flies on",
+    "refuse_offboard": "refuse every switch to OFFBOARD with MAV_RESULT_TEMPORARILY_REJECTED (PX4: not available)",
 }
 """Fault name -> what it does. `kill` (power loss: silent, motors off) is separate: irreversible."""
 
@@ -45,6 +53,8 @@ class TelemetryFaults:
     drop_setpoints: bool = False
     nan_position: bool = False
     severed: bool = False
+    gps_jump: bool = False
+    refuse_offboard: bool = False
     killed: bool = False
 
 

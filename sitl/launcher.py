@@ -47,6 +47,7 @@ from sitl.faults import FAULT_ATTR, FAULTS
 from sitl.geo import DEFAULT_SWARM_ORIGIN, Geodetic, SwarmFrame
 from sitl.link import PlantView, VehicleLink
 from sitl.link.streams import stream_phase_offsets
+from sitl.modes import FlightMode
 from sitl.plant import PlantParams, PointMassPlant
 from sitl.truth import Observer, Observers, TruthFrame
 from sitl.vehicle import VehicleCore
@@ -431,6 +432,32 @@ class Launcher:
             self.links[i].faults.killed = True
             self.cores[i].cut_power()
             log.warning("vehicle %d: killed", sysid)
+
+        self._call(apply)
+
+    def _pos(self, i: int) -> tuple[float, float, float]:
+        x, y, z = self.plant.position[i].tolist()
+        return (x, y, z)
+
+    def pilot_takeover(self, sysid: int, mode: FlightMode = FlightMode.POSCTL) -> None:
+        """The pilot flips the vehicle's RC mode switch to `mode` (Position by default)."""
+        i = self._i(sysid)
+        self._call(lambda: self.cores[i].rc_mode_switch(mode, self._pos(i)))
+
+    def px4_return(self, sysid: int, why: str = "geofence breached") -> None:
+        """PX4 switches the vehicle to Return by itself, as its own failsafes do."""
+        i = self._i(sysid)
+        self._call(lambda: self.cores[i].return_by_itself(self._pos(i), why))
+
+    def set_battery(self, sysid: int, pct: float) -> None:
+        """The pack's charge falls (or is) `pct` %: what SYS_STATUS / BATTERY_STATUS report from now on."""
+        if not 0.0 <= pct <= 100.0:
+            raise ValueError(f"battery percentage must be in 0..100, got {pct}")
+        i = self._i(sysid)
+
+        def apply() -> None:
+            self.links[i].battery.remaining_pct = float(pct)
+            log.warning("vehicle %d: battery %.0f %%", sysid, pct)
 
         self._call(apply)
 

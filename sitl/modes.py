@@ -55,6 +55,9 @@ class FlightMode(Enum):
 
 AUTO_MODES = frozenset({FlightMode.TAKEOFF, FlightMode.HOLD, FlightMode.MISSION, FlightMode.RTL,
                         FlightMode.LAND})
+PILOT_MODES = frozenset({FlightMode.MANUAL, FlightMode.ALTCTL, FlightMode.POSCTL})
+"""Modes a pilot flies on the sticks (selected from RC; the stub refuses them over MAVLink, as PX4 does
+without RC)."""
 
 
 OBL_ACTIONS: dict[int, str] = {3: "RTL", 4: "LAND", 5: "HOLD", 6: "TERMINATE", 7: "DISARM"}

@@ -38,6 +38,7 @@ from sitl.modes import (
     MAV_RESULT_DENIED,
     MAV_RESULT_TEMPORARILY_REJECTED,
     MAV_RESULT_UNSUPPORTED,
+    PILOT_MODES,
     FlightMode,
     LandedState,
     offboard_loss_action,
@@ -133,6 +134,8 @@ class VehicleCore:
                    | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED)
         elif self.mode is FlightMode.OFFBOARD:
             bm |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+        elif self.mode in PILOT_MODES:
+            bm |= mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
         if self.armed:
             bm |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         return bm
@@ -164,6 +167,21 @@ class VehicleCore:
             return []
         out, self.events = self.events, []
         return out
+
+    def rc_mode_switch(self, mode: FlightMode, pos: Vec3) -> None:
+        """The pilot flips the RC mode switch (the stub has no RC otherwise): PX4 takes a pilot mode at
+        once, from any mode, and ignores offboard setpoints from then on. With the sticks centred
+        Position mode holds where it is (what control() flies for it)."""
+        if mode not in PILOT_MODES:
+            raise ValueError(f"{mode.name} is not a mode the RC switch selects")
+        self._say(mavlink.MAV_SEVERITY_INFO, f"RC: switched to {mode.name}")
+        self._choose(mode, pos)
+
+    def return_by_itself(self, pos: Vec3, why: str) -> None:
+        """PX4 starts a Return on its own (a geofence breach, a low battery, a lost data link)."""
+        self.failsafe = True
+        self._say(mavlink.MAV_SEVERITY_CRITICAL, f"Failsafe activated: {why}, RTL")
+        self._enter_rtl(pos)
 
     def cut_power(self) -> None:
         """Power loss: the motors stop wherever the vehicle is (it falls; control() descends at once)."""

@@ -15,7 +15,13 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl.geo import Geodetic, TangentPlane
 from sitl.link.encoders import ENCODERS, PlantView, TelemetrySource, autopilot_version
 from sitl.link.streams import DEFAULT_STREAM_HZ, StreamSchedule
-from sitl.modes import MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_FAILED
+from sitl.modes import (
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_FAILED,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+    FlightMode,
+)
 from sitl.vehicle import VehicleCore
 
 
@@ -50,6 +56,8 @@ def execute(v: CommandTarget, cmd: int, p: tuple[float, ...], frame: int | None)
         return MAV_RESULT_ACCEPTED
     if cmd == mavlink.MAV_CMD_DO_REPOSITION:
         return _reposition(v.core, v.plane, v.home, v.view, p, frame)
+    if v.faults.refuse_offboard and cmd == mavlink.MAV_CMD_DO_SET_MODE and (p[1], p[2]) == FlightMode.OFFBOARD.value:
+        return MAV_RESULT_TEMPORARILY_REJECTED  # PX4's answer to a mode switch it cannot make now
     return v.core.command(t, cmd, p, v.view.pos)
 
 

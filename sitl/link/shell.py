@@ -9,6 +9,7 @@ raised into the launcher's loop.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import socket
@@ -20,7 +21,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl.battery import Battery
-from sitl.faults import TelemetryFaults
+from sitl.faults import GPS_JUMP_M, TelemetryFaults
 from sitl.geo import Geodetic, TangentPlane
 from sitl.link import commands
 from sitl.link.encoders import ENCODERS, PlantView
@@ -126,13 +127,19 @@ class VehicleLink:
             log.warning("%s (x%d)", text, n)
 
     def reported(self) -> PlantView:
-        """The plant state telemetry reports: the newest view, or the one frozen at a freeze fault's start."""
+        """The plant state telemetry reports: the newest view, or the one frozen at a freeze fault's
+        start; a GPS jump moves it GPS_JUMP_M north of the truth."""
         if self.faults.freeze_telemetry:
             if self._frozen is None:
                 self._frozen = self.view
-            return self._frozen
-        self._frozen = None
-        return self.view
+            view = self._frozen
+        else:
+            self._frozen = None
+            view = self.view
+        if self.faults.gps_jump:
+            n, e, d = view.pos
+            view = dataclasses.replace(view, pos=(n + GPS_JUMP_M, e, d))
+        return view
 
     def tick(self, t: float, view: PlantView, dt_s: float = 0.0) -> None:
         """Sim time t, the plant state `view`, `dt_s` since the last tick: send the core's events and

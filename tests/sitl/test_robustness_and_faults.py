@@ -21,9 +21,10 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from pymavlink.dialects.v20 import common as mavlink
 from sitl_helpers import count_for, first, latest, mavsdk_vehicle, takeoff, wait_healthy
 
-from sitl.faults import ControlClient
+from sitl.faults import GPS_JUMP_M, ControlClient
 from sitl.launcher import Launcher, VehicleSpec
 from sitl.link.streams import stream_phase_offsets
+from sitl.modes import FlightMode
 from sitl.truth import LatestTruth
 from sitl.wind import WindParams
 
@@ -65,6 +66,16 @@ class RawGcs:
         self.send(mavlink.MAVLink_command_long_message(1, 1, cmd, 0, *p))
         ack = self.recv("COMMAND_ACK", pred=lambda m: m.command == cmd)
         return None if ack is None else ack.result
+
+    def drain(self) -> None:
+        self.sock.setblocking(False)
+        try:
+            while True:
+                self.sock.recv(65536)
+        except BlockingIOError:
+            pass
+        finally:
+            self.sock.settimeout(0.2)
 
     def close(self) -> None:
         self.sock.close()
@@ -388,3 +399,57 @@ def test_truth_frames_hold_the_state_of_the_step_they_are_stamped_with() -> None
         np.testing.assert_array_equal(p, by_step[round(steps)] + launcher.offsets[0])
         zs.append(p[2])
     assert zs[-1] < zs[0] - 0.05  # it was climbing: the snapshots saw different states
+
+
+@pytest.mark.timeout(60)
+def test_px4_own_mode_changes_gps_jump_battery_and_offboard_refusal_hooks(make_launcher) -> None:
+    """The hooks of the issue-17 chaos rows, seen on the wire as MAVSDK would see them."""
+    launcher = make_launcher(1)
+    gcs = RawGcs(launcher)
+
+    def heartbeat_mode() -> FlightMode | None:
+        hb = gcs.recv("HEARTBEAT", pred=lambda m: m.get_srcSystem() == 1)
+        assert hb is not None
+        return FlightMode.from_main_sub((hb.custom_mode >> 16) & 0xFF, hb.custom_mode >> 24)
+
+    def offboard_sp() -> None:
+        gcs.send(mavlink.MAVLink_set_position_target_local_ned_message(
+            0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0b110111000111, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+
+    try:
+        true_n = launcher.state(1)["local_ned"][0]
+        launcher.set_fault(1, "gps_jump")
+        lp = gcs.recv("LOCAL_POSITION_NED", pred=lambda m: m.x > true_n + 20)
+        assert lp is not None and abs(lp.x - true_n - GPS_JUMP_M) < 0.1
+        assert abs(launcher.state(1)["local_ned"][0] - true_n) < 0.1  # the truth did not move
+        launcher.set_fault(1, "gps_jump", on=False)
+        assert gcs.recv("LOCAL_POSITION_NED", pred=lambda m: abs(m.x - true_n) < 0.1) is not None
+
+        launcher.set_battery(1, 10.0)
+        st = gcs.recv("SYS_STATUS", pred=lambda m: m.battery_remaining <= 10)
+        assert st is not None and st.voltage_battery < 15200
+        with pytest.raises(ValueError):
+            launcher.set_battery(1, 120.0)
+
+        assert gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == mavlink.MAV_RESULT_ACCEPTED
+        assert gcs.command(mavlink.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7)) == mavlink.MAV_RESULT_ACCEPTED
+        end = time.monotonic() + 20
+        while launcher.state(1)["mode"] != "HOLD" and time.monotonic() < end:
+            time.sleep(0.2)
+        gcs.drain()  # what queued up during the climb
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        launcher.set_fault(1, "refuse_offboard")
+        offboard_sp()
+        assert gcs.command(mavlink.MAV_CMD_DO_SET_MODE, base, 6, 0) == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        launcher.set_fault(1, "refuse_offboard", on=False)
+        offboard_sp()
+        assert gcs.command(mavlink.MAV_CMD_DO_SET_MODE, base, 6, 0) == mavlink.MAV_RESULT_ACCEPTED
+
+        launcher.pilot_takeover(1)  # from OFFBOARD, as the RC switch does it
+        assert launcher.state(1)["mode"] == "POSCTL"
+        assert any(heartbeat_mode() is FlightMode.POSCTL for _ in range(3))
+        launcher.px4_return(1)
+        assert launcher.state(1)["mode"] == "RTL" and launcher.state(1)["failsafe"]
+        assert any(heartbeat_mode() is FlightMode.RTL for _ in range(3))
+    finally:
+        gcs.close()
