@@ -251,23 +251,32 @@ class FlightLog:
             if n % 4 == 0:
                 time.sleep(0)
             item = q.popleft()
-            if self.dropped != self._dropped_reported:
-                self.replay.write(GapRecord(self.wall(), self.dropped - self._dropped_reported))
-                self._dropped_reported = self.dropped
-            self._handle(item)
+            try:
+                if self.dropped != self._dropped_reported:
+                    self.replay.write(GapRecord(self.wall(), self.dropped - self._dropped_reported))
+                    self._dropped_reported = self.dropped
+                self._handle(item)
+            except Exception as exc:  # one record lost; the next ones still go (the writer keeps pace)
+                self._failed(exc)
 
     def _handle(self, item: TickRecord | FaultRecord | _Snapshot) -> None:
         if isinstance(item, _Snapshot):
             self._rotate_requested = False  # records queued before it may have asked again
             self.replay.open(item.t, item.wall, encode_value(item.state))
             return
-        self.replay.write(item)
+        lost: Exception | None = None
+        try:
+            self.replay.write(item)
+        except Exception as exc:  # e.g. a full disk: the sinks (the diag to the ground) still get the record
+            lost = exc
         if isinstance(item, TickRecord):
             for s in self.sinks:
                 s.tick(item)
         else:
             for s in self.sinks:
                 s.fault(item)
+        if lost is not None:
+            raise lost
         if self.replay.full:
             self._rotate_requested = True  # the control thread hands over a snapshot between two ticks
 

@@ -296,10 +296,11 @@ def _decode_graph(payload: bytes) -> GraphMsg:
 
 # -- controller diagnostics -------------------------------------------------------------------
 DIAG_MAGIC = b"DG"
-DIAG_VERSION = 2
+DIAG_VERSION = 3
 """2: after the link ages, the sender's build version (u8 length + UTF-8), its clock offset to GPS time
 (f64 ms, NaN if unknown), the vehicle's battery V and %, GPS fix and satellites, flags (armed, EKF ok), the
-failsafe level, then PX4's mode and the failsafe cause (each u8 length + UTF-8)."""
+failsafe level, then PX4's mode and the failsafe cause (each u8 length + UTF-8). 3: then the failsafe
+warnings (causes that do not act: a full disk, a low battery), '; '-joined (u8 length + UTF-8)."""
 MAX_VERSION_BYTES = 64
 _DIAG = struct.Struct("<2sBHIdBd24d3dB")
 _DIAG_LINK = struct.Struct("<Hd")
@@ -330,7 +331,7 @@ def encode_diag(m: DiagMsg) -> bytes:
     body += bytes([len(ver)]) + ver + _F64.pack(m.clock_offset_ms)
     body += _DIAG_VEHICLE.pack(m.battery_v, m.battery_pct, m.gps_fix & 0xFF, m.satellites & 0xFF,
                                int(m.armed) | int(m.ekf_ok) << 1, m.failsafe_level & 0xFF)
-    body += _short_text(m.px4_mode) + _short_text(m.failsafe_cause)
+    body += _short_text(m.px4_mode) + _short_text(m.failsafe_cause) + _short_text(m.warnings)
     return body + _CRC.pack(zlib.crc32(body))
 
 
@@ -350,7 +351,7 @@ def decode_diag(buf: bytes | bytearray | memoryview) -> DiagMsg:
         raise DiagError("version too long")
     at = links_end + 1 + nv + _F64.size + _DIAG_VEHICLE.size
     texts: list[str] = []
-    for _ in range(2):
+    for _ in range(3):
         if at >= len(data) - _CRC.size:
             raise DiagError("length does not match link count and version")
         n_txt = data[at]
@@ -374,4 +375,4 @@ def decode_diag(buf: bytes | bytearray | memoryview) -> DiagMsg:
     v = f[7:34]
     return DiagMsg(f[2], f[3], f[4], f[5], f[6], tuple(v[0:6]), tuple(v[6:12]), tuple(v[12:18]), tuple(v[18:24]),
                    (v[24], v[25], v[26]), tuple((int(j), float(a)) for j, a in links), ver, clock_ms, texts[0],
-                   bool(flags & 1), bat_v, bat_pct, fix, sats, bool(flags & 2), fs_level, texts[1])
+                   bool(flags & 1), bat_v, bat_pct, fix, sats, bool(flags & 2), fs_level, texts[1], texts[2])

@@ -40,6 +40,8 @@ def status_row(i: int, state: StateMsg | None, diag: DiagMsg | None, age_s: floa
     fs = LEVELS.get(diag.failsafe_level, str(diag.failsafe_level))
     if diag.failsafe_level:
         fs += f" ({diag.failsafe_cause})"
+    if diag.warnings:
+        fs += f"; warning: {diag.warnings}"
     return [str(i), phase, diag.px4_mode or "?", "yes" if diag.armed else "no",
             f"{_num(diag.battery_v, '.1f')} V {_num(diag.battery_pct, '.0f')} %",
             f"fix {diag.gps_fix}, {diag.satellites} sats", "ok" if diag.ekf_ok else "NOT OK", links, fs,

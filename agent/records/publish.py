@@ -36,4 +36,4 @@ def diag_message(rec: TickRecord, seq: int, version: str = "", vehicle: Any = No
                    bool(v.armed) if v is not None else False, v.battery_v if v is not None else math.nan,
                    v.battery_pct if v is not None else math.nan, v.gps_fix if v is not None else 0,
                    v.satellites if v is not None else 0, bool(v.ekf_ok) if v is not None else False,
-                   int(rec.failsafe.level), rec.failsafe.cause)
+                   int(rec.failsafe.level), rec.failsafe.cause, "; ".join(rec.failsafe.warnings))

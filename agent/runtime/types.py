@@ -126,6 +126,8 @@ class DiagMsg:
     ekf_ok: bool = False
     failsafe_level: int = 0
     failsafe_cause: str = ""
+    warnings: str = ""
+    """The failsafe warnings of the tick ('; '-joined; empty: none)."""
 
 
 @dataclass(frozen=True)

@@ -29,6 +29,7 @@ from agent.leader import REQUEST_SEPARATION_M
 from agent.runtime.membership import SILENT_S
 from agent.runtime.types import CommandKind, Phase
 from sitl.chaos.runner import COM_OF_LOSS_T, HOLD_BEFORE_LAND_S, FaultPlan, Flight, Hook
+from sitl.modes import FlightMode
 from sitl.wind import WindParams
 
 FORMATION = frozenset({Phase.FORMATION})
@@ -143,6 +144,15 @@ def restart_leader_with_land(fl: Flight) -> None:
     """The leader process restarts (a new epoch, its counter back at 0) and sends LAND."""
     assert fl.leader is not None
     fl.leader.restart(CommandKind.LAND)
+
+
+def fault_for(drone: int, fault: str, seconds: float) -> Hook:
+    """A stub fault (sitl/faults.py) on `drone` for `seconds`, then off again (a timer thread)."""
+    def apply(fl: Flight) -> None:
+        fl.launcher.set_fault(drone, fault, True)
+        threading.Timer(seconds, fl.launcher.set_fault, args=(drone, fault, False)).start()
+
+    return apply
 
 
 def chaos_on(ids: tuple[int, ...], **spec: float) -> Hook:
@@ -273,6 +283,58 @@ def catalogue(drones: int = 5) -> list[FaultPlan]:
                   "drone lands within ~0.5 s", restart_leader_with_land, duration_s=4.0,
                   after_s=0.0, safe=ids, safe_within_s=1.0, final_phase={i: DOWN for i in ids}, healthy=(),
                   ends_flight=True),
+        *px4_and_sensor_rows(ids),
+    ]
+
+
+def px4_and_sensor_rows(ids: tuple[int, ...]) -> list[FaultPlan]:
+    """Issue 17's rows that act through the stub's own hooks: what PX4 does by itself (the pilot's RC
+    switch, its own Return, a refused mode switch) and what its sensors say (a GPS jump, the battery)."""
+    leaf, relay, mid = 4, 3, 2
+    others = tuple(i for i in ids if i != leaf)
+
+    def refuse_offboard(fl: Flight) -> None:
+        fl.launcher.set_fault(leaf, "refuse_offboard", True)
+        # Half a second without a position makes the leaf hold; every offboard start after it is refused.
+        fault_for(leaf, "nan_position", 0.5)(fl)
+
+    def hold_swarm(fl: Flight) -> None:
+        assert fl.leader is not None
+        fl.leader.command(CommandKind.HOLD)
+
+    return [
+        FaultPlan("own GPS jump 25 m", f"drone {leaf}'s GPS reports it 25 m north of the truth for 3 s: the fix is "
+                  "off its dead-reckoned track, not followed: HOLD at once, it moves < 1 m (never chases the jump), "
+                  "nobody else reacts; re-joins after", fault_for(leaf, "gps_jump", 3.0), target=leaf,
+                  duration_s=3.0, after_s=8.0, safe=(leaf,), safe_within_s=1.0, detect_within_s=0.5,
+                  target_moved_max_m=1.0, final_phase={leaf: FORMATION}, max_healthy_error_m=0.5),
+        FaultPlan("pilot takeover on one drone", f"the pilot switches drone {mid} to POSCTL (RC): its agent sees "
+                  "PX4's mode within ~1 s, goes PILOT, sends nothing and does not take it back (the leader's "
+                  f"re-sent START does not count); {mid} stays an obstacle, no reference: drone {leaf} (hears only "
+                  f"{mid}) holds, then lands after the {HOLD_BEFORE_LAND_S:.0f} s hold; drone 5 flies on via 3",
+                  lambda fl: fl.launcher.pilot_takeover(mid), target=mid, duration_s=9.0, after_s=0.0,
+                  safe=(mid, leaf), safe_within_s=2.5, detect_within_s=1.5, healthy=(1, relay, 5),
+                  final_phase={mid: frozenset({Phase.PILOT}), leaf: frozenset({Phase.FAILSAFE_HOLD}) | DOWN,
+                               5: FORMATION},
+                  final_mode={mid: frozenset({FlightMode.POSCTL})}, max_healthy_error_m=0.5),
+        FaultPlan("PX4 RTL on one drone", f"PX4 starts a Return on drone {leaf} by itself (a geofence breach): its "
+                  "agent sees the mode within ~1 s, goes AUTOPILOT, sends nothing; PX4 climbs and flies it home; "
+                  "the others fly on around it", lambda fl: fl.launcher.px4_return(leaf), target=leaf,
+                  duration_s=8.0, after_s=0.0, safe=(leaf,), safe_within_s=0.5, detect_within_s=1.5,
+                  final_phase={leaf: frozenset({Phase.AUTOPILOT}), **{i: FORMATION for i in others}},
+                  final_mode={leaf: frozenset({FlightMode.RTL})}, max_healthy_error_m=0.5),
+        FaultPlan("battery low in HOLD", f"the operator holds the swarm; 4 s later drone {relay}'s battery falls "
+                  "to 10 % (land below 15 %): it lands within ~2 s (the ladder runs in HOLD too), the others hold",
+                  lambda fl: fl.launcher.set_battery(relay, 10.0), prepare=hold_swarm, target=relay, start_s=4.0,
+                  duration_s=6.0, after_s=0.0, detect_within_s=2.0, healthy=(),
+                  final_phase={relay: DOWN, **{i: frozenset({Phase.HOLD}) for i in ids if i != relay}}),
+        FaultPlan("persistent offboard refusal", f"drone {leaf} loses its position for 0.5 s (holds) and PX4 then "
+                  "refuses every switch to OFFBOARD (TEMPORARILY_REJECTED): retries back off 1, 2, 4 s, at most 5 "
+                  f"FORMATION entries, then it lands (5th refusal or the {HOLD_BEFORE_LAND_S:.0f} s hold); no "
+                  "flapping, the others fly on", refuse_offboard,
+                  lambda fl: fl.launcher.set_fault(leaf, "refuse_offboard", False), target=leaf, duration_s=20.0,
+                  after_s=0.0, safe=(leaf,), safe_within_s=1.0, max_formation_entries=5,
+                  final_phase={leaf: DOWN, **{i: FORMATION for i in others}}, max_healthy_error_m=0.5),
     ]
 
 

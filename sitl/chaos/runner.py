@@ -150,6 +150,17 @@ class FaultPlan:
     recover_below_m: float | None = None
     recover_within_s: float | None = None
     """The healthy drones' error must be below recover_below_m, for good, this soon after the fault starts."""
+    prepare: Hook | None = None
+    """Run at the start of the lead-in, start_s before the injection (e.g. the operator's HOLD)."""
+    detect_within_s: float | None = None
+    """The first failsafe/phase change (as `detect_s`) must come this soon after the injection."""
+    target_moved_max_m: float | None = None
+    """The target's true position may move at most this far from where it was at the injection,
+    until the fault is cleared (a drone that must hold, not chase a lie)."""
+    final_mode: dict[int, frozenset[FlightMode]] = field(default_factory=dict)
+    """PX4 mode required at the end of the window (e.g. the pilot's POSCTL: the agent did not take it back)."""
+    max_formation_entries: int | None = None
+    """The target may enter FORMATION at most this often in the window (its agent log)."""
 
 
 @dataclass
@@ -168,16 +179,22 @@ class FaultResult:
     reparent_s: float | None = None
     recover_s: float | None = None
     """Fault start -> the last `reparented` drone flies its new graph; -> the error is below recover_below_m."""
+    target_moved_m: float | None = None
+    """How far the target's true position moved from the injection until the clear."""
 
     def row(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in ("name", "expected", "observed", "detect_s", "safe_s",
                                                "healthy_error_mean_m", "healthy_error_max_m", "min_separation_m",
                                                "max_stale_setpoint_s", "passed", "reasons", "reparent_s",
-                                               "recover_s")}
+                                               "recover_s", "target_moved_m")}
+
+
+SAFE_MODES = frozenset({FlightMode.HOLD, FlightMode.LAND, FlightMode.RTL, FlightMode.POSCTL})
+"""PX4 flies the drone itself (its Hold, Land or Return, or the pilot's Position mode): the agent steers nothing."""
 
 
 def _safe(mode: FlightMode, sp: tuple[float, float, float] | None) -> bool:
-    if mode in (FlightMode.HOLD, FlightMode.LAND):
+    if mode in SAFE_MODES:
         return True
     return mode is FlightMode.OFFBOARD and sp is not None and float(np.linalg.norm(sp)) < 0.05
 
@@ -206,6 +223,8 @@ class ChaosFlight:
         ev = []
         for f in self.faults:
             start = t + f.start_s  # lead-in of formation flight before this fault
+            if f.prepare is not None:
+                ev.append((t, "prepare", f))
             ev.append((start, "inject", f))
             ev.append((start + f.duration_s, "clear", f))
             t = start + f.duration_s + f.after_s
@@ -274,7 +293,9 @@ class ChaosFlight:
                         fl.launcher.set_wind(self.wind, self.seed)
                     while pending and pending[0][0] <= t:
                         _, what, f = pending.pop(0)
-                        if what == "inject":
+                        if what == "prepare" and f.prepare is not None:
+                            f.prepare(fl)
+                        elif what == "inject":
                             log.warning("chaos: inject %s at t=%.1f s", f.name, t)
                             open_[f.name] = (t, 0.0, time.time())
                             f.inject(fl)
@@ -348,6 +369,19 @@ class ChaosFlight:
                     reasons.append(f"drones {list(f.safe)} never reached a safe state")
                 elif f.safe_within_s is not None and safe_s > f.safe_within_s:
                     reasons.append(f"safe after {safe_s:.2f} s > {f.safe_within_s:.2f} s")
+            if f.detect_within_s is not None and (detect is None or detect > f.detect_within_s):
+                reasons.append(f"first reaction after {_f(detect)} s > {f.detect_within_s:.2f} s")
+            moved = self._target_moved(f, win, s1, ids, reasons)
+            for i, modes in f.final_mode.items():
+                got_mode = win[-1].modes[ids.index(i)] if win else None
+                if got_mode not in modes:
+                    reasons.append(f"drone {i}'s vehicle ended the window in {got_mode.name if got_mode else None}, "
+                                   f"expected {'/'.join(sorted(m.name for m in modes))}")
+            if f.max_formation_entries is not None:
+                entries = sum(1 for ts, d, a, b, _r in events
+                              if d == f.target and b == Phase.FORMATION.name and a != b and w0 <= ts <= w1)
+                if entries > f.max_formation_entries:
+                    reasons.append(f"drone {f.target} entered FORMATION {entries} times > {f.max_formation_entries}")
             if min_sep < MIN_SEPARATION_M:
                 reasons.append(f"separation {min_sep:.2f} m < {MIN_SEPARATION_M:.2f} m")
             if stale_max > COM_OF_LOSS_T + STALE_SETPOINT_MARGIN_S:
@@ -371,8 +405,18 @@ class ChaosFlight:
                 reasons.append(f"healthy-drone error below {f.recover_below_m:.2f} m only after {_f(recover_s)} s")
             observed = self._observed(f, events, w0, win, ids)
             results.append(FaultResult(f.name, f.expected, observed, detect, safe_s, emean, emax, min_sep,
-                                       stale_max, not reasons, reasons, reparent_s, recover_s))
+                                       stale_max, not reasons, reasons, reparent_s, recover_s, moved))
         return results
+
+    @staticmethod
+    def _target_moved(f: FaultPlan, win: list[Sample], s1: float, ids: list[int], reasons: list[str]) -> float | None:
+        if f.target is None or not win:
+            return None
+        k = ids.index(f.target)
+        moved = max(float(np.linalg.norm(s.p[k] - win[0].p[k])) for s in win if s.t <= s1)
+        if f.target_moved_max_m is not None and moved > f.target_moved_max_m:
+            reasons.append(f"drone {f.target} moved {moved:.2f} m > {f.target_moved_max_m:.2f} m during the fault")
+        return moved
 
     @staticmethod
     def _reparented(f: FaultPlan, graphs: list[tuple[float, int, int, str]], w0: float, w1: float,
@@ -439,12 +483,12 @@ def print_results(results: list[FaultResult]) -> None:
     tab = Table(title=f"fault catalogue (min separation {MIN_SEPARATION_M:.1f} m, stale setpoint <= COM_OF_LOSS_T)",
                 show_lines=True)
     for col in ("fault", "expected", "observed", "detect (s)", "safe (s)", "re-parented / recovered (s)",
-                "healthy err mean/max (m)", "min sep (m)", "max sp age (s)", "result"):
+                "healthy err mean/max (m)", "min sep (m)", "max sp age (s)", "target moved (m)", "result"):
         tab.add_column(col, overflow="fold")
     for r in results:
         tab.add_row(r.name, r.expected, r.observed, _f(r.detect_s), _f(r.safe_s),
                     f"{_f(r.reparent_s)} / {_f(r.recover_s)}",
                     f"{_f(r.healthy_error_mean_m)} / {_f(r.healthy_error_max_m)}", _f(r.min_separation_m),
-                    _f(r.max_stale_setpoint_s),
+                    _f(r.max_stale_setpoint_s), _f(r.target_moved_m),
                     "[green]pass[/]" if r.passed else f"[red]FAIL[/]: {'; '.join(r.reasons)}")
     Console(width=220).print(tab)

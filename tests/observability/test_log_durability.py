@@ -3,6 +3,7 @@ closes everything; new segments and their directory are fsynced; retention by si
 
 from __future__ import annotations
 
+import errno
 import logging
 import os
 import time
@@ -87,3 +88,42 @@ def test_apply_retention_deletes_old_flights_but_never_the_current(tmp_path):
     assert deleted == [flights / "old"]
     assert sorted(p.name for p in flights.iterdir()) == ["current", "recent"]
     assert durable.scan_flights(tmp_path / "nothing") == []
+
+
+class _FullDisk:
+    """A segment file on which every write and flush fails with ENOSPC (no buffer in between)."""
+
+    def write(self, text: str) -> int:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    flush = write
+
+    def fileno(self) -> int:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    def close(self) -> None:
+        pass
+
+
+def test_on_a_full_disk_the_diag_goes_on_and_carries_the_warning(tmp_path):
+    from agent.io.messages import decode_diag
+    from agent.records.tick import TickInputs
+
+    swarm = in_formation()
+    sent: list[bytes] = []
+    lg = open_log(tmp_path, swarm.cores[1], "full-diag", rrd=False, flush_interval_s=0.05, publish=sent.append,
+                  diag_rate_hz=1000.0)
+    lg.replay._fh = _FullDisk()  # type: ignore[assignment]
+    n = 100
+    for _ in range(n):  # 2 s of 50 Hz ticks, each carrying the log's problem as the agent does
+        swarm.step()
+        core = swarm.cores[1]
+        rec = core.tick(TickInputs(swarm.now, swarm.now, swarm.inputs(1).vehicle, log_problem=lg.problem))
+        lg.put(rec)
+        time.sleep(0.02)
+    lg.close()
+    diags = [decode_diag(b) for b in sent]
+    # Every tick reached the diag although none reached the disk, and the writer kept pace with them.
+    assert len(diags) >= n - 2, len(diags)
+    warned = [d for d in diags if "flight log not written" in d.warnings]
+    assert warned and all("flight log not written" in d.warnings for d in diags[diags.index(warned[0]):])
