@@ -114,8 +114,10 @@ def chaos_cmd(
     print_results(results)
     (out / "table.json").parent.mkdir(parents=True, exist_ok=True)
     (out / "table.json").write_text(json.dumps([r.row() for r in results], indent=2, default=str))
-    typer.echo(f"{sum(r.passed for r in results)}/{len(results)} passed in {time.monotonic() - t0:.0f} s")
-    if not all(r.passed for r in results):
+    skipped = [r for r in results if r.skipped]
+    typer.echo(f"{sum(r.passed for r in results)}/{len(results)} passed"
+               f"{f', {len(skipped)} skipped (not passed)' if skipped else ''} in {time.monotonic() - t0:.0f} s")
+    if not all(r.passed or r.skipped for r in results):
         raise typer.Exit(1)
 
 

@@ -44,5 +44,8 @@ class DiagSink:
     def flush(self, final: bool) -> None:
         pass
 
+    def resume(self) -> None:
+        pass
+
     def close(self) -> None:
         pass

@@ -53,6 +53,8 @@ class Sink(Protocol):
     def tick(self, rec: TickRecord) -> None: ...
     def fault(self, rec: FaultRecord) -> None: ...
     def flush(self, final: bool) -> None: ...
+    def resume(self) -> None:
+        """Writes succeed again after a failure (a full disk): a sink whose file died starts a new one."""
     def close(self) -> None: ...
 
 
@@ -233,6 +235,8 @@ class FlightLog:
                 if synced and self.problem is not None and self.replay.written > self._written_at_failure:
                     log.warning("flight log writes again after %d errors", self.write_errors)
                     self.problem = None
+                    for s in self.sinks:
+                        s.resume()
             if stopping:
                 break
             # Poll: the control thread never signals (that would cost it a lock); 50 ms keeps the

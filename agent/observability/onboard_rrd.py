@@ -76,6 +76,13 @@ class RrdSink:
                 self.close()
                 self._open()
 
+    def resume(self) -> None:
+        """Rerun's file writer stops for good at its first failed write (a full disk): after the disk
+        has room again the recording goes on in a new file, the dead one closed as far as it can be."""
+        with contextlib.suppress(Exception):
+            self.close()
+        self._open()
+
     def close(self) -> None:
         if self.scene is not None:
             with contextlib.suppress(Exception):

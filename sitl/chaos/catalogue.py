@@ -12,8 +12,11 @@ The runs and what they fixed: docs/decisions/0025.
 
 from __future__ import annotations
 
+import contextlib
 import random
+import shutil
 import struct
+import subprocess
 import threading
 import time
 import zlib
@@ -23,13 +26,15 @@ import zenoh
 
 from agent.config import ZenohSpec
 from agent.io.keys import command_key, leader_key, state_key
+from agent.io.log_format import drone_dir_name
 from agent.io.messages import LeaderMsg, StateMsg, encode
 from agent.io.zenoh_bus import zenoh_config
 from agent.leader import REQUEST_SEPARATION_M
 from agent.runtime.membership import SILENT_S
 from agent.runtime.types import CommandKind, Phase
-from sitl.chaos.runner import COM_OF_LOSS_T, HOLD_BEFORE_LAND_S, FaultPlan, Flight, Hook
+from sitl.chaos.runner import COM_OF_LOSS_T, HOLD_BEFORE_LAND_S, ChaosSkipError, FaultPlan, Flight, Hook, Setup
 from sitl.modes import FlightMode
+from sitl.stack import StackFlight
 from sitl.wind import WindParams
 
 FORMATION = frozenset({Phase.FORMATION})
@@ -153,6 +158,49 @@ def fault_for(drone: int, fault: str, seconds: float) -> Hook:
         threading.Timer(seconds, fl.launcher.set_fault, args=(drone, fault, False)).start()
 
     return apply
+
+
+FILLER = "chaos-filler"
+"""The file that fills a row's tmpfs (removed again to give the space back)."""
+
+
+def log_dir_on_tmpfs(drone: int, size_mb: int) -> Setup:
+    """Mount a `size_mb` tmpfs on `drone`'s flight-log directory before its agent starts (root only;
+    ChaosSkipError where mount is refused); the teardown keeps a copy of what was on it and unmounts."""
+    def setup(stack: StackFlight) -> Callable[[], None]:
+        d = stack.flight_dir / drone_dir_name(drone)
+        d.mkdir(parents=True, exist_ok=True)
+        r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size_mb}m", "ddsmc-chaos", str(d)],
+                           capture_output=True, text=True, check=False)
+        if r.returncode != 0:
+            raise ChaosSkipError(f"mount of a tmpfs refused on this host ({(r.stderr or r.stdout).strip()[:120]})")
+
+        def teardown() -> None:
+            with contextlib.suppress(OSError):
+                (d / FILLER).unlink(missing_ok=True)
+                shutil.copytree(d, d.with_name(d.name + "-tmpfs"), dirs_exist_ok=True)
+            if subprocess.run(["umount", str(d)], check=False).returncode != 0:
+                subprocess.run(["umount", "-l", str(d)], check=False)
+
+        return teardown
+
+    return setup
+
+
+def fill_log_dir(drone: int) -> Hook:
+    """Fill the tmpfs under `drone`'s flight-log directory to the last page (the disk is full)."""
+    def apply(fl: Flight) -> None:
+        with open(fl.stack.flight_dir / drone_dir_name(drone) / FILLER, "wb", buffering=0) as fh:
+            for chunk in (b"\0" * 2**20, b"\0" * 4096, b"\0"):
+                with contextlib.suppress(OSError):
+                    while fh.write(chunk):
+                        pass
+
+    return apply
+
+
+def empty_log_dir(drone: int) -> Hook:
+    return lambda fl: (fl.stack.flight_dir / drone_dir_name(drone) / FILLER).unlink()
 
 
 def chaos_on(ids: tuple[int, ...], **spec: float) -> Hook:
@@ -335,6 +383,12 @@ def px4_and_sensor_rows(ids: tuple[int, ...]) -> list[FaultPlan]:
                   lambda fl: fl.launcher.set_fault(leaf, "refuse_offboard", False), target=leaf, duration_s=20.0,
                   after_s=0.0, safe=(leaf,), safe_within_s=1.0, max_formation_entries=5,
                   final_phase={leaf: DOWN, **{i: FORMATION for i in others}}, max_healthy_error_m=0.5),
+        FaultPlan("disk full", f"drone {leaf}'s flight-log directory (a 48 MB tmpfs) is full for 4 s: the writer "
+                  "reports it once (one ERROR line; the warning 'flight log not written' in the diag from then until "
+                  "writes succeed again), the agent keeps flying, no failsafe; only the log of those seconds is "
+                  "lost", fill_log_dir(leaf), empty_log_dir(leaf), target=leaf, duration_s=4.0, after_s=4.0,
+                  flight_log=True, setup=log_dir_on_tmpfs(leaf, 48), diag_warning="flight log not written",
+                  final_phase={i: FORMATION for i in ids}, max_healthy_error_m=0.5),
     ]
 
 

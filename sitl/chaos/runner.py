@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import itertools
 import json
 import logging
 import os
@@ -32,7 +33,7 @@ import numpy as np
 
 from agent.config import SafetySpec
 from agent.io.keys import SwarmKeys, command_key, leader_key
-from agent.io.messages import StateMsg
+from agent.io.messages import DiagError, StateMsg, decode_diag
 from agent.io.zenoh_bus import ZenohBus
 from agent.leader import LeaderCore
 from agent.runtime.loop import TickScheduler
@@ -116,6 +117,11 @@ class Flight:
 
 
 Hook = Callable[[Flight], None]
+Setup = Callable[[StackFlight], Callable[[], None]]
+
+
+class ChaosSkipError(Exception):
+    """A fault's setup cannot run on this host (e.g. mount not permitted): the row is skipped, with the reason."""
 
 
 @dataclass(frozen=True)
@@ -161,6 +167,14 @@ class FaultPlan:
     """PX4 mode required at the end of the window (e.g. the pilot's POSCTL: the agent did not take it back)."""
     max_formation_entries: int | None = None
     """The target may enter FORMATION at most this often in the window (its agent log)."""
+    flight_log: bool = False
+    """The agents write flight logs (and so the diag stream) in this fault's flight; off otherwise (CPU)."""
+    setup: Setup | None = None
+    """Run before the agents start (e.g. mount the target's log directory); returns the teardown, run
+    after they stopped. Raises ChaosSkipError where the host cannot do it: the row is reported skipped."""
+    diag_warning: str | None = None
+    """The target's diag stream must carry a warning containing this, in exactly one run in the window,
+    gone again by the window's end."""
 
 
 @dataclass
@@ -181,12 +195,14 @@ class FaultResult:
     """Fault start -> the last `reparented` drone flies its new graph; -> the error is below recover_below_m."""
     target_moved_m: float | None = None
     """How far the target's true position moved from the injection until the clear."""
+    skipped: str | None = None
+    """Why the row did not fly (ChaosSkipError); never counted as passed."""
 
     def row(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in ("name", "expected", "observed", "detect_s", "safe_s",
                                                "healthy_error_mean_m", "healthy_error_max_m", "min_separation_m",
                                                "max_stale_setpoint_s", "passed", "reasons", "reparent_s",
-                                               "recover_s", "target_moved_m")}
+                                               "recover_s", "target_moved_m", "skipped")}
 
 
 SAFE_MODES = frozenset({FlightMode.HOLD, FlightMode.LAND, FlightMode.RTL, FlightMode.POSCTL})
@@ -217,6 +233,8 @@ class ChaosFlight:
         self.samples: list[Sample] = []
         self.windows: list[tuple[FaultPlan, float, float, float, float]] = []
         """(fault, start t, clear t, end t, inject wall time)."""
+        self.diags: list[tuple[float, int, str]] = []
+        """(receive wall time, drone, failsafe warnings) of every diag message (flights with flight logs)."""
 
     def _schedule(self) -> list[tuple[float, str, FaultPlan]]:
         t = 0.0
@@ -237,16 +255,25 @@ class ChaosFlight:
         # a fault does must stand out. PX4's COM_OF_LOSS_T explicit, as the judging relies on it.
         vehicles = StubVehicles(scn, self.seed, params={"COM_OF_LOSS_T": COM_OF_LOSS_T}, wind=False,
                                 estimate=False)
-        with StackFlight(scn, self.out, vehicles=vehicles, seed=self.seed, swarm=f"chaos{os.getpid()}",
-                         agent_config={"timeouts": {"hold_before_land_s": HOLD_BEFORE_LAND_S}}, flight_log=False,
-                         chaos=True) as stack:
-            fl = Flight(stack, vehicles.launcher)
-            try:
-                return await self._lead(fl)
-            finally:
-                for b in fl.background:
-                    with contextlib.suppress(Exception):
-                        b.stop()
+        stack = StackFlight(scn, self.out, vehicles=vehicles, seed=self.seed, swarm=f"chaos{os.getpid()}",
+                            agent_config={"timeouts": {"hold_before_land_s": HOLD_BEFORE_LAND_S}},
+                            flight_log=any(f.flight_log for f in self.faults), chaos=True)
+        teardowns: list[Callable[[], None]] = []
+        try:
+            for f in self.faults:
+                if f.setup is not None:
+                    teardowns.append(f.setup(stack))
+            with stack:
+                fl = Flight(stack, vehicles.launcher)
+                try:
+                    return await self._lead(fl)
+                finally:
+                    for b in fl.background:
+                        with contextlib.suppress(Exception):
+                            b.stop()
+        finally:
+            for undo in reversed(teardowns):
+                undo()
 
     async def _lead(self, fl: Flight) -> dict[str, Any]:
         scn = self.scn
@@ -271,6 +298,8 @@ class ChaosFlight:
                 heard[m.drone_id] = t_rx
 
             bus.subscribe(SwarmKeys(fl.swarm).all_states, on_state, accept=lambda m: isinstance(m, StateMsg))
+            if fl.stack.flight_log:
+                bus.session.declare_subscriber(SwarmKeys(fl.swarm).all_diags, self._on_diag)
 
             def all_down(now: float) -> bool:
                 # A drone whose agent is dead reports nothing: judge only the ones still talking.
@@ -323,6 +352,11 @@ class ChaosFlight:
             bus.close()
         return {"t0": core.t0, "phases": {i: p.name for i, p in core.phases.items()},
                 "landed": core.all_in(frozenset({Phase.LANDED}))}
+
+    def _on_diag(self, sample: Any) -> None:  # Zenoh thread: append only
+        with contextlib.suppress(DiagError):
+            d = decode_diag(sample.payload.to_bytes())
+            self.diags.append((time.time(), d.drone_id, d.warnings))
 
     def _sample(self, core: LeaderCore, frame: TruthFrame | None, t: float) -> None:
         if frame is None or frame.t is None or core.t0 is None:
@@ -404,9 +438,36 @@ class ChaosFlight:
             if f.recover_below_m is not None and (recover_s is None or recover_s > (f.recover_within_s or np.inf)):
                 reasons.append(f"healthy-drone error below {f.recover_below_m:.2f} m only after {_f(recover_s)} s")
             observed = self._observed(f, events, w0, win, ids)
+            if f.diag_warning is not None:
+                observed += "; " + self._diag_warned(f, w0, w1, reasons)
             results.append(FaultResult(f.name, f.expected, observed, detect, safe_s, emean, emax, min_sep,
                                        stale_max, not reasons, reasons, reparent_s, recover_s, moved))
         return results
+
+    def _diag_warned(self, f: FaultPlan, w0: float, w1: float, reasons: list[str]) -> str:
+        """The target's diag warnings in the window: how many runs of `diag_warning`, from when, until when."""
+        key = f.diag_warning or ""
+        seen = [(ts, key in w) for ts, d, w in self.diags if d == f.target and w0 <= ts <= w1]
+        if not seen:
+            reasons.append(f"no diag from drone {f.target} in the window")
+            return "no diag"
+        runs, on, first, last = 0, False, None, None
+        for ts, warned in seen:
+            if warned and not on:
+                runs += 1
+                first = ts if first is None else first
+            if warned:
+                last = ts
+            on = warned
+        gaps = max(b - a for (a, _), (b, _) in itertools.pairwise(seen)) if len(seen) > 1 else 0.0
+        if runs != 1:
+            reasons.append(f"diag warning '{key}' in {runs} runs, expected 1")
+        elif on:
+            reasons.append(f"diag warning '{key}' still on at the window's end")
+        txt = f"diag: {len(seen)} messages (largest gap {gaps:.2f} s), warning '{key}' in {runs} run(s)"
+        if first is not None and last is not None:
+            txt += f" from +{first - w0:.2f} s to +{last - w0:.2f} s"
+        return txt
 
     @staticmethod
     def _target_moved(f: FaultPlan, win: list[Sample], s1: float, ids: list[int], reasons: list[str]) -> float | None:
@@ -460,13 +521,18 @@ class ChaosFlight:
             f"{head}; vehicle modes at end {modes}"
 
     def run(self) -> tuple[list[FaultResult], dict[str, Any]]:
-        summary = asyncio.run(self._fly())
+        try:
+            summary = asyncio.run(self._fly())
+        except ChaosSkipError as why:
+            return [FaultResult(f.name, f.expected, "not flown", None, None, None, None, np.nan, np.nan, False,
+                                [f"skipped: {why}"], skipped=str(why)) for f in self.faults], {}
         results = self.judge(summary)
         if self.samples:
             np.savez(self.out / "truth.npz", t=np.array([s.t for s in self.samples]),
                      p=np.array([s.p for s in self.samples]),
                      modes=np.array([[m.name for m in s.modes] for s in self.samples]),
-                     sp_age=np.array([s.sp_age for s in self.samples]))
+                     sp_age=np.array([s.sp_age for s in self.samples]),
+                     p0=np.array([s.p0 for s in self.samples]), d=np.array([s.d for s in self.samples]))
         (self.out / "results.json").write_text(json.dumps([r.row() for r in results], indent=2, default=str))
         return results, summary
 
@@ -490,5 +556,6 @@ def print_results(results: list[FaultResult]) -> None:
                     f"{_f(r.reparent_s)} / {_f(r.recover_s)}",
                     f"{_f(r.healthy_error_mean_m)} / {_f(r.healthy_error_max_m)}", _f(r.min_separation_m),
                     _f(r.max_stale_setpoint_s), _f(r.target_moved_m),
-                    "[green]pass[/]" if r.passed else f"[red]FAIL[/]: {'; '.join(r.reasons)}")
+                    "[green]pass[/]" if r.passed else f"[yellow]SKIPPED[/]: {r.skipped}" if r.skipped
+                    else f"[red]FAIL[/]: {'; '.join(r.reasons)}")
     Console(width=220).print(tab)
