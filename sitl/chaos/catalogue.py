@@ -12,6 +12,7 @@ The runs and what they fixed: docs/decisions/0025.
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import random
 import shutil
@@ -24,10 +25,11 @@ from collections.abc import Callable
 
 import zenoh
 
+from agent.commands.swarm import GroundSession, run_ground
 from agent.config import ZenohSpec
 from agent.io.keys import command_key, leader_key, state_key
 from agent.io.log_format import drone_dir_name
-from agent.io.messages import LeaderMsg, StateMsg, encode
+from agent.io.messages import LeaderMsg, StateMsg, encode, new_epoch
 from agent.io.zenoh_bus import zenoh_config
 from agent.leader import REQUEST_SEPARATION_M
 from agent.runtime.membership import SILENT_S
@@ -203,6 +205,23 @@ def empty_log_dir(drone: int) -> Hook:
     return lambda fl: (fl.stack.flight_dir / drone_dir_name(drone) / FILLER).unlink()
 
 
+def ground_land(fl: Flight) -> None:
+    """The operator runs `ddsmc swarm land` (its run_ground as the `ground` identity, a new epoch, re-sent
+    for 2 s) on its own thread and Zenoh session, connected to the leader's endpoint."""
+    session = GroundSession(CommandKind.LAND, new_epoch())
+    fl.ground.append(session)
+    run = run_ground(session, fl.swarm, [], [fl.leader_endpoint], "", repeat_s=2.0, wait_s=6.0)
+    threading.Thread(target=asyncio.run, args=(run,), name="ground-land", daemon=True).start()
+
+
+def leader_restart_then_ground_land(fl: Flight) -> None:
+    """The leader process restarts (new epoch, counter 0) over the airborne swarm and, as a new leader
+    does there, sends HOLD; 2 s later the operator lands the swarm from the ground."""
+    assert fl.leader is not None
+    fl.leader.restart(CommandKind.HOLD)
+    threading.Timer(2.0, ground_land, args=(fl,)).start()
+
+
 def chaos_on(ids: tuple[int, ...], **spec: float) -> Hook:
     """A hook that gives every agent in `ids` the chaos spec (none: back to no faults)."""
     def apply(fl: Flight) -> None:
@@ -337,7 +356,8 @@ def catalogue(drones: int = 5) -> list[FaultPlan]:
 
 def px4_and_sensor_rows(ids: tuple[int, ...]) -> list[FaultPlan]:
     """Issue 17's rows that act through the stub's own hooks: what PX4 does by itself (the pilot's RC
-    switch, its own Return, a refused mode switch) and what its sensors say (a GPS jump, the battery)."""
+    switch, its own Return, a refused mode switch), what its sensors say (a GPS jump, the battery), a
+    full disk under the flight log, and the operator's `ddsmc swarm land`."""
     leaf, relay, mid = 4, 3, 2
     others = tuple(i for i in ids if i != leaf)
 
@@ -389,6 +409,15 @@ def px4_and_sensor_rows(ids: tuple[int, ...]) -> list[FaultPlan]:
                   "lost", fill_log_dir(leaf), empty_log_dir(leaf), target=leaf, duration_s=4.0, after_s=4.0,
                   flight_log=True, setup=log_dir_on_tmpfs(leaf, 48), diag_warning="flight log not written",
                   final_phase={i: FORMATION for i in ids}, max_healthy_error_m=0.5),
+        FaultPlan("ground LAND (ddsmc swarm land)", "the operator lands the flying swarm with `ddsmc swarm land`: "
+                  "every drone LANDING within 2 s of the tool's first LAND, all down", ground_land, duration_s=6.0,
+                  after_s=0.0, safe=ids, safe_within_s=4.0, final_phase={i: DOWN for i in ids}, healthy=(),
+                  ground_acted_within_s=2.0, ends_flight=True),
+        FaultPlan("leader restart, then ground LAND", "the leader process restarts mid-flight (new epoch, counter "
+                  "0; it holds the airborne swarm), 2 s later `ddsmc swarm land`: every drone LANDING within 2 s of "
+                  "the tool's first LAND", leader_restart_then_ground_land, duration_s=8.0, after_s=0.0, safe=ids,
+                  safe_within_s=1.5, final_phase={i: DOWN for i in ids}, healthy=(), ground_acted_within_s=2.0,
+                  ends_flight=True),
     ]
 
 

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from agent.commands.swarm import GroundSession
 from agent.config import SafetySpec
 from agent.io.keys import SwarmKeys, command_key, leader_key
 from agent.io.messages import DiagError, StateMsg, decode_diag
@@ -85,6 +86,8 @@ class Flight:
     background: list[Any] = field(default_factory=list)
     """Objects with .stop() started by faults (foreign publishers), stopped at the end."""
     leader: LeaderCore | None = None  # the leader loop's core, once up: operator requests go to it
+    ground: list[GroundSession] = field(default_factory=list)
+    """`ddsmc swarm` sessions a fault ran (what each drone did with the ground's command)."""
 
     @property
     def scenario(self) -> Scenario:
@@ -172,6 +175,8 @@ class FaultPlan:
     setup: Setup | None = None
     """Run before the agents start (e.g. mount the target's log directory); returns the teardown, run
     after they stopped. Raises ChaosSkipError where the host cannot do it: the row is reported skipped."""
+    ground_acted_within_s: float | None = None
+    """Every drone must show the ground command's phase this soon after the ground tool first sent it."""
     diag_warning: str | None = None
     """The target's diag stream must carry a warning containing this, in exactly one run in the window,
     gone again by the window's end."""
@@ -233,6 +238,7 @@ class ChaosFlight:
         self.samples: list[Sample] = []
         self.windows: list[tuple[FaultPlan, float, float, float, float]] = []
         """(fault, start t, clear t, end t, inject wall time)."""
+        self.ground: list[GroundSession] = []
         self.diags: list[tuple[float, int, str]] = []
         """(receive wall time, drone, failsafe warnings) of every diag message (flights with flight logs)."""
 
@@ -264,7 +270,7 @@ class ChaosFlight:
                 if f.setup is not None:
                     teardowns.append(f.setup(stack))
             with stack:
-                fl = Flight(stack, vehicles.launcher)
+                fl = Flight(stack, vehicles.launcher, ground=self.ground)
                 try:
                     return await self._lead(fl)
                 finally:
@@ -440,6 +446,8 @@ class ChaosFlight:
             observed = self._observed(f, events, w0, win, ids)
             if f.diag_warning is not None:
                 observed += "; " + self._diag_warned(f, w0, w1, reasons)
+            if f.ground_acted_within_s is not None:
+                observed += "; " + self._ground_acted(f.ground_acted_within_s, ids, reasons)
             results.append(FaultResult(f.name, f.expected, observed, detect, safe_s, emean, emax, min_sep,
                                        stale_max, not reasons, reasons, reparent_s, recover_s, moved))
         return results
@@ -468,6 +476,23 @@ class ChaosFlight:
         if first is not None and last is not None:
             txt += f" from +{first - w0:.2f} s to +{last - w0:.2f} s"
         return txt
+
+    def _ground_acted(self, within_s: float, ids: list[int], reasons: list[str]) -> str:
+        """How soon after the ground tool's first command each drone showed the phase it asks for."""
+        if not self.ground or self.ground[-1].sent_t is None:
+            reasons.append("the ground tool never sent its command")
+            return "ground tool: nothing sent"
+        g = self.ground[-1]
+        sent = g.sent_t or 0.0
+        after = {i: g.acted_t[i] - sent for i in ids if i in g.acted_t}
+        missing = [i for i in ids if i not in after]
+        worst = max(after.values(), default=None)
+        if missing:
+            reasons.append(f"drones {missing} never acted on the ground's command")
+        elif worst is not None and worst > within_s:
+            reasons.append(f"every drone acted only {worst:.2f} s after the ground's command > {within_s:.2f} s")
+        per = ", ".join(f"{i}: {a:.2f}" for i, a in sorted(after.items()))
+        return f"ground {g.kind.name if g.kind else ''}: acted after ({per}) s, worst {_f(worst)} s"
 
     @staticmethod
     def _target_moved(f: FaultPlan, win: list[Sample], s1: float, ids: list[int], reasons: list[str]) -> float | None:
