@@ -119,6 +119,10 @@ class FlightStateMachine:
     """PX4 reported its TAKEOFF mode since this TAKEOFF entry (only then does its HOLD mean "takeoff done")."""
     _offboard_seen: bool = False
     """PX4 reported OFFBOARD since this FORMATION entry (only then is another mode a takeover)."""
+    _handback_mode: str | None = None
+    """PX4's mode when an operator's command took the drone back from PILOT/AUTOPILOT: MAVSDK keeps
+    reporting it until PX4's next heartbeat after the agent's own mode change, so it is no new takeover
+    until PX4 has reported another mode."""
     offboard_refusals: int = 0
     """Consecutive refused offboard starts (reset when one succeeds)."""
     _offboard_retry_at: float = 0.0
@@ -214,6 +218,10 @@ class FlightStateMachine:
         fm, ph = vehicle.flight_mode, self.phase
         if fm is None or ph in (Phase.PILOT, Phase.AUTOPILOT) or ph not in AIRBORNE:
             return False
+        if self._handback_mode is not None:
+            if fm == self._handback_mode:
+                return False
+            self._handback_mode = None
         if ph is Phase.FORMATION and fm == "OFFBOARD":
             self._offboard_seen = True
         if fm in PILOT_MODES:
@@ -322,6 +330,7 @@ class FlightStateMachine:
                 self._go(now, Phase.LANDED, "landed and disarmed")
         elif ph in (Phase.PILOT, Phase.AUTOPILOT) and command_t is not None and command_t > self.entered_t:
             # Only an operator's command given after the takeover hands the drone back.
+            self._handback_mode = vehicle.flight_mode
             if mode is CommandKind.LAND:
                 self._go(now, Phase.LANDING, "swarm command LAND after the takeover")
             elif mode is CommandKind.HOLD:

@@ -77,3 +77,34 @@ def test_an_agent_restarted_during_a_landing_resumes_it():
     s.cores[2] = AgentCore(settings_for(s.scn, 2))  # crashed and restarted by systemd mid-landing
     assert s.run(1.0, lambda s: s.phases()[2] is Phase.LANDING), s.phases()
     assert s.run(20.0, lambda s: s.phases()[2] is Phase.LANDED), s.phases()
+
+
+def test_a_land_after_the_takeover_holds_while_px4_still_reports_the_pilot_mode():
+    """MAVSDK reports PX4's mode from its heartbeat (1 Hz): after the operator's LAND is accepted it
+    still says POSCTL for up to a second. That is no new takeover (the chaos row 'pilot takeover' saw
+    LANDING -> PILOT 20 ms after the LAND)."""
+    s = SteppedSwarm(_scn())
+    s.fly_to_formation()
+    s.run(1.0)
+    v = s.vehicles[2]
+    v.px4_mode = "POSCTL"
+    assert s.run(0.1, lambda s: s.phases()[2] is Phase.PILOT), s.phases()
+    s.run(1.0)
+    act = v.act
+
+    def act_reported_late(kind: ActionKind, altitude: float | None) -> bool:
+        ok = act(kind, altitude)
+        if kind is ActionKind.LAND:
+            v.px4_mode = "POSCTL"  # accepted, PX4 lands; the report still shows the old mode
+        return ok
+
+    v.act = act_reported_late  # type: ignore[method-assign]
+    _ground(s, CommandKind.LAND)
+    seen: list[Phase] = []
+    s.run(0.8, lambda s: seen.append(s.phases()[2]) and False)
+    assert Phase.LANDING in seen and seen[-1] is Phase.LANDING, seen
+    v.px4_mode = None  # the next heartbeat: LAND
+    s.run(0.3)
+    assert s.phases()[2] is Phase.LANDING
+    v.px4_mode = "POSCTL"  # once PX4 has reported Land, the pilot's switch is a takeover again
+    assert s.run(0.1, lambda s: s.phases()[2] is Phase.PILOT), s.phases()
