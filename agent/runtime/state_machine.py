@@ -83,6 +83,9 @@ class Transition:
     reason: str
 
 
+PX4_OWN_MODES = frozenset({"RETURN_TO_LAUNCH", "LAND"})
+"""Modes the agent never asks for outside LANDING: reported elsewhere, PX4 (or its operator) chose them."""
+
 REQUIRED: dict[Phase, ActionKind] = {
     Phase.ARMING: ActionKind.ARM,
     Phase.TAKEOFF: ActionKind.TAKEOFF,
@@ -227,8 +230,11 @@ class FlightStateMachine:
         if fm in PILOT_MODES:
             self._go(now, Phase.PILOT, f"PX4 in {fm}: the pilot has the drone")
             return True
+        # PX4's own Return or Land in any phase but the agent's LANDING (a takeoff only once PX4 took it:
+        # its report may still show the mode before). Leaving OFFBOARD for another mode (a failsafe
+        # Hold) counts once PX4 has reported OFFBOARD in this FORMATION.
         unasked = (ph is Phase.FORMATION and self._offboard_seen and fm != "OFFBOARD") or \
-            (ph in (Phase.HOVER, Phase.HOLD, Phase.FAILSAFE_HOLD) and self._done and fm in ("RETURN_TO_LAUNCH", "LAND"))
+            (fm in PX4_OWN_MODES and ph is not Phase.LANDING and (ph is not Phase.TAKEOFF or self._done))
         if unasked:
             self._go(now, Phase.AUTOPILOT, f"PX4 switched to {fm} by itself (failsafe, geofence or operator)")
         return unasked

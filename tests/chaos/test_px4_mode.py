@@ -6,7 +6,8 @@ from __future__ import annotations
 
 from agent.io.messages import new_epoch
 from agent.runtime.core import AgentCore
-from agent.runtime.state_machine import ActionKind
+from agent.runtime.failsafe import Assessment, Verdict
+from agent.runtime.state_machine import ActionKind, FlightStateMachine, VehicleStatus
 from agent.runtime.types import CommandKind, CommandMsg, CommandSender, Phase
 from tests.agent.stepped import SteppedSwarm, settings_for, three_drones
 
@@ -108,3 +109,24 @@ def test_a_land_after_the_takeover_holds_while_px4_still_reports_the_pilot_mode(
     assert s.phases()[2] is Phase.LANDING
     v.px4_mode = "POSCTL"  # once PX4 has reported Land, the pilot's switch is a takeover again
     assert s.run(0.1, lambda s: s.phases()[2] is Phase.PILOT), s.phases()
+
+
+def test_px4_returning_by_itself_while_the_swarm_hovers_or_resumes_is_autopilot():
+    """In HOVER PX4's own Return was never seen (HOVER has no action to be 'done'); in a FORMATION
+    resumed from FAILSAFE_HOLD a mode other than OFFBOARD counted only once OFFBOARD had been seen (the
+    'PX4 RTL' chaos row: PX4's Return came while drone 4 held on a load-stale own state)."""
+    s = SteppedSwarm(_scn())
+    s.run(0.5)
+    s.command(CommandKind.TAKEOFF)
+    assert s.run(30, lambda s: all(p is Phase.HOVER for p in s.phases().values())), s.phases()
+    s.vehicles[3].px4_mode = "RETURN_TO_LAUNCH"
+    assert s.run(0.1, lambda s: s.phases()[3] is Phase.AUTOPILOT), s.phases()
+    s.run(1.0)
+    assert s.phases()[3] is Phase.AUTOPILOT and s.outputs[3].setpoint is None
+
+    # Resumed FORMATION (from FAILSAFE_HOLD), offboard start not yet done: a Return reported now is PX4's.
+    sm = FlightStateMachine(takeoff_altitude_m=10.0, phase=Phase.FORMATION)
+    flying = VehicleStatus(connected=True, healthy=True, armed=True, in_air=True, altitude_m=10.0,
+                           flight_mode="RETURN_TO_LAUNCH")
+    actions = sm.step(0.0, flying, CommandKind.START, Assessment(Verdict.OK, ""))
+    assert sm.phase is Phase.AUTOPILOT and [a.kind for a in actions] == [ActionKind.RELEASE]
