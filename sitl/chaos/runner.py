@@ -57,6 +57,12 @@ COM_OF_LOSS_T = 1.0
 STALE_SETPOINT_MARGIN_S = 0.1
 """One telemetry/physics period on top of COM_OF_LOSS_T for sampling."""
 MIN_SEPARATION_M = SafetySpec().min_separation_m
+CONVERGED_M = 0.15
+CONVERGED_FOR_S = 1.0
+CONVERGE_WITHIN_S = 30.0
+"""The fault schedule starts once every drone's formation error (truth) has been below CONVERGED_M for
+CONVERGED_FOR_S (or CONVERGE_WITHIN_S after START at the latest): a row's healthy-drone error is then
+the fault's, not the start-up transient's (the paper V takes 8-12 s from the take-off spots)."""
 
 
 @dataclass
@@ -295,6 +301,7 @@ class ChaosFlight:
         ends_flight = False
         landing_t: float | None = None
         pending = list(schedule)
+        t_base: float | None = None
         open_: dict[str, tuple[float, float, float]] = {}
         try:
             heard: dict[int, float] = {}
@@ -323,10 +330,16 @@ class ChaosFlight:
                         bus.publish(ck, c)
                 if core.t0 is not None:
                     t = now - core.t0
+                    if t_base is None:
+                        t_base = self._converged(t)
+                        if t_base is not None:
+                            log.warning("chaos: formation converged at t=%.1f s: the schedule starts", t_base)
+                    # The schedule's clock: formation time since convergence (windows stay in formation time).
+                    ts = -1.0 if t_base is None else t - t_base
                     if not wind_on:
                         wind_on = True
                         fl.launcher.set_wind(self.wind, self.seed)
-                    while pending and pending[0][0] <= t:
+                    while pending and pending[0][0] <= ts:
                         _, what, f = pending.pop(0)
                         if what == "prepare" and f.prepare is not None:
                             f.prepare(fl)
@@ -346,7 +359,7 @@ class ChaosFlight:
                     if not pending and landing_t is None and not ends_flight:
                         core.command(CommandKind.LAND)
                         landing_t = now
-                    if ends_flight and landing_t is None and t >= total:
+                    if ends_flight and landing_t is None and ts >= total:
                         landing_t = now
                     if landing_t is not None and (all_down(now) or now - landing_t > 60.0):
                         break
@@ -357,7 +370,20 @@ class ChaosFlight:
         finally:
             bus.close()
         return {"t0": core.t0, "phases": {i: p.name for i, p in core.phases.items()},
-                "landed": core.all_in(frozenset({Phase.LANDED}))}
+                "landed": core.all_in(frozenset({Phase.LANDED})), "converged_t": t_base}
+
+    def _converged(self, t: float) -> float | None:
+        """Formation time from which the schedule runs, once known (see CONVERGED_M)."""
+        if t >= CONVERGE_WITHIN_S:
+            log.warning("formation error still above %.2f m %.0f s after START: faults start anyway",
+                        CONVERGED_M, t)
+            return t
+        good = 0.0
+        for s in reversed(self.samples):
+            if float(np.max(np.linalg.norm(s.p - s.p0 - s.d, axis=-1))) >= CONVERGED_M:
+                break
+            good = t - s.t
+        return t if good >= CONVERGED_FOR_S else None
 
     def _on_diag(self, sample: Any) -> None:  # Zenoh thread: append only
         with contextlib.suppress(DiagError):
