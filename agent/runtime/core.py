@@ -296,8 +296,8 @@ class AgentCore:
             self._controller_ok = True
         stale = set(self.neighbours.watched) - set(heard)
         frozen = self._frozen_for(now)
-        inputs_ok = assess_inputs(age, [*p, *q], self.s.own_timeout_s, hops, stale | set(self.excluded),
-                                  lead is not None, self.sees_leader, self._controller_ok, frozen)
+        inputs_ok = assess_inputs(age, [*p, *q], self.s.own_timeout_s, hops, stale, lead is not None,
+                                  self.sees_leader, self._controller_ok, frozen, implausible=self.excluded)
         glitch = self.own_track.glitch_m
         if glitch is not None:
             inputs_ok = most_severe(inputs_ok, Assessment(Verdict.HOLD, f"own position jumped {glitch:.1f} m off its "

@@ -61,12 +61,14 @@ def _finite(values: Iterable[float]) -> bool:
 
 def assess_inputs(own_age_s: float | None, own_values: Iterable[float], own_timeout_s: float,
                   hops: int, stale_neighbours: Iterable[int], leader_fresh: bool, sees_leader: bool,
-                  controller_valid: bool = True, frozen_s: float | None = None) -> Assessment:
+                  controller_valid: bool = True, frozen_s: float | None = None,
+                  implausible: Iterable[int] = ()) -> Assessment:
     """Whether formation setpoints may be sent this tick (HOLD with a reason if not).
 
     `frozen_s`: how long own telemetry has repeated bit-identical values while the drone was being
     commanded to move (None: not judged). Receive times alone cannot catch a frozen sensor that
-    keeps sending."""
+    keeps sending. `implausible`: neighbours heard but no reference (agent/runtime/plausibility.py),
+    named apart from the stale ones."""
     if own_age_s is None:
         return Assessment(Verdict.HOLD, "no own state yet")
     if own_age_s > own_timeout_s:
@@ -82,6 +84,8 @@ def assess_inputs(own_age_s: float | None, own_values: Iterable[float], own_time
             parts.append("leader stale")
         if lost:
             parts.append(f"neighbours {lost} stale")
+        if doubted := sorted(implausible):
+            parts.append(f"neighbours {doubted} implausible")
         detail = ", ".join(parts) or "no neighbour has a path"
         return Assessment(Verdict.HOLD, f"no path to the leader ({detail})")
     if not controller_valid:

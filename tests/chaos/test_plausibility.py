@@ -42,6 +42,9 @@ def test_a_neighbour_reporting_30_m_north_does_not_drag_the_swarm():
         # Not a reference, still an obstacle: the guard keeps avoiding where it says it is.
         assert 1 in s.cores[i].proximity
     assert "no path to the leader" in s.cores[2].level_reason or "implausible" in s.cores[2].level_reason
+    # The hold names the lie for what it is, not as a silent neighbour.
+    holds = [tr.reason for tr in s.cores[2].sm.transitions] + [s.cores[2].level_reason]
+    assert not any("neighbours [1] stale" in r for r in holds), holds
 
 
 def test_an_own_gps_jump_of_25_m_holds_and_is_not_chased():
