@@ -87,7 +87,8 @@ def chaos_cmd(
 ) -> None:
     """Run each fault of the catalogue as a full-stack SITL flight; exit 1 if any row fails."""
     from sitl.chaos.catalogue import catalogue, ci_programme
-    from sitl.chaos.runner import ChaosFlight, FaultResult, print_results
+    from sitl.chaos.plan import FaultResult, print_results
+    from sitl.chaos.runner import ChaosFlight
 
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     faults = catalogue()

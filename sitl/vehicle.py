@@ -6,6 +6,10 @@ velocity setpoint the shared plant (sitl/plant.py) should track. It is what test
 without any I/O, and what decides every behaviour MAVSDK can observe: modes, arming, landed
 state, offboard entry/loss, land and auto-disarm.
 
+Long on purpose: PX4's commander, navigator and land detector are one state machine here, whose mode
+changes (the user's, the RC switch's, its own failsafes') read and reset each other's timers and
+profiles; split apart they would write each other's privates.
+
 Its MAVLink 2 shell is sitl/link/, which only calls its methods; the launcher (sitl/launcher.py) owns
 the physics and steps every vehicle's plant row at once.
 

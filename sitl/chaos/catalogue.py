@@ -34,7 +34,7 @@ from agent.io.zenoh_bus import zenoh_config
 from agent.leader import REQUEST_SEPARATION_M
 from agent.runtime.membership import SILENT_S
 from agent.runtime.types import CommandKind, Phase
-from sitl.chaos.runner import COM_OF_LOSS_T, HOLD_BEFORE_LAND_S, ChaosSkipError, FaultPlan, Flight, Hook, Setup
+from sitl.chaos.plan import COM_OF_LOSS_T, HOLD_BEFORE_LAND_S, ChaosSkipError, FaultPlan, Flight, Hook, Setup
 from sitl.modes import FlightMode
 from sitl.stack import StackFlight
 from sitl.wind import WindParams
