@@ -51,6 +51,7 @@ from agent.io.realtime import LoopWatchdog, freeze_startup_objects, sleep_until
 from agent.io.vehicle_watch import VehicleWatch
 from agent.io.zenoh_bus import NodeIdentity, ZenohBus
 from agent.io.zenoh_security import drone_cn
+from agent.preflight_gate import PreflightGate
 from agent.records.publish import state_message
 from agent.records.tick import TickInputs, TickRecord
 from agent.runtime.core import AgentCore
@@ -75,17 +76,10 @@ class Notifier(Protocol):
 
 
 class NullNotifier:
-    def ready(self) -> None:
-        pass
-
-    def watchdog(self) -> None:
-        pass
-
-    def status(self, text: str) -> None:
-        pass
-
-    def stopping(self) -> None:
-        pass
+    def ready(self) -> None: ...
+    def watchdog(self) -> None: ...
+    def status(self, text: str) -> None: ...
+    def stopping(self) -> None: ...
 
 
 @dataclass
@@ -160,6 +154,7 @@ class Agent:
         self._vehicle: dict[str, bool] = {"connected": False, "healthy": False, "armed": False, "in_air": False}
         self.vehicle = VehicleWatch(plan.drone_id)
         """Battery, GPS, EKF, PX4 mode and the clock against GPS time, as the autopilot reports them."""
+        self.preflight = PreflightGate(plan, self.cfg.mavlink.preflight, self.vehicle)
         self._action_task: asyncio.Task[None] | None = None
         self.link = MavsdkLink(self.cfg.mavlink.url, self.cfg.origin.as_tuple())
         self.bus: ZenohBus | None = None
@@ -224,7 +219,8 @@ class Agent:
         v = self._vehicle
         mode = self.vehicle.info().mode or None  # PX4's mode: authoritative (PILOT / AUTOPILOT)
         return TickInputs(now, time.time(), VehicleStatus(v["connected"], v["healthy"], v["armed"], v["in_air"],
-                                                          flight_mode=mode),
+                                                          flight_mode=mode,
+                                                          preflight=self.preflight.poll(now, v["healthy"])),
                           late_s, self.vehicle.battery_pct,
                           None if self.flight_log is None else self.flight_log.problem)
 
@@ -379,16 +375,18 @@ class Agent:
                                             self.core.on_velocity, self._on_status)
             assert self.link.telemetry is not None
             self.vehicle.start(self.link.telemetry)
+            self.preflight.start(self.link.system, self.clock)  # READY waits for its verdict
             self.notifier.ready()
             watchdog.start()
             freeze_startup_objects()
             await self._control_loop(watchdog)
-            return 0 if self.core.sm.phase is not Phase.ABORTED else 1
+            return 0 if self.core.sm.phase is not Phase.ABORTED else 3 if self.preflight.blocked else 1
         finally:
             self.notifier.stopping()
             if self.flight_log is not None:
                 self.flight_log.close()
             self.vehicle.stop()
+            self.preflight.stop()
             await self._shutdown()
             watchdog.stop()
             for ent in self._log_entities:

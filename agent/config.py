@@ -63,6 +63,8 @@ class MavlinkSpec(_Strict):
     url: str = "udpin://0.0.0.0:14540"
     """udpin://HOST:PORT (PX4 SITL style), udp://, udpout://, tcp://, or serial:///dev/ttyX[:baud]."""
     connect_timeout_s: float = Field(30.0, gt=0, le=600)
+    preflight: Literal["block", "warn", "off"] = "warn"
+    """`ddsmc preflight`'s rows before arming: block refuses on a red one (exit 3), warn logs them."""
 
 
 class OriginSpec(_Strict):

@@ -54,6 +54,19 @@ async def _clock_offset(telemetry: TelemetryAsync, samples: int, timeout_s: floa
     return statistics.median(offsets) if offsets else None
 
 
+async def read_params(system: Any) -> dict[str, float | None]:
+    """PARAMS one by one through MAVSDK's param plugin (None: no answer, or another type)."""
+    param = ParamAsync(system)
+    params: dict[str, float | None] = {}
+    for name in PARAMS:
+        try:
+            params[name] = float(await (param.get_param_int(name) if name in INT_PARAMS
+                                        else param.get_param_float(name)))
+        except Exception:  # MAVSDK's ParamError: no answer, or another type
+            params[name] = None
+    return params
+
+
 async def probe(url: str, connect_timeout_s: float = 20.0, stream_timeout_s: float = 5.0) -> Px4Snapshot:
     d = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     try:
@@ -61,14 +74,8 @@ async def probe(url: str, connect_timeout_s: float = 20.0, stream_timeout_s: flo
         system = await d.first_autopilot(timeout_s=connect_timeout_s)
         if system is None:
             raise ProbeError(f"no autopilot on {url} within {connect_timeout_s:.0f} s")
-        param, tel = ParamAsync(system), TelemetryAsync(system)
-        params: dict[str, float | None] = {}
-        for name in PARAMS:
-            try:
-                params[name] = float(await (param.get_param_int(name) if name in INT_PARAMS
-                                            else param.get_param_float(name)))
-            except Exception:  # MAVSDK's ParamError: no answer, or another type
-                params[name] = None
+        tel = TelemetryAsync(system)
+        params = await read_params(system)
         bat = await _first(tel.subscribe_battery(), stream_timeout_s)
         gps = await _first(tel.subscribe_gps_info(), stream_timeout_s)
         health = await _first(tel.subscribe_health(), stream_timeout_s)

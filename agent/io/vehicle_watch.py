@@ -42,6 +42,8 @@ class VehicleWatch:
         self.clock = ClockOffset()
         self.battery_pct: float | None = None
         self._info: dict[str, Any] = {}
+        self.seen: set[str] = set()
+        """The streams that have delivered at least one sample."""
         self._clock_first = True
         self._on_clock_message = on_clock_message
         self._tasks: list[asyncio.Task[None]] = []
@@ -68,6 +70,7 @@ class VehicleWatch:
 
     def on(self, name: str, x: Any, wall: float) -> None:
         """One telemetry sample (public for tests: the stream's value as MAVSDK gives it)."""
+        self.seen.add(name)
         if name == "battery":
             if x.remaining_percent is not None:
                 self.battery_pct = float(x.remaining_percent)

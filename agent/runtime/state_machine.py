@@ -73,6 +73,8 @@ class VehicleStatus:
     """Vertical speed, up positive (-vz); None: unknown (not checked)."""
     flight_mode: str | None = None
     """PX4's flight mode as MAVSDK names it (OFFBOARD, HOLD, POSCTL, RETURN_TO_LAUNCH, ...); None: unknown."""
+    preflight: str | None = ""
+    """The preflight verdict (agent/preflight_gate.py): '' may arm, None not judged yet, else its blocking rows."""
 
 
 @dataclass(frozen=True)
@@ -251,10 +253,15 @@ class FlightStateMachine:
             if vehicle.connected:
                 self._go(now, Phase.WAIT_HEALTHY, "autopilot connected")
         elif ph is Phase.WAIT_HEALTHY:
-            if vehicle.healthy:
+            # The preflight gates arming: an agent restarted in flight holds as before, whatever it says.
+            flying = vehicle.armed and vehicle.in_air
+            if vehicle.preflight and not flying:
+                self._go(now, Phase.ABORTED, f"preflight red, not arming: {vehicle.preflight}")
+            elif vehicle.healthy and (vehicle.preflight is not None or flying):
                 self._go(now, Phase.READY, "vehicle healthy (armable, position ok)")
             elif now - self.entered_t > self.healthy_timeout_s:
-                self._go(now, Phase.ABORTED, f"not healthy after {self.healthy_timeout_s:.0f} s")
+                what = "preflight not judged" if vehicle.healthy else "not healthy"
+                self._go(now, Phase.ABORTED, f"{what} after {self.healthy_timeout_s:.0f} s")
         elif ph is Phase.READY and vehicle.armed and vehicle.in_air:
             # The agent (re)started while the vehicle flies (e.g. restarted by systemd after a crash;
             # PX4's offboard-loss failsafe is holding it). A takeoff would be refused in the air:

@@ -7,6 +7,8 @@ mavlink:
   # MAV_1_MODE=Onboard; MAV_SYS_ID=3: every drone needs its own system id).
   url: serial:///dev/ttyAMA0:921600
   connect_timeout_s: 60
+  # `ddsmc preflight`'s rows before arming: a blocking one keeps the agent from arming (exit 3).
+  preflight: block
 origin:
   # The swarm's common NED origin (set to the take-off field; every drone and the leader use the same).
   lat_deg: 47.397742

@@ -75,7 +75,7 @@ def _loopback_configs(src: Path, swarm: str, base: int, roots: dict[str, Path], 
     for i in IDS:
         c = yaml.safe_load((FIELD / f"drone-{i}.yaml").read_text())
         c["swarm"] = swarm
-        c["mavlink"] = {"url": urls[i], "connect_timeout_s": 30}
+        c["mavlink"].update(url=urls[i], connect_timeout_s=30)  # preflight: block stays
         c["zenoh"]["listen"] = [f"tls/127.0.0.1:{base + i}"]
         c["zenoh"]["connect"] = [leader_ep] + [f"tls/127.0.0.1:{base + j}" for j in IDS if j < i]
         c["zenoh"]["tls_dir"] = str(roots[f"drone-{i}"] / "etc/ddsmc/tls")

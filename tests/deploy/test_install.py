@@ -198,7 +198,7 @@ def test_agent_unit_contract():
     assert set(s["RestrictAddressFamilies"].split()) == {"AF_INET", "AF_INET6", "AF_UNIX", "AF_NETLINK"}
     assert u["Unit"]["StartLimitBurst"] and u["Unit"]["StartLimitIntervalSec"]
     assert "network-online.target" in u["Unit"]["After"] and "network-online.target" in u["Unit"]["Wants"]
-    assert s["RestartPreventExitStatus"] == "2"  # an invalid config (exit 2) must not crash-loop
+    assert s["RestartPreventExitStatus"] == "2 3"  # an invalid config (2), a red preflight (3): no crash loop
     assert s["ProtectProc"] == "invisible" and s["PrivateIPC"] == "yes" and s["IPAddressDeny"] == "any"
     assert "localhost" in s["IPAddressAllow"].split()
 

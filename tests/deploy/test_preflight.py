@@ -1,11 +1,16 @@
 """`ddsmc preflight` against a stub vehicle that answers PX4's parameters as PX4 does (sitl/px4_preflight_params.py).
 
 Green with the field settings docs/operations.md §7 asks for; red (exit 1, the parameter named) with PX4's
-defaults. The pure judgement (agent/px4_preflight.py) is tested on its own below.
+defaults; the agent itself refuses to arm on the red one (`mavlink.preflight: block`). The pure judgement
+(agent/px4_preflight.py) is tested on its own below.
 """
 
 from __future__ import annotations
 
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -50,6 +55,68 @@ def test_preflight_against_the_stub(tmp_path: Path):
         assert res.exit_code == 1
         assert "blocking: MAV_SYS_ID, COM_OBL_RC_ACT" in res.output
     finally:
+        launcher.stop()
+
+
+def _agent_config(tmp_path: Path, name: str, url: str, zport: int) -> Path:
+    """configs/field's drone 1 on loopback without TLS, refusing to arm on a red preflight."""
+    (tmp_path / "swarm.yaml").write_text((REPO / "configs/field/swarm.yaml").read_text())
+    cfg = yaml.safe_load((REPO / "configs/field/drone-1.yaml").read_text())
+    cfg["mavlink"] = {"url": url, "connect_timeout_s": 20, "preflight": "block"}
+    cfg["zenoh"] = {"listen": [f"tcp/127.0.0.1:{zport}"], "connect": []}
+    cfg["flight_log"] = {"dir": str(tmp_path / f"{name}-logs")}
+    p = tmp_path / f"{name}.yaml"
+    p.write_text(yaml.safe_dump(cfg))
+    return p
+
+
+def _wait_for(log: Path, text: str, proc: subprocess.Popen[bytes], timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if log.exists() and text in log.read_text(errors="replace"):
+            return True
+        if proc.poll() is not None:
+            return text in log.read_text(errors="replace")
+        time.sleep(0.2)
+    return False
+
+
+@pytest.mark.sitl
+@pytest.mark.timeout(120)
+def test_the_agent_refuses_to_arm_on_a_red_preflight(tmp_path: Path):
+    """`mavlink.preflight: block` (configs/field): on a vehicle with PX4's defaults and another system id the
+    agent never gets READY, names the blocking rows and exits 3; on the field-set vehicle it gets READY."""
+    base = free_port_block(2, udp=True)
+    zport = free_port_block(2)
+    field = {**FIELD_PARAMS, "COM_OF_LOSS_T": 0.5}
+    launcher = Launcher([VehicleSpec(1, (0.0, 0.0, 0.0), params=field), VehicleSpec(2, (0.0, 3.0, 0.0))],
+                        base_port=base).start()
+    procs: list[subprocess.Popen[bytes]] = []
+    try:
+        runs = {}
+        for vid in (2, 1):
+            log = tmp_path / f"agent-on-{vid}.log"
+            cfg = _agent_config(tmp_path, f"drone-1-on-{vid}", launcher.url_of(vid), zport + vid - 1)
+            with open(log, "wb") as fh:
+                p = subprocess.Popen([sys.executable, "-m", "agent.cli", "agent", "--config", str(cfg)], cwd=REPO,
+                                     stdout=fh, stderr=subprocess.STDOUT)
+            procs.append(p)
+            runs[vid] = (p, log)
+        red, red_log = runs[2]
+        assert red.wait(90) == 3, red_log.read_text()
+        text = red_log.read_text()
+        assert "preflight red, not arming: MAV_SYS_ID 2 (expected = drone_id 1)" in text
+        assert "COM_OBL_RC_ACT 0 (Position)" in text
+        assert "-> READY" not in text and "action arm" not in text
+        green, green_log = runs[1]
+        assert _wait_for(green_log, "WAIT_HEALTHY -> READY", green, 60), green_log.read_text()
+        green.send_signal(signal.SIGTERM)
+        assert green.wait(30) == 0, green_log.read_text()
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait(10)
         launcher.stop()
 
 
