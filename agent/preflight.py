@@ -22,10 +22,11 @@ from typing import Any, Literal
 import numpy as np
 import yaml
 
-from agent.config import ConfigError, SwarmPlan, ZenohSpec, parse_config
+from agent.config import ConfigError, SwarmPlan, ZenohSpec
 from agent.config_types import read_yaml
 from agent.groundstation import is_ground_config, parse_ground_config
 from agent.io import zenoh_security as zs
+from agent.partial_config import parse_partially
 from agent.scenario import LimitsSpec, Scenario, ScenarioError, parse_scenario
 
 Kind = Literal["drone", "scenario", "ground", "unknown"]
@@ -48,7 +49,9 @@ class FileReport:
     kind: Kind
     findings: list[Finding] = field(default_factory=list)
     plan: SwarmPlan | None = None
-    """The resolved plan of a valid drone config."""
+    """The resolved plan of a drone config: of its valid part when some fields were refused."""
+    defaulted: set[str] = field(default_factory=set)
+    """Top-level sections where refused fields left defaults standing in (agent/partial_config.py)."""
     scenario: Scenario | None = None
 
     @property
@@ -148,13 +151,14 @@ def _split_error(source: str, text: str) -> list[Finding]:
 
 
 def check_drone(data: Any, source: str, base_dir: Path, tls_dir: Path | None = None) -> FileReport:
+    """Every refused field, then the semantic checks on the rest of the config (agent/partial_config.py)."""
     report = FileReport(source, "drone")
-    try:
-        plan = parse_config(data, base_dir, source)
-    except ConfigError as exc:
-        report.findings += [Finding(source, loc, msg) for loc, msg in exc.errors]
+    part = parse_partially(data, base_dir, source)
+    report.findings += [Finding(source, loc, msg) for loc, msg in part.errors]
+    report.defaulted = part.defaulted
+    if part.plan is None:
         return report
-    report.plan = plan
+    plan = report.plan = part.plan
     sc = plan.scenario
     min_sep = sc.limits.min_separation_m if sc is not None else DEFAULT_MIN_SEPARATION_M
     if sc is not None:
@@ -162,7 +166,8 @@ def check_drone(data: Any, source: str, base_dir: Path, tls_dir: Path | None = N
     else:
         stages = [("formation.drones", np.array([plan.offsets[i] for i in plan.ids], float))]
     report.findings += separation_findings(source, plan.ids, stages, min_sep)
-    report.findings += tls_findings(source, plan.config.zenoh, zs.drone_cn(plan.drone_id), tls_dir)
+    if "zenoh" not in part.defaulted:
+        report.findings += tls_findings(source, plan.config.zenoh, zs.drone_cn(plan.drone_id), tls_dir)
     return report
 
 
@@ -222,7 +227,8 @@ def check_swarm(reports: list[FileReport]) -> list[Finding]:
     missing = sorted(set(ref.ids) - set(by_id))
     if missing:
         out.append(Finding("swarm", "drones", f"no config given for drones {missing} of the formation"))
-    tls = {source: zs.uses_tls([*plan.config.zenoh.listen, *plan.config.zenoh.connect]) for source, plan in drones}
+    tls = {r.source: zs.uses_tls([*r.plan.config.zenoh.listen, *r.plan.config.zenoh.connect]) for r in reports
+           if r.kind == "drone" and r.plan is not None and "zenoh" not in r.defaulted}
     if len(set(tls.values())) > 1:
         plain = sorted(s for s, t in tls.items() if not t)
         out.append(Finding("swarm", "zenoh", f"TLS on some drones only ({', '.join(plain)} without): "

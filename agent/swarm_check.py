@@ -122,6 +122,11 @@ def spof_findings(drones: list[tuple[str, SwarmPlan]]) -> list[Finding]:
 def swarm_findings(reports: list[FileReport]) -> tuple[list[Finding], list[Finding]]:
     """(errors, warnings) over the valid drone configs; single points of failure are warnings (a chain
     formation has them by design; the operator should know which drones they are)."""
-    drones = [(r.source, r.plan) for r in reports if r.kind == "drone" and r.plan is not None]
-    errors = origin_findings(drones) + address_findings(drones) + runtime_separation_findings(drones)
-    return errors, spof_findings(drones)
+    def judged(*sections: str) -> list[tuple[str, SwarmPlan]]:
+        """The drones whose `sections` stand as written (a refused field's default is not judged)."""
+        return [(r.source, r.plan) for r in reports if r.kind == "drone" and r.plan is not None
+                and not r.defaulted & set(sections)]
+
+    errors = origin_findings(judged("origin")) + address_findings(judged("zenoh", "mavlink")) + \
+        runtime_separation_findings(judged("safety", "formation"))
+    return errors, spof_findings(judged("formation"))
