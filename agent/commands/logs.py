@@ -31,7 +31,7 @@ def collect_cmd(
     import zenoh
 
     from agent.config import ZenohSpec
-    from agent.io.flight_logs_zenoh import collect
+    from agent.io.flight_logs_zenoh import QUERY_ROUND_S, collect
     from agent.io.zenoh_bus import NodeIdentity, zenoh_config
     from agent.io.zenoh_security import GROUND_CN
 
@@ -59,10 +59,18 @@ def collect_cmd(
     expect = expect if expect is not None else (len(ids) or None)
     spec = ZenohSpec(**spec_kw)
     identity = NodeIdentity(swarm, GROUND_CN, ids) if ids else None
-    with zenoh.open(zenoh_config(spec, identity)) as session:
-        time.sleep(1.0)  # links and routes come up (library facts: ~0.5 s)
-        got = collect(session, swarm, flight, out, timeout_s=timeout, expect=expect,
-                      on_file=lambda d, name, n: print(f"drone {d}: {name} ({n} bytes)", flush=True))
+    got: dict[int, list[str]] = {}
+    deadline = time.monotonic() + timeout
+    while True:
+        # One round per session: in about one session in six a drone's log queryable never reached it
+        # (its link up), for as long as that session lived; a new session had it (docs/decisions/0124).
+        with zenoh.open(zenoh_config(spec, identity)) as session:
+            time.sleep(1.0)  # links and routes come up (library facts: ~0.5 s)
+            collect(session, swarm, flight, out, timeout_s=min(QUERY_ROUND_S, max(0.1, deadline - time.monotonic())),
+                    expect=None, drones=ids, got=got,
+                    on_file=lambda d, name, n: print(f"drone {d}: {name} ({n} bytes)", flush=True))
+        if expect is None or len(got) >= expect or time.monotonic() >= deadline:
+            break
     print(f"{sum(len(v) for v in got.values())} files from drones {sorted(got)} into {out}")
     if not got or (expect is not None and len(got) < expect):
         print(f"logs collect: {len(got)} drone(s) answered" + (f", expected {expect}" if expect else ""),

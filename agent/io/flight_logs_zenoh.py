@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -61,35 +61,42 @@ def serve_logs(session: Any, swarm: str, drone_id: int, flights_root: Path) -> A
 
 
 def collect(session: Any, swarm: str, flight: str, out: Path, timeout_s: float = 10.0,
-            on_file: Callable[[int, str, int], None] | None = None, expect: int | None = None) -> dict[int, list[str]]:
+            on_file: Callable[[int, str, int], None] | None = None, expect: int | None = None,
+            drones: Sequence[int] = (), got: dict[int, list[str]] | None = None) -> dict[int, list[str]]:
     """Fetch every drone's files of `flight` into out/drone-<id>/; returns {drone: [file names]}.
 
     Links to some drones may still be coming up (TLS handshakes on a busy ground station): the query is
-    repeated, asking again every QUERY_ROUND_S, until `expect` drones have answered or `timeout_s` passed
-    (without `expect`: one round)."""
+    repeated, at most every QUERY_ROUND_S, until `expect` drones have answered or `timeout_s` passed
+    (without `expect`: one round). With `drones`, a repeated query asks only those still missing; `got`
+    (filled in place) carries what an earlier session already fetched."""
     import time
 
     if not _ID.match(flight):
         raise ValueError(f"flight id {flight!r}: letters, digits, '-', '_' and '.' only")
-    got: dict[int, list[str]] = {}
+    got = {} if got is None else got
     deadline = time.monotonic() + timeout_s
     while True:
-        left = deadline - time.monotonic()
-        _collect_round(session, swarm, flight, out, min(QUERY_ROUND_S, max(0.1, left)), got, on_file)
+        start = time.monotonic()
+        missing = [d for d in drones if d not in got]
+        _collect_round(session, [logs_key(swarm, d, flight, "**") for d in missing] or
+                       [logs_key(swarm, "*", flight, "**")], out, min(QUERY_ROUND_S, max(0.1, deadline - start)),
+                       got, on_file)
         if expect is None or len(got) >= expect or time.monotonic() >= deadline:
             return dict(sorted(got.items()))
+        # A round that ended early (no route to a drone) waits out its period: repeated at once it spun at
+        # ~100 queries/s, each re-reading and re-sending every answering drone's files (docs/decisions/0124).
+        time.sleep(max(0.0, min(deadline, start + QUERY_ROUND_S) - time.monotonic()))
 
 
 QUERY_ROUND_S = 3.0
 
 
-def _collect_round(session: Any, swarm: str, flight: str, out: Path, timeout_s: float, got: dict[int, list[str]],
+def _collect_round(session: Any, keys: list[str], out: Path, timeout_s: float, got: dict[int, list[str]],
                    on_file: Callable[[int, str, int], None] | None) -> None:
     import zenoh
 
-    replies = session.get(logs_key(swarm, "*", flight, "**"), timeout=timeout_s,
-                          consolidation=zenoh.ConsolidationMode.NONE)
-    for reply in replies:
+    pending = [session.get(k, timeout=timeout_s, consolidation=zenoh.ConsolidationMode.NONE) for k in keys]
+    for reply in (r for replies in pending for r in replies):
         ok = getattr(reply, "ok", None)
         if ok is None:
             continue

@@ -41,12 +41,12 @@ from sitl.scenario import load_scenario
 from sitl.stack import AgentProcess
 from sitl.vehicles import StubVehicles
 
-# Opt-in (DDSMC_REHEARSAL=1). Drone 2's takeoff stall is fixed (docs/decisions/0123); still open: under load
-# `logs collect` can miss every file of one drone (4 of 4 runs at load 12-28; 3 of 5 second collects in a row),
-# and the whole suite took 19 min on this shared machine (this test 55 s of it), above the ~12 min budget.
+# Opt-in (DDSMC_REHEARSAL=1): drone 2's takeoff stall (docs/decisions/0123) and the logs-collect misses
+# (0124) are fixed, but the whole suite took 18-22 min on the shared machine (this test 55-70 s of it), above
+# the ~12 min budget.
 pytestmark = [pytest.mark.sitl, pytest.mark.slow, pytest.mark.timeout(240),
               pytest.mark.skipif(os.environ.get("DDSMC_REHEARSAL") != "1",
-                                 reason="logs collect can miss a drone under load (open); DDSMC_REHEARSAL=1 runs it")]
+                                 reason="over the suite's time budget (decision 0123); DDSMC_REHEARSAL=1 runs it")]
 
 REPO = Path(__file__).resolve().parents[2]
 FIELD = REPO / "configs" / "field"

@@ -22,6 +22,7 @@ from agent.cli import app  # noqa: E402
 from agent.commands import certs as minting  # noqa: E402
 from agent.io import zenoh_security as zs  # noqa: E402
 from agent.io.flight_logs_zenoh import decode_flight_id, encode_flight_id, serve_logs  # noqa: E402
+from agent.io.keys import logs_key  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 SWARM = "field"
@@ -57,19 +58,26 @@ def test_collect_a_drones_flight_folder_as_ground(tmp_path: Path):
     out = tmp_path / "collected"
     with zenoh.open(zenoh.Config.from_json5(json.dumps(cfg))) as drone:
         q = serve_logs(drone, SWARM, 1, root)
+        asked: list[str] = []  # every query that reaches drone 1 (a second queryable on the same key)
+        counter = drone.declare_queryable(logs_key(SWARM, 1), lambda query: asked.append(str(query.key_expr)))
         try:
             res = CliRunner().invoke(app, ["logs", "collect", "--config", str(tmp_path / "ground.yaml"),
                                            "--flight", FLIGHT, "--out", str(out), "--timeout", "5", "--expect", "1"])
             # By default every drone of the formation must answer: drones 2 and 3 are not there.
+            asked.clear()
             bad = CliRunner().invoke(app, ["logs", "collect", "--config", str(tmp_path / "ground.yaml"),
                                            "--flight", FLIGHT, "--out", str(tmp_path / "x"), "--timeout", "3"])
         finally:
+            counter.undeclare()
             q.undeclare()
     assert res.exit_code == 0, res.output
     assert sorted(p.name for p in (out / "drone-1").iterdir()) == ["flight-00000.rrd", "replay-00000.jsonl"]
     for name in ("flight-00000.rrd", "replay-00000.jsonl"):
         assert (out / "drone-1" / name).read_bytes() == (src / name).read_bytes()
     assert bad.exit_code == 1 and "expected 3" in bad.output  # drones 2 and 3 did not answer
+    # Drone 1 answered the first round; the rounds after it ask for drones 2 and 3 only, at most every
+    # QUERY_ROUND_S. Before, the query was repeated at once and drone 1 re-sent its files ~100 times a second.
+    assert len(asked) == 1, asked
 
 
 def test_flight_id_wire_refuses_paths():
