@@ -88,6 +88,25 @@ def load_scenario(path: str | Path) -> Scenario:
     return fmt.load_as(Scenario, path)
 
 
+def with_spares(scn: Scenario, n: int) -> Scenario:
+    """The scenario with n spares (`spare: true`) on the ground behind the formation's start, ids after
+    the last drone's; each spare's own slot behind the formation, its row hearing drone 1's."""
+    if n <= 0:
+        return scn
+    data = scn.model_dump(mode="json", exclude_none=True)
+    first = data["drones"][0]["id"]
+    top = max(d["id"] for d in data["drones"])
+    for k in range(1, n + 1):
+        i = top + k
+        off = [-3.0 * k, -10.0, 0.0]
+        data["drones"].append({"id": i, "offset_m": off, "start_m": [-6.0 - 3.0 * k, -10.0, 0.0],
+                               "neighbours": [first], "spare": True})
+        for table in data.get("formations", {}).values():
+            table[i] = off
+    data["name"] = f"{scn.name}+{n}spare"
+    return parse_scenario(data, data["name"])
+
+
 def resize_scenario(scn: Scenario, n: int) -> Scenario:
     """The scenario with n drones: the first n, or the paper's V extended (drone k hears k-2)."""
     if n == len(scn.drones):

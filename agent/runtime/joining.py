@@ -33,8 +33,9 @@ from agent.runtime.types import CommandKind, Phase
 
 log = logging.getLogger("ddsmc.leader")
 
-JOINED_M = 1.0
-"""A joining spare this close to its slot is handed its place's followers."""
+JOINED_M = 0.3
+"""A joining spare this close to its slot is handed its place's followers (they take its error as their
+reference: handed over at 1 m, the followers of a chaos run swung out by 0.48 m)."""
 GIVE_UP_S = 90.0
 """A spare that has not reached its slot this long after its TAKEOFF is dropped from the join."""
 

@@ -30,6 +30,11 @@ def graph_events(out: Path) -> list[tuple[float, int, int, str]]:
     return sorted(ev)
 
 
+def heard_ids(hears: str) -> set[int]:
+    """The drone ids in a graph line's "hears [1, 6] and the leader" text."""
+    return {int(x) for x in re.findall(r"\d+", hears.split("]")[0])}
+
+
 def recovered_after(ts: list[float], errs: list[float], below_m: float) -> float | None:
     """The first t from which every error is below `below_m` (None: never, or not at the end)."""
     at = None
@@ -62,3 +67,20 @@ def reparented_after(graphs: list[tuple[float, int, int, str]], drones: tuple[in
     first = {d: ts - w0 for ts, d, _e, _h in reversed(graphs) if w0 - 0.05 <= ts <= w1}
     missing = [d for d in drones if d not in first]
     return (None if missing else max(first[d] for d in drones)), missing
+
+
+def joined_after(graphs: list[tuple[float, int, int, str]], hears: dict[int, int], w0: float,
+                 w1: float) -> tuple[float | None, list[int]]:
+    """Seconds from w0 until the last drone of `hears` (drone -> the drone it must hear, e.g. a spare in
+    its departed source's place) first adopted a graph in which it does, and the drones whose last
+    graph within [w0, w1] does not have it."""
+    worst: float | None = None
+    missing = []
+    for drone, must in hears.items():
+        mine = [(ts, h) for ts, d, _e, h in graphs if d == drone and w0 - 0.05 <= ts <= w1]
+        if not mine or must not in heard_ids(mine[-1][1]):
+            missing.append(drone)
+            continue
+        first = next(ts - w0 for ts, h in mine if must in heard_ids(h))
+        worst = first if worst is None else max(worst, first)
+    return worst, missing

@@ -148,6 +148,12 @@ class FaultPlan:
     diag_warning: str | None = None
     """The target's diag stream must carry a warning containing this, in exactly one run in the window,
     gone again by the window's end."""
+    spares: int = 0
+    """Spares the flight carries (sitl/scenario.py with_spares: ids after the crew's, on the ground)."""
+    hears_at_end: dict[int, int] = field(default_factory=dict)
+    """drone -> a drone it must hear in the last graph it adopted (a spare in a departed drone's place) ..."""
+    join_within_s: float | None = None
+    """... this soon after the fault starts (the first graph in which it does)."""
 
 
 @dataclass
@@ -170,12 +176,14 @@ class FaultResult:
     """How far the target's true position moved from the injection until the clear."""
     skipped: str | None = None
     """Why the row did not fly (ChaosSkipError); never counted as passed."""
+    join_s: float | None = None
+    """Fault start -> the last `hears_at_end` drone first hears the drone it must (a spare in its place)."""
 
     def row(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in ("name", "expected", "observed", "detect_s", "safe_s",
                                                "healthy_error_mean_m", "healthy_error_max_m", "min_separation_m",
                                                "max_stale_setpoint_s", "passed", "reasons", "reparent_s",
-                                               "recover_s", "target_moved_m", "skipped")}
+                                               "recover_s", "target_moved_m", "skipped", "join_s")}
 
 
 def fmt_s(v: float | None) -> str:
@@ -194,7 +202,7 @@ def print_results(results: list[FaultResult]) -> None:
         tab.add_column(col, overflow="fold")
     for r in results:
         tab.add_row(r.name, r.expected, r.observed, fmt_s(r.detect_s), fmt_s(r.safe_s),
-                    f"{fmt_s(r.reparent_s)} / {fmt_s(r.recover_s)}",
+                    f"{fmt_s(r.reparent_s)} / {fmt_s(r.recover_s)}" + (f" / in {fmt_s(r.join_s)}" if r.join_s else ""),
                     f"{fmt_s(r.healthy_error_mean_m)} / {fmt_s(r.healthy_error_max_m)}", fmt_s(r.min_separation_m),
                     fmt_s(r.max_stale_setpoint_s), fmt_s(r.target_moved_m),
                     "[green]pass[/]" if r.passed else f"[yellow]SKIPPED[/]: {r.skipped}" if r.skipped

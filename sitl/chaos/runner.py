@@ -37,7 +37,7 @@ from agent.io.zenoh_bus import ZenohBus
 from agent.leader import LeaderCore
 from agent.runtime.loop import TickScheduler
 from agent.runtime.types import CommandKind, Phase
-from sitl.chaos.logs import graph_events, level_events, recovered_after, reparented_after
+from sitl.chaos.logs import graph_events, joined_after, level_events, recovered_after, reparented_after
 from sitl.chaos.plan import (
     COM_OF_LOSS_T,
     HOLD_BEFORE_LAND_S,
@@ -53,7 +53,7 @@ from sitl.chaos.plan import (
 from sitl.demo import DEFAULT_SCENARIO
 from sitl.metrics import formation_error
 from sitl.modes import FlightMode
-from sitl.scenario import load_scenario, resize_scenario
+from sitl.scenario import load_scenario, resize_scenario, with_spares
 from sitl.stack import StackFlight
 from sitl.truth import LatestTruth, TruthFrame
 from sitl.vehicles import StubVehicles
@@ -83,7 +83,7 @@ class ChaosFlight:
                  scenario: str | Path | None = None, seed: int = 7) -> None:
         self.faults = faults
         base = load_scenario(scenario or DEFAULT_SCENARIO)
-        scn = resize_scenario(base, drones)
+        scn = with_spares(resize_scenario(base, drones), max((f.spares for f in faults), default=0))
         # Steady scenario wind (mean + turbulence) but no scripted gust: the gust would blur what
         # the fault does to the formation error.
         w = scn.wind_params().updated(gusts=())
@@ -168,7 +168,7 @@ class ChaosFlight:
 
             def all_down(now: float) -> bool:
                 # A drone whose agent is dead reports nothing: judge only the ones still talking.
-                live = [i for i in scn.ids if now - heard.get(i, -1e9) < 2.0]
+                live = [i for i in core.flying_ids if now - heard.get(i, -1e9) < 2.0]
                 return all(core.phases.get(i) in (Phase.LANDED, Phase.ABORTED) for i in live)
             sched = TickScheduler(scn.dt, time.monotonic())
             started = time.monotonic()
@@ -251,7 +251,8 @@ class ChaosFlight:
         p0, _ = core.traj.state(t_ref)
         self.samples.append(Sample(t, time.time(), frame.position[rows], [FlightMode[frame.modes[r]] for r in rows],
                                    [frame.setpoint_velocity[r] for r in rows], [frame.setpoint_age_s[r] for r in rows],
-                                   np.asarray(p0), core.formation.offsets(t_ref), dict(core.phases)))
+                                   np.asarray(p0), np.array([d for _, d in core.slot_offsets(t_ref)]),
+                                   dict(core.phases)))
 
     # -- judging ------------------------------------------------------------------------------
     def judge(self, summary: dict[str, Any]) -> list[FaultResult]:
@@ -326,8 +327,12 @@ class ChaosFlight:
                 observed += "; " + self._diag_warned(f, w0, w1, reasons)
             if f.ground_acted_within_s is not None:
                 observed += "; " + self._ground_acted(f.ground_acted_within_s, ids, reasons)
+            join_s, missing = joined_after(graphs, f.hears_at_end, w0, w1)
+            reasons += [f"drone {d} does not hear {f.hears_at_end[d]} at the end" for d in missing]
+            if join_s is not None and f.join_within_s is not None and join_s > f.join_within_s:
+                reasons.append(f"joined after {join_s:.1f} s > {f.join_within_s:.1f} s")
             results.append(FaultResult(f.name, f.expected, observed, detect, safe_s, emean, emax, min_sep,
-                                       stale_max, not reasons, reasons, reparent_s, recover_s, moved))
+                                       stale_max, not reasons, reasons, reparent_s, recover_s, moved, join_s=join_s))
         return results
 
     def _diag_warned(self, f: FaultPlan, w0: float, w1: float, reasons: list[str]) -> str:
