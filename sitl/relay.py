@@ -158,6 +158,11 @@ async def run(links: Sequence[tuple[tuple[str, int], tuple[str, int]]], imp: Imp
         s.close()
     if stats_path is not None:
         stats_path.write_text(json.dumps({k: v.as_dict() for k, v in stats.items()}, indent=2))
+    # The connections' pumps: cancelled and awaited here, so the exit is quiet.
+    tasks = [t for t in asyncio.all_tasks() if t is not asyncio.current_task()]
+    for t in tasks:
+        t.cancel()
+    await asyncio.gather(*tasks, return_exceptions=True)
 
 
 def main(argv: Sequence[str] | None = None) -> None:
