@@ -42,6 +42,7 @@ from agent.io.messages import (
     decode_diag,
 )
 from agent.observability.operator_panel import OperatorPanel
+from agent.observability.reconvergence import Reconvergence
 from agent.observability.scene import SwarmScene
 
 log = logging.getLogger("ddsmc.dashboard")
@@ -106,6 +107,9 @@ class Dashboard:
         self._prefix = f"{swarm}/"
         self._versions: dict[int, str] = {}
         self._clock_ok: dict[int, bool] = {}
+        self.reconvergence = Reconvergence()
+        self.reconverged_s: list[float] = []
+        """Each formation change's reconvergence time (agent/observability/reconvergence.py), as drawn."""
 
     def on_sample(self, key: str, payload: bytes) -> None:
         if len(self._inbox) >= self.backlog:
@@ -156,7 +160,13 @@ class Dashboard:
         if isinstance(msg, StateMsg):
             self.panel.on_state(msg, self._now)
             self._unsent.append(msg.t)
-            self.scene.drone_state(msg.drone_id, msg.t, msg.position, msg.velocity, msg.flight_state.name)
+            err = self.scene.drone_state(msg.drone_id, msg.t, msg.position, msg.velocity, msg.flight_state.name)
+            took = None if err is None else self.reconvergence.error(msg.drone_id, msg.t, err)
+            if took is not None:
+                self.reconverged_s.append(took)
+                self.scene.scalar("series/reconvergence_s", msg.t, took)
+                self.scene.text(msg.t, f"swarm: reconverged {took:.2f} s after the formation change "
+                                       f"(every drone within {self.reconvergence.below_m:g} m of its slot)")
         elif isinstance(msg, LeaderMsg):
             self.scene.leader(msg.t, msg.position, msg.velocity)
         elif isinstance(msg, CommandMsg):
@@ -164,6 +174,7 @@ class Dashboard:
                 offs = msg.offsets_dict()
                 if offs != self._offsets:  # the leader re-sends them periodically: log changes only
                     self._offsets = offs
+                    self.reconvergence.table(msg.t)
                     self.scene.set_offsets(offs)
                     self.scene.text(msg.t, f"swarm: formation offsets for drones {sorted(offs)}")
             elif msg.kind is not self._mode:  # mode commands repeat as a level: log changes only

@@ -75,7 +75,9 @@ class SwarmScene:
         lw, p, q = self.leader_state
         return p + q * max(0.0, w - lw)
 
-    def drone_state(self, i: int, w: float, p: Sequence[float], q: Sequence[float], phase: str | None = None) -> None:
+    def drone_state(self, i: int, w: float, p: Sequence[float], q: Sequence[float],
+                    phase: str | None = None) -> float | None:
+        """Draw a drone's state; its formation error when it is in FORMATION (else None)."""
         self._known(i)
         pa = np.asarray(p, float)
         self.pos[i] = (w, pa)
@@ -91,7 +93,10 @@ class SwarmScene:
             # Only in formation: before it the drones climb to their slots, after it they land while the
             # leader flies on, and the error against its slot is meaningless (a 15 m ramp after landing).
             if self.phases.get(i) == Phase.FORMATION.name:
-                self.buf.scalars(f"series/formation_error/{i}", w, float(formation_error(pa[None], p0, d[None])))
+                err = float(formation_error(pa[None], p0, d[None]))
+                self.buf.scalars(f"series/formation_error/{i}", w, err)
+                return err
+        return None
 
     def controller(self, i: int, w: float, command: Sequence[float], xi: Sequence[float] | None = None,
                    diag: Mapping[str, Sequence[float]] | None = None) -> None:
@@ -111,6 +116,9 @@ class SwarmScene:
         for j, a in link_age_ms.items():
             self.buf.scalars(f"series/link_age_ms/{i}/{j}", w, float(a))
             row[int(j)] = (w, float(a) * 1e-3)
+
+    def scalar(self, path: str, w: float, value: float) -> None:
+        self.buf.scalars(path, w, value)
 
     def text(self, w: float, text: str, level: str = "INFO") -> None:
         self.buf.text("log", w, text, level)
