@@ -4,7 +4,9 @@ ground tool (`ddsmc swarm formation`) sees the leader fly it, over real Zenoh on
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Awaitable, Callable
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 import pytest
@@ -18,6 +20,7 @@ from sitl.ports import free_port_block
 
 ROOT = Path(__file__).resolve().parents[2]
 V = ROOT / "configs/experiments/paper-gust-7.yaml"
+T = TypeVar("T")
 
 
 def started(core: LeaderCore) -> float:
@@ -75,34 +78,39 @@ def test_named_formations_must_name_every_drone() -> None:
         parse_scenario({**base, "formations": {"line": {1: [2, 0, 0]}}})
 
 
+async def with_flying_leader(scn, swarm: str, spec: ZenohSpec, body: Callable[[], Awaitable[T]]) -> T:
+    """Run `body` while a leader (no orchestration, its trajectory clock running as after START) serves `spec`."""
+    stop = asyncio.Event()
+
+    def clock_runs(core: LeaderCore, now: float) -> None:
+        if core.t0 is None:
+            core.t0 = now
+
+    leader = asyncio.create_task(run_leader(scn, swarm, spec, orchestrate=False, stop=stop, on_tick=clock_runs))
+    try:
+        return await body()
+    finally:
+        stop.set()
+        await leader
+
+
+FLOWN_WITHIN_S = ACTIVATION_S + RUNTIME_TRANSITION_S + 4.0
+
+
 @pytest.mark.timeout(60)
 def test_the_ground_tool_sees_the_leader_fly_an_accepted_change_and_not_a_refused_one() -> None:
     scn = load_scenario(V)
-    port = free_port_block(1)
-    endpoint = f"tcp/127.0.0.1:{port}"
+    endpoint = f"tcp/127.0.0.1:{free_port_block(1)}"
+    tool = ZenohSpec(connect=[endpoint])
 
-    async def scenario() -> tuple[bool, bool]:
-        stop = asyncio.Event()
+    async def requests() -> tuple[bool, bool]:
+        swap = scn.formation_offsets()
+        swap[2], swap[3] = swap[3], swap[2]
+        refused = await request_formation("fr", tool, swap, wait_s=2.5)
+        accepted = await request_formation("fr", tool, scn.formation_offsets(None, 1.5), wait_s=FLOWN_WITHIN_S)
+        return refused, accepted
 
-        def clock_runs(core: LeaderCore, now: float) -> None:  # as after START: trajectory time runs
-            if core.t0 is None:
-                core.t0 = now
-
-        leader = asyncio.create_task(run_leader(scn, "fr", ZenohSpec(listen=[endpoint]), orchestrate=False,
-                                                stop=stop, on_tick=clock_runs))
-        try:
-            tool = ZenohSpec(connect=[endpoint])
-            swap = scn.formation_offsets()
-            swap[2], swap[3] = swap[3], swap[2]
-            refused = await request_formation("fr", tool, swap, wait_s=2.5)
-            accepted = await request_formation("fr", tool, scn.formation_offsets(None, 1.5),
-                                               wait_s=ACTIVATION_S + RUNTIME_TRANSITION_S + 4.0)
-            return refused, accepted
-        finally:
-            stop.set()
-            await leader
-
-    refused, accepted = asyncio.run(scenario())
+    refused, accepted = asyncio.run(with_flying_leader(scn, "fr", ZenohSpec(listen=[endpoint]), requests))
     assert not refused and accepted
 
 
@@ -116,27 +124,16 @@ def test_on_a_tls_swarm_the_ground_station_may_ask_and_a_drone_may_not(tmp_path:
     scn = load_scenario(V)
     make_certificates(tmp_path, "frtls", tuple(scn.ids))
     endpoint = f"tls/127.0.0.1:{free_port_block(1)}"
+    tool = ZenohSpec(connect=[endpoint], tls_dir=str(tmp_path))
+    wide = scn.formation_offsets(None, 1.5)
 
-    async def scenario() -> tuple[bool, bool]:
-        stop = asyncio.Event()
+    async def requests() -> tuple[bool, bool]:
+        as_drone = await request_formation("frtls", tool, wide, wait_s=3.0,
+                                           identity=NodeIdentity("frtls", "drone-1", tuple(scn.ids)))
+        as_ground = await request_formation("frtls", tool, wide, wait_s=FLOWN_WITHIN_S,
+                                            identity=NodeIdentity("frtls", "ground", tuple(scn.ids)))
+        return as_drone, as_ground
 
-        def clock_runs(core: LeaderCore, now: float) -> None:
-            if core.t0 is None:
-                core.t0 = now
-
-        leader = asyncio.create_task(run_leader(scn, "frtls", ZenohSpec(listen=[endpoint], tls_dir=str(tmp_path)),
-                                                orchestrate=False, stop=stop, on_tick=clock_runs))
-        try:
-            tool = ZenohSpec(connect=[endpoint], tls_dir=str(tmp_path))
-            wide = scn.formation_offsets(None, 1.5)
-            as_drone = await request_formation("frtls", tool, wide, wait_s=3.0,
-                                               identity=NodeIdentity("frtls", "drone-1", tuple(scn.ids)))
-            as_ground = await request_formation("frtls", tool, wide, wait_s=ACTIVATION_S + RUNTIME_TRANSITION_S + 4.0,
-                                                identity=NodeIdentity("frtls", "ground", tuple(scn.ids)))
-            return as_drone, as_ground
-        finally:
-            stop.set()
-            await leader
-
-    as_drone, as_ground = asyncio.run(scenario())
+    leader_spec = ZenohSpec(listen=[endpoint], tls_dir=str(tmp_path))
+    as_drone, as_ground = asyncio.run(with_flying_leader(scn, "frtls", leader_spec, requests))
     assert not as_drone and as_ground

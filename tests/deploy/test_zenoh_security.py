@@ -70,6 +70,15 @@ class Net:
         self.stack.callback(session.close)
         return session
 
+    def hub(self, listener: str, senders: list[str], key: str = f"{SWARM}/**"
+            ) -> tuple[list[tuple[str, bytes]], list[zenoh.Session]]:
+        """`listener` listens with the swarm ACL and collects `key`; each of `senders` dials it (no ACL)."""
+        ep = f"tls/127.0.0.1:{_free_port()}"
+        got = self.collect(self.open(listener, listen=[ep], acl=True), key)
+        sessions = [self.open(cn, connect=[ep]) for cn in senders]
+        time.sleep(ROUTE_S)
+        return got, sessions
+
     def collect(self, session: zenoh.Session, key: str = f"{SWARM}/**") -> list[tuple[str, bytes]]:
         got: list[tuple[str, bytes]] = []
         sub = session.declare_subscriber(key, lambda s: got.append((str(s.key_expr), s.payload.to_bytes())))
@@ -95,13 +104,7 @@ def _put_all(puts: list[tuple[zenoh.Session, str, str]]) -> None:
 
 @pytest.mark.timeout(30)
 def test_ground_accepts_only_authorised_puts(net: Net):
-    ep = f"tls/127.0.0.1:{_free_port()}"
-    ground = net.open("ground", listen=[ep], acl=True)
-    got = net.collect(ground)
-    d1 = net.open("drone-1", connect=[ep])
-    intruder = net.open("intruder", connect=[ep])
-    leader = net.open("leader", connect=[ep])
-    time.sleep(ROUTE_S)
+    got, (d1, intruder, leader) = net.hub("ground", ["drone-1", "intruder", "leader"])
     _put_all([
         (d1, "sw/drone/1/state", "ok: drone-1 own state"),
         (d1, "sw/drone/1/diag", "ok: drone-1 own diagnostics"),
@@ -122,13 +125,7 @@ def test_ground_accepts_only_authorised_puts(net: Net):
 @pytest.mark.timeout(30)
 def test_only_the_ground_station_may_ask_for_a_formation(net: Net):
     """`ddsmc swarm formation` on a TLS swarm: the leader accepts the ground's request, no one else's."""
-    ep = f"tls/127.0.0.1:{_free_port()}"
-    leader = net.open("leader", listen=[ep], acl=True)
-    got = net.collect(leader, f"{SWARM}/operator/**")
-    ground = net.open("ground", connect=[ep])
-    d1 = net.open("drone-1", connect=[ep])
-    intruder = net.open("intruder", connect=[ep])
-    time.sleep(ROUTE_S)
+    got, (ground, d1, intruder) = net.hub("leader", ["ground", "drone-1", "intruder"], f"{SWARM}/operator/**")
     _put_all([
         (ground, "sw/operator/formation", "ok: ground asks"),
         (d1, "sw/operator/formation", "bad: a drone asks"),
