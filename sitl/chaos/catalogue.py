@@ -34,6 +34,7 @@ from agent.io.zenoh_bus import zenoh_config
 from agent.leader import REQUEST_SEPARATION_M
 from agent.runtime.membership import SILENT_S
 from agent.runtime.types import CommandKind, Phase
+from sitl.chaos.membership_rows import spare_replaces
 from sitl.chaos.plan import COM_OF_LOSS_T, HOLD_BEFORE_LAND_S, ChaosSkipError, FaultPlan, Flight, Hook, Setup
 from sitl.modes import FlightMode
 from sitl.stack import StackFlight
@@ -247,7 +248,6 @@ def catalogue(drones: int = 5) -> list[FaultPlan]:
     """The full catalogue on the 5-drone V (`ddsmc chaos`); each fault flies its own flight."""
     ids = tuple(range(1, drones + 1))
     leaf, relay, dependant, mid = 4, 3, 5, 2
-    spare = drones + 1  # sitl/scenario.py with_spares
 
     def chaos_all(**spec: float) -> Hook:
         return chaos_on(ids, **spec)
@@ -283,15 +283,7 @@ def catalogue(drones: int = 5) -> list[FaultPlan]:
                   lambda fl: fl.kill_agent(mid), target=mid, duration_s=8.0, after_s=0.0, safe=(mid,),
                   safe_within_s=COM_OF_LOSS_T + 0.4, final_phase={leaf: FORMATION, dependant: FORMATION},
                   reparented=(leaf, dependant), reparent_within_s=1.0, recover_below_m=0.1, recover_within_s=5.0),
-        FaultPlan("spare replaces a killed drone", f"drone {mid}'s agent killed (PX4 Hold); the leader re-plans as "
-                  f"above, then spare {spare} (on the ground, READY) takes off, flies into {mid}'s slot on the "
-                  f"leader's state with its separation guard around every drone, and within 0.3 m of the slot drone "
-                  f"{leaf} (heard only {mid}) hears {spare}; no separation violation",
-                  lambda fl: fl.kill_agent(mid), target=mid, start_s=10.0, duration_s=25.0, after_s=0.0,
-                  safe=(mid,), safe_within_s=COM_OF_LOSS_T + 0.4, healthy=tuple(i for i in ids if i != mid),
-                  final_phase={spare: FORMATION, leaf: FORMATION, dependant: FORMATION},
-                  reparented=(leaf, dependant), reparent_within_s=1.0, spares=1, hears_at_end={leaf: spare},
-                  join_within_s=25.0),
+        spare_replaces(drones, mid, leaf, dependant),
         FaultPlan("leader publisher killed", "every drone: no path to the leader -> HOLD within ~0.5 s, "
                   f"then LAND after {HOLD_BEFORE_LAND_S:.0f} s of hold",
                   Flight.silence_leader, duration_s=HOLD_BEFORE_LAND_S + 6.0,
