@@ -10,6 +10,7 @@ import socket
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -32,6 +33,12 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+def _browser(pw: Any, tmp_path: Path) -> Any:
+    """Headless Debian chromium with its own profile, the size the screenshots are judged at."""
+    return pw.chromium.launch_persistent_context(str(tmp_path / "profile"), executable_path=str(CHROMIUM),
+                                                 headless=True, args=ARGS, viewport={"width": 1600, "height": 900})
 
 
 def _pixels(png: bytes) -> np.ndarray:
@@ -64,9 +71,7 @@ def test_live_dashboard_renders_in_headless_chromium(tmp_path):
         time.sleep(0.8)
         pub_t.start()
         with sync_playwright() as pw:
-            ctx = pw.chromium.launch_persistent_context(str(tmp_path / "profile"), executable_path=str(CHROMIUM),
-                                                        headless=True, args=ARGS,
-                                                        viewport={"width": 1600, "height": 900})
+            ctx = _browser(pw, tmp_path)
             try:
                 page = ctx.new_page()
                 page.goto(web_url(opts), timeout=60_000)
@@ -126,9 +131,7 @@ def test_operator_panels_from_a_flying_demo(tmp_path):
                 while not flight.truth.t and time.monotonic() < deadline:  # formation flight not begun
                     time.sleep(0.2)
                 with sync_playwright() as pw:
-                    ctx = pw.chromium.launch_persistent_context(str(tmp_path / "profile"),
-                                                                executable_path=str(CHROMIUM), headless=True,
-                                                                args=ARGS, viewport={"width": 1600, "height": 900})
+                    ctx = _browser(pw, tmp_path)
                     try:
                         page = ctx.new_page()
                         page.goto(web_url(opts), timeout=60_000)
