@@ -24,6 +24,7 @@ from conftest import free_port_block
 from px4_runner import Px4Instance, SihTruth, px4_available, px4_instances
 from px4_scenario import Record, figures, fly, truth_step, truth_timings
 
+from sitl.estimate import PRESETS as ESTIMATE_PRESETS
 from sitl.launcher import Launcher, line_specs
 from sitl.modes import FlightMode
 from sitl.plant import PlantParams, PointMassPlant
@@ -172,8 +173,12 @@ def test_telemetry_rates(records: dict[str, Record]) -> None:
 
 @pytest.mark.timeout(320)
 def test_velocity_response_shape(records: dict[str, Record]) -> None:
-    """The stub is its default plant (sitl/plant.py), whatever that plant is; PX4 SIH is what it is:
-    2.2-3.4 m after 4 s of 1 m/s (run to run), still creeping at 0.02-0.17 m/s 3 s after the stop."""
+    """The stub is its default plant (sitl/plant.py) and that plant is PX4's velocity loop: the two
+    *reported* velocities (what each loop regulates) agree through a 1 m/s step. How far PX4 then
+    truly goes is that loop plus its estimate's velocity error, which sitl/estimate.py's px4-sih
+    preset models: SIH truly went 2.0-3.4 m in 4 s run to run; in two runs that went 3.34 and 3.28 m
+    its reported velocity integrated to 2.65 and 2.59 m (the plant: 2.65), an EKF2 velocity bias of
+    -0.17 m/s (the preset's sigma: 0.16 m/s)."""
     s, p = records["stub"], records["px4"]
     plant = PointMassPlant([PlantParams()], 1 / 200)
     for v_sp, steps in ((1.0, 800), (0.0, 600)):
@@ -187,15 +192,28 @@ def test_velocity_response_shape(records: dict[str, Record]) -> None:
         row = min(r.step, key=lambda x: abs(x[0] - t))
         return row[1], row[2]
 
-    x4_stub, x4_px4 = at(s, 4.0)[0], at(p, 4.0)[0]
-    assert x4_stub == pytest.approx(expected_4s, abs=0.12)  # the stub is the plant
-    # The default plant is PX4's (sitl/plant.py, fit on SIH): after 4 s of 1 m/s the stub is where
-    # PX4 is, within PX4's own run-to-run spread (2.2-3.2 m seen; the plant: 2.65 m).
-    # The truth beside the estimate in the message: is a miss PX4's motion or its estimate's wander?
-    truth_4s = {"px4": p.truth.get("step_4s"), "stub": s.truth.get("step_4s")}
-    assert x4_px4 == pytest.approx(x4_stub, abs=0.6), truth_4s
+    def reported(r: Record) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        a = np.array(r.step)
+        return a[:, 0], a[:, 1], a[:, 2]
+
+    assert at(s, 4.0)[0] == pytest.approx(expected_4s, abs=0.12)  # the stub is the plant
     assert s.step[-1][2] == pytest.approx(expected_creep, abs=0.05)
-    assert 1.8 <= x4_px4 <= x4_stub + 0.3  # PX4 never ahead of the plant by more than its spread
+    (ts, _, vs), (tp, _, vp) = reported(s), reported(p)
+    grid = np.linspace(0.3, 4.0, 75)
+    rms = float(np.sqrt(np.mean((np.interp(grid, ts, vs) - np.interp(grid, tp, vp)) ** 2)))
+    inside = tp <= 4.0
+    flown_on_estimate = float(np.trapezoid(vp[inside], tp[inside]))
+    x4_px4, truth_4s = at(p, 4.0)[0], p.truth["step_4s"]
+    why = {"rms_mps": rms, "px4_integral_of_reported_v": flown_on_estimate, "px4_reported_x": x4_px4,
+           "px4_true_x": truth_4s, "stub_true_x": s.truth.get("step_4s")}
+    # The loop: PX4's reported velocity is the plant's within 0.1 m/s RMS (0.019, 0.023 in two runs).
+    assert rms <= 0.1, why
+    assert flown_on_estimate == pytest.approx(expected_4s, abs=0.35), why
+    # The estimate: the reported position stays on the truth (GNSS-anchored) while the reported
+    # velocity carries a slow bias; its mean over the step is within 3 sigma of the px4-sih preset's.
+    assert x4_px4 == pytest.approx(truth_4s, abs=0.4), why
+    sigma_north = ESTIMATE_PRESETS["px4-sih"].velocity_sigma_mps[0]
+    assert abs(truth_4s - flown_on_estimate) / 4.0 <= 3 * sigma_north, why
     for r in (s, p):
         xs = [x for t, x, _ in r.step if 0.5 <= t <= 4.0]
         assert all(b >= a - 0.02 for a, b in itertools.pairwise(xs))  # monotone while commanded
