@@ -32,7 +32,7 @@ from zenoh import Priority
 
 from agent.config import SafetySpec, ZenohSpec
 from agent.control.graph import FormationChange, FormationSchedule, GraphError
-from agent.control.transition import change_problems
+from agent.control.transition import blend_duration, change_problems
 from agent.io.flight_logs_zenoh import encode_flight_id
 from agent.io.keys import SwarmKeys, command_key, flight_key, formation_request_key, leader_key
 from agent.io.log_format import new_flight_id
@@ -54,7 +54,8 @@ MODE_REPEAT_S = 0.5
 ACTIVATION_S = 0.5
 """A commanded formation change starts this long after the leader accepts it (trajectory time)."""
 RUNTIME_TRANSITION_S = 2.0
-"""Its blend, when the scenario sets no formation_transition_s."""
+"""Its shortest blend, when the scenario sets no formation_transition_s (a larger change blends longer:
+transition.blend_duration)."""
 FORMATION_REPEAT_S = 1.0
 FLIGHT_ID_REPEAT_S = 1.0
 UP = frozenset({Phase.HOVER, Phase.FORMATION, Phase.HOLD})
@@ -262,7 +263,8 @@ class LeaderCore:
     def request_formation(self, now: float, offsets: dict[int, tuple[float, float, float]],
                           min_separation_m: float) -> list[str]:
         """An operator's formation change: refused with the reasons, or flown from ACTIVATION_S on, blended
-        over the scenario's transition (RUNTIME_TRANSITION_S if none); later scripted changes are dropped."""
+        over the scenario's transition (RUNTIME_TRANSITION_S if none) or longer, so that no slot moves faster
+        than MAX_SLOT_RATE_MPS; later scripted changes are dropped."""
         t_a = max(0.0, self.trajectory_t(now)) + ACTIVATION_S
         d = self.formation.offsets(t_a)
         current = {i: (float(d[k, 0]), float(d[k, 1]), float(d[k, 2])) for k, i in enumerate(self.ids)}
@@ -275,8 +277,9 @@ class LeaderCore:
             log.warning("formation change refused: %s", "; ".join(problems))
             return problems
         target = np.array([offsets[i] for i in self.ids], float)
+        blend_s = blend_duration(current, offsets, self.scenario.formation_transition_s or RUNTIME_TRANSITION_S)
         self.formation = FormationSchedule(base=d, changes=(FormationChange(t_a, offsets=target),),
-                                           transition_s=self.scenario.formation_transition_s or RUNTIME_TRANSITION_S)
+                                           transition_s=blend_s)
         log.warning("formation change accepted: from trajectory t = %.2f s over %.1f s", t_a,
                     self.formation.transition_s)
         return []

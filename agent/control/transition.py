@@ -6,6 +6,11 @@ The leader blends the offsets linearly from the current formation d0 to the targ
 i and j is |Δ0 + w (Δ1 − Δ0)| with Δ = d_i − d_j: its minimum over w in [0, 1] is a point-to-segment
 distance, exact, no sampling. The graph is not touched by a formation change; the leader checks it
 is still a spanning tree all the same (`GraphPlan.graph`), as drones may have left.
+
+The blend lasts long enough that no slot moves faster than MAX_SLOT_RATE_MPS relative to the leader
+(`blend_duration`): the formation law has no feed-forward of the offsets' rate, so a drone lags a
+moving slot by about 0.9 s on PX4's plant (docs/decisions/0104), and its error during the blend is
+that lag times the slot's rate.
 """
 
 from __future__ import annotations
@@ -15,6 +20,17 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 Vec3 = tuple[float, float, float]
+
+MAX_SLOT_RATE_MPS = 0.5
+"""During a commanded blend a slot moves at most this fast relative to the leader: with the ~0.9 s lag
+of the formation loop on PX4's plant a drone stays within ~0.45 m of its moving slot."""
+
+
+def blend_duration(current: Mapping[int, Vec3], target: Mapping[int, Vec3], floor_s: float) -> float:
+    """The blend's length: at least `floor_s`, and long enough for the slot that moves farthest to do so at
+    MAX_SLOT_RATE_MPS."""
+    far = max((math.dist(current[i], target[i]) for i in target if i in current), default=0.0)
+    return max(floor_s, far / MAX_SLOT_RATE_MPS)
 
 
 @dataclass(frozen=True, slots=True)

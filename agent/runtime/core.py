@@ -154,8 +154,17 @@ class AgentCore:
         """Any swarm drone's state, for the separation guard only (never for the consensus);
         `recv_wall`: the receiver's wall clock at receipt (None: the stamp window is not judged)."""
         if self._implausible(msg, recv_wall):
-            return False
+            return self._store_obstacle_only(msg, recv_t, recv_wall)
         return self._store_proximity(msg, recv_t)
+
+    def _store_obstacle_only(self, msg: StateMsg, recv_t: float, recv_wall: float | None) -> bool:
+        """A state refused for its stamp alone still places the drone for the guard: restamped with the
+        receiver's clock (ordering then runs on receipt, so a forged far stamp wins nothing) and without
+        its path claim (it rests on the sender's clock), in case a re-planned graph seeds a slot from it."""
+        if not self.drops.stamp_only or recv_wall is None:
+            return False
+        return self._store_proximity(dataclasses.replace(msg, t=recv_wall, hops_to_leader=NO_PATH, path_t=0.0),
+                                     recv_t)
 
     def _store_proximity(self, msg: StateMsg, recv_t: float) -> bool:
         if msg.drone_id == self.s.drone_id or msg.drone_id not in self.s.ids:
@@ -170,6 +179,7 @@ class AgentCore:
         """A neighbour's state received at monotonic recv_t, `transit_s` after its sender stamped it
         (agent/runtime/neighbours.py, transit_time; 0 = unknown)."""
         if self._implausible(msg, recv_wall):
+            self._store_obstacle_only(msg, recv_t, recv_wall)
             return False
         self._store_proximity(msg, recv_t)
         if not self.neighbours.update(msg, recv_t, transit_s):

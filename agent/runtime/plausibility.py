@@ -2,7 +2,8 @@
 
 * `physical_problem`: a neighbour's or the leader's state outside the configured bounds (a radius
   about the swarm origin, the airframe's speeds, a stamp outside a window of the receiver's wall
-  clock) is dropped on receipt, counted and named.
+  clock) is dropped on receipt, counted and named; a drone's state refused for its stamp alone stays
+  an obstacle for the separation guard (`ImplausibleDrops.stamp_only`).
 * `OwnTrack`: the drone's own position against its dead-reckoned track (last accepted fix carried
   forward by the measured velocity). A fix farther than `jump_m` from it is a glitch: the track is
   kept (the drone holds on it, it never chases the jump) until fixes agree with it again.
@@ -50,32 +51,49 @@ class Exclusion:
     since_t: float
 
 
-def physical_problem(msg: StateMsg | LeaderMsg, recv_wall: float | None, s: PlausibilitySettings) -> str | None:
-    """Why `msg` cannot be true for this swarm (None: plausible); recv_wall None: stamp not judged."""
+def state_problem(msg: StateMsg | LeaderMsg, s: PlausibilitySettings) -> str | None:
+    """Why the position or velocity in `msg` cannot be true for this swarm (None: plausible)."""
     px, py, pz = msg.position
     if math.sqrt(px * px + py * py + pz * pz) > s.radius_m:
         return f"position {math.sqrt(px * px + py * py + pz * pz):.0f} m from the origin (radius {s.radius_m:.0f} m)"
     qx, qy, qz = msg.velocity
     if math.hypot(qx, qy) > s.max_speed_mps or abs(qz) > s.max_vertical_speed_mps:
         return f"speed ({qx:.1f}, {qy:.1f}, {qz:.1f}) m/s beyond the airframe's"
+    return None
+
+
+def stamp_problem(msg: StateMsg | LeaderMsg, recv_wall: float | None, s: PlausibilitySettings) -> str | None:
+    """Why the sender's stamp cannot be trusted (None: within the window; recv_wall None: not judged)."""
     if recv_wall is not None and abs(msg.t - recv_wall) > s.clock_window_s:
         return f"stamp {msg.t - recv_wall:+.1f} s from this clock (window {s.clock_window_s:.0f} s)"
     return None
 
 
+def physical_problem(msg: StateMsg | LeaderMsg, recv_wall: float | None, s: PlausibilitySettings) -> str | None:
+    """Why `msg` cannot be trusted (None: plausible): its state, then its stamp."""
+    return state_problem(msg, s) or stamp_problem(msg, recv_wall, s)
+
+
 class ImplausibleDrops:
-    """Counts the states refused by `physical_problem`; names each sender's first refusal only."""
+    """Counts the states refused by `physical_problem`; names each sender's first refusal only.
+
+    A state refused for its stamp alone (`stamp_only`) was measured all the same: the sender's clock
+    is wrong (lost sync, a jump), not its position. It is no formation reference and no path claim
+    (transit compensation, ordering after a restart and the age of a path claim all rest on that
+    clock), but the separation guard still avoids the drone where it says it is (decision 0104)."""
 
     def __init__(self, s: PlausibilitySettings) -> None:
         self.s = s
         self.dropped = 0
         self.dropped_last = False
+        self.stamp_only = False
         self._named: set[int] = set()
 
     def check(self, msg: StateMsg | LeaderMsg, recv_wall: float | None) -> str | None:
-        """Refuse `msg` if implausible (dropped_last); the text to log on a sender's first refusal."""
-        problem = physical_problem(msg, recv_wall, self.s)
-        self.dropped_last = problem is not None
+        """Refuse `msg` if implausible (dropped_last, stamp_only); the text to log on a sender's first refusal."""
+        state = state_problem(msg, self.s)
+        problem = state or stamp_problem(msg, recv_wall, self.s)
+        self.dropped_last, self.stamp_only = problem is not None, state is None and problem is not None
         if problem is None:
             return None
         self.dropped += 1
@@ -83,6 +101,8 @@ class ImplausibleDrops:
         if who in self._named:
             return None
         self._named.add(who)
+        if self.stamp_only and who:
+            return f"drone {who}'s state is no reference: {problem}; still avoided where it is"
         return f"{f'drone {who}' if who else 'the leader'}'s state dropped: {problem}"
 
 

@@ -31,11 +31,20 @@ from agent.io.keys import command_key, leader_key, state_key
 from agent.io.log_format import drone_dir_name
 from agent.io.messages import LeaderMsg, StateMsg, encode, new_epoch
 from agent.io.zenoh_bus import zenoh_config
-from agent.leader import REQUEST_SEPARATION_M
+from agent.leader import ACTIVATION_S, REQUEST_SEPARATION_M
 from agent.runtime.membership import SILENT_S
 from agent.runtime.types import CommandKind, Phase
 from sitl.chaos.membership_rows import spare_replaces
-from sitl.chaos.plan import COM_OF_LOSS_T, HOLD_BEFORE_LAND_S, ChaosSkipError, FaultPlan, Flight, Hook, Setup
+from sitl.chaos.plan import (
+    COM_OF_LOSS_T,
+    HOLD_BEFORE_LAND_S,
+    KEEPOUT_M,
+    ChaosSkipError,
+    FaultPlan,
+    Flight,
+    Hook,
+    Setup,
+)
 from sitl.modes import FlightMode
 from sitl.stack import StackFlight
 from sitl.wind import WindParams
@@ -278,11 +287,14 @@ def catalogue(drones: int = 5) -> list[FaultPlan]:
                   reparented=(dependant,), reparent_within_s=1.0),
         FaultPlan("mid-formation drone killed", f"drone {mid}'s vehicle: PX4 Hold within {COM_OF_LOSS_T:.0f} s; "
                   f"the leader re-plans after {SILENT_S:.1f} s of silence: drone {leaf} (heard only {mid}) hears 1, "
-                  f"drone {dependant} hears 1 and 3; re-parented within 1 s, no failsafe; the others' error "
-                  "back under 0.1 m within 5 s, no separation violation",
+                  f"drone {dependant} hears 1 and 3; re-parented within 1 s, no failsafe, no separation violation; "
+                  "the others' error back under 0.1 m within 5 s, or within 2.5 s after the formation's path has "
+                  f"carried every slot out of the parked drone's {KEEPOUT_M:.1f} m keep-out (the guard keeps a "
+                  "drone whose slot sweeps through it off that slot: decision 0104)",
                   lambda fl: fl.kill_agent(mid), target=mid, duration_s=8.0, after_s=0.0, safe=(mid,),
                   safe_within_s=COM_OF_LOSS_T + 0.4, final_phase={leaf: FORMATION, dependant: FORMATION},
-                  reparented=(leaf, dependant), reparent_within_s=1.0, recover_below_m=0.1, recover_within_s=5.0),
+                  reparented=(leaf, dependant), reparent_within_s=1.0, recover_below_m=0.1, recover_within_s=5.0,
+                  recover_after_keepout_s=2.5),
         spare_replaces(drones, mid, leaf, dependant),
         FaultPlan("leader publisher killed", "every drone: no path to the leader -> HOLD within ~0.5 s, "
                   f"then LAND after {HOLD_BEFORE_LAND_S:.0f} s of hold",
@@ -290,9 +302,11 @@ def catalogue(drones: int = 5) -> list[FaultPlan]:
                   after_s=0.0, safe=ids, safe_within_s=1.0, final_phase={i: DOWN for i in ids},
                   healthy=(), ends_flight=True),
         FaultPlan("operator formation change", "the operator commands the V x 1.5; the leader accepts it (separation "
-                  "along the transition >= 1.5 m) and flies it from 0.5 s on over 2 s; no failsafe; every drone's "
-                  "error against the commanded offsets back under 0.1 m within 5 s", widen(1.5), duration_s=6.0,
-                  after_s=0.0, final_phase={i: FORMATION for i in ids}, recover_below_m=0.1, recover_within_s=5.0),
+                  "along the transition >= 1.5 m) and flies it from 0.5 s on, no slot faster than 0.5 m/s (6.5 s: "
+                  "drone 4's slot moves 3.2 m); no failsafe; the error against the commanded offsets <= 1.0 m "
+                  "throughout and back under 0.1 m within 3 s of the blend's end (decision 0104)", widen(1.5),
+                  duration_s=10.0, after_s=0.0, final_phase={i: FORMATION for i in ids}, recover_below_m=0.1,
+                  recover_within_s=ACTIVATION_S + 6.5 + 3.0),
         FaultPlan("30 % Zenoh packet loss", "no failsafe (timeouts 0.5 s >> gaps of a few 20 ms ticks); "
                   "formation error stays small", chaos_all(loss=0.3, seed=5), calm, duration_s=10.0,
                   final_phase={i: FORMATION for i in ids}, max_healthy_error_m=0.5),
@@ -319,10 +333,14 @@ def catalogue(drones: int = 5) -> list[FaultPlan]:
         FaultPlan("wind step to 15 m/s", "no failsafe, no collision; the formation may stretch and "
                   "recovers when the wind drops", wind15, wind_back, duration_s=8.0, after_s=10.0,
                   max_healthy_error_m=8.0),
-        FaultPlan("clock jump on one agent", "drone 2's wall clock +1 h then back: no effect (staleness on the "
-                  "receiver's monotonic clock, order by sequence)", lambda fl: fl.set_chaos(2, clock_jump_s=3600.0),
-                  lambda fl: fl.set_chaos(2), duration_s=6.0, final_phase={i: FORMATION for i in ids},
-                  max_healthy_error_m=0.5),
+        FaultPlan("clock jump on one agent", "drone 2's wall clock +1 h for 4 s, then back: its states are "
+                  "no reference and no path claim (stamps outside the 10 s window: transit, restart ordering and "
+                  "path ages rest on that clock) but every guard still avoids it where it is; drone 4 (hears "
+                  "only 2) holds, drone 5 drops 2 and flies on via 3; both re-join once the clock is back "
+                  f"(4 s < the {HOLD_BEFORE_LAND_S:.0f} s hold; decision 0104)",
+                  lambda fl: fl.set_chaos(2, clock_jump_s=3600.0), lambda fl: fl.set_chaos(2), target=2,
+                  duration_s=4.0, safe=(leaf,), safe_within_s=1.0, healthy=(1, relay, dependant),
+                  final_phase={i: FORMATION for i in ids}, max_healthy_error_m=0.5),
         FaultPlan("foreign publisher on the swarm keys", "forged ids, wrong types, replays, unknown drone: all "
                   "rejected; no failsafe, formation unaffected",
                   lambda fl: _start_bg(fl, foreign_messages(fl), 50.0), _stop_bg, duration_s=6.0,

@@ -26,6 +26,8 @@ COM_OF_LOSS_T = 1.0
 STALE_SETPOINT_MARGIN_S = 0.1
 """One telemetry/physics period on top of COM_OF_LOSS_T for sampling."""
 MIN_SEPARATION_M = SafetySpec().min_separation_m
+KEEPOUT_M = MIN_SEPARATION_M + SafetySpec().separation_margin_m
+"""The separation guard keeps every drone this far from another (min_separation_m + separation_margin_m)."""
 
 @dataclass
 class Sample:
@@ -126,7 +128,11 @@ class FaultPlan:
     """Drones that must fly a re-planned graph (their log's "graph epoch N") this soon after the fault starts."""
     recover_below_m: float | None = None
     recover_within_s: float | None = None
-    """The healthy drones' error must be below recover_below_m, for good, this soon after the fault starts."""
+    """The healthy drones' error must be below recover_below_m, for good, this soon after the fault starts ..."""
+    recover_after_keepout_s: float | None = None
+    """... or, if later, this soon after every healthy drone's slot is clear of the target's keep-out
+    (KEEPOUT_M around its true position): while a slot lies inside it, the guard must keep that drone
+    off its slot, so no error bound can hold there (docs/decisions/0104)."""
     prepare: Hook | None = None
     """Run at the start of the lead-in, start_s before the injection (e.g. the operator's HOLD)."""
     detect_within_s: float | None = None
@@ -178,12 +184,15 @@ class FaultResult:
     """Why the row did not fly (ChaosSkipError); never counted as passed."""
     join_s: float | None = None
     """Fault start -> the last `hears_at_end` drone first hears the drone it must (a spare in its place)."""
+    keepout_clear_s: float | None = None
+    """Fault start -> the last instant a healthy drone's slot lay inside the target's keep-out (None: never)."""
 
     def row(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in ("name", "expected", "observed", "detect_s", "safe_s",
                                                "healthy_error_mean_m", "healthy_error_max_m", "min_separation_m",
                                                "max_stale_setpoint_s", "passed", "reasons", "reparent_s",
-                                               "recover_s", "target_moved_m", "skipped", "join_s")}
+                                               "recover_s", "target_moved_m", "skipped", "join_s",
+                                               "keepout_clear_s")}
 
 
 def fmt_s(v: float | None) -> str:

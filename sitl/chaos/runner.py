@@ -41,6 +41,7 @@ from sitl.chaos.logs import graph_events, joined_after, level_events, recovered_
 from sitl.chaos.plan import (
     COM_OF_LOSS_T,
     HOLD_BEFORE_LAND_S,
+    KEEPOUT_M,
     MIN_SEPARATION_M,
     STALE_SETPOINT_MARGIN_S,
     ChaosSkipError,
@@ -320,9 +321,18 @@ class ChaosFlight:
             recover_s = None if f.recover_below_m is None or not healthy else recovered_after(
                 [s.t - s0 for s in after], [float(formation_error(s.p[healthy], s.p0, s.d[healthy])) for s in after],
                 f.recover_below_m)
-            if f.recover_below_m is not None and (recover_s is None or recover_s > (f.recover_within_s or np.inf)):
-                reasons.append(f"healthy-drone error below {f.recover_below_m:.2f} m only after {fmt_s(recover_s)} s")
+            clear_s = None if f.recover_after_keepout_s is None or f.target is None else self._keepout_clear(
+                after, s0, ids.index(f.target), healthy)
+            deadline = np.inf if f.recover_within_s is None else f.recover_within_s
+            if clear_s is not None and f.recover_after_keepout_s is not None:
+                deadline = max(deadline, clear_s + f.recover_after_keepout_s)
+            if f.recover_below_m is not None and (recover_s is None or recover_s > deadline):
+                reasons.append(f"healthy-drone error below {f.recover_below_m:.2f} m only after {fmt_s(recover_s)} s"
+                               f" > {deadline:.2f} s")
             observed = self._observed(f, events, w0, win, ids)
+            if f.recover_after_keepout_s is not None:
+                observed += (f"; every healthy slot clear of drone {f.target}'s {KEEPOUT_M:.1f} m keep-out "
+                             + ("throughout" if clear_s is None else f"from {clear_s:.2f} s"))
             if f.diag_warning is not None:
                 observed += "; " + self._diag_warned(f, w0, w1, reasons)
             if f.ground_acted_within_s is not None:
@@ -332,7 +342,8 @@ class ChaosFlight:
             if join_s is not None and f.join_within_s is not None and join_s > f.join_within_s:
                 reasons.append(f"joined after {join_s:.1f} s > {f.join_within_s:.1f} s")
             results.append(FaultResult(f.name, f.expected, observed, detect, safe_s, emean, emax, min_sep,
-                                       stale_max, not reasons, reasons, reparent_s, recover_s, moved, join_s=join_s))
+                                       stale_max, not reasons, reasons, reparent_s, recover_s, moved, join_s=join_s,
+                                       keepout_clear_s=clear_s))
         return results
 
     def _diag_warned(self, f: FaultPlan, w0: float, w1: float, reasons: list[str]) -> str:
@@ -376,6 +387,17 @@ class ChaosFlight:
             reasons.append(f"every drone acted only {worst:.2f} s after the ground's command > {within_s:.2f} s")
         per = ", ".join(f"{i}: {a:.2f}" for i, a in sorted(after.items()))
         return f"ground {g.kind.name if g.kind else ''}: acted after ({per}) s, worst {fmt_s(worst)} s"
+
+    @staticmethod
+    def _keepout_clear(after: list[Sample], s0: float, target: int, healthy: list[int]) -> float | None:
+        """The last instant (s after s0) a healthy drone's slot (leader + offset) lay within KEEPOUT_M of
+        the target's true position; None if none ever did."""
+        last = None
+        for s in after:
+            slots = s.p0 + s.d[healthy]
+            if float(np.min(np.linalg.norm(slots - s.p[target], axis=-1))) < KEEPOUT_M:
+                last = s.t - s0
+        return last
 
     @staticmethod
     def _target_moved(f: FaultPlan, win: list[Sample], s1: float, ids: list[int], reasons: list[str]) -> float | None:

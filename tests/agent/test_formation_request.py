@@ -4,6 +4,7 @@ ground tool (`ddsmc swarm formation`) sees the leader fly it, over real Zenoh on
 from __future__ import annotations
 
 import asyncio
+import itertools
 from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import TypeVar
@@ -13,6 +14,7 @@ import pytest
 
 from agent.commands.formation import request_formation
 from agent.config import ZenohSpec
+from agent.control.transition import MAX_SLOT_RATE_MPS
 from agent.leader import ACTIVATION_S, REQUEST_SEPARATION_M, RUNTIME_TRANSITION_S, LeaderCore, run_leader
 from agent.runtime.types import CommandKind, CommandMsg, Phase, StateMsg
 from agent.scenario import ScenarioError, load_scenario, parse_scenario
@@ -49,11 +51,25 @@ def test_a_scaled_formation_starts_at_its_activation_time_and_blends_to_the_targ
     wide = core.scenario.formation_offsets(None, 1.5)
     assert core.request_formation(t0 + 1.0, wide, REQUEST_SEPARATION_M) == []
     t_a = t0 + 1.0 + ACTIVATION_S
+    # The farthest slot (drone 4 at 6.46 m from the leader) moves 3.23 m: at 0.5 m/s that takes 6.46 s.
+    blend = max(float(np.linalg.norm(np.subtract(wide[i], base[i]))) for i in core.ids) / MAX_SLOT_RATE_MPS
+    assert blend > RUNTIME_TRANSITION_S and core.formation.transition_s == pytest.approx(blend)
     assert close(offsets_at(core, t_a - 0.01), base)          # nothing moves before activation
-    mid = offsets_at(core, t_a + RUNTIME_TRANSITION_S / 2)
+    mid = offsets_at(core, t_a + blend / 2)
     for i in core.ids:
         assert np.allclose(mid[i], 1.25 * np.array(base[i]))
-    assert close(offsets_at(core, t_a + RUNTIME_TRANSITION_S + 0.01), wide)
+    steps = [offsets_at(core, t_a + 0.1 * k) for k in range(int(blend / 0.1) + 2)]
+    rate = max(float(np.linalg.norm(np.subtract(b[i], a[i]))) / 0.1 for a, b in itertools.pairwise(steps)
+               for i in a)
+    assert rate <= MAX_SLOT_RATE_MPS + 1e-9
+    assert close(steps[-1], wide)  # t_a + 6.5 s: the blend is over
+
+
+def test_a_small_change_blends_over_the_shortest_transition() -> None:
+    core = LeaderCore(load_scenario(V), duration_s=60.0)
+    t0 = started(core)
+    assert core.request_formation(t0, core.scenario.formation_offsets(None, 1.1), REQUEST_SEPARATION_M) == []
+    assert core.formation.transition_s == RUNTIME_TRANSITION_S   # 0.65 m at most: 1.3 s at 0.5 m/s
 
 
 def test_a_change_that_crosses_two_drones_is_refused_and_nothing_changes() -> None:
@@ -95,6 +111,8 @@ async def with_flying_leader(scn, swarm: str, spec: ZenohSpec, body: Callable[[]
 
 
 FLOWN_WITHIN_S = ACTIVATION_S + RUNTIME_TRANSITION_S + 4.0
+SMALL = 1.1
+"""The tool tests' change: small enough to blend over RUNTIME_TRANSITION_S (0.65 m at most)."""
 
 
 @pytest.mark.timeout(60)
@@ -107,7 +125,7 @@ def test_the_ground_tool_sees_the_leader_fly_an_accepted_change_and_not_a_refuse
         swap = scn.formation_offsets()
         swap[2], swap[3] = swap[3], swap[2]
         refused = await request_formation("fr", tool, swap, wait_s=2.5)
-        accepted = await request_formation("fr", tool, scn.formation_offsets(None, 1.5), wait_s=FLOWN_WITHIN_S)
+        accepted = await request_formation("fr", tool, scn.formation_offsets(None, SMALL), wait_s=FLOWN_WITHIN_S)
         return refused, accepted
 
     refused, accepted = asyncio.run(with_flying_leader(scn, "fr", ZenohSpec(listen=[endpoint]), requests))
@@ -125,7 +143,7 @@ def test_on_a_tls_swarm_the_ground_station_may_ask_and_a_drone_may_not(tmp_path:
     make_certificates(tmp_path, "frtls", tuple(scn.ids))
     endpoint = f"tls/127.0.0.1:{free_port_block(1)}"
     tool = ZenohSpec(connect=[endpoint], tls_dir=str(tmp_path))
-    wide = scn.formation_offsets(None, 1.5)
+    wide = scn.formation_offsets(None, SMALL)
 
     async def requests() -> tuple[bool, bool]:
         as_drone = await request_formation("frtls", tool, wide, wait_s=3.0,

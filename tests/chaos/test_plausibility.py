@@ -10,9 +10,11 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from agent.runtime.core import AgentCore
+from agent.runtime.neighbours import MAX_SEQ_JUMP
 from agent.runtime.plausibility import OwnTrack, PeerTrack, PlausibilitySettings, physical_problem
-from agent.runtime.types import Phase, StateMsg
-from tests.agent.stepped import SteppedSwarm, three_drones
+from agent.runtime.types import NO_PATH, Phase, StateMsg
+from tests.agent.stepped import SteppedSwarm, settings_for, three_drones
 
 NORTH = np.array([1.0, 0.0, 0.0])
 
@@ -83,6 +85,45 @@ def test_a_relay_repeating_its_path_claim_after_the_leader_stopped_is_not_believ
     assert s.run(14.0, lambda s: s.phases()[2] is Phase.FAILSAFE_HOLD and s.phases()[3] is Phase.FAILSAFE_HOLD), \
         s.phases()
     assert s.now - stopped < 13.0
+
+
+def test_a_drone_whose_clock_jumped_is_no_reference_but_stays_an_obstacle():
+    """Drone 1's wall clock jumps 1 h ahead: its states are no formation reference and carry no path
+    claim for drone 2 (both rest on that clock), but 2's guard still places it where it is; once the
+    clock is back, 1 is a reference again at once (decision 0104)."""
+    core = AgentCore(settings_for(_scn(), 2))
+    wall, now = 1.7e9, 100.0
+
+    def state(seq: int, stamp: float, north: float = 0.0) -> StateMsg:
+        return StateMsg(1, seq, stamp, (north, 0.0, -10.0), (1.0, 0.0, 0.0), Phase.FORMATION, 1, True, False,
+                        epoch=5, path_t=stamp)
+
+    assert not core.on_peer(state(1, wall + 3600.0), now, 0.0, recv_wall=wall)
+    assert core.neighbours.fresh(now) == {}
+    obstacle = core.proximity[1].msg
+    assert obstacle.position == (0.0, 0.0, -10.0) and obstacle.t == wall
+    assert obstacle.hops_to_leader == NO_PATH and obstacle.path_t == 0.0
+    assert not core.on_peer(state(2, wall + 3600.02, 0.02), now + 0.02, 0.0, recv_wall=wall + 0.02)
+    assert core.proximity[1].msg.seq == 2 and core.proximity[1].recv_t == now + 0.02   # it keeps moving
+    assert core.on_peer(state(3, wall + 0.04, 0.04), now + 0.04, 0.0, recv_wall=wall + 0.04)  # clock back
+    assert set(core.neighbours.fresh(now + 0.04)) == {1}
+    # A position outside the radius is refused outright, also as an obstacle.
+    far = dataclasses.replace(state(4, wall + 3600.0), position=(5000.0, 0.0, -10.0))
+    assert not core.on_peer(far, now + 0.06, 0.0, recv_wall=wall + 0.06)
+    assert core.proximity[1].msg.seq == 3
+
+
+def test_a_forged_far_stamp_holds_a_drones_obstacle_slot_for_one_second_at_most():
+    core = AgentCore(settings_for(_scn(), 2))
+    wall, now = 1.7e9, 100.0
+    forged = StateMsg(1, 1 + MAX_SEQ_JUMP, wall + 3600.0, (0.0, 30.0, -10.0), (0, 0, 0), Phase.FORMATION, 1, True,
+                      False, epoch=5)
+    core.on_proximity(forged, now, wall)
+    real = [StateMsg(1, k, wall + 0.1 * k, (0.0, 0.0, -10.0), (0, 0, 0), Phase.FORMATION, 1, True, False, epoch=5)
+            for k in range(1, 15)]
+    taken = [k for k, m in enumerate(real, 1) if core.on_proximity(m, now + 0.1 * k, wall + 0.1 * k)]
+    assert taken and taken[0] <= 11   # the receiver's clock orders it: > RESTART_GAP_S (1 s) later wins
+    assert core.proximity[1].msg.position == (0.0, 0.0, -10.0)
 
 
 def test_physical_bounds_name_the_problem():
