@@ -217,7 +217,7 @@ class Agent:
 
     def _inputs(self, now: float, late_s: float) -> TickInputs:
         v = self._vehicle
-        mode = self.vehicle.info().mode or None  # PX4's mode: authoritative (PILOT / AUTOPILOT)
+        mode = self.vehicle.mode or None  # PX4's mode: authoritative (PILOT / AUTOPILOT)
         return TickInputs(now, time.time(), VehicleStatus(v["connected"], v["healthy"], v["armed"], v["in_air"],
                                                           flight_mode=mode,
                                                           preflight=self.preflight.poll(now, v["healthy"])),
@@ -335,7 +335,8 @@ class Agent:
                                     neighbours=self.plan.neighbours, rrd=spec.rrd, publish=publish,
                                     diag_rate_hz=spec.diag_rate_hz, vehicle=self.vehicle.info,
                                     max_segment_bytes=int(spec.max_segment_mb * 2**20),
-                                    max_rrd_bytes=int(spec.max_rrd_mb * 2**20))
+                                    max_rrd_bytes=int(spec.max_rrd_mb * 2**20),
+                                    rrd_rate_hz=spec.rrd_rate_hz if spec.rrd_rate_hz < cfg.rate_hz else None)
 
     async def run(self) -> int:
         """Fly until stopped; returns the process exit code."""

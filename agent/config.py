@@ -185,6 +185,7 @@ class FlightLogSpec(_Strict):
     enabled: bool = True
     rrd: bool | None = None
     """Also write a Rerun .rrd: True = required, unset = when rerun-sdk is installed, False = never."""
+    rrd_rate_hz: float = Field(10.0, gt=0, le=1000)  # ticks/s drawn into the .rrd (JSONL: all; 0144)
     diag_rate_hz: float = Field(10.0, ge=0, le=50)
     """Controller diagnostics for the ground station (<swarm>/drone/<id>/diag); 0 = none."""
     max_segment_mb: float = Field(32.0, gt=0, le=4096)

@@ -120,14 +120,15 @@ class FlightLog:
 
     `root` is the flight folder; this drone writes into root/drone-<id>/. `controller` and `snapshot`
     (AgentCore.controller_info / controller_snapshot) go into the first segment's header. rrd: True =
-    required (raises without rerun), None = if rerun imports, False = never. `publish`: where the
+    required (raises without rerun), None = if rerun imports, False = never; `rrd_rate_hz`: ticks drawn
+    into it per second (None: every tick; agent/observability/onboard_rrd.py). `publish`: where the
     diag messages go (a Zenoh put), None = none."""
 
     def __init__(self, root: str | Path, drone_id: int, flight_id: str, controller: Mapping[str, Any],
                  snapshot: Mapping[str, Any], *, neighbours: Sequence[int] = (), rrd: bool | None = None,
                  publish: Callable[[bytes], None] | None = None, diag_rate_hz: float = 10.0,
                  vehicle: Callable[[], Any] | None = None,
-                 max_segment_bytes: int = 32 * 2**20, max_rrd_bytes: int = 64 * 2**20,
+                 max_segment_bytes: int = 32 * 2**20, max_rrd_bytes: int = 64 * 2**20, rrd_rate_hz: float | None = None,
                  flush_interval_s: float = 0.5, rrd_flush_interval_s: float = 1.0, queue_size: int = 8192,
                  clock: Callable[[], float] = time.monotonic, wall: Callable[[], float] = time.time) -> None:
         self.flight_id = flight_id
@@ -154,7 +155,7 @@ class FlightLog:
                 from agent.observability.onboard_rrd import RrdSink
 
                 self.sinks.append(RrdSink(self.dir, drone_id, flight_id, self.neighbours, max_rrd_bytes,
-                                          max(flush_interval_s, rrd_flush_interval_s)))
+                                          max(flush_interval_s, rrd_flush_interval_s), rrd_rate_hz))
                 self.rrd = True
             except ImportError:
                 if rrd:

@@ -1,8 +1,8 @@
 """MAVSDK 4.x adapter: telemetry in (converted to the swarm frame), actions and offboard out.
 
 Own position comes from GLOBAL_POSITION_INT (MAVSDK `position`) converted to the swarm NED frame
-about the configured swarm origin with pymap3d; never from LOCAL_POSITION_NED, whose origin is
-each vehicle's own home (a few metres apart between drones). Velocity is NED (origin-free), from
+about the configured swarm origin (pymap3d's WGS-84 formulas); never from LOCAL_POSITION_NED, whose
+origin is each vehicle's own home (a few metres apart between drones). Velocity is NED (origin-free), from
 `position_velocity_ned`, which carries floats rather than GLOBAL_POSITION_INT's cm/s integers.
 Both rates are requested explicitly (MAV_CMD_SET_MESSAGE_INTERVAL).
 
@@ -26,7 +26,6 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-import pymap3d
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
@@ -45,14 +44,40 @@ class LinkError(RuntimeError):
 
 class GeoToSwarm:
     """Geodetic (lat, lon, AMSL) -> swarm NED about the swarm origin (AMSL treated as ellipsoidal,
-    as the SITL stub does; the same convention both ways keeps the frame exact)."""
+    as the SITL stub does; the same convention both ways keeps the frame exact).
+
+    pymap3d's WGS-84 formulas (geodetic2ecef, then the ECEF difference rotated into the origin's
+    local frame, as pymap3d.geodetic2ned does), with the origin's ECEF position and sines computed
+    once: 2 µs a sample instead of pymap3d's 13 µs on numpy scalars, on MAVSDK's callback thread
+    50 times a second. Agrees with pymap3d to 1e-8 m (ECEF rounding) (tests/agent/test_mavsdk_link.py)."""
 
     def __init__(self, origin: tuple[float, float, float]) -> None:
         self.origin = origin
+        lat0, lon0 = math.radians(origin[0]), math.radians(origin[1])
+        self._x0, self._y0, self._z0 = _geodetic2ecef(lat0, lon0, origin[2])
+        self._sin_lat0, self._cos_lat0 = math.sin(lat0), math.cos(lat0)
+        self._sin_lon0, self._cos_lon0 = math.sin(lon0), math.cos(lon0)
 
     def __call__(self, lat: float, lon: float, alt: float) -> Vec:
-        n, e, d = pymap3d.geodetic2ned(lat, lon, alt, *self.origin)
-        return np.array([float(n), float(e), float(d)])
+        x, y, z = _geodetic2ecef(math.radians(lat), math.radians(lon), alt)
+        u, v, w = x - self._x0, y - self._y0, z - self._z0
+        t = self._cos_lon0 * u + self._sin_lon0 * v
+        east = -self._sin_lon0 * u + self._cos_lon0 * v
+        up = self._cos_lat0 * t + self._sin_lat0 * w
+        north = -self._sin_lat0 * t + self._cos_lat0 * w
+        return np.array([north, east, -up])
+
+
+_WGS84_A = 6378137.0
+_WGS84_B = 6356752.31424518
+"""WGS-84 semi-major and semi-minor axes (m), as pymap3d's Ellipsoid.from_name("wgs84") has them."""
+
+
+def _geodetic2ecef(lat: float, lon: float, alt: float) -> tuple[float, float, float]:
+    """pymap3d.geodetic2ecef in radians on WGS-84, on floats."""
+    n = _WGS84_A**2 / math.hypot(_WGS84_A * math.cos(lat), _WGS84_B * math.sin(lat))
+    return ((n + alt) * math.cos(lat) * math.cos(lon), (n + alt) * math.cos(lat) * math.sin(lon),
+            (n * (_WGS84_B / _WGS84_A) ** 2 + alt) * math.sin(lat))
 
 
 class MavsdkLink:
@@ -104,11 +129,14 @@ class MavsdkLink:
                               on_status: Callable[[str, Any], None]) -> None:
         tel = self.telemetry
         assert tel is not None
-        # What the agent reads, at the control rate; and the attitude stream PX4 sends at 50 Hz on
-        # an onboard link, which nothing here reads, down to 1 Hz: every message costs MAVSDK's
-        # receive thread parsing time (and a serial link its bandwidth).
+        # What the agent reads, at the control rate; the attitude stream PX4 sends at 50 Hz on an
+        # onboard link, which nothing here reads, and GPS_RAW_INT (8 Hz; only the operator's fix and
+        # satellite count come from it) down to 1 Hz: every message costs MAVSDK's receive thread
+        # parsing time (and a serial link its bandwidth), and every one the agent subscribes to an
+        # event-loop wake-up.
         for setter, hz in ((tel.set_rate_position, rate_hz), (tel.set_rate_position_velocity_ned, rate_hz),
-                           (tel.set_rate_attitude_quaternion, UNUSED_STREAM_HZ)):
+                           (tel.set_rate_attitude_quaternion, UNUSED_STREAM_HZ),
+                           (tel.set_rate_gps_info, UNUSED_STREAM_HZ)):
             try:
                 await setter(hz)
             except Exception as exc:  # a vehicle that refuses keeps its default rate; say so

@@ -51,6 +51,11 @@ class VehicleWatch:
     def info(self) -> VehicleInfo:
         return VehicleInfo(clock_offset_ms=1e3 * self.clock.offset_s, **self._info)
 
+    @property
+    def mode(self) -> str:
+        """PX4's flight mode as `info().mode` has it, without building the whole record (read every tick)."""
+        return str(self._info.get("mode", ""))
+
     def start(self, telemetry: Any) -> None:
         streams: dict[str, Callable[[], AsyncIterator[Any]]] = {
             "battery": telemetry.subscribe_battery, "gps": telemetry.subscribe_gps_info,

@@ -30,9 +30,18 @@ def _yield_gil() -> None:
     time.sleep(0)
 
 
+def _marks_an_event(rec: TickRecord) -> bool:
+    """The record carries something the .rrd's text log shows: a phase transition or a failsafe change."""
+    return bool(rec.transitions) or rec.failsafe.level != rec.failsafe.previous_level
+
+
 class RrdSink:
+    """`rate_hz`: ticks drawn per second of wall time (one per 1/rate_hz slot, the first in it), plus
+    every tick that carries a transition or a failsafe change; None = every tick. The .rrd is for
+    viewing: the JSONL next to it has every tick, and `ddsmc replay` draws them all."""
+
     def __init__(self, drone_dir: Path, drone_id: int, flight_id: str, neighbours: Sequence[int],
-                 max_bytes: int, flush_interval_s: float) -> None:
+                 max_bytes: int, flush_interval_s: float, rate_hz: float | None = None) -> None:
         self.dir = drone_dir
         self.drone_id = drone_id
         self.flight_id = flight_id
@@ -43,6 +52,8 @@ class RrdSink:
         self._last_flush = -math.inf
         self._stream: Any = None
         self.scene: SwarmScene | None = None
+        self.rate_hz = rate_hz
+        self._slot: int | None = None
         self._open()
 
     @property
@@ -55,8 +66,14 @@ class RrdSink:
         self.scene = SwarmScene(self._stream, graph=self.graph)
 
     def tick(self, rec: TickRecord) -> None:
-        if self.scene is not None:
-            draw_tick(self.scene, rec)
+        if self.scene is None:
+            return
+        if self.rate_hz is not None:
+            slot = math.floor(rec.wall * self.rate_hz)
+            if slot == self._slot and not _marks_an_event(rec):
+                return
+            self._slot = slot
+        draw_tick(self.scene, rec)
 
     def fault(self, rec: FaultRecord) -> None:
         if self.scene is not None:

@@ -82,6 +82,31 @@ def test_rrd_read_back_entities_timeline_and_values(flight):
         assert any(f"drone {i}: HOVER -> FORMATION" in x for x in text)
 
 
+def test_rrd_at_a_lower_rate_keeps_one_tick_per_slot_and_every_transition(flight, tmp_path):
+    from agent.observability.onboard_rrd import RrdSink
+
+    d, _ = flight
+    tk = ticks(d / "drone-2")
+    sink = RrdSink(tmp_path, 2, "test-flight", (1,), 2**26, 1.0, rate_hz=10.0)
+    for r in tk:
+        sink.tick(r)
+    sink.close()
+    ent = read_rrd(tmp_path / "flight-00000.rrd")
+    t, v = series(ent, "/series/velocity/2")
+    marked = {r.wall for r in tk if r.transitions or r.failsafe.level != r.failsafe.previous_level}
+    slots = {int(np.floor(r.wall * 10.0)) for r in tk}
+    # One row per 0.1 s slot of wall time, plus the ticks that carry an event, and nothing else.
+    assert len(slots) <= len(t) <= len(slots) + len(marked) and len(t) < len(tk) / 4
+    walls = np.array([r.wall for r in tk])
+    for ti, row in zip(t, v, strict=True):  # each row is its tick's, exactly (the timeline keeps ns)
+        j = int(np.argmin(np.abs(walls - ti)))
+        assert abs(walls[j] - ti) < 1e-6 and np.array_equal(row, tk[j].report[1])
+    text = [x for row in ent["/log"]["TextLog:text"] for x in row]
+    for r in tk:
+        for tr in r.transitions:
+            assert f"drone 2: {tr.source.name} -> {tr.target.name}" in " ".join(text)
+
+
 def test_verify_is_bit_exact_on_a_flight(flight):
     res = verify_flight(flight[0])
     assert set(res) == {1, 2, 3, 4, 5}
