@@ -47,6 +47,7 @@ class LeaveReason(enum.Enum):
     OPERATOR_LAND = "operator land"
     SILENT = "silent"
     IMPLAUSIBLE = "excluded as implausible"
+    TAKEN_OVER = "taken over by its pilot or PX4"
     REPLACED = "replaced"
 
 

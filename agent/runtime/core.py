@@ -290,10 +290,11 @@ class AgentCore:
         # A neighbour that jumped off its own track or sits far from its slot is no reference (it stays
         # an obstacle for the guard: its state is still in `proximity`).
         positions = {i: sl.extrapolated(now)[0] for i, sl in heard.items()}
-        self.excluded = self.peer_track.judge(now, p, self.offsets, self.s.drone_id, positions) \
+        lead = self.leader.fresh(now)
+        self.excluded = self.peer_track.judge(now, p, self.offsets, self.s.drone_id, positions,
+                                              None if lead is None else lead.extrapolated(now)[0]) \
             if self.sm.phase in AIRBORNE else {}
         fresh = {i: sl for i, sl in heard.items() if i not in self.excluded}
-        lead = self.leader.fresh(now)
         claims = self._path_claims(inputs.wall, fresh)
         hops = hops_to_leader(self.sees_leader, lead is not None, claims, len(self.s.ids))
         if self.sees_leader and lead is not None:
@@ -404,7 +405,7 @@ class AgentCore:
             # PX4 flies its velocity estimate, ahead of the reported position's motion by the filter's
             # bias: law + bias moves the reported position as the law asked (docs/decisions/0042).
             setpoint = setpoint + self._own.bias
-        guarded = guard_setpoint(setpoint, p, self._proximity_states(now), self.s.guard)
+        guarded = guard_setpoint(setpoint, p, self._proximity_states(now, tuple3(p)), self.s.guard)
         self.guard_active_ticks += guarded.separation_active
         self._steps += 1
         step = ControlStep(self._steps, self._reset_pending,
@@ -433,7 +434,8 @@ class AgentCore:
         return HeardState(m.seq, m.t, sl.recv_t, now - sl.recv_t, sl.transit_s, m.position, m.velocity, fresh,
                           trajectory_t=m.trajectory_t)
 
-    def _proximity_states(self, now: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    def _proximity_states(self, now: float, own_p: tuple[float, float, float] | None = None
+                          ) -> list[tuple[np.ndarray, np.ndarray]]:
         # Only airborne drones: one on the ground below the swarm is not a collision partner, and
         # its zero-position report (no GPS yet) must not push anyone away.
         out = []
@@ -442,7 +444,8 @@ class AgentCore:
                 continue
             # A drone gone silent in the air most likely coasts on its last setpoint until PX4's
             # offboard-loss Hold parks it: keep avoiding where that leaves it.
-            st = obstacle_state(sl, now, self.s.proximity_timeout_s, self.s.obstacle_coast_s, self.s.obstacle_memory_s)
+            st = obstacle_state(sl, now, self.s.proximity_timeout_s, self.s.obstacle_coast_s, self.s.obstacle_memory_s,
+                                self.s.obstacle_brake_s, own_p)
             if st is not None:
                 out.append(st)
         return out

@@ -4,6 +4,8 @@ The leader hears every drone's state. While the swarm flies (mode START or HOLD)
 been up (HOVER or later) leaves the formation when it
 
 * reports LANDING, LANDED or ABORTED on its own (a failsafe landing, or landed by its operator),
+* reports PILOT or AUTOPILOT (its pilot or PX4 flies it: an obstacle, never a reference again until
+  an operator's command, so its followers must hear someone else),
 * falls silent: no state for `silent_s` while another drone was heard without a break over that
   time (its agent died, its link is gone). Judged on receive times, not the leader's clock: a
   stalled leader loop, or a leader cut off from everyone and back, takes nobody out, or
@@ -27,6 +29,7 @@ from agent.runtime.types import CommandKind, GraphMsg, Phase, StateMsg
 FLYING_MODES = frozenset({CommandKind.START, CommandKind.HOLD})
 BEEN_UP = frozenset({Phase.HOVER, Phase.FORMATION, Phase.FAILSAFE_HOLD, Phase.HOLD})
 DOWN = frozenset({Phase.LANDING, Phase.LANDED, Phase.ABORTED})
+TAKEN_OVER = frozenset({Phase.PILOT, Phase.AUTOPILOT})
 SILENT_S = 0.4
 """Below a follower's neighbour timeout (0.5 s): its new sources arrive before it would find the old
 one stale and, with no other path, hold."""
@@ -77,6 +80,8 @@ class Membership:
             phase = self.phase.get(i)
             if phase in DOWN:
                 out.append(Departure(i, LeaveReason.FAILSAFE_LAND, f"reports {phase.name}"))
+            elif phase in TAKEN_OVER:
+                out.append(Departure(i, LeaveReason.TAKEN_OVER, f"reports {phase.name}"))
             elif (gap := self._heard_without(i)) > self.silent_s:
                 out.append(Departure(i, LeaveReason.SILENT, f"no state for {gap:.2f} s while others are heard"))
         return out

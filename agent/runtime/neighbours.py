@@ -50,19 +50,30 @@ class Slot(Generic[M]):
 
 
 def obstacle_state(slot: Slot[StateMsg], now: float, timeout_s: float, coast_s: float,
-                   memory_s: float) -> tuple[np.ndarray, np.ndarray] | None:
+                   memory_s: float, brake_s: float = 0.0,
+                   toward: tuple[float, float, float] | None = None) -> tuple[np.ndarray, np.ndarray] | None:
     """Where the separation guard puts another drone: its state carried forward while fresh; once it
-    is silent, where it would be after coasting `coast_s` on its last velocity (PX4 flies the last
-    setpoint for COM_OF_LOSS_T, then holds), still; forgotten after `memory_s` (None)."""
+    is silent, where it can be after coasting on its last velocity: PX4 flies the last setpoint for
+    `coast_s` (COM_OF_LOSS_T), then brakes, and a vehicle on a slow velocity loop runs on for about
+    `brake_s` of its speed before it stops. The drone is somewhere on that stretch of its path: the
+    point of it closest to `toward` (the guarding drone's position; None: the far end) is returned,
+    moving while it can still be flying the setpoint, still after; forgotten after `memory_s` (None)."""
     age = slot.age(now)
     if age <= timeout_s:
         return slot.extrapolated(now)
     if age > memory_s:
         return None
-    dt = max(0.0, min(age + slot.transit_s, coast_s))
+    e = max(0.0, age + slot.transit_s)
     (px, py, pz), (qx, qy, qz) = slot.msg.position, slot.msg.velocity
-    moving = age + slot.transit_s < coast_s
-    return (np.array([px + qx * dt, py + qy * dt, pz + qz * dt]),
+    near, far = min(e, coast_s), min(e, coast_s + brake_s)
+    k = far
+    if toward is not None and far > near:
+        # Closest point of the segment p + q s, s in [near, far], to `toward`.
+        qq = qx * qx + qy * qy + qz * qz
+        rel = (toward[0] - px) * qx + (toward[1] - py) * qy + (toward[2] - pz) * qz
+        k = far if qq == 0.0 else min(far, max(near, rel / qq))
+    moving = e < coast_s
+    return (np.array([px + qx * k, py + qy * k, pz + qz * k]),
             np.array([qx, qy, qz], dtype=float) if moving else np.zeros(3))
 
 

@@ -163,14 +163,21 @@ class PeerTrack:
             self._flag(msg.drone_id, f"jumped {off:.1f} m off its own track", recv_t)
 
     def judge(self, now: float, own_p: np.ndarray, offsets: dict[int, np.ndarray], own_id: int,
-              positions: dict[int, np.ndarray]) -> dict[int, Exclusion]:
-        """The excluded neighbours now, given each fresh neighbour's extrapolated position."""
+              positions: dict[int, np.ndarray], leader_p: np.ndarray | None = None) -> dict[int, Exclusion]:
+        """The excluded neighbours now, given each fresh neighbour's extrapolated position.
+
+        A neighbour is off its slot only if it is farther than slot_m both from where this drone
+        expects it (p_i - d_i + d_j) and, with a fresh leader state `leader_p`, from its slot on the
+        leader (p0 + d_j): a drone held off its own slot while the formation flew on does not blame
+        its neighbours (it would never re-join), nor do drones blown off their slots together."""
         if np.all(np.isfinite(own_p)) and own_id in offsets:
             for j, pj in positions.items():
                 if j not in offsets:
                     continue
                 expected = own_p - offsets[own_id] + offsets[j]
                 off = float(np.linalg.norm(pj - expected))
+                if leader_p is not None and np.all(np.isfinite(leader_p)):
+                    off = min(off, float(np.linalg.norm(pj - leader_p - offsets[j])))
                 if off > self.s.slot_m:
                     self._flag(j, f"{off:.1f} m from its slot as seen from here (bound {self.s.slot_m:.0f} m)", now)
                 elif j in self._bad:

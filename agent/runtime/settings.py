@@ -45,7 +45,11 @@ class CoreSettings:
     obstacle_memory_s: float = 300.0
     """A drone silent for longer than proximity_timeout_s stays a still obstacle this long ..."""
     obstacle_coast_s: float = 1.0
-    """... where it is after coasting this long on its last velocity (PX4's COM_OF_LOSS_T)."""
+    """... where it is after coasting this long on its last velocity (PX4's COM_OF_LOSS_T) ..."""
+    obstacle_brake_s: float = 0.75
+    """... and up to this much more of it while PX4's Hold stops it: the velocity loop's 0.55 s and the
+    0.2 s dead time of PX4's default plant (a killed drone at 0.91 m/s parked 1.45 m, at most 1.58 m,
+    past where it was killed; 1.75 s x 0.91 m/s = 1.6 m: docs/decisions/0104)."""
     velocity_consistency_s: float = 0.25
     """The own velocity is pulled onto the derivative of the own position over this time
     (agent/runtime/velocity_consistency.py); 0: the autopilot's velocity as reported."""

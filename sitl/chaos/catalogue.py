@@ -288,13 +288,13 @@ def catalogue(drones: int = 5) -> list[FaultPlan]:
         FaultPlan("mid-formation drone killed", f"drone {mid}'s vehicle: PX4 Hold within {COM_OF_LOSS_T:.0f} s; "
                   f"the leader re-plans after {SILENT_S:.1f} s of silence: drone {leaf} (heard only {mid}) hears 1, "
                   f"drone {dependant} hears 1 and 3; re-parented within 1 s, no failsafe, no separation violation; "
-                  "the others' error back under 0.1 m within 5 s, or within 2.5 s after the formation's path has "
-                  f"carried every slot out of the parked drone's {KEEPOUT_M:.1f} m keep-out (the guard keeps a "
-                  "drone whose slot sweeps through it off that slot: decision 0104)",
+                  "the others' error back under 0.1 m within 5 s, or within 4 s of every drone's way to its slot "
+                  f"being clear of the parked drone's {KEEPOUT_M:.1f} m keep-out (the guard keeps a drone whose "
+                  "slot sweeps past it off that slot: decision 0104)",
                   lambda fl: fl.kill_agent(mid), target=mid, duration_s=8.0, after_s=0.0, safe=(mid,),
                   safe_within_s=COM_OF_LOSS_T + 0.4, final_phase={leaf: FORMATION, dependant: FORMATION},
                   reparented=(leaf, dependant), reparent_within_s=1.0, recover_below_m=0.1, recover_within_s=5.0,
-                  recover_after_keepout_s=2.5),
+                  recover_after_keepout_s=4.0),
         spare_replaces(drones, mid, leaf, dependant),
         FaultPlan("leader publisher killed", "every drone: no path to the leader -> HOLD within ~0.5 s, "
                   f"then LAND after {HOLD_BEFORE_LAND_S:.0f} s of hold",
@@ -398,13 +398,16 @@ def px4_and_sensor_rows(ids: tuple[int, ...]) -> list[FaultPlan]:
                   target_moved_max_m=1.0, final_phase={leaf: FORMATION}, max_healthy_error_m=0.5),
         FaultPlan("pilot takeover on one drone", f"the pilot switches drone {mid} to POSCTL (RC): its agent sees "
                   "PX4's mode within ~1 s, goes PILOT, sends nothing and does not take it back (the leader's "
-                  f"re-sent START does not count); {mid} stays an obstacle, no reference: drone {leaf} (hears only "
-                  f"{mid}) holds, then lands after the {HOLD_BEFORE_LAND_S:.0f} s hold; drone 5 flies on via 3",
-                  lambda fl: fl.launcher.pilot_takeover(mid), target=mid, duration_s=9.0, after_s=0.0,
-                  safe=(mid, leaf), safe_within_s=2.5, detect_within_s=1.5, healthy=(1, relay, 5),
-                  final_phase={mid: frozenset({Phase.PILOT}), leaf: frozenset({Phase.FAILSAFE_HOLD}) | DOWN,
-                               5: FORMATION},
-                  final_mode={mid: frozenset({FlightMode.POSCTL})}, max_healthy_error_m=0.5),
+                  f"re-sent START does not count); {mid} stays an obstacle, no reference: the leader re-plans "
+                  f"around it as around any departed drone (drone {leaf}, which heard only {mid}, hears 1; drone 5 "
+                  "hears 1 and 3), and both fly on in formation around it; their error back under 0.1 m within "
+                  f"4 s of every drone's way to its slot being clear of its {KEEPOUT_M:.1f} m keep-out, as in the "
+                  "mid-formation row (the mean error up to 1.5 m meanwhile: drone 4 waits behind the parked drone)",
+                  lambda fl: fl.launcher.pilot_takeover(mid), target=mid, duration_s=12.0, after_s=0.0,
+                  safe=(mid,), safe_within_s=2.5, detect_within_s=1.5, reparented=(leaf, 5), reparent_within_s=2.0,
+                  recover_below_m=0.1, recover_within_s=5.0, recover_after_keepout_s=4.0, max_healthy_error_m=1.5,
+                  final_phase={mid: frozenset({Phase.PILOT}), leaf: FORMATION, 5: FORMATION},
+                  final_mode={mid: frozenset({FlightMode.POSCTL})}),
         FaultPlan("PX4 RTL on one drone", f"PX4 starts a Return on drone {leaf} by itself (a geofence breach): its "
                   "agent sees the mode within ~1 s, goes AUTOPILOT, sends nothing; PX4 climbs and flies it home; "
                   "the others fly on around it", lambda fl: fl.launcher.px4_return(leaf), target=leaf,

@@ -130,9 +130,9 @@ class FaultPlan:
     recover_within_s: float | None = None
     """The healthy drones' error must be below recover_below_m, for good, this soon after the fault starts ..."""
     recover_after_keepout_s: float | None = None
-    """... or, if later, this soon after every healthy drone's slot is clear of the target's keep-out
-    (KEEPOUT_M around its true position): while a slot lies inside it, the guard must keep that drone
-    off its slot, so no error bound can hold there (docs/decisions/0104)."""
+    """... or, if later, this soon after every healthy drone's way to its slot (true position to slot) is
+    clear of the target's keep-out (KEEPOUT_M around its true position): until then the guard must keep
+    that drone off its slot, so no error bound can hold there (docs/decisions/0104)."""
     prepare: Hook | None = None
     """Run at the start of the lead-in, start_s before the injection (e.g. the operator's HOLD)."""
     detect_within_s: float | None = None
@@ -185,7 +185,7 @@ class FaultResult:
     join_s: float | None = None
     """Fault start -> the last `hears_at_end` drone first hears the drone it must (a spare in its place)."""
     keepout_clear_s: float | None = None
-    """Fault start -> the last instant a healthy drone's slot lay inside the target's keep-out (None: never)."""
+    """Fault start -> the last instant a healthy drone's way to its slot crossed the target's keep-out (None: never)."""
 
     def row(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in ("name", "expected", "observed", "detect_s", "safe_s",

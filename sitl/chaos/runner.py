@@ -331,8 +331,8 @@ class ChaosFlight:
                                f" > {deadline:.2f} s")
             observed = self._observed(f, events, w0, win, ids)
             if f.recover_after_keepout_s is not None:
-                observed += (f"; every healthy slot clear of drone {f.target}'s {KEEPOUT_M:.1f} m keep-out "
-                             + ("throughout" if clear_s is None else f"from {clear_s:.2f} s"))
+                observed += (f"; every healthy drone's way to its slot clear of drone {f.target}'s {KEEPOUT_M:.1f} m "
+                             "keep-out " + ("throughout" if clear_s is None else f"from {clear_s:.2f} s"))
             if f.diag_warning is not None:
                 observed += "; " + self._diag_warned(f, w0, w1, reasons)
             if f.ground_acted_within_s is not None:
@@ -390,12 +390,15 @@ class ChaosFlight:
 
     @staticmethod
     def _keepout_clear(after: list[Sample], s0: float, target: int, healthy: list[int]) -> float | None:
-        """The last instant (s after s0) a healthy drone's slot (leader + offset) lay within KEEPOUT_M of
-        the target's true position; None if none ever did."""
+        """The last instant (s after s0) a healthy drone's way to its slot (the segment from its true
+        position to leader + offset) passed within KEEPOUT_M of the target's true position: the guard
+        keeps it off its slot until then. None if no way ever did."""
         last = None
         for s in after:
-            slots = s.p0 + s.d[healthy]
-            if float(np.min(np.linalg.norm(slots - s.p[target], axis=-1))) < KEEPOUT_M:
+            a, b, c = s.p[healthy], s.p0 + s.d[healthy], s.p[target]
+            ab = b - a
+            w = np.clip(((c - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12), 0.0, 1.0)
+            if float(np.min(np.linalg.norm(a + w[:, None] * ab - c, axis=-1))) < KEEPOUT_M:
                 last = s.t - s0
         return last
 

@@ -95,6 +95,18 @@ def test_a_drone_that_lands_on_its_own_leaves_and_its_followers_inherit_the_lead
     assert dict((i, (n, lead)) for i, n, lead in ev.reparented) == {2: ((), True), 3: ((), True)}
 
 
+@pytest.mark.parametrize("taken", [Phase.PILOT, Phase.AUTOPILOT])
+def test_a_drone_its_pilot_or_px4_took_over_leaves_and_its_only_follower_is_re_parented(taken: Phase) -> None:
+    """Issue 17: a PILOT/AUTOPILOT drone is no reference; its follower used to hold, then land."""
+    m = Membership({1: [], 2: [1], 3: [1], 4: [2], 5: [3, 2]}, [1])
+    for i in range(1, 6):
+        m.on_state(state(i, Phase.FORMATION), 1.0)
+    m.on_state(state(2, taken), 1.1)
+    ev = m.step(1.1, CommandKind.START)
+    assert ev is not None and [(d.drone_id, d.reason) for d in ev.departed] == [(2, LeaveReason.TAKEN_OVER)]
+    assert dict((i, (n, lead)) for i, n, lead in ev.reparented) == {4: ((1,), False), 5: ((1, 3), False)}
+
+
 def state(i: int, phase: Phase) -> StateMsg:
     return StateMsg(i, 1, 0.0, (0, 0, -5), (0, 0, 0), phase, 1, True, False)
 

@@ -328,3 +328,14 @@ def test_a_silent_drone_is_avoided_where_it_coasts_to_not_where_it_last_reported
     parked = obstacle_state(sl, 103.0, timeout_s=0.5, coast_s=1.0, memory_s=300.0)
     assert parked is not None and parked[0][0] == pytest.approx(11.0) and parked[1].tolist() == [0.0, 0.0, 0.0]
     assert obstacle_state(sl, 500.0, timeout_s=0.5, coast_s=1.0, memory_s=300.0) is None
+    # PX4's Hold stops it only ~0.75 s of its speed further on (a slow velocity loop): the guard takes
+    # the point of that stretch closest to the guarding drone, ahead, behind or beside it.
+    kw = dict(timeout_s=0.5, coast_s=1.0, memory_s=300.0, brake_s=0.75)
+    ahead = obstacle_state(sl, 103.0, toward=(20.0, 0.0, -5.0), **kw)  # type: ignore[arg-type]
+    behind = obstacle_state(sl, 103.0, toward=(0.0, 0.0, -5.0), **kw)  # type: ignore[arg-type]
+    beside = obstacle_state(sl, 103.0, toward=(11.5, 2.0, -5.0), **kw)  # type: ignore[arg-type]
+    assert ahead is not None and ahead[0][0] == pytest.approx(11.75)
+    assert behind is not None and behind[0][0] == pytest.approx(11.0)
+    assert beside is not None and beside[0][0] == pytest.approx(11.5) and beside[1].tolist() == [0.0, 0.0, 0.0]
+    flying = obstacle_state(sl, 100.7, toward=(20.0, 0.0, -5.0), **kw)  # type: ignore[arg-type]
+    assert flying is not None and flying[0][0] == pytest.approx(10.7)  # still on its setpoint: no stretch yet

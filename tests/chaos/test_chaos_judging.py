@@ -75,18 +75,22 @@ def test_the_target_may_not_move_farther_than_its_bound_while_the_fault_lasts():
     assert reasons == []
 
 
-def test_recovery_is_timed_from_when_the_slots_leave_the_parked_drones_keep_out():
-    # Drone 2 parked at the origin; drone 4's slot sweeps past it 0.6 m off, east at 1 m/s.
+def test_recovery_is_timed_from_when_the_way_to_each_slot_leaves_the_parked_drones_keep_out():
+    # Drone 2 parked at the origin; drone 4's slot sweeps past it 0.6 m off, east at 1 m/s, while drone 4
+    # itself waits 2 m west of the origin (the guard holds it there) until t = 6 s, then sits on its slot.
     def sample(t: float) -> Sample:
         p = np.zeros((5, 3))
         d = np.zeros((5, 3))
-        d[[0, 2, 4], 0] = 10.0  # the other slots far away
+        d[[0, 2, 4], 0] = 10.0  # the other slots (and drones) far away
+        p[[0, 2, 4], 0] = 10.0
         d[3] = (0.6, -3.0 + t, 0.0)
+        p[3] = (0.6, -2.0, 0.0) if t < 6.0 else d[3]
         return Sample(t, t, p, [FlightMode.OFFBOARD] * 5, [None] * 5, [0.0] * 5, np.zeros(3), d,
                       {i: Phase.FORMATION for i in range(1, 6)})
 
     after = [sample(0.1 * k) for k in range(80)]
     clear = ChaosFlight._keepout_clear(after, 0.0, 1, [0, 2, 3, 4])
-    # Inside 1.5 m while |east| < sqrt(1.5^2 - 0.6^2) = 1.375 m: east = -3 + t, so until t ~ 4.37 s.
-    assert clear is not None and abs(clear - 4.3) < 0.11
-    assert ChaosFlight._keepout_clear(after, 0.0, 1, [0, 2, 4]) is None  # nobody else's slot comes near
+    # The slot alone leaves the keep-out at t ~ 4.37 s; the way from the waiting drone to it passes
+    # 0.6 m from the obstacle until the drone moves at 6 s.
+    assert clear is not None and abs(clear - 5.9) < 0.11
+    assert ChaosFlight._keepout_clear(after, 0.0, 1, [0, 2, 4]) is None  # nobody else's way comes near

@@ -87,6 +87,25 @@ def test_a_relay_repeating_its_path_claim_after_the_leader_stopped_is_not_believ
     assert s.now - stopped < 13.0
 
 
+def test_a_drone_held_while_the_formation_flew_on_re_joins_instead_of_blaming_its_neighbours():
+    """Issue 17: a drone held > slot_m / speed (10 s at 1 m/s) found its neighbours "implausibly far
+    from their slots" (judged from its own, parked, position), so it never re-joined and landed."""
+    from agent.control.trajectory import LeaderTrajectory
+
+    # slot_m 2 m (10 m in flight): the same held-too-long case in 3 s instead of 10.
+    s = SteppedSwarm(_scn(), traj=LeaderTrajectory(kind="line", altitude_m=10.0, speed_mps=1.0),
+                     plausibility=PlausibilitySettings(slot_m=2.0))
+    s.fly_to_formation()
+    s.run(1.0)
+    s.filters.append(lambda rx, m: not (rx == 3 and m.drone_id == 1))  # 3 loses its only source
+    assert s.run(1.0, lambda s: s.phases()[3] is Phase.FAILSAFE_HOLD)
+    s.run(3.0)  # the formation flies 3 m on; 3 stays parked
+    assert s.phases()[3] is Phase.FAILSAFE_HOLD
+    s.filters.clear()
+    assert s.run(3.0, lambda s: s.phases()[3] is Phase.FORMATION), (s.phases(), s.cores[3].level_reason)
+    assert not s.outputs[3].excluded
+
+
 def test_a_drone_whose_clock_jumped_is_no_reference_but_stays_an_obstacle():
     """Drone 1's wall clock jumps 1 h ahead: its states are no formation reference and carry no path
     claim for drone 2 (both rest on that clock), but 2's guard still places it where it is; once the
