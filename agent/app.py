@@ -43,7 +43,7 @@ from agent.io.chaos_bus import maybe_wrap
 from agent.io.durable import apply_retention
 from agent.io.flight_log import FlightLog
 from agent.io.flight_logs_zenoh import decode_flight_id, serve_logs
-from agent.io.keys import command_key, diag_key, flight_key, leader_key, state_key
+from agent.io.keys import command_key, diag_key, flight_key, leader_key, proximity_key, state_key
 from agent.io.log_format import new_flight_id
 from agent.io.mavsdk_link import MavsdkLink, relative_takeoff_altitude
 from agent.io.messages import CommandMsg, GraphMsg, LeaderMsg, StateMsg, new_epoch
@@ -53,6 +53,7 @@ from agent.io.zenoh_bus import NodeIdentity, ZenohBus
 from agent.io.zenoh_security import drone_cn
 from agent.preflight_gate import PreflightGate
 from agent.records.publish import state_message
+from agent.records.slots import RateSlots
 from agent.records.tick import TickInputs, TickRecord
 from agent.runtime.core import AgentCore
 from agent.runtime.loop import OverrunReport, Run, TickPlanner, TickScheduler, percentile
@@ -158,6 +159,8 @@ class Agent:
         self._action_task: asyncio.Task[None] | None = None
         self.link = MavsdkLink(self.cfg.mavlink.url, self.cfg.origin.as_tuple())
         self.bus: ZenohBus | None = None
+        hz = self.cfg.zenoh.proximity_rate_hz  # the state also goes out on the proximity key (see run())
+        self._proximity = RateSlots(hz if hz < self.cfg.rate_hz else None)
 
     # -- inputs ------------------------------------------------------------------------------
     def _on_status(self, key: str, value: Any) -> None:
@@ -268,7 +271,9 @@ class Agent:
                 self.stats.latency_s.append(self.clock() - p_t)
                 if age is not None:
                     self.stats.sample_age_s.append(age)
-        self.bus.publish(state_key(self.cfg.swarm, self.plan.drone_id), state_message(rec, self.epoch))
+        self.bus.publish(state_key(self.cfg.swarm, self.plan.drone_id), msg := state_message(rec, self.epoch))
+        if self._proximity.due(rec.wall):
+            self.bus.publish(proximity_key(self.cfg.swarm, self.plan.drone_id), msg)
         if self.flight_log is not None:  # after the setpoint and the state message: on neither's path
             self.flight_log.put(rec)
         for a in rec.actions:
@@ -344,24 +349,21 @@ class Agent:
         loop = asyncio.get_running_loop()
         watchdog = LoopWatchdog(cfg.timeouts.loop_stall_s, self.link, self.stats)
         try:
-            # Polled: the control tick drains the bus (no event-loop wake-up per sample); drones
-            # that are not neighbours are downsampled inside Zenoh (see agent/io/zenoh_bus.py).
-            # Full rate from every drone this one may come to hear when others leave (agent/control/
-            # replan.py: only drones upstream of it); the rest downsampled.
+            # Polled: the control tick drains the bus. Full rate from every drone this one may come to
+            # hear when others leave (agent/control/replan.py: those upstream of it); the rest on their
+            # proximity keys (zenoh.proximity_rate_hz): a 50 Hz state goes only to who needs it (0144).
             heard = full_rate_sources(plan.drone_id, plan.graph, plan.spares, plan.spare)
             others = [j for j in plan.ids if j != plan.drone_id and j not in heard]
-            downsample = {state_key(cfg.swarm, j): cfg.zenoh.proximity_rate_hz for j in others}
             bus = ZenohBus(cfg.zenoh, loop, NodeIdentity(cfg.swarm, drone_cn(plan.drone_id), tuple(plan.ids)),
-                           polled=True, downsample=downsample)
+                           polled=True)
             # Fault-injection seam for `ddsmc chaos` (agent/io/chaos_bus.py): the bus itself unless a
             # chaos file is given, and then refused for any non-loopback endpoint.
             self.bus = maybe_wrap(bus, [*cfg.zenoh.listen, *cfg.zenoh.connect], loop, self.chaos_file)
             for j in heard:
                 self.bus.subscribe(state_key(cfg.swarm, j), self._on_peer, accept=_state_of(j), newer=_newer_msg)
-            # Every other drone too, for the separation guard only (one subscription per key: the
-            # bus keeps one latest-value slot per key, so overlapping subscriptions would race).
+            # Every other drone, for the separation guard (one subscription a key: one slot a key, no race).
             for j in others:
-                self.bus.subscribe(state_key(cfg.swarm, j), self._on_proximity, accept=_state_of(j),
+                self.bus.subscribe(proximity_key(cfg.swarm, j), self._on_proximity, accept=_state_of(j),
                                    newer=_newer_msg)
             self.bus.subscribe(leader_key(cfg.swarm), self._on_leader, accept=lambda m: isinstance(m, LeaderMsg),
                                newer=_newer_msg)

@@ -90,9 +90,9 @@ class ZenohSpec(_Strict):
     tls_dir: str = "/etc/ddsmc/tls"
     """Where this node's ca.pem, <cn>.pem and <cn>.key live; used only when an endpoint is tls/…."""
     proximity_rate_hz: float = Field(10.0, ge=0, le=500)
-    """Ingress rate for drones that are not graph neighbours (heard for the separation guard only,
-    which extrapolates them with their velocity); 0 = their full rate. Neighbours and the leader
-    are always heard at full rate."""
+    """Rate of each agent's state on its proximity key, all that drones which are not its graph neighbours
+    hear (their separation guard, which extrapolates with velocity); 0 = every tick. Neighbours (and
+    whom a re-plan may make one) and the leader are always heard at full rate (agent/app.py)."""
 
 
 class TimeoutsSpec(_Strict):

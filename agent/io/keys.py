@@ -1,6 +1,8 @@
 """Every Zenoh key expression of a swarm, defined once.
 
     <swarm>/drone/<id>/state    STATE, each agent at its control rate
+    <swarm>/drone/<id>/proximity  STATE again, at zenoh.proximity_rate_hz: what drones that are not its
+                                graph neighbours hear of it (their separation guard)
     <swarm>/drone/<id>/diag     DIAG, the agent's controller diagnostics for the ground station
     <swarm>/leader/state        LEADER, the virtual leader
     <swarm>/command             COMMAND, the leader or a ground tool
@@ -24,6 +26,10 @@ def _drone(swarm: str, who: str, what: str) -> str:
 
 def state_key(swarm: str, drone_id: int) -> str:
     return _drone(swarm, str(int(drone_id)), "state")
+
+
+def proximity_key(swarm: str, drone_id: int) -> str:
+    return _drone(swarm, str(int(drone_id)), "proximity")
 
 
 def diag_key(swarm: str, drone_id: int) -> str:
@@ -60,6 +66,9 @@ class SwarmKeys:
 
     def drone_state(self, drone_id: int) -> str:
         return state_key(self.swarm, drone_id)
+
+    def drone_proximity(self, drone_id: int) -> str:
+        return proximity_key(self.swarm, drone_id)
 
     def drone_diag(self, drone_id: int) -> str:
         return diag_key(self.swarm, drone_id)

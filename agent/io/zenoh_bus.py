@@ -16,8 +16,9 @@ Two ways to hand messages to the loop:
   wake-up of the event loop costs tens of µs of Python, for data the tick reads once anyway.
 
 `downsample={key: hz}` limits a key's ingress rate inside Zenoh (its downsampling interceptor, in
-Rust, before any Python runs): the agent hears non-neighbour drones for its separation guard at
-10 Hz rather than at their 50 Hz (the guard extrapolates their position with their velocity).
+Rust, before any Python runs). The agent does not need it: non-neighbour drones reach its separation
+guard on their proximity keys, which their senders put at 10 Hz, so the 50 Hz samples are never sent
+to it in the first place (docs/decisions/0144).
 
 Always `close()` the bus (the app and test fixtures do, also on errors): a session left open with
 a subscriber at interpreter exit hangs the process (see /work/shared/library-facts.md).

@@ -5,7 +5,7 @@ Two layers, each doing what the other cannot:
 * **Zenoh (this module)** — who may talk at all, and on which keys. Every node holds a certificate
   signed by the swarm's CA; with mTLS a node without one cannot open a link. The access-control list
   (ACL) then names each remote node by its certificate's common name (CN) and lets
-  ``drone-<i>`` put only ``<swarm>/drone/<i>/state``, and only ``leader``/``ground`` put
+  ``drone-<i>`` put only ``<swarm>/drone/<i>/state`` (``…/proximity``, ``…/diag``), and only ``leader``/``ground`` put
   ``<swarm>/command`` and ``<swarm>/leader/state``, only ``ground`` ``<swarm>/operator/formation``.
   Everything else is denied by default. Each node
   enforces the ACL on what it *receives* (ingress), so a compromised drone that disables its own ACL
@@ -141,10 +141,10 @@ def grants_access_control(swarm: str, members: Sequence[str], grants: Sequence[G
 
 
 def drone_grant(swarm: str, drone_id: int) -> Grant:
-    """``drone-<i>`` may put its own state and diagnostics, nothing else."""
+    """``drone-<i>`` may put its own state (both rates) and diagnostics, nothing else."""
     keys = SwarmKeys(swarm)
     return Grant(f"drone-{drone_id}-put-state", f"drone-{drone_id}", (drone_cn(drone_id),),
-                 (keys.drone_state(drone_id), keys.drone_diag(drone_id)))
+                 (keys.drone_state(drone_id), keys.drone_proximity(drone_id), keys.drone_diag(drone_id)))
 
 
 def commander_keys(swarm: str) -> tuple[str, ...]:
@@ -166,7 +166,7 @@ def access_control_config(swarm: str, drone_ids: Iterable[int], *,
     """The `access_control` fragment for a peer-mesh swarm, identical on every node.
 
     Ingress (what a node accepts from a peer) is where trust is enforced:
-      * ``drone-<i>`` may put ``<swarm>/drone/<i>/state`` and its diagnostics ``…/<i>/diag`` only;
+      * ``drone-<i>`` may put ``<swarm>/drone/<i>/state``, ``…/<i>/proximity`` and ``…/<i>/diag`` only;
       * each of `commanders` may put ``<swarm>/command``, ``<swarm>/leader/state`` and the flight id;
       * the ground station (``ground``) may put ``<swarm>/operator/formation`` (formation requests);
       * every member may declare subscribers/liveliness under ``<swarm>/**`` so routes form.

@@ -23,6 +23,7 @@ from agent.io.durable import fsync_dir, fsync_file
 from agent.io.log_format import FaultRecord
 from agent.observability.rrd import new_stream
 from agent.observability.scene import SwarmScene, draw_tick
+from agent.records.slots import RateSlots
 from agent.records.tick import TickRecord
 
 
@@ -52,8 +53,7 @@ class RrdSink:
         self._last_flush = -math.inf
         self._stream: Any = None
         self.scene: SwarmScene | None = None
-        self.rate_hz = rate_hz
-        self._slot: int | None = None
+        self.slots = RateSlots(rate_hz)
         self._open()
 
     @property
@@ -68,12 +68,8 @@ class RrdSink:
     def tick(self, rec: TickRecord) -> None:
         if self.scene is None:
             return
-        if self.rate_hz is not None:
-            slot = math.floor(rec.wall * self.rate_hz)
-            if slot == self._slot and not _marks_an_event(rec):
-                return
-            self._slot = slot
-        draw_tick(self.scene, rec)
+        if self.slots.due(rec.wall) or _marks_an_event(rec):
+            draw_tick(self.scene, rec)
 
     def fault(self, rec: FaultRecord) -> None:
         if self.scene is not None:

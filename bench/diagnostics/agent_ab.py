@@ -33,6 +33,7 @@ from typing import Any
 
 import yaml
 
+import agent.leader as leader_module
 from agent.runtime.types import CommandKind
 from bench.common import CLOCK_TICKS
 from bench.diagnostics.agent_profile import python_thread_names
@@ -104,6 +105,8 @@ def main() -> int:
     def on_other(i: int) -> bool:
         return (i % 2 == 0) != a.swap
 
+    # Two builds on purpose: the leader (this process) must not refuse the mixed-version swarm.
+    leader_module.version = lambda: None  # type: ignore[assignment]
     with StackFlight(scn, out, vehicles=StubVehicles(scn, scn.seeds[0]), swarm=f"ab{os.getpid()}") as flight:
         for i, p in flight.agents.items():
             if on_other(i):  # restart it from the other tree before it got anywhere
@@ -129,6 +132,9 @@ def main() -> int:
                 window["end"].start()
 
         summary = asyncio.run(flight.fly(on_tick))
+        if "end" not in window:
+            print(f"agent_ab: the flight never reached LAND ({summary}); see {out}/logs")
+            return 1
         window["end"].join()
         flight.stop_agents()
     span = window["t1"] - window["t0"]

@@ -46,9 +46,10 @@ HOSTS = {"a": HostSpec(drones=[1, 2], commanders=["leader", "ground"]), "b": Hos
 def test_router_acl_vouches_per_hop() -> None:
     acl = router_access_control("sw", HOSTS, "b")
     rules = {r["id"]: r for r in acl["rules"]}
-    assert rules["drone-3-put-state"]["key_exprs"] == ["sw/drone/3/state", "sw/drone/3/diag"]
+    assert rules["drone-3-put-state"]["key_exprs"] == ["sw/drone/3/state", "sw/drone/3/proximity", "sw/drone/3/diag"]
     assert set(rules["router-a-put"]["key_exprs"]) == {
-        "sw/drone/1/state", "sw/drone/1/diag", "sw/drone/2/state", "sw/drone/2/diag", "sw/command",
+        "sw/drone/1/state", "sw/drone/1/proximity", "sw/drone/1/diag", "sw/drone/2/state", "sw/drone/2/proximity",
+        "sw/drone/2/diag", "sw/command",
         "sw/leader/state", "sw/flight", "sw/operator/formation"}
     assert "commander-put" not in rules                       # no leader or ground station on host b
     assert {s["cert_common_names"][0] for s in acl["subjects"]} == {"drone-3", "router-a"}

@@ -108,6 +108,8 @@ def test_ground_accepts_only_authorised_puts(net: Net):
     _put_all([
         (d1, "sw/drone/1/state", "ok: drone-1 own state"),
         (d1, "sw/drone/1/diag", "ok: drone-1 own diagnostics"),
+        (d1, "sw/drone/1/proximity", "ok: drone-1 own proximity state"),
+        (d1, "sw/drone/2/proximity", "bad: drone-1 forges drone-2 proximity state"),
         (d1, "sw/drone/2/diag", "bad: drone-1 forges drone-2 diagnostics"),
         (d1, "sw/drone/2/state", "bad: drone-1 forges drone-2"),
         (d1, "sw/command", "bad: drone-1 commands"),
@@ -118,8 +120,8 @@ def test_ground_accepts_only_authorised_puts(net: Net):
         (leader, "sw/leader/state", "ok: leader state"),
         (leader, "sw/drone/3/state", "bad: leader forges a drone"),
     ])
-    assert _payloads(got) == {b"ok: drone-1 own state", b"ok: drone-1 own diagnostics", b"ok: leader command",
-                              b"ok: leader state"}
+    assert _payloads(got) == {b"ok: drone-1 own state", b"ok: drone-1 own diagnostics",
+                              b"ok: drone-1 own proximity state", b"ok: leader command", b"ok: leader state"}
 
 
 @pytest.mark.timeout(30)
@@ -184,7 +186,7 @@ def test_acl_fragment_shape():
     acl = zs.access_control_config("sw", [2, 1])
     assert acl["enabled"] is True and acl["default_permission"] == "deny"
     rules = {r["id"]: r for r in acl["rules"]}
-    assert rules["drone-1-put-state"]["key_exprs"] == ["sw/drone/1/state", "sw/drone/1/diag"]
+    assert rules["drone-1-put-state"]["key_exprs"] == ["sw/drone/1/state", "sw/drone/1/proximity", "sw/drone/1/diag"]
     assert rules["drone-1-put-state"]["flows"] == ["ingress"]
     assert set(rules["commander-put"]["key_exprs"]) == {"sw/command", "sw/leader/state", "sw/flight"}
     assert rules["member-logs"]["key_exprs"] == ["sw/drone/*/logs/**"]
@@ -256,7 +258,7 @@ def test_node_cert_names_and_usages(tmp_path):
 
 def test_nested_swarm_name_is_allowed():
     acl = zs.access_control_config("lab/field", [1])
-    assert {"lab/field/drone/1/state", "lab/field/drone/1/diag"} == {
+    assert {"lab/field/drone/1/state", "lab/field/drone/1/proximity", "lab/field/drone/1/diag"} == {
         k for r in acl["rules"] for k in r["key_exprs"] if "drone/1" in k}
 
 
