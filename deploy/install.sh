@@ -42,7 +42,7 @@ STATE=/var/lib/ddsmc
 UNIT_DIR=/etc/systemd/system
 SYSUSERS=/usr/lib/sysusers.d/ddsmc.conf
 TMPFILES=/usr/lib/tmpfiles.d/ddsmc.conf
-UNITS=(ddsmc-agent@.service ddsmc-leader.service ddsmc-dashboard.service)
+UNITS=(ddsmc-agent@.service ddsmc-leader.service ddsmc-dashboard.service ddsmc-router.service)
 USER_NAME=ddsmc
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"

@@ -14,7 +14,7 @@ import pytest
 REPO = Path(__file__).resolve().parents[2]
 INSTALL = REPO / "deploy" / "install.sh"
 UNINSTALL = REPO / "deploy" / "uninstall.sh"
-UNITS = ["ddsmc-agent@.service", "ddsmc-leader.service", "ddsmc-dashboard.service"]
+UNITS = ["ddsmc-agent@.service", "ddsmc-leader.service", "ddsmc-dashboard.service", "ddsmc-router.service"]
 
 
 def run(*args: str | Path, check: bool = True) -> subprocess.CompletedProcess[str]:
@@ -217,6 +217,17 @@ def test_leader_and_dashboard_unit_contract():
     assert 'Environment="DDSMC_DASHBOARD_ARGS="\n' in (REPO / "deploy/systemd/ddsmc-dashboard.service").read_text()
 
 
+def test_router_unit_contract():
+    u = _unit("ddsmc-router.service")
+    s = u["Service"]
+    assert s["ExecStart"] == "/opt/ddsmc/venv/bin/ddsmc router --config /etc/ddsmc/router.yaml"
+    assert s["Type"] == "notify" and s["NotifyAccess"] == "main" and s["WatchdogSec"] == "5s"
+    assert s["Restart"] == "on-failure" and s["RestartPreventExitStatus"] == "2"
+    assert s["User"] == "ddsmc" and s["ProtectSystem"] == "strict" and s["IPAddressDeny"] == "any"
+    assert u["Install"]["WantedBy"] == "multi-user.target"  # every host with agents runs one from boot
+    assert "ddsmc-router.service" in _unit("ddsmc-agent@.service")["Unit"]["After"]
+
+
 def test_dashboard_unit_defaults_start_a_web_dashboard(tmp_path: Path):
     """The unit's own command line with the shipped ground.yaml gets past option parsing to Zenoh (main: "Missing
     option '--swarm'", then "no sink")."""
@@ -248,7 +259,8 @@ def test_units_pass_systemd_analyze_verify(tmp_path: Path):
         else Path("/lib/systemd/system")
     shutil.copytree(host_units, root / "usr/lib/systemd/system", symlinks=True)
     (root / "etc/ddsmc/drone-1.yaml").write_text("drone_id: 1\n")
-    for unit in ("ddsmc-agent@1.service", "ddsmc-leader.service", "ddsmc-dashboard.service"):
+    (root / "etc/ddsmc/router.yaml").write_text("swarm: field\n")
+    for unit in ("ddsmc-agent@1.service", "ddsmc-leader.service", "ddsmc-dashboard.service", "ddsmc-router.service"):
         res = subprocess.run(["systemd-analyze", "verify", "--man=no", "--generators=no", f"--root={root}", unit],
                              capture_output=True, text=True, timeout=60)
         # verify exits 0 on unknown keys and unparsable values (it only warns): any output is a failure.

@@ -3,8 +3,13 @@
 from __future__ import annotations
 
 import itertools
+import os
 import random
+import signal
 import socket
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
@@ -90,3 +95,38 @@ def test_hosts_reach_the_root_side_but_not_each_other() -> None:
         server.close()
         tag = net.tag
     assert netns.leftover(tag) == []
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.mark.timeout(30)
+def test_router_under_a_fake_systemd_says_ready_pings_and_stops(tmp_path: Path) -> None:
+    """`ddsmc router` as deploy/systemd/ddsmc-router.service runs it: READY=1 once listening, WATCHDOG=1
+    from its wait loop, STOPPING=1 and exit 0 on SIGTERM; an invalid config exits 2 (no restart loop)."""
+    cfg = tmp_path / "router.yaml"
+    cfg.write_text(f"swarm: sw\nhost: a\nlisten: [tcp/127.0.0.1:{_free_port()}]\n")
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(str(tmp_path / "notify"))
+    sock.settimeout(10)
+    env = {**os.environ, "NOTIFY_SOCKET": str(tmp_path / "notify"), "WATCHDOG_USEC": "1000000"}
+    p = subprocess.Popen([sys.executable, "-m", "agent.cli", "router", "--config", str(cfg)], env=env,
+                         stderr=subprocess.DEVNULL)
+    try:
+        got = [sock.recv(4096).decode().strip() for _ in range(3)]
+        assert got[0].startswith("READY=1") and "router a of swarm sw" in got[0]
+        assert got[1:] == ["WATCHDOG=1", "WATCHDOG=1"]
+        p.send_signal(signal.SIGTERM)
+        while (msg := sock.recv(4096).decode().strip()) == "WATCHDOG=1":
+            pass
+        assert msg == "STOPPING=1" and p.wait(10) == 0
+    finally:
+        p.kill()
+        sock.close()
+    cfg.write_text("swarm: sw\nhost: a\nlisten: []\n")
+    res = subprocess.run([sys.executable, "-m", "agent.cli", "router", "--config", str(cfg)], capture_output=True,
+                         text=True, timeout=20)
+    assert res.returncode == 2 and "invalid router config" in res.stderr
