@@ -10,6 +10,7 @@ Measures, during formation flight only:
                       ticks that ran on the previous period's sample (it arrived after the tick began)
   CPU per agent       utime + stime over the formation window / window length (% of one core)
   missed deadlines    summed over agents (whole flight)
+  load average        the host's 1/5/15-min load at the start and at the end (a shared host moves every figure)
 Prints a table and merges the figures into bench/results.json under the key "agent" ("agent_no_log"
 with --no-log).
 
@@ -68,12 +69,15 @@ def main() -> int:
     overrides = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in a.set)}
     window: dict[str, Any] = {}
 
+    load0 = os.getloadavg()
     vehicles = StubVehicles(scn, scn.seeds[0], stream_phases=a.stream_phases)
     limit = CpuLimit(a.cpu_quota, "bench-agent") if a.cpu_quota else None
     with contextlib.ExitStack() as stack:
         if limit is not None:
             stack.enter_context(limit)
         res = _fly(a, scn, out, vehicles, overrides, window, limit)
+    # The host's 1/5/15-min load before and after: on a shared host every figure above moves with it.
+    res["load_avg_start"], res["load_avg_end"] = [round(x, 2) for x in load0], [round(x, 2) for x in os.getloadavg()]
     return _report(a, res, overrides)
 
 
