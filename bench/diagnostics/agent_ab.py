@@ -35,8 +35,7 @@ import yaml
 
 import agent.leader as leader_module
 from agent.runtime.types import CommandKind
-from bench.common import CLOCK_TICKS
-from bench.diagnostics.agent_profile import python_thread_names
+from bench.diagnostics.agent_profile import python_thread_names, thread_cpu
 from sitl.demo import DEFAULT_SCENARIO
 from sitl.scenario import load_scenario, resize_scenario, with_duration
 from sitl.stack import StackFlight
@@ -64,16 +63,8 @@ def thread_group(pid: int, tid: int, comm: str, pyname: str) -> str:
 
 def threads(pid: int, names: dict[int, str]) -> dict[int, tuple[str, float]]:
     """tid -> (group, cpu seconds)."""
-    out: dict[int, tuple[str, float]] = {}
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        try:
-            comm = (task / "comm").read_text().strip()
-            f = (task / "stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        tid = int(task.name)
-        out[tid] = (thread_group(pid, tid, comm, names.get(tid, "")), (int(f[11]) + int(f[12])) / CLOCK_TICKS)
-    return out
+    return {tid: (thread_group(pid, tid, comm, names.get(tid, "")), cpu)
+            for tid, (comm, cpu) in thread_cpu(pid).items()}
 
 
 def _drop_keys(path: Path, keys: list[str]) -> None:

@@ -219,11 +219,10 @@ def test_leader_and_dashboard_unit_contract():
 
 def test_router_unit_contract():
     u = _unit("ddsmc-router.service")
-    s = u["Service"]
-    assert s["ExecStart"] == "/opt/ddsmc/venv/bin/ddsmc router --config /etc/ddsmc/router.yaml"
-    assert s["Type"] == "notify" and s["NotifyAccess"] == "main" and s["WatchdogSec"] == "5s"
-    assert s["Restart"] == "on-failure" and s["RestartPreventExitStatus"] == "2"
-    assert s["User"] == "ddsmc" and s["ProtectSystem"] == "strict" and s["IPAddressDeny"] == "any"
+    want = {"ExecStart": "/opt/ddsmc/venv/bin/ddsmc router --config /etc/ddsmc/router.yaml", "Type": "notify",
+            "NotifyAccess": "main", "WatchdogSec": "5s", "Restart": "on-failure", "RestartPreventExitStatus": "2",
+            "User": "ddsmc", "ProtectSystem": "strict", "IPAddressDeny": "any"}
+    assert {k: u["Service"].get(k) for k in want} == want
     assert u["Install"]["WantedBy"] == "multi-user.target"  # every host with agents runs one from boot
     assert "ddsmc-router.service" in _unit("ddsmc-agent@.service")["Unit"]["After"]
 
