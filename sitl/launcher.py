@@ -309,15 +309,18 @@ class Launcher:
     def _physics_step(self, step: int) -> None:
         plant = self.plant
         t = step * self.dt
-        pos_l = plant.position.tolist()
-        vel_l = plant.velocity.tolist()
+        # PX4 flies its estimate: every mode's position control, target and home is in the frame
+        # the estimator reports (the same sample the links publish); only ground contact is physical.
+        pos_l = (plant.position + self.estimate.position_error).tolist()
+        vel_l = (plant.velocity + self.estimate.velocity_error).tolist()
+        height_l = (-plant.position[:, 2]).tolist()
         rows: list[tuple[float, float, float]] = []
         inert: list[int] = []
         for i, core in enumerate(self.cores):
             p = (pos_l[i][0], pos_l[i][1], pos_l[i][2])
             v = (vel_l[i][0], vel_l[i][1], vel_l[i][2])
-            core.update(t, p, v)
-            c = core.control(t, p, v)
+            core.update(t, p, v, height_l[i])
+            c = core.control(t, p, v, height_l[i])
             if c is None:
                 inert.append(i)
                 rows.append((0.0, 0.0, 0.0))
@@ -436,7 +439,8 @@ class Launcher:
         self._call(apply)
 
     def _pos(self, i: int) -> tuple[float, float, float]:
-        x, y, z = self.plant.position[i].tolist()
+        """Where vehicle i's estimator says it is (PX4 holds and returns on its estimate)."""
+        x, y, z = (self.plant.position[i] + self.estimate.position_error[i]).tolist()
         return (x, y, z)
 
     def pilot_takeover(self, sysid: int, mode: FlightMode = FlightMode.POSCTL) -> None:

@@ -96,6 +96,8 @@ class VehicleCore:
         self.events: list[tuple[int, str]] = []
         self._t = 0.0
         self._armed_at = 0.0
+        self._home_z = 0.0
+        """Home's height in the estimate's local frame: where the estimate stood at the last arming."""
         self._airborne = False
         """Left the ground (height above LIFTOFF_HEIGHT_M) since the last landing."""
         self._has_flown = False
@@ -227,7 +229,7 @@ class VehicleCore:
             rel = self.p("MIS_TAKEOFF_ALT") if not math.isfinite(alt_amsl) else alt_amsl - self.home_alt_m
             if not rel > 0:
                 return MAV_RESULT_DENIED
-            self._enter(FlightMode.TAKEOFF, pos, (pos[0], pos[1], -rel))
+            self._enter(FlightMode.TAKEOFF, pos, (pos[0], pos[1], self._home_z - rel))
             self._takeoff_t = t
             return MAV_RESULT_ACCEPTED
         if cmd == mavlink.MAV_CMD_NAV_LAND:
@@ -268,6 +270,7 @@ class VehicleCore:
                 return MAV_RESULT_DENIED
             self.armed = True
             self._armed_at = t
+            self._home_z = pos[2]  # PX4 sets home where its estimate stands at arming
             self._has_flown = False
             self.failsafe = False
             self._takeoff = None
@@ -334,10 +337,14 @@ class VehicleCore:
         return True
 
     # -- per physics step --------------------------------------------------------------------
-    def update(self, t: float, pos: Vec3, vel: Vec3) -> None:
-        """Land detection, failsafes and timers; call once per physics step before control()."""
+    def update(self, t: float, pos: Vec3, vel: Vec3, height_m: float | None = None) -> None:
+        """Land detection, failsafes and timers; call once per physics step before control().
+
+        `pos`, `vel`: the vehicle's *estimate* (local NED), the frame PX4 flies and sets every target
+        in. `height_m`: its true height above the ground, the land detector's stand-in for what PX4's
+        reads (thrust and accelerations: physical contact, not the position estimate); None: -pos[2]."""
         self._t = t
-        height = -pos[2]
+        height = -pos[2] if height_m is None else height_m
         if self.armed and not self._airborne and height > self.LIFTOFF_HEIGHT_M:
             self._airborne = True
             self._has_flown = True
@@ -411,10 +418,11 @@ class VehicleCore:
                 self._say(mavlink.MAV_SEVERITY_INFO, text)
             self._return.events.clear()
 
-    def control(self, t: float, pos: Vec3, vel: Vec3) -> Vec3 | None:
-        """Velocity setpoint (local NED) for the plant, or None: inert (on the ground, idle)."""
+    def control(self, t: float, pos: Vec3, vel: Vec3, height_m: float | None = None) -> Vec3 | None:
+        """Velocity setpoint (local NED) for the plant, or None: inert (on the ground, idle).
+        `pos`, `vel`, `height_m` as for update(): PX4's position controller flies its estimate."""
         if not self.armed or self.terminated:
-            if (self.landed and not self.terminated) or pos[2] >= 0.0:
+            if (self.landed and not self.terminated) or (-pos[2] if height_m is None else height_m) <= 0.0:
                 return None  # on the ground (the launcher clamps z at 0): lies still
             # Motors off in the air: the stub's stand-in for free fall is a maximal descent.
             return (0.0, 0.0, 1e3)

@@ -409,3 +409,41 @@ def test_estimate_errors_are_on_the_reports_not_on_the_truth() -> None:
         sim.close()
     with pytest.raises(ValueError, match="estimate_hz"):
         Launcher(line_specs(1), base_port=9, estimate_hz=0.0)
+
+
+class _ShiftingEstimate:
+    """An estimate error that reads `before` until `switch_s` of sim time, then `after`."""
+
+    def __init__(self, sim: Launcher, before: tuple[float, float, float], after: tuple[float, float, float],
+                 switch_s: float) -> None:
+        self.sim, self.before, self.after, self.switch_s = sim, np.array([before]), np.array([after]), switch_s
+        self.position_error, self.velocity_error = self.before.copy(), np.zeros((1, 3))
+
+    def step(self, true_velocity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        self.position_error = self.before if self.sim.sim_time < self.switch_s else self.after
+        return self.position_error, self.velocity_error
+
+
+def test_px4_takes_off_from_and_holds_on_its_estimate() -> None:
+    """PX4 sets home where its estimate stands at arming and climbs MIS_TAKEOFF_ALT above it; Hold
+    keeps the *estimate* on the target, so when the estimate's error changes the truth moves and the
+    reported position does not (docs/decisions/0123: the field rehearsal's band misses came from a
+    stub that did the opposite)."""
+    sim = Launcher(line_specs(1), base_port=9, physics_hz=200.0)
+    try:
+        # Reads 0.4 m high (and off north/east) at arming; 10 s later the error is the other way.
+        sim.estimate = _ShiftingEstimate(sim, (0.3, -0.2, -0.4), (-0.3, 0.2, 0.3), switch_s=12.0)  # type: ignore[assignment]
+        core = sim.cores[0]
+        reported = lambda: sim.plant.position[0] + sim.estimate.position_error[0]  # noqa: E731
+        sim.set_param(1, "MIS_TAKEOFF_ALT", 5.0)
+        assert core.command(sim.sim_time, ARM, (1.0, 0, 0, 0, 0, 0, 0), tuple(reported().tolist())) == ACC
+        assert core.command(sim.sim_time, TAKEOFF, NAN7, tuple(reported().tolist())) == ACC
+        run_until(sim, lambda: core.mode is FlightMode.HOLD, 20.0)
+        assert sim.sim_time < 12.0
+        sim.advance(12.0 - sim.sim_time + 6.0)  # 6 s of Hold after the estimate's error changed
+        est, truth = reported(), sim.plant.position[0]
+        assert est[2] == pytest.approx(-0.4 - 5.0, abs=0.1)  # 5 m above the home it estimated
+        assert est[:2] == pytest.approx([0.3, -0.2], abs=0.05)  # held where it believed it was
+        assert truth == pytest.approx([0.6, -0.4, -5.7], abs=0.1)  # the truth carries the difference
+    finally:
+        sim.close()
