@@ -83,7 +83,11 @@ def records(px4: Px4Instance) -> Iterator[dict[str, Record]]:
     stub.truth["step_4s"], real.truth["step_4s"] = truth_step(stub, stub_north), truth_step(real, sih.north)
     out = REPO / "out"
     out.mkdir(exist_ok=True)
-    (out / "sitl-px4-compare.json").write_text(json.dumps({"stub": asdict(stub), "px4": asdict(real)},
+    # The true north velocities beside the records: the step's estimate bias, sample by sample.
+    north = {"stub": [[t - stub.at["step"], v] for t, v in stub_north if 0.0 <= t - stub.at["step"] <= 8.0],
+             "px4": [[t - real.at["step"], v] for t, v in sih.north if 0.0 <= t - real.at["step"] <= 8.0]}
+    (out / "sitl-px4-compare.json").write_text(json.dumps({"stub": asdict(stub), "px4": asdict(real),
+                                                           "true_north_after_step": north},
                                                           indent=1, default=str))
     (out / "sitl-px4-compare.txt").write_text(figures(stub, real) + "\n")
     yield {"stub": stub, "px4": real}
