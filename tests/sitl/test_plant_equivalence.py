@@ -19,7 +19,7 @@ import pytest
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
-from sitl_helpers import land_and_disarm, mavsdk_vehicle, ned, takeoff, wait_healthy
+from sitl_helpers import mavsdk_vehicle, ned, takeoff, wait_healthy
 
 from sitl.launcher import VehicleSpec
 from sitl.plant import PlantParams, PointMassPlant
@@ -56,8 +56,7 @@ async def test_stub_trajectory_equals_plant_trajectory(make_launcher) -> None:
         moved = await ned(tel) - p0
         p_end_telemetry = await ned(tel)
         await offboard.stop()
-        trace = list(launcher.trace)
-        await land_and_disarm(action, tel)
+        trace = list(launcher.trace)  # the flight ends here: landing is tested in test_mavsdk_flight
 
     # 1. Step-exact replay of what the stub applied, from the first airborne step.
     first = next(k for k, (_, _, _, inert) in enumerate(trace) if 0 not in inert)
