@@ -38,3 +38,16 @@ def make_launcher() -> Iterator[Callable[..., Launcher]]:
     yield make
     for launcher in started:
         launcher.stop()
+
+
+@pytest.fixture(scope="module")
+def px4(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
+    """One real PX4 SITL+SIH instance at PX4's default home, for the module (tests marked px4 only)."""
+    from px4_runner import px4_instances
+
+    try:
+        with px4_instances(tmp_path_factory.mktemp("px4"), [None]) as (inst,):
+            yield inst
+    except LookupError as e:
+        pytest.skip(str(e))
+

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import free_port_block
-from px4_runner import Px4Instance, SihTruth, px4_available, px4_instances
+from px4_runner import Px4Instance, SihTruth, px4_available
 from px4_scenario import Record, figures, fly, truth_step, truth_timings
 
 from sitl.estimate import PRESETS as ESTIMATE_PRESETS
@@ -45,16 +45,6 @@ KNOWN_DIFFERENCES = {
 }
 KNOWN_MODE_DIFFERENCES: dict[str, tuple[str, str]] = {}
 """None left: after a disarm both show the user's last mode that allows arming (Offboard here)."""
-
-
-@pytest.fixture(scope="module")
-def px4(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Px4Instance]:
-    """One real PX4 SITL+SIH instance at PX4's default home."""
-    try:
-        with px4_instances(tmp_path_factory.mktemp("px4"), [None]) as (inst,):
-            yield inst
-    except LookupError as e:
-        pytest.skip(str(e))
 
 
 @pytest.fixture(scope="module")

@@ -6,12 +6,11 @@ Runs only where ../shared/px4-sitl exists beside the checkout; skipped elsewhere
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 import yaml
-from px4_runner import Px4Instance, px4_available, px4_instances
+from px4_runner import Px4Instance, px4_available
 from typer.testing import CliRunner
 
 from agent.cli import app
@@ -23,15 +22,6 @@ pytestmark = [
     pytest.mark.sitl,
     pytest.mark.skipif(not px4_available(), reason="no ../shared/px4-sitl here"),
 ]
-
-
-@pytest.fixture(scope="module")
-def px4(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Px4Instance]:
-    try:
-        with px4_instances(tmp_path_factory.mktemp("px4"), [None]) as (inst,):
-            yield inst
-    except LookupError as e:
-        pytest.skip(str(e))
 
 
 def _preflight(tmp_path: Path, url: str) -> tuple[int, str]:
