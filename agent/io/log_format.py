@@ -35,7 +35,8 @@ REPLAY_GLOB = "replay-*.jsonl"
 RRD_GLOB = "flight-*.rrd"
 
 # One encoder for every line: json.dumps with non-default separators builds a new JSONEncoder per call.
-_to_json = json.JSONEncoder(separators=(",", ":")).encode
+# A line is a tree `encode` just built (no cycles): the circular-reference check is ~8 % of the encoding.
+_to_json = json.JSONEncoder(separators=(",", ":"), check_circular=False).encode
 
 
 class LogFormatError(RecordError):
