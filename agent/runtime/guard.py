@@ -22,6 +22,15 @@ Applied after the formation controller and before anything is sent, in this orde
 It overrides the formation command (a formation whose offsets put two drones too close gets the
 drones parked at min + margin, not a collision). A non-finite input gives a zero setpoint: the core
 treats that as an invalid controller output (hold).
+
+**A vehicle that cannot fly its setpoint** (a wind near or beyond what its tilt can hold) moves at
+v + δ, δ its tracking deficit (`TrackingDeficit`: its velocity minus what PX4's velocity loop makes
+of the setpoints sent). The barrier is on what the vehicle will do, so the separation floor is on v + δ:
+(v + δ - v_j)·n >= -gain·(d - min - margin). Without δ, a swarm drifting downwind together made
+each drone flee from the drifting drone behind it — the whole formation driven downwind by its own
+guards (16 m in a 7 m/s wind step that the vehicles can hold: docs/decisions/0104). δ that pushes a
+drone towards another makes the barrier stricter, δ that carries it away looser, by exactly as
+much as it moves the drone.
 """
 
 from __future__ import annotations
@@ -75,15 +84,17 @@ class GuardResult:
 
 
 def separation(v: np.ndarray, p: np.ndarray, others: Iterable[tuple[np.ndarray, np.ndarray]],
-               s: GuardSettings) -> tuple[np.ndarray, bool, float]:
+               s: GuardSettings, deficit: tuple[float, float, float] = (0.0, 0.0, 0.0)
+               ) -> tuple[np.ndarray, bool, float]:
     """Apply the separation barrier against every (p_j, v_j); returns (v, changed, closest).
 
     Plain floats inside (the vectors are 3 long and this runs every tick against every drone heard:
     numpy's per-call overhead was ~40 µs of the tick). For each one, the smallest change to v along
-    n that gives v·n >= floor.
+    n that gives (v + deficit)·n >= floor.
     """
     vx, vy, vz = (float(c) for c in v)
     px, py, pz = (float(c) for c in p)
+    dx, dy, dz = deficit
     changed = False
     closest = math.inf
     near: list[tuple[float, float, float, float]] = []
@@ -95,7 +106,7 @@ def separation(v: np.ndarray, p: np.ndarray, others: Iterable[tuple[np.ndarray, 
         closest = min(closest, d)
         # Coincident positions (d ~ 0): any direction is as good as another; pick north, deterministic.
         nx, ny, nz = (rx / d, ry / d, rz / d) if d > 1e-6 else (1.0, 0.0, 0.0)
-        floor = (float(vj[0]) * nx + float(vj[1]) * ny + float(vj[2]) * nz) - s.gain * (
+        floor = ((float(vj[0]) - dx) * nx + (float(vj[1]) - dy) * ny + (float(vj[2]) - dz) * nz) - s.gain * (
             d - s.min_separation_m - s.margin_m)
         near.append((nx, ny, nz, floor))
     # Sequential projections onto each half-space, repeated: with a few drones around this settles
@@ -141,8 +152,9 @@ def clamp(v: np.ndarray, max_speed: float, max_vz: float) -> tuple[np.ndarray, b
 
 
 def guard_setpoint(v: np.ndarray, p: np.ndarray, others: Iterable[tuple[np.ndarray, np.ndarray]],
-                   s: GuardSettings) -> GuardResult:
-    """The setpoint actually sent: separation, then geofence, then limits. Zero if inputs are not finite."""
+                   s: GuardSettings, deficit: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> GuardResult:
+    """The setpoint actually sent: separation, then geofence, then limits. Zero if inputs are not finite.
+    `deficit`: the vehicle's tracking deficit (TrackingDeficit), where it moves besides its setpoint."""
     v = np.asarray(v, float)
     p = np.asarray(p, float)
     if not all(math.isfinite(c) for c in (*v.tolist(), *p.tolist())):
@@ -150,8 +162,54 @@ def guard_setpoint(v: np.ndarray, p: np.ndarray, others: Iterable[tuple[np.ndarr
     sep_on = fence_on = False
     closest = math.inf
     if s.enabled:
-        v, sep_on, closest = separation(v, p, others, s)
+        v, sep_on, closest = separation(v, p, others, s, deficit)
         if s.geofence is not None:
             v, fence_on = geofence(v, p, s.geofence, s.gain)
     v, limited = clamp(v, s.max_speed_mps, s.max_vertical_speed_mps)
     return GuardResult(v, sep_on, fence_on, limited, closest)
+
+
+class TrackingDeficit:
+    """How the vehicle's velocity differs from what its setpoints should have made of it: the velocity
+    minus a model of PX4's velocity loop flying them (first order, `loop_s`, after `dead_s` of dead
+    time; PX4's default plant: 0.55 s and 0.2 s), low-passed over `tau_s`. What remains is what the
+    loop cannot do (a wind beyond what it rejects, a limit), not its lag. Capped at `cap_mps`; zero
+    until a setpoint was sent, and again after `reset` (a new formation entry)."""
+
+    def __init__(self, tau_s: float = 0.2, cap_mps: float = 16.0, loop_s: float = 0.55, dead_s: float = 0.2) -> None:
+        self.tau_s, self.cap_mps, self.loop_s, self.dead_s = tau_s, cap_mps, loop_s, dead_s
+        self.reset()
+
+    def reset(self) -> None:
+        self.value: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._sent: list[tuple[float, tuple[float, float, float]]] = []
+        self._model: list[float] | None = None
+        self._t: float | None = None
+
+    def update(self, now: float, velocity: tuple[float, float, float]) -> tuple[float, float, float]:
+        """The deficit at `now` given the vehicle's velocity (the one PX4 regulates) now."""
+        if not all(math.isfinite(c) for c in velocity):
+            return self.value
+        if self._model is None or self._t is None or not self._sent:
+            self._model = list(velocity) if self._sent else None
+            self._t = now
+            return self.value
+        dt = max(0.0, now - self._t)
+        self._t = now
+        # The setpoint PX4 acts on now: the newest one sent at least dead_s ago (the first one before that).
+        while len(self._sent) > 1 and self._sent[1][0] <= now - self.dead_s:
+            self._sent.pop(0)
+        sp = self._sent[0][1]
+        b = dt / (self.loop_s + dt) if self.loop_s > 0 else 1.0
+        self._model = [self._model[k] + b * (sp[k] - self._model[k]) for k in range(3)]
+        a = dt / (self.tau_s + dt) if self.tau_s > 0 else 1.0
+        x, y, z = (self.value[k] + a * (velocity[k] - self._model[k] - self.value[k]) for k in range(3))
+        norm = math.sqrt(x * x + y * y + z * z)
+        if norm > self.cap_mps:
+            x, y, z = (c * self.cap_mps / norm for c in (x, y, z))
+        self.value = (x, y, z)
+        return self.value
+
+    def sent(self, now: float, setpoint: tuple[float, float, float]) -> None:
+        """The setpoint sent at `now` (the vehicle flies it from dead_s later)."""
+        self._sent.append((now, setpoint))

@@ -50,6 +50,8 @@ from sitl.stack import StackFlight
 from sitl.wind import WindParams
 
 FORMATION = frozenset({Phase.FORMATION})
+MAX_SPEED_MPS = 8.0
+"""The agents' horizontal setpoint limit in the chaos flights (limits.max_speed_mps)."""
 DOWN = frozenset({Phase.LANDING, Phase.LANDED})
 
 
@@ -263,8 +265,13 @@ def catalogue(drones: int = 5) -> list[FaultPlan]:
 
     calm = chaos_all()
 
-    def wind15(fl: Flight) -> None:
-        fl.launcher.set_wind(WindParams(mean_mps=15.0, max_mps=15.5, direction_deg=90.0, turbulence_mps=0.5), 3)
+    def wind_at(mps: float) -> Hook:
+        def apply(fl: Flight) -> None:
+            fl.launcher.set_wind(WindParams(mean_mps=mps, max_mps=mps + 0.5, direction_deg=90.0, turbulence_mps=0.5), 3)
+
+        return apply
+
+    wind15 = wind_at(15.0)
 
     def wind_back(fl: Flight) -> None:
         fl.launcher.set_wind(WindParams(mean_mps=2.0, max_mps=3.0, direction_deg=45.0), 3)
@@ -291,7 +298,7 @@ def catalogue(drones: int = 5) -> list[FaultPlan]:
                   "the others' error back under 0.1 m within 5 s, or within 4 s of every drone's way to its slot "
                   f"being clear of the parked drone's {KEEPOUT_M:.1f} m keep-out (the guard keeps a drone whose "
                   "slot sweeps past it off that slot: decision 0104)",
-                  lambda fl: fl.kill_agent(mid), target=mid, duration_s=8.0, after_s=0.0, safe=(mid,),
+                  lambda fl: fl.kill_agent(mid), target=mid, duration_s=8.0, after_s=4.0, safe=(mid,),
                   safe_within_s=COM_OF_LOSS_T + 0.4, final_phase={leaf: FORMATION, dependant: FORMATION},
                   reparented=(leaf, dependant), reparent_within_s=1.0, recover_below_m=0.1, recover_within_s=5.0,
                   recover_after_keepout_s=4.0),
@@ -330,9 +337,21 @@ def catalogue(drones: int = 5) -> list[FaultPlan]:
         FaultPlan("agent SIGKILL + restart", f"drone {leaf}: PX4 Hold within {COM_OF_LOSS_T:.0f} s; the restarted "
                   "agent reconnects mid-air and re-joins the formation", restart, target=leaf, duration_s=2.0,
                   after_s=25.0, safe=(leaf,), safe_within_s=COM_OF_LOSS_T + 0.4, final_phase={leaf: FORMATION}),
-        FaultPlan("wind step to 15 m/s", "no failsafe, no collision; the formation may stretch and "
-                  "recovers when the wind drops", wind15, wind_back, duration_s=8.0, after_s=10.0,
-                  max_healthy_error_m=8.0),
+        FaultPlan("wind step to 7 m/s", "a wind the vehicles can hold (station-keeping takes 6.6 m/s², 34° of "
+                  "tilt, 67 % of PX4's 45°) for 8 s: no failsafe, no collision, the formation error <= 5 m (the "
+                  "guards bend it while neighbours close faster than 1.25 m/s at the V's 2.33 m gaps in the "
+                  "wind's onset; 1.2 m with the guard off) and back under 0.2 m within 6 s of the wind dropping "
+                  "(decision 0104)", wind_at(7.0), wind_back,
+                  duration_s=8.0, after_s=6.0, max_healthy_error_m=5.0, recover_below_m=0.2,
+                  recover_within_s=8.0 + 6.0, setpoints_within_mps=MAX_SPEED_MPS),
+        FaultPlan("wind step to 15 m/s", "a wind beyond the vehicles (station-keeping takes 14.1 m/s², 55° of "
+                  "tilt against 45°) for 8 s: they cannot hold, and no agent failsafe acts on wind (PX4's own "
+                  "layers and the geofence are the ones that can): the formation is blown downwind together, "
+                  "its error reported, not bounded; no collision, every setpoint finite and within the 8 m/s "
+                  "limit, none stale; every drone back in FORMATION when the wind has dropped (how fast the law "
+                  "closes a 30-45 m excursion is reported, not bounded: decision 0104)",
+                  wind15, wind_back, duration_s=8.0, after_s=20.0, max_healthy_error_m=float("inf"),
+                  final_phase={i: FORMATION for i in ids}, setpoints_within_mps=MAX_SPEED_MPS),
         FaultPlan("clock jump on one agent", "drone 2's wall clock +1 h for 4 s, then back: its states are "
                   "no reference and no path claim (stamps outside the 10 s window: transit, restart ordering and "
                   "path ages rest on that clock) but every guard still avoids it where it is; drone 4 (hears "

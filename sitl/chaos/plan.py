@@ -154,6 +154,8 @@ class FaultPlan:
     diag_warning: str | None = None
     """The target's diag stream must carry a warning containing this, in exactly one run in the window,
     gone again by the window's end."""
+    setpoints_within_mps: float | None = None
+    """Every offboard setpoint a vehicle flies in the window is finite, horizontally within this."""
     spares: int = 0
     """Spares the flight carries (sitl/scenario.py with_spares: ids after the crew's, on the ground)."""
     hears_at_end: dict[int, int] = field(default_factory=dict)

@@ -302,6 +302,10 @@ class ChaosFlight:
                               if d == f.target and b == Phase.FORMATION.name and a != b and w0 <= ts <= w1)
                 if entries > f.max_formation_entries:
                     reasons.append(f"drone {f.target} entered FORMATION {entries} times > {f.max_formation_entries}")
+            if f.setpoints_within_mps is not None:
+                bad = self._setpoints_beyond(win, f.setpoints_within_mps)
+                if bad:
+                    reasons.append(bad)
             if min_sep < MIN_SEPARATION_M:
                 reasons.append(f"separation {min_sep:.2f} m < {MIN_SEPARATION_M:.2f} m")
             if stale_max > COM_OF_LOSS_T + STALE_SETPOINT_MARGIN_S:
@@ -401,6 +405,19 @@ class ChaosFlight:
             if float(np.min(np.linalg.norm(a + w[:, None] * ab - c, axis=-1))) < KEEPOUT_M:
                 last = s.t - s0
         return last
+
+    @staticmethod
+    def _setpoints_beyond(win: list[Sample], limit_mps: float) -> str | None:
+        """Why some offboard setpoint in the window was not finite or not within limit_mps horizontally."""
+        worst = 0.0
+        for s in win:
+            for m, sp in zip(s.modes, s.sp_velocity, strict=True):
+                if m is not FlightMode.OFFBOARD or sp is None:
+                    continue
+                if not all(np.isfinite(sp)):
+                    return f"a non-finite setpoint {sp} at t = {s.t:.2f} s"
+                worst = max(worst, float(np.hypot(sp[0], sp[1])))
+        return f"a setpoint of {worst:.2f} m/s > {limit_mps:.2f} m/s" if worst > limit_mps + 0.01 else None
 
     @staticmethod
     def _target_moved(f: FaultPlan, win: list[Sample], s1: float, ids: list[int], reasons: list[str]) -> float | None:

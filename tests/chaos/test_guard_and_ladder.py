@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from agent.control.trajectory import LeaderTrajectory
 from agent.io.chaos_bus import ChaosBus, ChaosError, ChaosSpec, check_loopback
 from agent.runtime.failsafe import Level
-from agent.runtime.guard import Geofence, GuardSettings, clamp, guard_setpoint
+from agent.runtime.guard import Geofence, GuardSettings, TrackingDeficit, clamp, guard_setpoint
 from agent.runtime.state_machine import ActionKind
 from agent.runtime.types import CommandKind, Phase, StateMsg
 from agent.scenario import load_scenario
@@ -40,6 +40,56 @@ def test_guarded_setpoint_satisfies_the_barrier_against_one_drone(p, pj, v, vj):
         n = (p - pj) / d
         floor = float(vj @ n) - s.gain * (d - s.min_separation_m - s.margin_m)
         assert float(r.velocity @ n) >= floor - 1e-9
+
+
+@settings(max_examples=200, deadline=None)
+@given(p=vec, pj=vec, v=vec, vj=vec, deficit=vec)
+def test_the_barrier_holds_on_what_the_vehicle_will_do_with_its_tracking_deficit(p, pj, v, vj, deficit):
+    s = GuardSettings(max_speed_mps=1e9, max_vertical_speed_mps=1e9)
+    r = guard_setpoint(v, p, [(pj, vj)], s, tuple(deficit))
+    d = float(np.linalg.norm(p - pj))
+    if 1e-6 < d <= s.activate_m:
+        n = (p - pj) / d
+        floor = float(vj @ n) - s.gain * (d - s.min_separation_m - s.margin_m)
+        assert float((r.velocity + deficit) @ n) >= floor - 1e-9
+
+
+def test_a_formation_drifting_in_a_wind_is_not_driven_downwind_by_its_own_guards():
+    """From a 7 m/s wind-step flight's tick record (0104): drone 1's law commands 6.5 m/s upwind (west);
+    it and drone 2, 2.33 m behind it (west), both drift 3 m/s east. Judged on setpoints alone, drone 2
+    "comes at" drone 1 at 3 m/s, so drone 1 was made to flee east at >= 1.75 m/s: every guard pushed
+    the swarm downwind (16 m). With drone 1's deficit (+9.5 m/s east: it flies -6.5, moves +3) the
+    gap is seen to hold, and the upwind command goes through."""
+    s = GuardSettings()
+    p1, p2 = np.array([0.0, 2.33, -10.0]), np.array([0.0, 0.0, -10.0])
+    drift = np.array([0.0, 3.0, 0.0])
+    want = np.array([0.0, -6.5, 0.0])
+    blind = guard_setpoint(want, p1, [(p2, drift)], s)
+    assert blind.velocity[1] >= 1.74  # the old behaviour: forced downwind
+    seen = guard_setpoint(want, p1, [(p2, drift)], s, (0.0, 9.5, 0.0))
+    assert seen.velocity[1] == pytest.approx(-6.5) and not seen.separation_active
+    # A deficit that carries the drone *towards* the other makes the barrier stricter, not looser.
+    pushed = guard_setpoint(np.zeros(3), p1, [(p2, np.zeros(3))], s, (0.0, -2.0, 0.0))
+    assert pushed.velocity[1] >= 2.0 - s.gain * (2.33 - 1.5) - 1e-9 and pushed.separation_active
+
+
+def test_the_tracking_deficit_is_what_the_velocity_loop_cannot_do_not_its_lag():
+    def fly(drift: float) -> float:
+        """A step to 2 m/s flown by PX4's loop (first order 0.55 s after 0.2 s dead time), plus `drift`."""
+        td, v, out = TrackingDeficit(), 0.0, (0.0, 0.0, 0.0)
+        for k in range(250):
+            t = 0.02 * k
+            out = td.update(t, (v + drift, 0.0, 0.0))
+            td.sent(t, (2.0, 0.0, 0.0))
+            v += 0.02 / 0.55 * ((2.0 if t >= 0.2 else 0.0) - v)
+        return out[0]
+
+    assert abs(fly(0.0)) < 0.1                    # the loop's own lag is no deficit
+    assert fly(3.0) == pytest.approx(3.0, abs=0.1)  # a drift it cannot reject is
+    td = TrackingDeficit()
+    td.update(0.0, (0.0, 0.0, 0.0))
+    td.reset()
+    assert td.value == (0.0, 0.0, 0.0)
 
 
 def test_two_drones_flying_head_on_never_come_closer_than_the_minimum():
