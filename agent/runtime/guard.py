@@ -173,11 +173,16 @@ class TrackingDeficit:
     """How the vehicle's velocity differs from what its setpoints should have made of it: the velocity
     minus a model of PX4's velocity loop flying them (first order, `loop_s`, after `dead_s` of dead
     time; PX4's default plant: 0.55 s and 0.2 s), low-passed over `tau_s`. What remains is what the
-    loop cannot do (a wind beyond what it rejects, a limit), not its lag. Capped at `cap_mps`; zero
+    loop cannot do (a wind beyond what it rejects, a limit), not its lag; only its part beyond
+    `deadband_mps` counts. Capped at `cap_mps`; zero
     until a setpoint was sent, and again after `reset` (a new formation entry)."""
 
-    def __init__(self, tau_s: float = 0.2, cap_mps: float = 16.0, loop_s: float = 0.55, dead_s: float = 0.2) -> None:
+    def __init__(self, tau_s: float = 0.2, cap_mps: float = 16.0, loop_s: float = 0.55, dead_s: float = 0.2,
+                 deadband_mps: float = 0.5) -> None:
         self.tau_s, self.cap_mps, self.loop_s, self.dead_s = tau_s, cap_mps, loop_s, dead_s
+        self.deadband_mps = deadband_mps
+        """The model's own error on a real loop (gains, drag, the integrator) stays below this: only what
+        exceeds it counts, so a healthy formation's guard is the one without a deficit."""
         self.reset()
 
     def reset(self) -> None:
@@ -189,11 +194,11 @@ class TrackingDeficit:
     def update(self, now: float, velocity: tuple[float, float, float]) -> tuple[float, float, float]:
         """The deficit at `now` given the vehicle's velocity (the one PX4 regulates) now."""
         if not all(math.isfinite(c) for c in velocity):
-            return self.value
+            return self.effective()
         if self._model is None or self._t is None or not self._sent:
             self._model = list(velocity) if self._sent else None
             self._t = now
-            return self.value
+            return self.effective()
         dt = max(0.0, now - self._t)
         self._t = now
         # The setpoint PX4 acts on now: the newest one sent at least dead_s ago (the first one before that).
@@ -208,7 +213,16 @@ class TrackingDeficit:
         if norm > self.cap_mps:
             x, y, z = (c * self.cap_mps / norm for c in (x, y, z))
         self.value = (x, y, z)
-        return self.value
+        return self.effective()
+
+    def effective(self) -> tuple[float, float, float]:
+        """The deficit beyond the deadband (zero inside it), as the guard counts it."""
+        x, y, z = self.value
+        norm = math.sqrt(x * x + y * y + z * z)
+        if norm <= self.deadband_mps:
+            return (0.0, 0.0, 0.0)
+        k = 1.0 - self.deadband_mps / norm
+        return (x * k, y * k, z * k)
 
     def sent(self, now: float, setpoint: tuple[float, float, float]) -> None:
         """The setpoint sent at `now` (the vehicle flies it from dead_s later)."""

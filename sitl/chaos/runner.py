@@ -51,6 +51,7 @@ from sitl.chaos.plan import (
     Sample,
     fmt_s,
 )
+from sitl.chaos.truth_checks import keepout_clear, separation_and_staleness, setpoints_beyond, target_moved
 from sitl.demo import DEFAULT_SCENARIO
 from sitl.metrics import formation_error
 from sitl.modes import FlightMode
@@ -271,7 +272,7 @@ class ChaosFlight:
                        else [ids.index(i) for i in f.healthy])
             errs = np.array([float(formation_error(s.p[healthy], s.p0, s.d[healthy])) for s in win
                              if s0 <= s.t <= s1 + 2.0]) if healthy else np.array([])
-            min_sep, stale_max = self._separation_and_staleness(win)
+            min_sep, stale_max = separation_and_staleness(win)
             w1 = w0 + (s_end - s0)
             in_win = [(ts, d) for ts, d, a, b, _r in events if w0 - 0.05 <= ts <= w1 and a != b]
             # The hit drone's own first reaction; if it has none (its agent is dead), the first
@@ -291,7 +292,7 @@ class ChaosFlight:
                     reasons.append(f"safe after {safe_s:.2f} s > {f.safe_within_s:.2f} s")
             if f.detect_within_s is not None and (detect is None or detect > f.detect_within_s):
                 reasons.append(f"first reaction after {fmt_s(detect)} s > {f.detect_within_s:.2f} s")
-            moved = self._target_moved(f, win, s1, ids, reasons)
+            moved = target_moved(f, win, s1, ids, reasons)
             for i, modes in f.final_mode.items():
                 got_mode = win[-1].modes[ids.index(i)] if win else None
                 if got_mode not in modes:
@@ -303,7 +304,7 @@ class ChaosFlight:
                 if entries > f.max_formation_entries:
                     reasons.append(f"drone {f.target} entered FORMATION {entries} times > {f.max_formation_entries}")
             if f.setpoints_within_mps is not None:
-                bad = self._setpoints_beyond(win, f.setpoints_within_mps)
+                bad = setpoints_beyond(win, f.setpoints_within_mps)
                 if bad:
                     reasons.append(bad)
             if min_sep < MIN_SEPARATION_M:
@@ -325,7 +326,7 @@ class ChaosFlight:
             recover_s = None if f.recover_below_m is None or not healthy else recovered_after(
                 [s.t - s0 for s in after], [float(formation_error(s.p[healthy], s.p0, s.d[healthy])) for s in after],
                 f.recover_below_m)
-            clear_s = None if f.recover_after_keepout_s is None or f.target is None else self._keepout_clear(
+            clear_s = None if f.recover_after_keepout_s is None or f.target is None else keepout_clear(
                 after, s0, ids.index(f.target), healthy)
             deadline = np.inf if f.recover_within_s is None else f.recover_within_s
             if clear_s is not None and f.recover_after_keepout_s is not None:
@@ -393,43 +394,6 @@ class ChaosFlight:
         return f"ground {g.kind.name if g.kind else ''}: acted after ({per}) s, worst {fmt_s(worst)} s"
 
     @staticmethod
-    def _keepout_clear(after: list[Sample], s0: float, target: int, healthy: list[int]) -> float | None:
-        """The last instant (s after s0) a healthy drone's way to its slot (the segment from its true
-        position to leader + offset) passed within KEEPOUT_M of the target's true position: the guard
-        keeps it off its slot until then. None if no way ever did."""
-        last = None
-        for s in after:
-            a, b, c = s.p[healthy], s.p0 + s.d[healthy], s.p[target]
-            ab = b - a
-            w = np.clip(((c - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12), 0.0, 1.0)
-            if float(np.min(np.linalg.norm(a + w[:, None] * ab - c, axis=-1))) < KEEPOUT_M:
-                last = s.t - s0
-        return last
-
-    @staticmethod
-    def _setpoints_beyond(win: list[Sample], limit_mps: float) -> str | None:
-        """Why some offboard setpoint in the window was not finite or not within limit_mps horizontally."""
-        worst = 0.0
-        for s in win:
-            for m, sp in zip(s.modes, s.sp_velocity, strict=True):
-                if m is not FlightMode.OFFBOARD or sp is None:
-                    continue
-                if not all(np.isfinite(sp)):
-                    return f"a non-finite setpoint {sp} at t = {s.t:.2f} s"
-                worst = max(worst, float(np.hypot(sp[0], sp[1])))
-        return f"a setpoint of {worst:.2f} m/s > {limit_mps:.2f} m/s" if worst > limit_mps + 0.01 else None
-
-    @staticmethod
-    def _target_moved(f: FaultPlan, win: list[Sample], s1: float, ids: list[int], reasons: list[str]) -> float | None:
-        if f.target is None or not win:
-            return None
-        k = ids.index(f.target)
-        moved = max(float(np.linalg.norm(s.p[k] - win[0].p[k])) for s in win if s.t <= s1)
-        if f.target_moved_max_m is not None and moved > f.target_moved_max_m:
-            reasons.append(f"drone {f.target} moved {moved:.2f} m > {f.target_moved_max_m:.2f} m during the fault")
-        return moved
-
-    @staticmethod
     def _reparented(f: FaultPlan, graphs: list[tuple[float, int, int, str]], w0: float, w1: float,
                     reasons: list[str]) -> float | None:
         worst, missing = reparented_after(graphs, f.reparented, w0, w1)
@@ -438,19 +402,6 @@ class ChaosFlight:
         elif worst is not None and f.reparent_within_s is not None and worst > f.reparent_within_s:
             reasons.append(f"re-parented after {worst:.2f} s > {f.reparent_within_s:.2f} s")
         return worst
-
-    @staticmethod
-    def _separation_and_staleness(win: list[Sample]) -> tuple[float, float]:
-        min_sep, stale_max = np.inf, 0.0
-        for s in win:
-            air = [k for k in range(len(s.p)) if s.p[k, 2] < -1.0]  # above 1 m: on the ground is not flying
-            for a in range(len(air)):
-                for b in range(a + 1, len(air)):
-                    min_sep = min(min_sep, float(np.linalg.norm(s.p[air[a]] - s.p[air[b]])))
-            for k, m in enumerate(s.modes):
-                if m is FlightMode.OFFBOARD and np.isfinite(s.sp_age[k]):
-                    stale_max = max(stale_max, float(s.sp_age[k]))
-        return float(min_sep), stale_max
 
     @staticmethod
     def _observed(f: FaultPlan, events: list[tuple[float, int, str, str, str]], w0: float, win: list[Sample],

@@ -8,6 +8,7 @@ import numpy as np
 from agent.commands.swarm import GroundSession
 from agent.runtime.types import CommandKind, Phase
 from sitl.chaos.runner import ChaosFlight, FaultPlan, Sample
+from sitl.chaos.truth_checks import keepout_clear, target_moved
 from sitl.modes import FlightMode
 
 
@@ -68,10 +69,10 @@ def test_the_target_may_not_move_farther_than_its_bound_while_the_fault_lasts():
 
     win = [sample(0.1 * k, 0.05 * k) for k in range(40)]  # 5 cm per sample: 1.5 m at the clear (3 s)
     reasons: list[str] = []
-    moved = ChaosFlight._target_moved(_plan(target_moved_max_m=1.0), win, 3.0, [1, 2, 3, 4, 5], reasons)
+    moved = target_moved(_plan(target_moved_max_m=1.0), win, 3.0, [1, 2, 3, 4, 5], reasons)
     assert moved is not None and abs(moved - 1.5) < 1e-9 and reasons
     reasons = []
-    ChaosFlight._target_moved(_plan(target_moved_max_m=2.0), win, 3.0, [1, 2, 3, 4, 5], reasons)
+    target_moved(_plan(target_moved_max_m=2.0), win, 3.0, [1, 2, 3, 4, 5], reasons)
     assert reasons == []
 
 
@@ -89,8 +90,8 @@ def test_recovery_is_timed_from_when_the_way_to_each_slot_leaves_the_parked_dron
                       {i: Phase.FORMATION for i in range(1, 6)})
 
     after = [sample(0.1 * k) for k in range(80)]
-    clear = ChaosFlight._keepout_clear(after, 0.0, 1, [0, 2, 3, 4])
+    clear = keepout_clear(after, 0.0, 1, [0, 2, 3, 4])
     # The slot alone leaves the keep-out at t ~ 4.37 s; the way from the waiting drone to it passes
     # 0.6 m from the obstacle until the drone moves at 6 s.
     assert clear is not None and abs(clear - 5.9) < 0.11
-    assert ChaosFlight._keepout_clear(after, 0.0, 1, [0, 2, 4]) is None  # nobody else's way comes near
+    assert keepout_clear(after, 0.0, 1, [0, 2, 4]) is None  # nobody else's way comes near

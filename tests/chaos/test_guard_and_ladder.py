@@ -84,8 +84,8 @@ def test_the_tracking_deficit_is_what_the_velocity_loop_cannot_do_not_its_lag():
             v += 0.02 / 0.55 * ((2.0 if t >= 0.2 else 0.0) - v)
         return out[0]
 
-    assert abs(fly(0.0)) < 0.1                    # the loop's own lag is no deficit
-    assert fly(3.0) == pytest.approx(3.0, abs=0.1)  # a drift it cannot reject is
+    assert fly(0.0) == 0.0                          # the loop's own lag is no deficit
+    assert fly(3.0) == pytest.approx(2.5, abs=0.1)  # a drift it cannot reject is (beyond the 0.5 m/s deadband)
     td = TrackingDeficit()
     td.update(0.0, (0.0, 0.0, 0.0))
     td.reset()
