@@ -167,47 +167,58 @@ def test_telemetry_rates(records: dict[str, Record]) -> None:
 
 @pytest.mark.timeout(320)
 def test_velocity_response_shape(records: dict[str, Record]) -> None:
-    """The stub is its default plant (sitl/plant.py) and that plant is PX4's velocity loop: the two
-    *reported* velocities (what each loop regulates) agree through a 1 m/s step. How far PX4 then
-    truly goes is that loop plus its estimate's velocity error, which sitl/estimate.py's px4-sih
-    preset models: SIH truly went 2.0-3.4 m in 4 s run to run; in two runs that went 3.34 and 3.28 m
-    its reported velocity integrated to 2.65 and 2.59 m (the plant: 2.65), an EKF2 velocity bias of
-    -0.17 m/s (the preset's sigma: 0.16 m/s)."""
+    """The stub is its default plant (sitl/plant.py); PX4 is that plant flying on its EKF2 estimate,
+    whose velocity error (sitl/estimate.py) moves both what it reports and where it truly goes: the
+    loop regulates the estimate, and drag acts on the truth. Five runs of a 1 m/s step, 4 s: truly
+    2.43-3.34 m, the reported velocity's integral 2.48-3.15 m, the mean bias over the step (reported
+    minus true) -0.17..+0.18 m/s. The plant flown with that run's mean bias predicts both within
+    0.27 m (the bias is not constant: it follows the acceleration, docs/sitl.md "The estimate")."""
     s, p = records["stub"], records["px4"]
+
+    def plant_step(bias: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """The default plant through the step with a constant north velocity error: (t, reported v) at
+        200 Hz over the 4 s, and the true displacement."""
+        plant = PointMassPlant([PlantParams()], 1 / 200)
+        ts, vs = [], []
+        for k in range(800):
+            plant.step(np.array([[1.0, 0.0, 0.0]]), np.zeros((1, 3)), velocity_error=np.array([[bias, 0.0, 0.0]]))
+            ts.append((k + 1) / 200)
+            vs.append(plant.velocity[0, 0] + bias)
+        return np.array(ts), np.array(vs), float(plant.position[0, 0])
+
+    def at(r: Record, t: float) -> tuple[float, float]:
+        row = min(r.step, key=lambda x: abs(x[0] - t))
+        return row[1], row[2]
+
     plant = PointMassPlant([PlantParams()], 1 / 200)
     for v_sp, steps in ((1.0, 800), (0.0, 600)):
         for _ in range(steps):
             plant.step(np.array([[v_sp, 0.0, 0.0]]), np.zeros((1, 3)))
         if v_sp:
             expected_4s = plant.position[0, 0]
-    expected_creep = plant.velocity[0, 0]
-
-    def at(r: Record, t: float) -> tuple[float, float]:
-        row = min(r.step, key=lambda x: abs(x[0] - t))
-        return row[1], row[2]
-
-    def reported(r: Record) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        a = np.array(r.step)
-        return a[:, 0], a[:, 1], a[:, 2]
-
     assert at(s, 4.0)[0] == pytest.approx(expected_4s, abs=0.12)  # the stub is the plant
-    assert s.step[-1][2] == pytest.approx(expected_creep, abs=0.05)
-    (ts, _, vs), (tp, _, vp) = reported(s), reported(p)
-    grid = np.linspace(0.3, 4.0, 75)
-    rms = float(np.sqrt(np.mean((np.interp(grid, ts, vs) - np.interp(grid, tp, vp)) ** 2)))
+    assert s.step[-1][2] == pytest.approx(plant.velocity[0, 0], abs=0.05)
+
+    a = np.array(p.step)
+    tp, vp = a[:, 0], a[:, 2]
     inside = tp <= 4.0
     flown_on_estimate = float(np.trapezoid(vp[inside], tp[inside]))
-    x4_px4, truth_4s = at(p, 4.0)[0], p.truth["step_4s"]
-    why = {"rms_mps": rms, "px4_integral_of_reported_v": flown_on_estimate, "px4_reported_x": x4_px4,
-           "px4_true_x": truth_4s, "stub_true_x": s.truth.get("step_4s")}
-    # The loop: PX4's reported velocity is the plant's within 0.1 m/s RMS (0.019, 0.023 in two runs).
-    assert rms <= 0.1, why
-    assert flown_on_estimate == pytest.approx(expected_4s, abs=0.35), why
-    # The estimate: the reported position stays on the truth (GNSS-anchored) while the reported
-    # velocity carries a slow bias; its mean over the step is within 3 sigma of the px4-sih preset's.
-    assert x4_px4 == pytest.approx(truth_4s, abs=0.4), why
-    sigma_north = ESTIMATE_PRESETS["px4-sih"].velocity_sigma_mps[0]
-    assert abs(truth_4s - flown_on_estimate) / 4.0 <= 3 * sigma_north, why
+    truth_4s = p.truth["step_4s"]
+    bias = (flown_on_estimate - truth_4s) / 4.0
+    t_m, v_m, truth_m = plant_step(bias)
+    grid = np.linspace(0.3, 4.0, 75)
+    rms = float(np.sqrt(np.mean((np.interp(grid, tp, vp) - np.interp(grid, t_m, v_m)) ** 2)))
+    why = {"bias_mps": bias, "rms_mps": rms, "px4_integral_of_reported_v": flown_on_estimate,
+           "model_integral": float(np.trapezoid(v_m, t_m)), "px4_true_x": truth_4s, "model_true_x": truth_m,
+           "px4_reported_x": at(p, 4.0)[0]}
+    # The estimate: its bias within 3 sigma of the px4-sih preset's; the reported position on the
+    # truth (GNSS-anchored: within 0.29 m in five runs).
+    assert abs(bias) <= 3 * ESTIMATE_PRESETS["px4-sih"].velocity_sigma_mps[0], why
+    assert at(p, 4.0)[0] == pytest.approx(truth_4s, abs=0.5), why
+    # The loop: the plant with that bias goes where PX4 went and reports what PX4 reported.
+    assert truth_m == pytest.approx(truth_4s, abs=0.4), why
+    assert float(np.trapezoid(v_m, t_m)) == pytest.approx(flown_on_estimate, abs=0.4), why
+    assert rms <= 0.2, why  # 0.02-0.12 m/s in five runs
     for r in (s, p):
         xs = [x for t, x, _ in r.step if 0.5 <= t <= 4.0]
         assert all(b >= a - 0.02 for a, b in itertools.pairwise(xs))  # monotone while commanded
