@@ -38,7 +38,7 @@ from agent.records.tick import (
 )
 from agent.runtime.commands import CommandLevels
 from agent.runtime.failsafe import Assessment, Level, Verdict, assess_inputs
-from agent.runtime.guard import TrackingDeficit, guard_setpoint
+from agent.runtime.guard import guard_setpoint
 from agent.runtime.ladder import FailsafeLadder, LadderSettings, most_severe
 from agent.runtime.neighbours import (
     LeaderWatch,
@@ -115,8 +115,6 @@ class AgentCore:
         self._last_finite_p: np.ndarray | None = None
         self._steps = 0
         self._reset_pending = False
-        self.deficit = TrackingDeficit()
-        """Where the vehicle moves besides its setpoint (a wind it cannot hold): the guard counts it."""
 
     # -- inputs -------------------------------------------------------------------------------
     def on_position(self, p: np.ndarray, t: float) -> None:
@@ -332,13 +330,11 @@ class AgentCore:
                 # A fresh entry (first time or after a hold): no estimator history spans the gap.
                 self._formation_entries = self.sm.entered_formation
                 self.controller.reset()
-                self.deficit.reset()
                 self._reset_pending = True
             if verdict.verdict is Verdict.OK:
                 setpoint, step, guard = self._control(now, p, q, fresh, lead)
             else:
                 setpoint = np.zeros(3)
-                self.deficit.sent(now, (0.0, 0.0, 0.0))
         if setpoint is not None and math.hypot(*setpoint.tolist()) > 0.05:
             self._moving_since = now if self._moving_since is None else self._moving_since
         else:
@@ -409,10 +405,9 @@ class AgentCore:
             # PX4 flies its velocity estimate, ahead of the reported position's motion by the filter's
             # bias: law + bias moves the reported position as the law asked (docs/decisions/0042).
             setpoint = setpoint + self._own.bias
-        # PX4 regulates its own velocity estimate: the consistent velocity plus the filter's bias.
-        deficit = self.deficit.update(now, tuple3(q + self._own.bias))
-        guarded = guard_setpoint(setpoint, p, self._proximity_states(now, tuple3(p)), self.s.guard, deficit)
-        self.deficit.sent(now, tuple3(guarded.velocity))
+        # The barrier is on the setpoint alone: counting the tracking deficit (guard.TrackingDeficit)
+        # spread the full-stack error from 1.25x the batch to 1.27-7.3x (docs/decisions/0104).
+        guarded = guard_setpoint(setpoint, p, self._proximity_states(now, tuple3(p)), self.s.guard)
         self.guard_active_ticks += guarded.separation_active
         self._steps += 1
         step = ControlStep(self._steps, self._reset_pending,

@@ -24,13 +24,10 @@ drones parked at min + margin, not a collision). A non-finite input gives a zero
 treats that as an invalid controller output (hold).
 
 **A vehicle that cannot fly its setpoint** (a wind near or beyond what its tilt can hold) moves at
-v + δ, δ its tracking deficit (`TrackingDeficit`: its velocity minus what PX4's velocity loop makes
-of the setpoints sent). The barrier is on what the vehicle will do, so the separation floor is on v + δ:
-(v + δ - v_j)·n >= -gain·(d - min - margin). Without δ, a swarm drifting downwind together made
-each drone flee from the drifting drone behind it — the whole formation driven downwind by its own
-guards (16 m in a 7 m/s wind step that the vehicles can hold: docs/decisions/0104). δ that pushes a
-drone towards another makes the barrier stricter, δ that carries it away looser, by exactly as
-much as it moves the drone.
+v + δ, δ its tracking deficit (`TrackingDeficit`). `separation` can put the floor on v + δ, but the
+agent does not: fed to the guard in every tick, the deficit spread the full-stack error from 1.25x the
+batch (four runs) to 1.27-7.3x (docs/decisions/0104). So a swarm drifting downwind together still
+makes each drone flee from the drifting drone behind it (16 m in a 7 m/s wind step): an open defect.
 """
 
 from __future__ import annotations
