@@ -175,29 +175,28 @@ def test_velocity_response_shape(records: dict[str, Record]) -> None:
     0.27 m (the bias is not constant: it follows the acceleration, docs/sitl.md "The estimate")."""
     s, p = records["stub"], records["px4"]
 
-    def plant_step(bias: float) -> tuple[np.ndarray, np.ndarray, float]:
+    def plant_step(bias: float) -> tuple[np.ndarray, np.ndarray, float, float]:
         """The default plant through the step with a constant north velocity error: (t, reported v) at
-        200 Hz over the 4 s, and the true displacement."""
+        200 Hz over the 4 s, the true displacement at 4 s, and the velocity 3 s after the stop."""
         plant = PointMassPlant([PlantParams()], 1 / 200)
+        error = np.array([[bias, 0.0, 0.0]])
         ts, vs = [], []
         for k in range(800):
-            plant.step(np.array([[1.0, 0.0, 0.0]]), np.zeros((1, 3)), velocity_error=np.array([[bias, 0.0, 0.0]]))
+            plant.step(np.array([[1.0, 0.0, 0.0]]), np.zeros((1, 3)), velocity_error=error)
             ts.append((k + 1) / 200)
             vs.append(plant.velocity[0, 0] + bias)
-        return np.array(ts), np.array(vs), float(plant.position[0, 0])
+        x4 = float(plant.position[0, 0])
+        for _ in range(600):
+            plant.step(np.zeros((1, 3)), np.zeros((1, 3)), velocity_error=error)
+        return np.array(ts), np.array(vs), x4, float(plant.velocity[0, 0])
 
     def at(r: Record, t: float) -> tuple[float, float]:
         row = min(r.step, key=lambda x: abs(x[0] - t))
         return row[1], row[2]
 
-    plant = PointMassPlant([PlantParams()], 1 / 200)
-    for v_sp, steps in ((1.0, 800), (0.0, 600)):
-        for _ in range(steps):
-            plant.step(np.array([[v_sp, 0.0, 0.0]]), np.zeros((1, 3)))
-        if v_sp:
-            expected_4s = plant.position[0, 0]
+    _, _, expected_4s, expected_creep = plant_step(0.0)
     assert at(s, 4.0)[0] == pytest.approx(expected_4s, abs=0.12)  # the stub is the plant
-    assert s.step[-1][2] == pytest.approx(plant.velocity[0, 0], abs=0.05)
+    assert s.step[-1][2] == pytest.approx(expected_creep, abs=0.05)
 
     a = np.array(p.step)
     tp, vp = a[:, 0], a[:, 2]
@@ -205,7 +204,7 @@ def test_velocity_response_shape(records: dict[str, Record]) -> None:
     flown_on_estimate = float(np.trapezoid(vp[inside], tp[inside]))
     truth_4s = p.truth["step_4s"]
     bias = (flown_on_estimate - truth_4s) / 4.0
-    t_m, v_m, truth_m = plant_step(bias)
+    t_m, v_m, truth_m, _ = plant_step(bias)
     grid = np.linspace(0.3, 4.0, 75)
     rms = float(np.sqrt(np.mean((np.interp(grid, tp, vp) - np.interp(grid, t_m, v_m)) ** 2)))
     why = {"bias_mps": bias, "rms_mps": rms, "px4_integral_of_reported_v": flown_on_estimate,
